@@ -1,0 +1,15 @@
+# Validation case (study §2.5): u = 0, θ0 = 1 rad, q0 = 0, c = 0.5.
+# Study case (uav-pitch-dynamics-study): I = 1 kg·m², k = 2 N·m/rad, dt = 1 ms, T = 6 s.
+# ROS 2 params file: ros2 run pitch_sim plant --ros-args --params-file <this file>; also read by pitch-sim.
+plant:
+  ros__parameters:
+    inertia: 1.0
+    damping: 0.5
+    stiffness: 2.0
+    dt: 0.001
+    duration: 6.0
+    theta0: 1.0
+    q0: 0.0
+    input:
+      type: none
+    command_publishers: 0

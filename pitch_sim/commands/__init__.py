@@ -1,0 +1,1 @@
+"""Subcommands of the pitch-sim CLI, one module each."""

@@ -1,0 +1,99 @@
+"""``pitch-sim simulate``: run a scenario offline and write trajectory.csv, metrics.json, figures."""
+
+import json
+from pathlib import Path
+
+#: Command-line overrides: flag -> (node, parameter).
+OVERRIDES = {
+    "inertia": ("plant", "inertia"), "damping": ("plant", "damping"),
+    "stiffness": ("plant", "stiffness"), "dt": ("plant", "dt"), "duration": ("plant", "duration"),
+    "theta0": ("plant", "theta0"), "q0": ("plant", "q0"), "input": ("plant", "input.type"),
+    "input_time": ("plant", "input.time"), "input_magnitude": ("plant", "input.magnitude"),
+    "kp": ("controller", "kp"), "kd": ("controller", "kd"), "theta_ref": ("controller", "theta_ref"),
+    "moment_limit": ("controller", "moment_limit"),
+    "feedforward_stiffness": ("controller", "feedforward_stiffness"), "ki": ("controller", "ki"),
+}
+
+
+def add_scenario_arguments(parser):
+    """Scenario file plus per-parameter overrides (shared with ``pitch-sim run``)."""
+    parser.add_argument("scenario", nargs="?", default="pd",
+                        help="scenario YAML (a path, or a name in config/: pd, step_c0.5, ...); default: pd")
+    for flag in OVERRIDES:
+        kind = str if flag == "input" else float
+        parser.add_argument(f"--{flag.replace('_', '-')}", dest=flag, type=kind, default=None)
+    parser.add_argument("--open-loop", action="store_true", help="drop the controller section")
+
+
+def load_scenario(args):
+    """Scenario from ``args.scenario`` with the command-line overrides applied."""
+    from ..resources import config_path
+    from ..scenario import Scenario, load_params
+
+    path = config_path(args.scenario)
+    plant_values, controller_values = load_params(path)
+    if args.open_loop:
+        controller_values = None
+    for flag, (node, name) in OVERRIDES.items():
+        value = getattr(args, flag)
+        if value is None:
+            continue
+        if node == "plant":
+            plant_values[name] = value
+        else:
+            controller_values = {**(controller_values or {}), name: value}
+    return Scenario.from_params(plant_values, controller_values, name=Path(path).stem)
+
+
+def add_arguments(parser):
+    add_scenario_arguments(parser)
+    parser.add_argument("--out", default=None, help="output folder (default: out/<scenario>)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the figures")
+
+
+def write_outputs(scenario, trajectory, metrics, out, plots=True, label="offline"):
+    """Write trajectory.csv, metrics.json and (optionally) response/phase PNGs into ``out``."""
+    from .. import plots as figures
+    from ..evaluation import scenario_step
+
+    out.mkdir(parents=True, exist_ok=True)
+    trajectory.write_csv(out / "trajectory.csv")
+    summary = {"scenario": scenario.name, "source": label, "metrics": metrics.as_dict(),
+               "plant": {"inertia": scenario.plant.inertia, "damping": scenario.plant.damping,
+                         "stiffness": scenario.plant.stiffness,
+                         "damping_ratio": scenario.plant.damping_ratio,
+                         "regime": scenario.plant.regime()},
+               "parameters": {"plant": scenario.plant_params(), "controller": scenario.controller_params()}}
+    (out / "metrics.json").write_text(json.dumps(summary, indent=2, default=float))
+    written = [out / "trajectory.csv", out / "metrics.json"]
+    if plots:
+        t_step, _ = scenario_step(scenario)
+        fig = figures.response_figure(trajectory.t, trajectory.theta, trajectory.q, trajectory.moment,
+                                      metrics.as_dict(), t_step, title=f"{scenario.name} ({label})")
+        written += figures.save(fig, out / "response")
+        fig = figures.phase_figure({scenario.name: (trajectory.theta, trajectory.q)})
+        written += figures.save(fig, out / "phase")
+    return written
+
+
+def main(args):
+    from ..engine import simulate_scenario
+    from ..evaluation import evaluate
+    from ..integrator import check_dt
+    from ..tables import metrics_table
+
+    scenario = load_scenario(args)
+    c = scenario.controller
+    limit = check_dt(scenario.plant, scenario.dt, c.kp if c else 0.0, c.kd if c else 0.0)
+    trajectory = simulate_scenario(scenario)
+    metrics = evaluate(scenario, trajectory)
+    p = scenario.plant
+    print(f"scenario {scenario.name}: I={p.inertia:g} kg·m², c={p.damping:g} N·m·s/rad, "
+          f"k={p.stiffness:g} N·m/rad, ζ={p.damping_ratio:.4g} ({p.regime()}), "
+          f"dt={scenario.dt:g} s (RK4 stable up to {limit:.4g} s), T={scenario.duration:g} s, "
+          f"{'PD Kp=%g Kd=%g' % (c.kp, c.kd) if c else 'open loop'}")
+    print(metrics_table({scenario.name: metrics.as_dict()}))
+    out = Path(args.out) if args.out else Path("out") / scenario.name
+    for path in write_outputs(scenario, trajectory, metrics, out, plots=not args.no_plots):
+        print(f"wrote {path}")
+    return 0

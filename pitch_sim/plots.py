@@ -1,0 +1,63 @@
+"""Figures: θ/q/u time series with the settling band and peak marked, and θ–q phase portraits.
+
+Uses matplotlib's non-interactive Agg backend; every axis is labelled with its unit.
+"""
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def response_figure(t, theta, q, moment, metrics=None, t_step=0.0, title="", settling_band=0.02):
+    """Three stacked panels θ(t), q(t), u(t); ``metrics`` (a mapping) adds band and peak."""
+    fig, (ax_th, ax_q, ax_u) = plt.subplots(3, 1, sharex=True, figsize=(8, 7.5))
+    ax_th.plot(t, theta, lw=1.4, label="θ")
+    if metrics:
+        yf, dy = metrics["y_final"], abs(metrics["step_size"])
+        ax_th.axhline(yf, color="k", lw=0.8, ls="--", label="θ_final")
+        ax_th.axhspan(yf - settling_band * dy, yf + settling_band * dy, color="tab:green", alpha=0.15,
+                      label=f"±{settling_band:.0%} band")
+        ax_th.plot(t_step + metrics["peak_time"], metrics["peak"], "rv", label="peak")
+        if metrics.get("settling_time") is not None:
+            ax_th.axvline(t_step + metrics["settling_time"], color="tab:green", lw=0.8, label="settled")
+    ax_th.set_ylabel("θ [rad]")
+    ax_th.legend(loc="best", fontsize=8)
+    ax_q.plot(t, q, color="tab:orange", lw=1.2)
+    ax_q.set_ylabel("q [rad/s]")
+    ax_u.step(t, moment, where="post", color="tab:red", lw=1.2)
+    ax_u.set_ylabel("u [N·m]")
+    ax_u.set_xlabel("t [s]")
+    for ax in (ax_th, ax_q, ax_u):
+        ax.grid(alpha=0.3)
+    if title:
+        ax_th.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def phase_figure(curves, title="Phase portrait"):
+    """θ–q portrait of ``curves`` {label: (θ, q)}, start (○) and end (×) marked."""
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    for label, (theta, q) in curves.items():
+        line, = ax.plot(theta, q, lw=1.2, label=label)
+        ax.plot(theta[0], q[0], "o", color=line.get_color(), mfc="none")
+        ax.plot(theta[-1], q[-1], "x", color=line.get_color())
+    ax.set_xlabel("θ [rad]")
+    ax.set_ylabel("q [rad/s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig, path, formats=("png",)):
+    """Save ``fig`` as path.<fmt> for each format; return the written paths."""
+    written = []
+    for fmt in formats:
+        out = f"{path}.{fmt}"
+        fig.savefig(out, dpi=120)
+        written.append(out)
+    plt.close(fig)
+    return written

@@ -1,0 +1,51 @@
+"""Parameter validation with errors that name the parameter, the value and the rule."""
+
+import math
+
+
+class ParameterError(ValueError):
+    """A parameter value that breaks a stated rule."""
+
+    def __init__(self, name, value, rule):
+        self.name = name
+        self.value = value
+        self.rule = rule
+        super().__init__(f"{name}={value!r} is invalid: {rule}")
+
+
+def finite(name, value):
+    """Return ``value`` as float; raise if it is not a finite real number."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, "must be a real number") from None
+    if not math.isfinite(x):
+        raise ParameterError(name, value, "must be finite")
+    return x
+
+
+def positive(name, value):
+    """Return ``value`` as float; raise unless finite and > 0."""
+    x = finite(name, value)
+    if x <= 0.0:
+        raise ParameterError(name, value, "must be > 0")
+    return x
+
+
+def non_negative(name, value):
+    """Return ``value`` as float; raise unless finite and >= 0."""
+    x = finite(name, value)
+    if x < 0.0:
+        raise ParameterError(name, value, "must be >= 0")
+    return x
+
+
+def positive_or_inf(name, value):
+    """Return ``value`` as float; raise unless > 0 (``inf`` allowed, meaning no limit)."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, "must be a real number") from None
+    if math.isnan(x) or x <= 0.0:
+        raise ParameterError(name, value, "must be > 0 (inf for no limit)")
+    return x

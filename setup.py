@@ -1,0 +1,37 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'pitch_sim'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+    ],
+    # Only what rosdep cannot be assumed to provide and is safe to pip. Never the ROS
+    # wheels: on a machine without ROS they come from requirements-ros.txt.
+    install_requires=['setuptools', 'numpy', 'matplotlib', 'pyyaml', 'mcap'],
+    extras_require={'test': ['pytest<9', 'hypothesis', 'scipy']},
+    python_requires='>=3.10',
+    zip_safe=True,
+    maintainer='pitch_sim maintainers',
+    maintainer_email='pitch-sim@example.com',
+    description='UAV pitch-axis simulation and control for ROS 2 Jazzy.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'plant = pitch_sim.nodes.plant:main',
+            'pd_controller = pitch_sim.nodes.pd_controller:main',
+            'recorder = pitch_sim.nodes.recorder:main',
+            'replay = pitch_sim.nodes.replay:main',
+            'pitch-sim = pitch_sim.cli:main',
+        ],
+    },
+)

@@ -1,0 +1,92 @@
+"""Shared fixtures. Tests that start ROS processes isolate themselves: one ROS_DOMAIN_ID per
+test session (1–100, from the PID unless PITCH_SIM_TEST_DOMAIN is set) and localhost-only
+discovery. Only processes started here are ended, by PID."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+DOMAIN_ID = int(os.environ.get("PITCH_SIM_TEST_DOMAIN", os.getpid() % 100 + 1))
+
+
+def ros_environment():
+    """Environment for ROS processes of this test session."""
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+# In-process rclpy nodes (test probes) must use the same isolation as the child processes.
+os.environ.update({k: v for k, v in ros_environment().items()
+                   if k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH")})
+os.environ.pop("ROS_LOCALHOST_ONLY", None)
+
+
+class Processes:
+    """Start child processes with the session's ROS environment; stop them by PID."""
+
+    def __init__(self, tmp_path):
+        self.tmp_path = tmp_path
+        self.children = []
+
+    def start(self, args, name=None, env=None):
+        """Popen ``args`` (a list); stdout+stderr go to tmp_path/<name>.log."""
+        name = name or os.path.basename(str(args[-1]))
+        log = open(self.tmp_path / f"{name}.log", "wb")
+        proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT,
+                                env={**ros_environment(), **(env or {})})
+        proc.log_path = self.tmp_path / f"{name}.log"
+        self.children.append(proc)
+        return proc
+
+    def node(self, module, *ros_args, name=None, params_file=None, params=None):
+        """Start ``python -m pitch_sim.nodes.<module>`` with --ros-args."""
+        args = [sys.executable, "-m", f"pitch_sim.nodes.{module}", "--ros-args"]
+        if params_file:
+            args += ["--params-file", str(params_file)]
+        for key, value in (params or {}).items():
+            args += ["-p", f"{key}:={value}"]
+        args += list(ros_args)
+        return self.start(args, name=name or module)
+
+    @staticmethod
+    def stop(proc, sig=signal.SIGINT, timeout=10.0):
+        """Send ``sig`` to one child, wait, then SIGKILL if it is still alive; return its code."""
+        if proc.poll() is None:
+            proc.send_signal(sig)
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+        return proc.returncode
+
+    def stop_all(self):
+        for proc in reversed(self.children):
+            self.stop(proc)
+
+
+@pytest.fixture
+def processes(tmp_path):
+    """Start ROS node processes for one test; all are stopped at teardown."""
+    procs = Processes(tmp_path)
+    yield procs
+    procs.stop_all()
+
+
+def wait_for(predicate, timeout=20.0, period=0.02):
+    """Poll ``predicate`` until true or ``timeout`` s pass; return its last value."""
+    deadline = time.monotonic() + timeout
+    value = predicate()
+    while not value and time.monotonic() < deadline:
+        time.sleep(period)
+        value = predicate()
+    return value
