@@ -156,17 +156,33 @@ class BatchStepper:
         self._tmp = np.empty(self.shape)
         self._tmp2 = np.empty(self.shape)
 
+    #: Members per inner pass: keeps the working set of one pass in cache.
+    CHUNK = 8192
+
     def step(self, theta, q, moment):
         """Advance arrays θ, q in place by Δt with moment array (or scalar) held."""
-        t1, t2 = self._tmp, self._tmp2
-        np.multiply(self.p10, theta, out=t1)
-        np.multiply(self.p11, q, out=t2)
+        n = theta.size
+        if n <= self.CHUNK:
+            self._step(self.p00, self.p01, self.p10, self.p11, self.g0, self.g1,
+                       theta, q, moment, self._tmp, self._tmp2)
+            return
+        flat = [a.reshape(-1) for a in (self.p00, self.p01, self.p10, self.p11, self.g0, self.g1)]
+        th, qq, tmp, tmp2 = theta.reshape(-1), q.reshape(-1), self._tmp.reshape(-1), self._tmp2.reshape(-1)
+        u = np.broadcast_to(moment, theta.shape).reshape(-1) if np.ndim(moment) else moment
+        for lo in range(0, n, self.CHUNK):
+            sl = slice(lo, lo + self.CHUNK)
+            self._step(*(a[sl] for a in flat), th[sl], qq[sl], u[sl] if np.ndim(u) else u, tmp[sl], tmp2[sl])
+
+    @staticmethod
+    def _step(p00, p01, p10, p11, g0, g1, theta, q, moment, t1, t2):
+        np.multiply(p10, theta, out=t1)
+        np.multiply(p11, q, out=t2)
         t1 += t2
-        np.multiply(self.g1, moment, out=t2)
+        np.multiply(g1, moment, out=t2)
         t1 += t2
-        theta *= self.p00
-        np.multiply(self.p01, q, out=t2)
+        theta *= p00
+        np.multiply(p01, q, out=t2)
         theta += t2
-        np.multiply(self.g0, moment, out=t2)
+        np.multiply(g0, moment, out=t2)
         theta += t2
         q[...] = t1

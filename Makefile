@@ -1,0 +1,38 @@
+# pitch_sim developer commands. `make run` sets everything up and runs the default scenario;
+# `make test` runs the whole test suite. Both create .venv on first use (Python 3.11: the
+# ROS 2 Jazzy PyPI wheels are cp311).
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+SCENARIO ?= pd
+export AMENT_PREFIX_PATH ?= $(abspath $(VENV))
+
+.PHONY: setup run simulate study test bench clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: setup.py requirements-ros.txt requirements-dev.txt
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else "pitch_sim set-up needs Python 3.11 (ROS 2 Jazzy wheels are cp311); set PYTHON=python3.11")'
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements-ros.txt -r requirements-dev.txt
+	$(PY) -m pip install -q -e .
+	touch $@
+
+run: setup
+	$(VENV)/bin/pitch-sim simulate $(SCENARIO)
+
+simulate: setup
+	$(VENV)/bin/pitch-sim simulate $(SCENARIO)
+
+study: setup
+	$(VENV)/bin/pitch-sim study --out out/study
+
+test: setup
+	$(PY) -m pytest -q test
+
+bench: setup
+	$(PY) bench/engine.py --write bench/results/engine.md
+
+clean:
+	rm -rf out build install log *.egg-info
