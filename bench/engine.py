@@ -42,24 +42,30 @@ def timed(fn, repeat=3):
 
 
 def single(duration):
-    n = int(round(duration / DT))
-    t = np.arange(n + 1) * DT
-    exact = PLANT.step_response(t, 1.0, 2.0)[0]
+    """Our RK4 over ``duration`` and over the study's 6 s window, vs solve_ivp on 6 s."""
     rows = []
-    sec, run = timed(lambda: simulate(PLANT, Step(2.0, 1.0), None, dt=DT, duration=duration))
-    rows.append(("pitch_sim simulate (open loop)", n / sec, np.max(np.abs(run.theta - exact))))
+    n = int(round(duration / DT))
+    sec, _ = timed(lambda: simulate(PLANT, Step(2.0, 1.0), None, dt=DT, duration=duration))
+    rows.append((f"pitch_sim simulate, open loop, {duration:g} s", n / sec, float("nan")))
     sec_pd, _ = timed(lambda: simulate(PLANT, Step(2.0, 1.0), PDController(4.0, 1.0), dt=DT, duration=duration))
-    rows.append(("pitch_sim simulate (PD in the loop)", n / sec_pd, float("nan")))
+    rows.append((f"pitch_sim simulate, PD in the loop, {duration:g} s", n / sec_pd, float("nan")))
+
+    window = 6.0
+    m = int(round(window / DT))
+    t = np.arange(m + 1) * DT
+    exact = PLANT.step_response(t, 1.0, 2.0)[0]
+    sec6, run = timed(lambda: simulate(PLANT, Step(2.0, 1.0), None, dt=DT, duration=window), repeat=20)
+    rows.append(("pitch_sim simulate, study window 6 s", m / sec6, np.max(np.abs(run.theta - exact))))
 
     def rhs(tt, x):
         return [x[1], (float(tt >= 2.0) - PLANT.damping * x[1] - PLANT.stiffness * x[0]) / PLANT.inertia]
 
-    sec_ivp, sol = timed(lambda: solve_ivp(rhs, (0, duration), [0.0, 0.0], method="RK45", t_eval=t,
-                                           rtol=1e-10, atol=1e-12, max_step=1.0), repeat=1)
-    rows.append(("scipy solve_ivp RK45 (rtol 1e-10)", n / sec_ivp, np.max(np.abs(sol.y[0] - exact))))
+    sec_ivp, sol = timed(lambda: solve_ivp(rhs, (0, window), [0.0, 0.0], method="RK45", t_eval=t,
+                                           rtol=1e-10, atol=1e-12), repeat=5)
+    rows.append((f"scipy solve_ivp RK45 (rtol 1e-10), 6 s, same grid ({sol.nfev} f-evals)",
+                 m / sec_ivp, np.max(np.abs(sol.y[0] - exact))))
 
     f = lambda tt, x, u: PLANT.derivative(x, u)  # noqa: E731
-    m = min(n, 100_000)
 
     def classical():
         x = np.zeros(2)
@@ -68,8 +74,8 @@ def single(duration):
         return x
 
     sec_rk4, _ = timed(classical, repeat=1)
-    rows.append(("classical k1..k4 RK4, numpy per step", m / sec_rk4, float("nan")))
-    return rows, n / sec, n / sec_ivp
+    rows.append(("classical k1..k4 RK4, numpy per step, 6 s", m / sec_rk4, float("nan")))
+    return rows, n / sec, m / sec6 / (m / sec_ivp)
 
 
 def batch(members, steps):
@@ -131,17 +137,19 @@ def main():
     ap.add_argument("--steps", type=int, default=2000, help="batch steps")
     ap.add_argument("--write", help="write a markdown result file")
     args = ap.parse_args()
-    rows1, ours1, ivp1 = single(args.duration)
+    rows1, ours1, ratio1 = single(args.duration)
     rows2, ours2, ivp2 = batch(args.members, args.steps)
     text = "\n".join([
         "# Engine benchmark", "",
         f"Command: `python bench/engine.py{' --duration %g' % args.duration if args.duration != 1000 else ''}"
-        f"{' --members %d' % args.members if args.members != 8192 else ''}`  ",
+        f"{' --members %d' % args.members if args.members != 8192 else ''}"
+        f"{' --steps %d' % args.steps if args.steps != 2000 else ''} --write bench/results/engine.md`  ",
         f"Machine: {platform.machine()}, {platform.python_implementation()} {platform.python_version()}, "
         f"numpy {np.__version__}, 2 cores.", "",
-        f"## Single trajectory ({int(round(args.duration / DT)):,} steps, Δt = 1 ms)", "",
+        "## Single trajectory (Δt = 1 ms)", "",
         table(rows1, "RK4 steps/s"), "",
-        f"Ratio ours / solve_ivp: **{ours1 / ivp1:.1f}×** (target ≥ 1 M steps/s: "
+        "Rates are output samples on the 1 ms grid per second of wall time.", "",
+        f"Ratio ours / solve_ivp on the study window: **{ratio1:.1f}×** (target ≥ 1 M steps/s: "
         f"{'met' if ours1 >= 1e6 else 'NOT met'}, {ours1 / 1e6:.2f} M).", "",
         f"## Batch ({args.members} plants × {args.steps} steps)", "",
         table(rows2, "traj-steps/s"), "",
