@@ -1,0 +1,56 @@
+"""``pitch-sim simulate``: outputs, numbers equal to the engine's, errors with exit status 2."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pitch_sim.cli import main
+from pitch_sim.engine import simulate_scenario
+from pitch_sim.evaluation import evaluate
+from pitch_sim.resources import config_path
+from pitch_sim.scenario import Scenario
+
+
+def test_simulate_writes_csv_json_figures_matching_the_engine(tmp_path, capsys):
+    assert main(["simulate", "pd", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    scenario = Scenario.from_yaml(config_path("pd"))
+    run = simulate_scenario(scenario)
+    expected = evaluate(scenario, run)
+    summary = json.loads((tmp_path / "metrics.json").read_text())
+    assert summary["metrics"]["overshoot"] == pytest.approx(expected.overshoot, rel=1e-12)
+    assert summary["metrics"]["settled"] is False  # ζ_cl = 0.31: not settled 4 s after the step
+    assert "not settled" in printed and "PD Kp=4 Kd=1" in printed
+    with open(tmp_path / "trajectory.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["t", "theta", "q", "moment"] and len(rows) == 6002
+    np.testing.assert_array_equal([float(r[1]) for r in rows[1:]], run.theta)
+    for name in ("response.png", "phase.png"):
+        data = (tmp_path / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_flags_override_the_scenario(tmp_path, capsys):
+    assert main(["simulate", "step_c0.5", "--damping", "4", "--duration", "30", "--no-plots",
+                 "--out", str(tmp_path)]) == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["plant"]["regime"] == "overdamped" and m["metrics"]["overshoot"] == 0.0
+    assert m["metrics"]["y_final"] == pytest.approx(0.5, abs=1e-6)
+    assert not (tmp_path / "response.png").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--damping", "-1"], "damping=-1.0 is invalid"),
+    (["--dt", "3.0", "--duration", "30"], "dt=3.0 is invalid: must be <="),
+    (["--input", "ramp"], "input.type='ramp'"),
+    (["--duration", "0.0015"], "whole number of steps"),
+])
+def test_bad_input_exits_2_with_a_named_error(args, message, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "simulate", "step_c0.5", "--no-plots",
+                           "--out", str(tmp_path), *args], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert message in proc.stderr and "Traceback" not in proc.stderr
