@@ -32,8 +32,8 @@ class Zero:
 
 
 @dataclass(frozen=True)
-class Step:
-    """u = magnitude for t ≥ time, else 0 (study: time = 2 s, magnitude = 1 N·m)."""
+class _Timed:
+    """Base of the profiles that start at ``time`` [s] with amplitude ``magnitude`` [N·m]."""
 
     time: float = 2.0
     magnitude: float = 1.0
@@ -41,23 +41,28 @@ class Step:
     def __post_init__(self):
         finite("input.time", self.time)
         finite("input.magnitude", self.magnitude)
+
+
+@dataclass(frozen=True)
+class Step(_Timed):
+    """u = magnitude for t ≥ time, else 0 (study: time = 2 s, magnitude = 1 N·m)."""
 
     def __call__(self, t):
         return _scalar_or_array(t, np.where(_on(t, self.time), self.magnitude, 0.0))
 
 
 @dataclass(frozen=True)
-class Pulse:
-    """u = magnitude for time ≤ t < time + width, else 0."""
-
-    time: float = 2.0
-    magnitude: float = 1.0
+class _Windowed(_Timed):
     width: float = 0.5
 
     def __post_init__(self):
-        finite("input.time", self.time)
-        finite("input.magnitude", self.magnitude)
+        super().__post_init__()
         positive("input.width", self.width)
+
+
+@dataclass(frozen=True)
+class Pulse(_Windowed):
+    """u = magnitude for time ≤ t < time + width, else 0."""
 
     def __call__(self, t):
         inside = _on(t, self.time) & ~_on(t, self.time + self.width)
@@ -65,17 +70,8 @@ class Pulse:
 
 
 @dataclass(frozen=True)
-class Doublet:
+class Doublet(_Windowed):
     """u = +magnitude on [time, time + width), −magnitude on [time + width, time + 2·width)."""
-
-    time: float = 2.0
-    magnitude: float = 1.0
-    width: float = 0.5
-
-    def __post_init__(self):
-        finite("input.time", self.time)
-        finite("input.magnitude", self.magnitude)
-        positive("input.width", self.width)
 
     def __call__(self, t):
         first = _on(t, self.time) & ~_on(t, self.time + self.width)
@@ -84,16 +80,14 @@ class Doublet:
 
 
 @dataclass(frozen=True)
-class Sine:
+class Sine(_Timed):
     """u = magnitude·sin(2π·frequency·(t − time)) for t ≥ time, else 0 (frequency in Hz)."""
 
     time: float = 0.0
-    magnitude: float = 1.0
     frequency: float = 1.0
 
     def __post_init__(self):
-        finite("input.time", self.time)
-        finite("input.magnitude", self.magnitude)
+        super().__post_init__()
         non_negative("input.frequency", self.frequency)
 
     def __call__(self, t):
@@ -103,18 +97,16 @@ class Sine:
 
 
 @dataclass(frozen=True)
-class Chirp:
+class Chirp(_Timed):
     """Linear chirp from frequency to frequency_end [Hz] over duration [s] starting at time."""
 
     time: float = 0.0
-    magnitude: float = 1.0
     frequency: float = 0.1
     frequency_end: float = 2.0
     duration: float = 10.0
 
     def __post_init__(self):
-        finite("input.time", self.time)
-        finite("input.magnitude", self.magnitude)
+        super().__post_init__()
         non_negative("input.frequency", self.frequency)
         non_negative("input.frequency_end", self.frequency_end)
         positive("input.duration", self.duration)
