@@ -1,0 +1,265 @@
+"""recorder node: writes the loop's topics to an MCAP file that rosbag2 (Jazzy) plays.
+
+Each topic is subscribed with ``raw=True`` as soon as it appears in the ROS graph (its type
+taken from the graph, so late topics are recorded too) and its CDR bytes are written
+unchanged: log_time = receive time [ns], publish_time = source timestamp [ns]. The file has
+profile ``ros2``, one ``ros2msg`` schema per type (full definition, rosbag2 layout, see
+``pitch_sim.rosbag_schema``), ``cdr`` channels with ``offered_qos_profiles`` and
+``topic_type_hash`` metadata, chunks, message indexes, a summary and statistics, and a
+``pitch_sim`` metadata record (the scenario parameters file, when given).
+
+Durability: the open chunk is written and the file flushed every ``flush_interval`` s, so a
+SIGKILL loses at most that much; SIGINT/SIGTERM write the summary and footer. An existing
+output path is never overwritten.
+"""
+
+import importlib
+import os
+from datetime import datetime, timezone
+from pathlib import Path
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .. import rosbag_schema
+from ..validation import ParameterError
+
+DEFAULT_TOPICS = ["pitch/state", "pitch/moment", "pitch/reference", "/clock", "/diagnostics"]
+COMPRESSIONS = ("zstd", "lz4", "none")
+IF_EXISTS = ("error", "suffix")
+LIBRARY = "pitch_sim recorder (mcap python)"
+
+
+class RecorderError(RuntimeError):
+    """The recorder cannot (or can no longer) write its file."""
+
+
+def open_output(path, if_exists="error"):
+    """Create ``path`` exclusively (never overwrite); with if_exists='suffix' try name_1, name_2, ...
+    Returns (file object, path). Parent folders are created."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RecorderError(f"cannot create folder {path.parent}: {exc.strerror}") from None
+    candidate, n = path, 0
+    while True:
+        try:
+            fd = os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            return os.fdopen(fd, "wb", buffering=1 << 20), candidate
+        except FileExistsError:
+            if if_exists != "suffix":
+                raise ParameterError("output", str(candidate),
+                                     "exists; the recorder never overwrites a log (set if_exists:=suffix "
+                                     "for a new name)") from None
+            n += 1
+            candidate = path.with_name(f"{path.stem}_{n}{path.suffix}")
+        except OSError as exc:
+            raise RecorderError(f"cannot write {candidate}: {exc.strerror}") from None
+
+
+def message_class(type_name):
+    """The Python message class of 'pkg/msg/Type'."""
+    package, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+class TopicStats:
+    """Per-topic counts: received callbacks, written messages, publication sequence gaps."""
+
+    def __init__(self, topic, type_name):
+        self.topic, self.type_name = topic, type_name
+        self.received = self.written = self.gaps = 0
+        self.last_sequence = None
+
+
+class Recorder(Node):
+    """Record topics (raw CDR) to one MCAP file; see the module doc."""
+
+    def __init__(self):
+        super().__init__("recorder")
+        d = ParameterDescriptor
+        self.declare_parameter("topics", DEFAULT_TOPICS, d(
+            description="Topics to record (relative names resolve in the node's namespace)",
+            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
+        self.declare_parameter("output", "", d(
+            description="Output .mcap path; '' = pitch_sim_<UTC time>.mcap in the working folder",
+            read_only=True))
+        self.declare_parameter("if_exists", "error", d(
+            description="When the output exists: error, or suffix (write name_1.mcap, ...)", read_only=True))
+        self.declare_parameter("flush_interval", 1.0, d(
+            description="Write the open chunk and flush the file every this many wall seconds [s] "
+                        "(a SIGKILL loses at most this)",
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=3600.0)], read_only=True))
+        self.declare_parameter("compression", "zstd", d(
+            description="Chunk compression: zstd, lz4 or none", read_only=True))
+        self.declare_parameter("chunk_size", 1 << 20, d(
+            description="Uncompressed chunk size that closes a chunk [bytes]",
+            integer_range=[IntegerRange(from_value=1024, to_value=1 << 30)], read_only=True))
+        self.declare_parameter("qos_depth", 1000, d(
+            description="Keep-last depth of the reliable subscriptions",
+            integer_range=[IntegerRange(from_value=1, to_value=100000)], read_only=True))
+        self.declare_parameter("discovery_period", 0.2, d(
+            description="How often to look for the topics in the ROS graph [s]",
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)], read_only=True))
+        self.declare_parameter("scenario", "", d(
+            description="Scenario parameters file stored in the log's 'pitch_sim' metadata record "
+                        "(used by pitch-sim analyze); '' = none", read_only=True))
+        p = {name: self.get_parameter(name).value for name in (
+            "topics", "output", "if_exists", "flush_interval", "compression", "chunk_size",
+            "qos_depth", "discovery_period", "scenario")}
+        if p["compression"] not in COMPRESSIONS:
+            raise ParameterError("compression", p["compression"], f"must be one of {', '.join(COMPRESSIONS)}")
+        if p["if_exists"] not in IF_EXISTS:
+            raise ParameterError("if_exists", p["if_exists"], f"must be one of {', '.join(IF_EXISTS)}")
+        topics = [t for t in p["topics"] if t]
+        if not topics:
+            raise ParameterError("topics", p["topics"], "must name at least one topic")
+        self.wanted = {self.resolve_topic_name(t): t for t in topics}
+        self.qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p["qos_depth"],
+                              reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        scenario_text = ""
+        if p["scenario"]:
+            try:
+                scenario_text = Path(p["scenario"]).read_text()
+            except OSError as exc:
+                raise ParameterError("scenario", p["scenario"], f"cannot be read ({exc.strerror})") from None
+        output = p["output"] or datetime.now(timezone.utc).strftime("pitch_sim_%Y%m%d_%H%M%S.mcap")
+        self.file, self.path = open_output(output, p["if_exists"])
+        self._start_writer(p, scenario_text)
+        self.stats = {}
+        self.channel_ids = {}
+        self.schema_ids = {}
+        self.failed = None
+        self.finished = False
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.flush_timer = self.create_timer(p["flush_interval"], self.flush, clock=steady)
+        self.discovery_timer = self.create_timer(p["discovery_period"], self.discover, clock=steady)
+        self.get_logger().info(
+            f"recording {', '.join(self.wanted)} to {self.path.resolve()} "
+            f"(compression {p['compression']}, flush every {p['flush_interval']:g} s)")
+        self.discover()
+
+    def _start_writer(self, p, scenario_text):
+        from mcap.writer import CompressionType, Writer
+        compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                       "none": CompressionType.NONE}[p["compression"]]
+        try:
+            self.writer = Writer(self.file, chunk_size=p["chunk_size"], compression=compression)
+            self.writer.start(profile="ros2", library=LIBRARY)
+            meta = {"recorder": LIBRARY, "started_utc": datetime.now(timezone.utc).isoformat(),
+                    "topics": ",".join(self.wanted)}
+            if scenario_text:
+                meta["scenario_file"] = str(p["scenario"])
+                meta["scenario_yaml"] = scenario_text
+            self.writer.add_metadata("pitch_sim", meta)
+            self.file.flush()
+            os.fsync(self.file.fileno())
+        except OSError as exc:
+            self.file.close()
+            raise RecorderError(f"cannot write {self.path}: {exc.strerror}") from None
+
+    def discover(self):
+        """Subscribe to each wanted topic that has appeared in the graph."""
+        if len(self.channel_ids) == len(self.wanted):
+            self.destroy_timer(self.discovery_timer)
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic not in self.wanted or topic in self.channel_ids or not types:
+                continue
+            type_name = types[0]
+            if len(types) > 1:
+                self.get_logger().warning(f"{topic} has several types {types}; recording {type_name}")
+            try:
+                msg_type = message_class(type_name)
+                definition = rosbag_schema.full_definition(type_name)
+            except (ImportError, AttributeError, ValueError, LookupError) as exc:
+                self.get_logger().error(f"cannot record {topic} ({type_name}): {exc}")
+                self.channel_ids[topic] = None
+                continue
+            infos = [i for i in self.get_publishers_info_by_topic(topic) if i.topic_type == type_name]
+            qos = [rosbag_schema.qos_from_rclpy(i.qos_profile) for i in infos]
+            type_hash = rosbag_schema.type_hash_text(infos[0].topic_type_hash) if infos else ""
+            schema_id = self.schema_ids.get(type_name)
+            if schema_id is None:
+                schema_id = self.writer.register_schema(type_name, "ros2msg", definition.encode())
+                self.schema_ids[type_name] = schema_id
+            channel_id = self.writer.register_channel(
+                topic, "cdr", schema_id, rosbag_schema.channel_metadata(qos, type_hash))
+            self.channel_ids[topic] = channel_id
+            stats = self.stats[topic] = TopicStats(topic, type_name)
+            self.create_subscription(msg_type, topic, self._callback(channel_id, stats), self.qos, raw=True)
+            self.get_logger().info(f"recording {topic} [{type_name}] ({len(infos)} publisher(s))")
+
+    def _callback(self, channel_id, stats):
+        add = self.writer.add_message
+
+        def on_message(data, info):
+            stats.received += 1
+            sequence = info.get("publication_sequence_number") or 0
+            if stats.last_sequence is not None and sequence > stats.last_sequence + 1:
+                stats.gaps += sequence - stats.last_sequence - 1
+            stats.last_sequence = sequence
+            try:
+                add(channel_id, info["received_timestamp"], data, info["source_timestamp"],
+                    sequence & 0xFFFFFFFF)
+            except OSError as exc:
+                raise RecorderError(f"writing {self.path} failed: {exc.strerror}") from None
+            stats.written += 1
+        return on_message
+
+    def flush(self):
+        """Write the open chunk and flush the file to the OS."""
+        try:
+            self.writer.flush()
+        except OSError as exc:
+            raise RecorderError(f"flushing {self.path} failed: {exc.strerror}") from None
+
+    def finish(self):
+        """Write summary and footer, close the file, log the counts."""
+        if self.finished:
+            return
+        self.finished = True
+        try:
+            self.writer.finish()
+            self.file.close()
+        except OSError as exc:
+            self.get_logger().error(f"finishing {self.path} failed: {exc.strerror}")
+        # The context may already be shut down (signal): report on stdout, not rosout.
+        for s in self.stats.values():
+            print(
+                f"[recorder] {s.topic}: received {s.received}, written {s.written}, "
+                f"dropped {s.received - s.written}, publisher sequence gaps {s.gaps}", flush=True)
+        total_r = sum(s.received for s in self.stats.values())
+        total_w = sum(s.written for s in self.stats.values())
+        print(f"[recorder] closed {self.path.resolve()}: received {total_r}, written {total_w}, "
+              f"{self.path.stat().st_size} bytes", flush=True)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = Recorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParameterError, RecorderError) as exc:
+        print(f"recorder: error: {exc}", flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.finish()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if code:
+        raise SystemExit(code)
+
+
+if __name__ == "__main__":
+    main()
