@@ -53,7 +53,7 @@ PLANT = (
     Param("duration", 0.0, "s", "Simulated time to run, 0 = until stopped", 0.0, 1e9),
     Param("mode", "lockstep", "", "lockstep: wait for each command; realtime: fixed wall-clock schedule",
           choices=("lockstep", "realtime"), live=False),
-    Param("real_time_factor", 0.0, "", "Sim seconds per wall second; 0 = as fast as possible (lockstep only)", 0.0, 1e6),
+    Param("real_time_factor", 0.0, "", "Sim seconds per wall second; 0 = as fast as possible in lockstep, 1 in realtime", 0.0, 1e6),
     Param("command_timeout", 1.0, "s", "Wall time to wait for a command before applying the timeout policy", 1e-6, 1e6),
     Param("timeout_policy", "hold", "", "Moment used when no command arrives in time", choices=("hold", "zero")),
     Param("moment_limit", math.inf, "N·m", "Largest accepted |command|", 1e-12, math.inf),
@@ -62,7 +62,8 @@ PLANT = (
     Param("state_subscribers", 1, "", "pitch/state subscribers to wait for before stepping", 0, 100),
     Param("start_timeout", 10.0, "s", "Wall time to wait for those before starting anyway", 0.0, 1e6),
     Param("allowed_controllers", [""], "", "Node names whose commands are accepted; [''] = any"),
-    Param("qos_depth", 10, "", "Keep-last depth of the reliable topics", 1, 10000, live=False),
+    Param("publish_clock", True, "", "Publish /clock (the plant owns simulation time)", live=False),
+    Param("qos_depth", 10, "", "Keep-last depth of the reliable topics", 1, 1000000, live=False),
 )
 
 CONTROLLER = (

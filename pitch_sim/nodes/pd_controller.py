@@ -1,0 +1,89 @@
+"""PD controller node: eq. (4) through the core's ``PDController``, one command per state.
+
+Event-driven (no timer): every ``pitch/state`` is answered on ``pitch/moment`` with
+u = PDController.moment(θ, q, Δt), Δt = time since the previous state's stamp (0 for the
+first state, and after a reset, seen as a stamp that goes back). ``pitch/reference``
+sets θ_ref live; so do ``ros2 param set`` on the gains.
+"""
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from .. import parameters
+from ..control import PDController as Law
+from ..validation import ParameterError, finite
+from . import topics
+from .ros_params import ParameterSet
+
+LAW_PARAMS = tuple(p.name for p in parameters.CONTROLLER if p.name != "qos_depth")
+
+
+class PDController(Node):
+    """Answers each pitch state with the PD(+I) moment."""
+
+    def __init__(self, **kwargs):
+        super().__init__("pd_controller", **kwargs)
+        self.law = Law()
+        self.params = ParameterSet(self, parameters.CONTROLLER, self._apply)
+        qos = topics.qos(self.params["qos_depth"])
+        self._previous_ns = None
+        self._command = Float64()
+        self.moment_pub = self.create_publisher(Float64, topics.MOMENT, qos)
+        self.create_subscription(JointState, topics.STATE, self._on_state, qos)
+        self.create_subscription(Float64, topics.REFERENCE, self._on_reference, qos)
+        self.get_logger().info(
+            f"pd_controller ready: kp={self.law.kp}, kd={self.law.kd}, θ_ref={self.law.theta_ref} rad")
+
+    def _apply(self, values, changed):
+        """Gains and limits, validated all-or-nothing by the core law."""
+        self.law.configure(**{name: values[name] for name in changed if name in LAW_PARAMS})
+
+    def _on_state(self, msg):
+        stamp = msg.header.stamp
+        t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        previous = self._previous_ns
+        if previous is None or t_ns < previous:
+            self.law.reset()
+            gap = 0.0
+        else:
+            gap = (t_ns - previous) / 1e9
+        self._previous_ns = t_ns
+        self._command.data = self.law.moment(msg.position[0], msg.velocity[0], gap)
+        self.moment_pub.publish(self._command)
+
+    def _on_reference(self, msg):
+        try:
+            theta_ref = finite("theta_ref", msg.data)
+        except ParameterError as exc:
+            self.get_logger().warning(f"reference refused: {exc}")
+            return
+        self.law.configure(theta_ref=theta_ref)
+
+
+def main(args=None):
+    """``ros2 run pitch_sim pd_controller [--ros-args ...]``."""
+    rclpy.init(args=args)
+    try:
+        node = PDController()
+    except ParameterError as exc:
+        rclpy.logging.get_logger("pd_controller").error(str(exc))
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

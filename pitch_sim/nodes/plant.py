@@ -1,0 +1,524 @@
+"""Plant node: the pitch axis I·θ'' + c·θ' + k·θ = u integrated by the core's ``Stepper.step``.
+
+Total moment on step n: u_n = command_n + input(t_n), t_n = n·Δt (simulation time).
+
+- lockstep: publish state n, wait for the command that answers it, integrate step n with it
+  held, publish /clock and state n+1. If no command comes within ``command_timeout`` (wall
+  time) the timeout policy gives the moment (hold the last accepted command, or zero).
+  With ``command_publishers: 0`` (open loop) it steps without waiting.
+- realtime: step on the wall-clock schedule t_k = t_0 + k·Δt/real_time_factor; a late wakeup
+  integrates every missed step (counted as an overrun) instead of stretching time. The latest
+  accepted command is held (zero-order hold).
+
+State n carries effort = u_{n-1} (0 for n = 0). Stepping starts once ``command_publishers``
+publishers on ``pitch/moment`` and ``state_subscribers`` subscribers on ``pitch/state`` are
+matched, or after ``start_timeout``.
+"""
+
+import collections
+import math
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool, Trigger
+
+from .. import parameters
+from ..integrator import Stepper, check_dt
+from ..model import PitchPlant
+from ..scenario import input_from_params
+from ..validation import ParameterError
+from . import topics
+from .ros_params import ParameterSet
+
+PHYSICS = ("inertia", "damping", "stiffness", "allow_unstable", "dt")
+
+
+class Plant(Node):
+    """The simulated pitch axis and owner of simulation time."""
+
+    def __init__(self, **kwargs):
+        super().__init__("plant", **kwargs)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.stepper = None
+        self.inputs = None
+        self._tick = None
+        self._pace = None
+        self.params = ParameterSet(self, parameters.PLANT, self._apply)
+        self._realtime = self.params["mode"] == "realtime"
+        depth = self.params["qos_depth"]
+        qos = topics.qos(depth)
+
+        self.theta = self.params["theta0"]
+        self.q = self.params["q0"]
+        self.n = 0
+        self._n_base = 0
+        self._t_base = 0.0
+        self.last_command = 0.0
+        self.last_moment = 0.0
+        self.counts = collections.Counter()
+        self.started = False
+        self.paused = False
+        self.finished = False
+        self.waiting = False
+        self._pending = None
+        self._check_stale = False
+        self._published_ns = 0
+        self._published_mono = 0.0
+        self._last_command_mono = None
+        self._timed_out = False
+        self._rt_wall0 = 0
+        self._rt_k = 0
+        self.sim_minus_wall = 0.0
+        self._sent = collections.deque(maxlen=64)
+        self._latency = np.empty(1 << 20)
+        self._latency_n = 0
+        self._blocked = ""
+        self._publishers_seen = 0
+        self._start_mono = time.monotonic()
+
+        self._state = topics.state_message()
+        self._clock_msg = ClockMsg()
+        self.state_pub = self.create_publisher(type(self._state), topics.STATE, qos)
+        self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos) if self.params["publish_clock"] else None
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.command_sub = self.create_subscription(Float64, topics.MOMENT, self._on_command, qos)
+        self.create_service(Trigger, topics.RESET, self._on_reset)
+        self.create_service(SetBool, topics.PAUSE, self._on_pause)
+        self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
+        self._start_timer = self.create_timer(0.01, self._try_start, clock=self._steady)
+        self._graph_timer = self.create_timer(0.25, self._check_publishers, clock=self._steady)
+        self._watchdog = self.create_timer(self.params["command_timeout"], self._on_timeout,
+                                           clock=self._steady, autostart=False)
+        self._open_loop = self.create_guard_condition(self._run_open_loop)
+        self.get_logger().info(
+            f"plant ready: mode={self.params['mode']}, dt={self.params['dt']} s, "
+            f"waiting for {self.params['command_publishers']} command publisher(s) and "
+            f"{self.params['state_subscribers']} state subscriber(s)")
+
+    # Parameters ----------------------------------------------------------------------------
+
+    def _apply(self, values, changed):
+        """Validate a full candidate set of values, then switch to it (all or nothing)."""
+        stepper, inputs = self.stepper, self.inputs
+        if self.stepper is None or changed & set(PHYSICS):
+            plant = PitchPlant(values["inertia"], values["damping"], values["stiffness"],
+                               values["allow_unstable"])
+            check_dt(plant, values["dt"])
+            stepper = Stepper(plant, values["dt"])
+        if self.inputs is None or any(name.startswith("input.") for name in changed):
+            inputs = input_from_params(values)
+        if values["moment_limit"] <= 0:
+            raise ParameterError("moment_limit", values["moment_limit"], "must be > 0")
+        if self.stepper is not None:
+            if "dt" in changed:
+                self._t_base = self.sim_time()
+                self._n_base = self.n
+                self._rt_rebase()
+            if "command_timeout" in changed:
+                self._set_watchdog_period(values["command_timeout"])
+            if "real_time_factor" in changed:
+                self._rt_rebase()
+        self.stepper, self.inputs = stepper, inputs
+        if changed & {"dt", "real_time_factor"}:
+            self._tick = self._retime(self._tick, self._on_tick)
+            self._pace = self._retime(self._pace, self._on_pace)
+
+    def _retime(self, timer, callback):
+        """Recreate a schedule timer after Δt or the real-time factor changed."""
+        if timer is None:
+            return None
+        running = not timer.is_canceled()
+        self.destroy_timer(timer)
+        return self.create_timer(self._rt_period(), callback, clock=self._steady, autostart=running)
+
+    def _set_watchdog_period(self, period):
+        running = not self._watchdog.is_canceled()
+        self.destroy_timer(self._watchdog)
+        self._watchdog = self.create_timer(period, self._on_timeout, clock=self._steady,
+                                           autostart=running)
+
+    # Time and stepping ----------------------------------------------------------------------
+
+    def sim_time(self):
+        """Simulation time of the current state t_n [s]."""
+        return self._t_base + (self.n - self._n_base) * self.stepper.dt
+
+    def _duration_steps(self):
+        duration = self.params.values["duration"]
+        if duration <= 0:
+            return None
+        return self._n_base + int(round((duration - self._t_base) / self.stepper.dt))
+
+    def _publish_state(self):
+        t_ns = topics.to_nanoseconds(self.sim_time())
+        if self.clock_pub is not None:
+            topics.set_stamp(self._clock_msg.clock, t_ns)
+            self.clock_pub.publish(self._clock_msg)
+        topics.fill_state(self._state, t_ns, self.theta, self.q, self.last_moment)
+        self._published_ns = time.time_ns()
+        self._published_mono = time.monotonic()
+        self.state_pub.publish(self._state)
+        self.counts["states"] += 1
+
+    def _step(self, command):
+        """Integrate one step with u = command + input(t_n) held, then publish the new state."""
+        u = command + self.inputs(self.sim_time())
+        self.theta, self.q = self.stepper.step(self.theta, self.q, u)
+        self.n += 1
+        self.last_moment = u
+        self.counts["steps"] += 1
+        self._publish_state()
+        end = self._duration_steps()
+        if end is not None and self.n >= end:
+            self._finish()
+            return False
+        return True
+
+    def _finish(self):
+        self.finished = True
+        self.waiting = False
+        self._watchdog.cancel()
+        if self._tick is not None:
+            self._tick.cancel()
+        self.get_logger().info(
+            f"finished at t={self.sim_time():.6g} s after {self.counts['steps']} steps "
+            f"(timeouts {self.counts['timeouts']}, rejected {self.counts['rejected']})")
+        self._publish_diagnostics()
+
+    def _policy_moment(self):
+        return self.last_command if self.params.values["timeout_policy"] == "hold" else 0.0
+
+    # Start ---------------------------------------------------------------------------------
+
+    def _try_start(self):
+        pubs = self.command_sub.get_publisher_count()
+        subs = self.state_pub.get_subscription_count()
+        ready = pubs >= self.params["command_publishers"] and subs >= self.params["state_subscribers"]
+        waited = time.monotonic() - self._start_mono
+        if not ready and waited < self.params["start_timeout"]:
+            return
+        self._start_timer.cancel()
+        if not ready:
+            self.get_logger().warning(
+                f"start_timeout {self.params['start_timeout']} s passed with {pubs} command publisher(s) "
+                f"and {subs} state subscriber(s) matched; starting anyway")
+        self.started = True
+        self.get_logger().info(f"starting: {pubs} command publisher(s), {subs} state subscriber(s)")
+        if self._realtime:
+            self._last_command_mono = time.monotonic()
+            self._rt_rebase()
+            self._publish_state()
+            self._tick = self.create_timer(self._rt_period(), self._on_tick, clock=self._steady)
+        else:
+            if self.params["real_time_factor"] > 0:
+                self._rt_rebase()
+                self._pace = self.create_timer(self._rt_period(), self._on_pace, clock=self._steady)
+            self._begin_state()
+
+    def _begin_state(self):
+        """Publish the current state and (closed loop) wait for its command."""
+        self._publish_state()
+        if self.params["command_publishers"] == 0:
+            self._open_loop.trigger()
+        else:
+            self.waiting = True
+            self._watchdog.reset()
+
+    # Lockstep ------------------------------------------------------------------------------
+
+    def _rt_factor(self):
+        rtf = self.params.values["real_time_factor"]
+        return rtf if rtf > 0 else 1.0
+
+    def _rt_period(self):
+        return self.stepper.dt / self._rt_factor()
+
+    def _rt_rebase(self):
+        self._rt_wall0 = time.monotonic_ns()
+        self._rt_k = 0
+        self._rt_n0 = self.n
+
+    def _behind_schedule(self):
+        """Lockstep pacing: True when the wall clock allows the next step."""
+        if self.params.values["real_time_factor"] <= 0:
+            return True
+        target = (self.n - self._rt_n0 + 1) * self._rt_period()
+        return (time.monotonic_ns() - self._rt_wall0) * 1e-9 >= target
+
+    def _advance(self, command):
+        """Lockstep: step with ``command`` and wait for the next one (or finish)."""
+        if self._step(command):
+            if self.params.values["command_publishers"] == 0:
+                return
+            self.waiting = True
+            self._watchdog.reset()
+
+    def _run_open_loop(self):
+        """Open-loop lockstep: a burst of steps per executor turn, so services stay responsive."""
+        if not self.started or self.paused or self.finished:
+            return
+        for _ in range(200):
+            if not self._behind_schedule():
+                return
+            if not self._step(0.0):
+                return
+        self._open_loop.trigger()
+
+    def _on_pace(self):
+        if self.paused or self.finished:
+            return
+        if self.params.values["command_publishers"] == 0:
+            self._run_open_loop()
+        elif self._pending is not None and self._behind_schedule():
+            command, self._pending = self._pending, None
+            self._advance(command)
+
+    def _on_timeout(self):
+        if not self.waiting or self.paused:
+            self._watchdog.cancel()
+            return
+        self.waiting = False
+        self.counts["timeouts"] += 1
+        self._check_stale = True
+        self.get_logger().warning(
+            f"no command within {self.params['command_timeout']} s at t={self.sim_time():.6g} s; "
+            f"applying policy '{self.params['timeout_policy']}'", throttle_duration_sec=5.0)
+        self._advance(self._policy_moment())
+
+    # Commands ------------------------------------------------------------------------------
+
+    def _on_command(self, msg, info):
+        if self._blocked:
+            self.counts["rejected"] += 1
+            return
+        if self._check_stale:
+            if info["source_timestamp"] < self._published_ns:
+                self.counts["stale"] += 1
+                return
+            self._check_stale = False
+        value = msg.data
+        limit = self.params.values["moment_limit"]
+        refused = False
+        if not math.isfinite(value):
+            refused = True
+            self.counts["rejected"] += 1
+            self.get_logger().warning(f"command {value} N·m refused: not finite", throttle_duration_sec=5.0)
+        elif abs(value) > limit:
+            self.counts["over_limit"] += 1
+            if self.params.values["limit_policy"] == "clamp":
+                value = math.copysign(limit, value)
+            else:
+                refused = True
+                self.counts["rejected"] += 1
+                self.get_logger().warning(f"command {value} N·m refused: |u| > moment_limit {limit}",
+                                          throttle_duration_sec=5.0)
+        if refused:
+            value = self._policy_moment()
+        else:
+            self.last_command = value
+        now = time.monotonic()
+        self._last_command_mono = now
+        if self._realtime:
+            if self._sent:
+                self._record_latency(now - self._sent.popleft())
+            self._timed_out = False
+            return
+        if not self.waiting:
+            return
+        self.waiting = False
+        self._watchdog.cancel()
+        self._record_latency(now - self._published_mono)
+        if self.paused or not self._behind_schedule():
+            self._pending = value
+            return
+        self._advance(value)
+
+    def _record_latency(self, seconds):
+        if self._latency_n < self._latency.size:
+            self._latency[self._latency_n] = seconds
+            self._latency_n += 1
+
+    # Real time -----------------------------------------------------------------------------
+
+    def _on_tick(self):
+        if self.paused or self.finished:
+            return
+        now = time.monotonic_ns()
+        rtf = self._rt_factor()
+        dt = self.stepper.dt
+        k_target = int((now - self._rt_wall0) * 1e-9 * rtf / dt)
+        missed = k_target - self._rt_k
+        if missed <= 0:
+            return
+        if missed > 1:
+            self.counts["overruns"] += 1
+            self.counts["late_steps"] += missed - 1
+        if (self._last_command_mono is not None and not self._timed_out
+                and self.params["command_publishers"] > 0
+                and time.monotonic() - self._last_command_mono > self.params["command_timeout"]):
+            self._timed_out = True
+            self.counts["timeouts"] += 1
+            self._sent.clear()
+            self.get_logger().warning(f"no command for {self.params['command_timeout']} s; "
+                                      f"applying policy '{self.params['timeout_policy']}'")
+        command = self._policy_moment() if self._timed_out else self.last_command
+        for _ in range(missed):
+            self._rt_k += 1
+            self._sent.append(time.monotonic())
+            if not self._step(command):
+                return
+        self.sim_minus_wall = self._rt_k * dt - (time.monotonic_ns() - self._rt_wall0) * 1e-9 * rtf
+
+    # Services ------------------------------------------------------------------------------
+
+    def _on_reset(self, request, response):
+        self.theta = self.params["theta0"]
+        self.q = self.params["q0"]
+        self.n = self._n_base = 0
+        self._t_base = 0.0
+        self.last_command = self.last_moment = 0.0
+        self._pending = None
+        self._sent.clear()
+        self.counts["resets"] += 1
+        if self.finished:
+            self.finished = False
+            if self._tick is not None:
+                self._tick.reset()
+        self._rt_rebase()
+        if self.started:
+            self._check_stale = True
+            if self._realtime:
+                self._publish_state()
+            else:
+                self.waiting = False
+                self._begin_state()
+        response.success = True
+        response.message = "reset to t = 0"
+        self.get_logger().info(f"reset to θ={self.theta} rad, q={self.q} rad/s, t=0")
+        return response
+
+    def _on_pause(self, request, response):
+        pause = bool(request.data)
+        if pause == self.paused:
+            response.success = True
+            response.message = "already paused" if pause else "already running"
+            return response
+        self.paused = pause
+        if pause:
+            self._watchdog.cancel()
+        else:
+            self._rt_rebase()
+            if not self._realtime and self.started and not self.finished:
+                if self._pending is not None:
+                    command, self._pending = self._pending, None
+                    self._advance(command)
+                elif self.params["command_publishers"] == 0:
+                    self._open_loop.trigger()
+                elif self.waiting:
+                    self._watchdog.reset()
+            self._last_command_mono = time.monotonic()
+        response.success = True
+        response.message = f"{'paused' if pause else 'running'} at t = {self.sim_time():.6g} s"
+        self.get_logger().info(response.message)
+        return response
+
+    # Graph and diagnostics -----------------------------------------------------------------
+
+    def _check_publishers(self):
+        count = self.command_sub.get_publisher_count()
+        allowed = [a for a in self.params.values["allowed_controllers"] if a]
+        if count > 1 and count != self._publishers_seen:
+            names = [i.node_name for i in self.get_publishers_info_by_topic(self.command_sub.topic_name)]
+            self.get_logger().warning(f"{count} publishers on {self.command_sub.topic_name}: {', '.join(names)}")
+        self._publishers_seen = count
+        blocked = ""
+        if allowed and count:
+            names = [i.node_name for i in self.get_publishers_info_by_topic(self.command_sub.topic_name)]
+            intruders = sorted(set(names) - set(allowed))
+            if intruders:
+                blocked = ", ".join(intruders)
+        if blocked != self._blocked:
+            if blocked:
+                self.get_logger().error(
+                    f"publisher(s) not in allowed_controllers on {self.command_sub.topic_name}: "
+                    f"{blocked}; refusing all commands while they are present")
+            else:
+                self.get_logger().info("only allowed controllers publish commands again")
+        self._blocked = blocked
+
+    def latency_percentiles(self):
+        """(p50, p99) of state→command latency [s] so far, NaN without samples."""
+        if not self._latency_n:
+            return math.nan, math.nan
+        p50, p99 = np.percentile(self._latency[:self._latency_n], (50, 99))
+        return float(p50), float(p99)
+
+    def diagnostics(self):
+        """The plant's counters and mode as {key: value}."""
+        p50, p99 = self.latency_percentiles()
+        if not self.started:
+            mode = "starting"
+        elif self.finished:
+            mode = "finished"
+        elif self.paused:
+            mode = "paused"
+        else:
+            mode = self.params["mode"]
+        return {
+            "mode": mode, "t": self.sim_time(), "steps": self.counts["steps"],
+            "overruns": self.counts["overruns"], "late_steps": self.counts["late_steps"],
+            "commands_rejected": self.counts["rejected"], "commands_over_limit": self.counts["over_limit"],
+            "commands_stale": self.counts["stale"], "command_timeouts": self.counts["timeouts"],
+            "command_publishers": self.command_sub.get_publisher_count(),
+            "state_subscribers": self.state_pub.get_subscription_count(),
+            "blocked_publishers": self._blocked, "resets": self.counts["resets"],
+            "sim_minus_wall": self.sim_minus_wall, "latency_p50": p50, "latency_p99": p99,
+        }
+
+    def _publish_diagnostics(self):
+        values = self.diagnostics()
+        status = DiagnosticStatus(name=f"{self.get_name()}: pitch plant", hardware_id="pitch_sim")
+        problems = []
+        if values["command_publishers"] > 1:
+            problems.append(f"{values['command_publishers']} publishers on {topics.MOMENT}")
+        if self._blocked:
+            problems.append(f"not allowed: {self._blocked}")
+        status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        status.message = "; ".join(problems) or values["mode"]
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+
+def main(args=None):
+    """``ros2 run pitch_sim plant [--ros-args ...]``."""
+    rclpy.init(args=args)
+    try:
+        node = Plant()
+    except ParameterError as exc:
+        rclpy.logging.get_logger("plant").error(str(exc))
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,76 @@
+"""The topic contract of the pitch loop: names, QoS, and JointState <-> (t, θ, q, u).
+
+Relative names, so ``--ros-args -r __ns:=/uav1`` or remaps move the whole loop:
+
+- ``pitch/state``     sensor_msgs/JointState, joint ``pitch``: position [θ rad], velocity [q rad/s],
+  effort [u N·m applied over the step that produced the state]; header.stamp = simulation time.
+- ``pitch/moment``    std_msgs/Float64, control moment [N·m], positive increases θ.
+- ``pitch/reference`` std_msgs/Float64, θ_ref [rad] for the controller.
+- ``/clock``          rosgraph_msgs/Clock, the plant's simulation time.
+- ``/diagnostics``    diagnostic_msgs/DiagnosticArray from the plant (about 1 Hz).
+- services ``pitch/reset`` (std_srvs/Trigger) and ``pitch/pause`` (std_srvs/SetBool) on the plant.
+
+QoS: reliable (a lost state or command stalls a lockstep step until the timeout), keep-last
+with a configurable depth (bounded memory; the depth must cover the longest burst a slow
+subscriber may fall behind, e.g. a recorder during an open-loop run), volatile.
+"""
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+STATE = "pitch/state"
+MOMENT = "pitch/moment"
+REFERENCE = "pitch/reference"
+CLOCK = "/clock"
+DIAGNOSTICS = "/diagnostics"
+RESET = "pitch/reset"
+PAUSE = "pitch/pause"
+JOINT = "pitch"
+
+DEFAULT_DEPTH = 10
+
+
+def qos(depth=DEFAULT_DEPTH):
+    """QoS of every contract topic: reliable, keep-last ``depth``, volatile."""
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                      depth=int(depth), durability=DurabilityPolicy.VOLATILE)
+
+
+def to_nanoseconds(t):
+    """Simulation time t [s] as integer nanoseconds (rounded)."""
+    return int(round(t * 1e9))
+
+
+def stamp_nanoseconds(stamp):
+    """builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def set_stamp(stamp, nanoseconds):
+    """Write integer nanoseconds into a builtin_interfaces/Time in place."""
+    stamp.sec, stamp.nanosec = divmod(int(nanoseconds), 1_000_000_000)
+
+
+def state_message(t=0.0, theta=0.0, q=0.0, moment=0.0):
+    """A new JointState for the contract (one joint ``pitch``)."""
+    msg = JointState(name=[JOINT], position=[float(theta)], velocity=[float(q)], effort=[float(moment)])
+    set_stamp(msg.header.stamp, to_nanoseconds(t))
+    return msg
+
+
+def fill_state(msg, nanoseconds, theta, q, moment):
+    """Overwrite a message made by ``state_message`` in place (no reallocation)."""
+    set_stamp(msg.header.stamp, nanoseconds)
+    msg.position[0] = theta
+    msg.velocity[0] = q
+    msg.effort[0] = moment
+
+
+def from_state(msg):
+    """(t [s], θ [rad], q [rad/s], u [N·m]) of a contract JointState; u is NaN if absent."""
+    try:
+        i = list(msg.name).index(JOINT) if len(msg.name) > 1 else 0
+    except ValueError:
+        raise ValueError(f"JointState has no joint named {JOINT!r}: {list(msg.name)}") from None
+    effort = msg.effort[i] if len(msg.effort) > i else float("nan")
+    return stamp_nanoseconds(msg.header.stamp) / 1e9, msg.position[i], msg.velocity[i], effort
