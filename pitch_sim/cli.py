@@ -12,6 +12,7 @@ from .validation import ParameterError
 
 COMMANDS = {
     "simulate": "Run a scenario offline (no ROS): metrics table, CSV, JSON, figures",
+    "analyze": "Analyze recorded MCAP logs (no ROS): metrics, series CSV, figures, --compare",
 }
 
 

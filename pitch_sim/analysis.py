@@ -1,0 +1,238 @@
+"""Offline analysis of recorded runs: MCAP log -> time series -> step metrics, comparison.
+
+Series of a run (``Run``), rebuilt from ``pitch/state`` (sensor_msgs/JointState):
+
+* t_n [s] from header.stamp (simulation time), θ_n = position [rad], q_n = velocity [rad/s];
+  states are sorted by stamp and a repeated stamp keeps its first message.
+* moment[n] [N·m] = the moment applied over [t_n, t_{n+1}) = effort of state n+1 (the plant
+  publishes the moment that produced a state with it). The last moment[N] is the last
+  recorded ``pitch/moment`` command plus the input profile at t_N (the engine's convention)
+  when the scenario is known, else it repeats moment[N-1].
+* θ_ref(t_n) [rad]: the last ``pitch/reference`` value received before state n (by receive
+  time), or the scenario's θ_ref.
+
+The scenario (plant, input, controller) comes from the log's ``pitch_sim`` metadata record
+(the params file the recorder was given) or from ``scenario=``; with it the metrics are
+``evaluation.evaluate(scenario, trajectory)`` (identical to the offline engine's for the
+same states) and t_n = n·Δt exactly when the stamps are on the Δt grid. Without it the step
+is at ``t_step`` if given, else at the first reference change, else at the first change of
+the moment; the reference is the last θ_ref received (if any).
+"""
+
+import json
+import math
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .log_reader import FLOAT64, JOINT_STATE, LogError, read_log
+
+STATE, MOMENT, REFERENCE = "/pitch/state", "/pitch/moment", "/pitch/reference"
+
+
+@dataclass
+class Run:
+    """One recorded run: series, scenario (or None), step instant, reference, provenance."""
+
+    name: str
+    path: Path
+    t: np.ndarray
+    theta: np.ndarray
+    q: np.ndarray
+    moment: np.ndarray
+    theta_ref: np.ndarray | None
+    scenario: object
+    t_step: float
+    reference: float | None
+    complete: bool
+    problem: str | None
+    messages: int
+    counts: dict = field(default_factory=dict)
+
+    def trajectory(self):
+        """The series as an engine Trajectory."""
+        from .engine import Trajectory
+        return Trajectory(self.t, self.theta, self.q, self.moment)
+
+    def write_csv(self, path):
+        """Columns t, theta, q, moment, theta_ref (NaN when unknown)."""
+        ref = self.theta_ref if self.theta_ref is not None else np.full(self.t.shape, np.nan)
+        data = np.column_stack([self.t, self.theta, self.q, self.moment, ref])
+        np.savetxt(path, data, delimiter=",", header="t,theta,q,moment,theta_ref", comments="", fmt="%.17g")
+
+
+def scenario_from_text(text, name="recorded"):
+    """Scenario from the text of a ROS 2 params file."""
+    from .scenario import Scenario
+    with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as fh:
+        fh.write(text)
+    try:
+        scenario = Scenario.from_yaml(fh.name)
+    finally:
+        Path(fh.name).unlink()
+    scenario.name = name
+    return scenario
+
+
+def _require(log, topic, type_name):
+    info = log.channel(topic)
+    present = ", ".join(f"{k} [{v[0]}]" for k, v in sorted(log.topics().items())) or "none"
+    if info is None:
+        raise LogError(f"{log.path}: no {topic} ({type_name}) channel in the log; topics present: {present}")
+    if info.schema_name != type_name:
+        raise LogError(f"{log.path}: {topic} has type {info.schema_name}, expected {type_name}")
+    cols = log.columns(topic)
+    if not cols or len(cols.get("log_time", ())) == 0:
+        raise LogError(f"{log.path}: {topic} has no readable {type_name} messages"
+                       + ("" if log.complete else f" (file incomplete: {log.problem})"))
+    return cols
+
+
+def load_run(path, scenario=None, t_step=None, name=None):
+    """Read a log into a ``Run`` (see module doc). ``scenario`` overrides the recorded one."""
+    log = read_log(path)
+    states = _require(log, STATE, JOINT_STATE)
+    stamp = states["sec"].astype(np.int64) * 1_000_000_000 + states["nanosec"].astype(np.int64)
+    order = np.argsort(stamp, kind="stable")
+    stamp = stamp[order]
+    keep = np.ones(stamp.size, bool)
+    keep[1:] = stamp[1:] != stamp[:-1]
+    idx = order[keep]
+    stamp = stamp[keep]
+    if stamp.size < 3:
+        raise LogError(f"{log.path}: only {stamp.size} {STATE} message(s); the metrics need at least 3")
+    theta = states["position"][idx]
+    q = states["velocity"][idx]
+    effort = states["effort"][idx]
+    state_log_time = states["log_time"][idx]
+
+    if scenario is None:
+        text = log.metadata.get("pitch_sim", {}).get("scenario_yaml")
+        if text:
+            scenario = scenario_from_text(text, Path(log.metadata["pitch_sim"].get("scenario_file", "recorded")).stem)
+    t = stamp / 1e9
+    if scenario is not None:
+        n = np.rint(stamp / (scenario.dt * 1e9)).astype(np.int64)
+        if np.all(np.abs(n * scenario.dt * 1e9 - stamp) <= 1.0):
+            t = n.astype(float) * scenario.dt
+
+    moments = log.columns(MOMENT) if (log.channel(MOMENT) and log.channel(MOMENT).schema_name == FLOAT64) else {}
+    moment = np.empty_like(theta)
+    moment[:-1] = effort[1:]
+    last_command = float(moments["data"][-1]) if moments and len(moments["data"]) else None
+    if scenario is not None:
+        u_in = float(np.asarray(scenario.inputs(np.array([t[-1]])), float)[0])
+        if scenario.controller is not None and last_command is not None:
+            moment[-1] = last_command + u_in
+        elif scenario.controller is None:
+            moment[-1] = u_in
+        else:
+            moment[-1] = moment[-2]
+    else:
+        moment[-1] = moment[-2]
+
+    refs = log.columns(REFERENCE) if (log.channel(REFERENCE) and log.channel(REFERENCE).schema_name == FLOAT64) else {}
+    theta_ref = None
+    if refs and len(refs["data"]):
+        ro = np.argsort(refs["log_time"], kind="stable")
+        r_time, r_val = refs["log_time"][ro], refs["data"][ro]
+        k = np.searchsorted(r_time, state_log_time, side="right") - 1
+        initial = scenario.controller.theta_ref if (scenario is not None and scenario.controller) else math.nan
+        theta_ref = np.where(k >= 0, r_val[np.clip(k, 0, None)], initial)
+    elif scenario is not None and scenario.controller is not None:
+        theta_ref = np.full(t.shape, scenario.controller.theta_ref)
+
+    reference = None
+    if scenario is not None:
+        from .evaluation import scenario_step
+        step, reference = scenario_step(scenario)
+    else:
+        step = t_step
+        if theta_ref is not None:
+            finite = theta_ref[np.isfinite(theta_ref)]
+            reference = float(finite[-1]) if finite.size else None
+        if step is None and theta_ref is not None:
+            change = np.nonzero(np.diff(theta_ref) != 0)[0]
+            step = float(t[change[0] + 1]) if change.size else None
+        if step is None:
+            change = np.nonzero(moment != moment[0])[0]
+            step = float(t[max(change[0] - 1, 0)] if change.size and change[0] > 0 else t[0])
+    if t_step is not None:
+        step = t_step
+    counts = {topic: n for topic, (_, n) in log.topics().items()}
+    return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
+               float(step), reference, log.complete, log.problem, log.message_count(), counts)
+
+
+def run_metrics(run, **options):
+    """StepMetrics of a run: ``evaluate`` with its scenario, else step_metrics on the series."""
+    if run.scenario is not None:
+        from .evaluation import evaluate
+        return evaluate(run.scenario, run.trajectory(), **options)
+    from .metrics import step_metrics
+    return step_metrics(run.t, run.theta, run.t_step, u=run.moment, reference=run.reference, **options)
+
+
+def summary(run, metrics):
+    """JSON-ready summary of a run and its metrics."""
+    s = run.scenario
+    return {"log": str(run.path), "complete": run.complete, "problem": run.problem,
+            "messages_recovered": run.messages, "messages_per_topic": run.counts,
+            "samples": int(run.t.size), "t_start": float(run.t[0]), "t_end": float(run.t[-1]),
+            "t_step": run.t_step, "reference": run.reference,
+            "scenario": None if s is None else {"name": s.name, "plant": s.plant_params(),
+                                                "controller": s.controller_params()},
+            "metrics": metrics.as_dict()}
+
+
+def write_run_outputs(run, metrics, out, plots=True):
+    """metrics.json, series.csv and (optionally) response.png / phase.png into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(summary(run, metrics), indent=2, default=float))
+    run.write_csv(out / "series.csv")
+    written = [out / "metrics.json", out / "series.csv"]
+    if plots:
+        from . import plots as figures
+        fig = figures.response_figure(run.t, run.theta, run.q, run.moment, metrics.as_dict(), run.t_step,
+                                      title=f"{run.name} (recorded)")
+        written += figures.save(fig, out / "response")
+        fig = figures.phase_figure({run.name: (run.theta, run.q)})
+        written += figures.save(fig, out / "phase")
+    return written
+
+
+def differences(a, b):
+    """{metric: b − a} for the numeric metrics both have (None where either is missing)."""
+    out = {}
+    for key, va in a.items():
+        vb = b.get(key)
+        if isinstance(va, bool) or isinstance(vb, bool):
+            continue
+        if isinstance(va, (int, float)) and isinstance(vb, (int, float)):
+            out[key] = float(vb) - float(va)
+        elif key in b:
+            out[key] = None
+    return out
+
+
+def compare_figure(runs):
+    """θ, q, u of several runs {label: Run} overlaid (three panels)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7.5))
+    for label, run in runs.items():
+        axes[0].plot(run.t, run.theta, lw=1.3, label=label)
+        axes[1].plot(run.t, run.q, lw=1.1, label=label)
+        axes[2].step(run.t, run.moment, where="post", lw=1.1, label=label)
+    for ax, unit in zip(axes, ("θ [rad]", "q [rad/s]", "u [N·m]")):
+        ax.set_ylabel(unit)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[2].set_xlabel("t [s]")
+    axes[0].set_title("Recorded runs compared")
+    fig.tight_layout()
+    return fig

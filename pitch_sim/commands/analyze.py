@@ -1,0 +1,85 @@
+"""``pitch-sim analyze``: metrics, series CSV and figures from recorded MCAP logs (no ROS needed)."""
+
+import json
+import sys
+from pathlib import Path
+
+
+def add_arguments(parser):
+    parser.add_argument("logs", nargs="*", metavar="LOG.mcap", help="recorded log(s) to analyze")
+    parser.add_argument("--compare", nargs=2, metavar=("A.mcap", "B.mcap"), default=None,
+                        help="overlay two runs and tabulate the metric differences (B − A)")
+    parser.add_argument("--scenario", default=None,
+                        help="scenario YAML (path or config name) to use instead of the one recorded in the log")
+    parser.add_argument("--t-step", dest="t_step", type=float, default=None,
+                        help="step instant [s] (default: from the scenario, else the first reference "
+                             "or moment change)")
+    parser.add_argument("--out", default=None, help="output folder (default: out/<log name>)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the figures")
+
+
+def _report(run):
+    if not run.complete:
+        print(f"{run.path}: file incomplete ({run.problem}); recovered {run.messages} messages from the "
+              f"complete chunks ({', '.join(f'{k}: {v}' for k, v in sorted(run.counts.items()))})")
+    else:
+        print(f"{run.path}: {run.messages} messages ({', '.join(f'{k}: {v}' for k, v in sorted(run.counts.items()))})")
+    source = f"scenario {run.scenario.name}" if run.scenario is not None else "no scenario (step found from the data)"
+    print(f"  {run.t.size} states, t = {run.t[0]:g} … {run.t[-1]:g} s, step at {run.t_step:g} s, {source}")
+
+
+def main(args):
+    from .. import analysis
+    from ..log_reader import LogError
+    from ..tables import metrics_table
+    from ..validation import ParameterError
+
+    scenario = None
+    if args.scenario:
+        from ..resources import config_path
+        from ..scenario import Scenario
+        scenario = Scenario.from_yaml(config_path(args.scenario))
+    paths = list(args.compare) if args.compare else args.logs
+    if not paths:
+        raise ParameterError("LOG.mcap", "", "give at least one log (or --compare A.mcap B.mcap)")
+    try:
+        runs = [analysis.load_run(p, scenario=scenario, t_step=args.t_step) for p in paths]
+    except LogError as exc:
+        print(f"pitch-sim analyze: error: {exc}", file=sys.stderr)
+        return 2
+    labels = []
+    for run in runs:
+        label = run.name
+        while label in labels:
+            label += "'"
+        labels.append(label)
+    results = {}
+    for label, run in zip(labels, runs):
+        _report(run)
+        results[label] = analysis.run_metrics(run)
+    rows = {label: m.as_dict() for label, m in results.items()}
+    if args.compare:
+        a, b = labels
+        rows[f"{b} − {a}"] = analysis.differences(rows[a], rows[b])
+    print(metrics_table(rows))
+    base = Path(args.out) if args.out else Path("out") / ("compare_" + "_vs_".join(labels) if args.compare
+                                                         else runs[0].name)
+    written = []
+    for label, run in zip(labels, runs):
+        folder = base / label if len(runs) > 1 else base
+        written += analysis.write_run_outputs(run, results[label], folder, plots=not args.no_plots)
+    if args.compare:
+        a, b = labels
+        base.mkdir(parents=True, exist_ok=True)
+        (base / "compare.json").write_text(json.dumps(
+            {"a": a, "b": b, "metrics": {a: rows[a], b: rows[b]}, "difference_b_minus_a": rows[f"{b} − {a}"]},
+            indent=2, default=float))
+        written.append(base / "compare.json")
+        if not args.no_plots:
+            from .. import plots as figures
+            written += figures.save(analysis.compare_figure(dict(zip(labels, runs))), base / "compare_response")
+            written += figures.save(figures.phase_figure({l: (r.theta, r.q) for l, r in zip(labels, runs)}),
+                                    base / "compare_phase")
+    for path in written:
+        print(f"wrote {path}")
+    return 0
