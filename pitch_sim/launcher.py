@@ -78,8 +78,10 @@ def node_command(module, params_file, params=None):
 
 
 def recorder_processes(record, params_file):
-    """[(name, argv, subscribes to pitch/state)] for ``record``; filled in by the recorder issue."""
-    raise NotImplementedError("record= needs the recorder node (MCAP issue)")
+    """[(name, argv, subscribes to pitch/state)] of the recorder writing the log ``record``
+    (a .mcap path; the scenario file goes into its 'pitch_sim' metadata)."""
+    params = {"output": str(record), "scenario": str(params_file)}
+    return [("recorder", node_command("recorder", params_file, params), True)]
 
 
 class _Collector:
@@ -201,7 +203,8 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
                 break
     finally:
         returncodes = {}
-        for name in reversed(list(children)):
+        # The recorder stops last, so it still writes what the others sent before they stopped.
+        for name in sorted(reversed(list(children)), key=lambda n: n == "recorder"):
             returncodes[name] = _stop(children[name])
             outputs[name].seek(0)
             logs[name] = outputs[name].read().decode(errors="replace")
