@@ -1,8 +1,9 @@
 """recorder node: writes the loop's topics to an MCAP file that rosbag2 (Jazzy) plays.
 
-Each topic is subscribed with ``raw=True`` as soon as it appears in the ROS graph (its type
-taken from the graph, so late topics are recorded too) and its CDR bytes are written
-unchanged: log_time = receive time [ns], publish_time = source timestamp [ns]. The file has
+The loop's contract topics are subscribed at start (their types are known); any other topic
+is subscribed with ``raw=True`` as soon as it appears in the ROS graph (its type taken from
+the graph, so late topics are recorded too). A topic's channel is registered at its first
+message, with the publishers' QoS and type hash, and its CDR bytes are written unchanged: log_time = receive time [ns], publish_time = source timestamp [ns]. The file has
 profile ``ros2``, one ``ros2msg`` schema per type (full definition, rosbag2 layout, see
 ``pitch_sim.rosbag_schema``), ``cdr`` channels with ``offered_qos_profiles`` and
 ``topic_type_hash`` metadata, chunks, message indexes, a summary and statistics, and a
@@ -29,6 +30,10 @@ from .. import rosbag_schema
 from ..validation import ParameterError
 
 DEFAULT_TOPICS = ["pitch/state", "pitch/moment", "pitch/reference", "/clock", "/diagnostics"]
+#: Types of the loop's topics (topic contract): subscribed at start, before they appear.
+CONTRACT_TYPES = {"/pitch/state": "sensor_msgs/msg/JointState", "/pitch/moment": "std_msgs/msg/Float64",
+                  "/pitch/reference": "std_msgs/msg/Float64", "/clock": "rosgraph_msgs/msg/Clock",
+                  "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
 COMPRESSIONS = ("zstd", "lz4", "none")
 IF_EXISTS = ("error", "suffix")
 LIBRARY = "pitch_sim recorder (mcap python)"
@@ -75,6 +80,7 @@ class TopicStats:
         self.topic, self.type_name = topic, type_name
         self.received = self.written = self.gaps = 0
         self.last_sequence = None
+        self.channel_id = None
 
 
 class Recorder(Node):
@@ -132,7 +138,6 @@ class Recorder(Node):
         self.file, self.path = open_output(output, p["if_exists"])
         self._start_writer(p, scenario_text)
         self.stats = {}
-        self.channel_ids = {}
         self.schema_ids = {}
         self.failed = None
         self.finished = False
@@ -142,6 +147,9 @@ class Recorder(Node):
         self.get_logger().info(
             f"recording {', '.join(self.wanted)} to {self.path.resolve()} "
             f"(compression {p['compression']}, flush every {p['flush_interval']:g} s)")
+        for topic in self.wanted:
+            if topic in CONTRACT_TYPES:
+                self.subscribe(topic, CONTRACT_TYPES[topic])
         self.discover()
 
     def _start_writer(self, p, scenario_text):
@@ -164,38 +172,48 @@ class Recorder(Node):
             raise RecorderError(f"cannot write {self.path}: {exc.strerror}") from None
 
     def discover(self):
-        """Subscribe to each wanted topic that has appeared in the graph."""
-        if len(self.channel_ids) == len(self.wanted):
+        """Subscribe to each wanted topic that has appeared in the graph (its type from there)."""
+        if len(self.stats) == len(self.wanted):
             self.destroy_timer(self.discovery_timer)
             return
         for topic, types in self.get_topic_names_and_types():
-            if topic not in self.wanted or topic in self.channel_ids or not types:
-                continue
-            type_name = types[0]
-            if len(types) > 1:
-                self.get_logger().warning(f"{topic} has several types {types}; recording {type_name}")
-            try:
-                msg_type = message_class(type_name)
-                definition = rosbag_schema.full_definition(type_name)
-            except (ImportError, AttributeError, ValueError, LookupError) as exc:
-                self.get_logger().error(f"cannot record {topic} ({type_name}): {exc}")
-                self.channel_ids[topic] = None
-                continue
-            infos = [i for i in self.get_publishers_info_by_topic(topic) if i.topic_type == type_name]
-            qos = [rosbag_schema.qos_from_rclpy(i.qos_profile) for i in infos]
-            type_hash = rosbag_schema.type_hash_text(infos[0].topic_type_hash) if infos else ""
-            schema_id = self.schema_ids.get(type_name)
-            if schema_id is None:
-                schema_id = self.writer.register_schema(type_name, "ros2msg", definition.encode())
-                self.schema_ids[type_name] = schema_id
-            channel_id = self.writer.register_channel(
-                topic, "cdr", schema_id, rosbag_schema.channel_metadata(qos, type_hash))
-            self.channel_ids[topic] = channel_id
-            stats = self.stats[topic] = TopicStats(topic, type_name)
-            self.create_subscription(msg_type, topic, self._callback(channel_id, stats), self.qos, raw=True)
-            self.get_logger().info(f"recording {topic} [{type_name}] ({len(infos)} publisher(s))")
+            if topic in self.wanted and topic not in self.stats and types:
+                if len(types) > 1:
+                    self.get_logger().warning(f"{topic} has several types {types}; recording {types[0]}")
+                self.subscribe(topic, types[0])
 
-    def _callback(self, channel_id, stats):
+    def subscribe(self, topic, type_name):
+        """Raw subscription to ``topic``; its channel is registered at the first message."""
+        try:
+            msg_type = message_class(type_name)
+        except (ImportError, AttributeError, ValueError) as exc:
+            self.get_logger().error(f"cannot record {topic} ({type_name}): {exc}")
+            return
+        stats = self.stats[topic] = TopicStats(topic, type_name)
+        self.create_subscription(msg_type, topic, self._callback(stats), self.qos, raw=True)
+        self.get_logger().info(f"subscribed to {topic} [{type_name}]")
+
+    def _register(self, stats):
+        """Schema (once per type) and channel of a topic, with its publishers' QoS and type hash."""
+        topic, type_name = stats.topic, stats.type_name
+        infos = [i for i in self.get_publishers_info_by_topic(topic) if i.topic_type == type_name]
+        qos = [rosbag_schema.qos_from_rclpy(i.qos_profile) for i in infos]
+        type_hash = rosbag_schema.type_hash_text(infos[0].topic_type_hash) if infos else ""
+        schema_id = self.schema_ids.get(type_name)
+        if schema_id is None:
+            try:
+                definition = rosbag_schema.full_definition(type_name)
+            except LookupError as exc:
+                self.get_logger().error(f"{type_name}: {exc}; its schema is left empty")
+                definition = ""
+            schema_id = self.writer.register_schema(type_name, "ros2msg", definition.encode())
+            self.schema_ids[type_name] = schema_id
+        channel_id = self.writer.register_channel(topic, "cdr", schema_id,
+                                                  rosbag_schema.channel_metadata(qos, type_hash))
+        self.get_logger().info(f"recording {topic} [{type_name}] offered by {len(infos)} publisher(s)")
+        return channel_id
+
+    def _callback(self, stats):
         add = self.writer.add_message
 
         def on_message(data, info):
@@ -205,7 +223,9 @@ class Recorder(Node):
                 stats.gaps += sequence - stats.last_sequence - 1
             stats.last_sequence = sequence
             try:
-                add(channel_id, info["received_timestamp"], data, info["source_timestamp"],
+                if stats.channel_id is None:
+                    stats.channel_id = self._register(stats)
+                add(stats.channel_id, info["received_timestamp"], data, info["source_timestamp"],
                     sequence & 0xFFFFFFFF)
             except OSError as exc:
                 raise RecorderError(f"writing {self.path} failed: {exc.strerror}") from None
