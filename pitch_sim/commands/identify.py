@@ -1,0 +1,69 @@
+"""``pitch-sim identify LOG``: estimate I, c, k (and a moment bias) from a recorded θ, q, u series."""
+
+import json
+from pathlib import Path
+
+
+def add_arguments(parser):
+    parser.add_argument("log", help="recorded run: an MCAP log (.mcap) or a CSV with columns t,theta,q,moment "
+                                    "(the engine's trajectory.csv)")
+    parser.add_argument("--no-bias", action="store_true", help="fix the moment bias b at 0")
+    parser.add_argument("--t-start", type=float, default=None, help="use samples from this time [s]")
+    parser.add_argument("--t-end", type=float, default=None, help="use samples up to this time [s]")
+    parser.add_argument("--true", default=None, metavar="I,c,k[,b]",
+                        help="known parameters to compare with (e.g. 1,0.5,2)")
+    parser.add_argument("--json", default=None, help="write the result as JSON to this file")
+    parser.add_argument("--plot", default=None, help="write the fit figure to this path (without extension)")
+
+
+def main(args):
+    from ..identification import UNITS, fit_figure, identify, read_series
+    from ..validation import ParameterError
+
+    truth = None
+    if args.true:
+        try:
+            values = [float(v) for v in args.true.split(",")]
+        except ValueError:
+            raise ParameterError("--true", args.true, "must be comma-separated numbers I,c,k[,b]") from None
+        if len(values) not in (3, 4):
+            raise ParameterError("--true", args.true, "must have 3 or 4 values: I,c,k[,b]")
+        truth = dict(zip(("inertia", "damping", "stiffness", "bias"), values + [0.0] * (4 - len(values))))
+    series = read_series(args.log)
+    result = identify(series, fit_bias=not args.no_bias, t_start=args.t_start, t_end=args.t_end)
+    print(f"log {args.log}: {result.samples} samples, Δt = {result.dt:g} s, "
+          f"noise σ_θ = {result.noise['theta']:.3g} rad, σ_q = {result.noise['q']:.3g} rad/s")
+    head = f"{'parameter':<10} {'estimate':>12} {'std. error':>11} {'95 % interval':>27}  unit"
+    if truth:
+        head += f"  {'true':>9} {'error [%]':>9}"
+    print(head)
+    rows = ("inertia", "damping", "stiffness", "bias") if result.bias_fitted else ("inertia", "damping", "stiffness")
+    for name in rows + ("theta0", "q0"):
+        est, se = result.estimates[name], result.standard_errors[name]
+        line = (f"{name:<10} {est:>12.6g} {se:>11.3g} [{est - 1.96 * se:>12.6g}, {est + 1.96 * se:>12.6g}]  "
+                f"{UNITS[name]}")
+        if truth and name in truth:
+            err = (100.0 * (est - truth[name]) / truth[name]) if truth[name] else float("nan")
+            line += f"  {truth[name]:>9.6g} {err:>9.4f}"
+        print(line)
+    d = result.derived()
+    f = result.fit
+    print(f"fitted plant: ζ = {d['damping_ratio']:.4g}, ω_n = {d['natural_frequency']:.4g} rad/s")
+    print(f"free simulation of the fitted model vs the log: R²(θ) = {f['r2_theta']:.6f}, R²(q) = {f['r2_q']:.6f}, "
+          f"NRMSE(θ) = {100 * f['nrmse_theta']:.3f} %, NRMSE(q) = {100 * f['nrmse_q']:.3f} % "
+          f"(RMS residual {f['rms_residual_theta']:.3g} rad, {f['rms_residual_q']:.3g} rad/s; "
+          f"weighted residual variance {f['weighted_residual_variance']:.3g}, 1 = noise level)")
+    if args.json:
+        data = {**result.as_dict(), "derived": d}
+        if truth:
+            data["true"] = truth
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(data, indent=2, default=float))
+        print(f"wrote {args.json}")
+    if args.plot:
+        from ..plots import save
+
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+        for path in save(fit_figure(series, result), args.plot, formats=("png", "svg")):
+            print(f"wrote {path}")
+    return 0

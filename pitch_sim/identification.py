@@ -1,0 +1,296 @@
+"""Identify I, c, k and a moment bias b from a recorded θ, q, u series by least squares.
+
+Model: I θ'' + c θ' + k θ = u + b, sampled as the plant does it: u_n held over
+[t_n, t_{n+1}) and one RK4 step per sample, x_{n+1} = Φ(h A) x_n + Γ(h A) (u_n + b)
+(``integrator.rk4_map``; at the plant's Δt this *is* the logged system, not an approximation).
+
+1. Start: the continuous equation-error regression u = I q̇ + c q + k θ − b with q̇ from a
+   smoothed central difference (ordinary linear least squares).
+2. Output error: (I, c, k, b, θ0, q0) minimise Σ ((θ_sim − θ)/σ_θ)² + ((q_sim − q)/σ_q)² where
+   the model is simulated freely over the whole log with the recorded u
+   (``scipy.optimize.least_squares``). Unlike the regression this is not biased by sensor noise
+   on θ and q. σ_θ, σ_q are estimated from the second differences of the log.
+3. Uncertainty: covariance s²·(JᵀJ)⁻¹ with s² the weighted residual variance; standard
+   errors are its diagonal's square roots. Fit quality: R² and NRMSE (RMSE / range) of the
+   fitted model's free simulation against the log.
+
+Identifiability: u is in N·m, so the scale of (I, c, k, b) is fixed; all four are
+identifiable when u excites the dynamics (step, doublet, chirp, closed-loop commands). A
+log with constant u cannot separate I, c, k from b and raises a ParameterError.
+"""
+
+import csv
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .integrator import rk4_map
+from .validation import ParameterError
+
+#: Relative tolerance on the uniformity of the sample times.
+UNIFORM_RTOL = 1e-6
+NAMES = ("inertia", "damping", "stiffness", "bias")
+UNITS = {"inertia": "kg·m²", "damping": "N·m·s/rad", "stiffness": "N·m/rad", "bias": "N·m",
+         "theta0": "rad", "q0": "rad/s"}
+
+
+@dataclass
+class Series:
+    """A log as arrays: t [s] (uniform), theta [rad], q [rad/s], moment [N·m] held from t_n."""
+
+    t: np.ndarray
+    theta: np.ndarray
+    q: np.ndarray
+    moment: np.ndarray
+    source: str = ""
+
+    @property
+    def dt(self):
+        return float(self.t[1] - self.t[0])
+
+
+@dataclass
+class Identification:
+    """Estimates, standard errors and the fit quality of one identification."""
+
+    estimates: dict
+    standard_errors: dict
+    correlation: list
+    fit: dict
+    noise: dict
+    start: dict
+    samples: int
+    dt: float
+    bias_fitted: bool
+    source: str = ""
+    simulated: dict = field(default_factory=dict, repr=False)
+
+    def as_dict(self):
+        d = asdict(self)
+        d.pop("simulated")
+        return d
+
+    def derived(self):
+        """ζ, ω_n of the fitted plant."""
+        i, c, k = (self.estimates[n] for n in ("inertia", "damping", "stiffness"))
+        wn = math.sqrt(k / i) if k > 0 and i > 0 else math.nan
+        zeta = c / (2 * math.sqrt(i * k)) if k > 0 and i > 0 else math.nan
+        return {"damping_ratio": zeta, "natural_frequency": wn}
+
+
+def read_csv(path):
+    """Series from a CSV with columns t, theta, q, moment (the engine's trajectory.csv)."""
+    path = Path(path)
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except FileNotFoundError:
+        raise ParameterError("log", str(path), "file does not exist") from None
+    need = ("t", "theta", "q", "moment")
+    if not rows or any(c not in rows[0] for c in need):
+        raise ParameterError("log", str(path), f"must be a CSV with columns {', '.join(need)}")
+    try:
+        cols = {c: np.array([float(r[c]) for r in rows]) for c in need}
+    except ValueError as exc:
+        raise ParameterError("log", str(path), f"has a non-numeric value ({exc})") from None
+    return Series(cols["t"], cols["theta"], cols["q"], cols["moment"], str(path))
+
+
+def read_mcap(path):
+    """Series from a recorded MCAP log (via ``analysis.load_run``)."""
+    from .analysis import load_run
+
+    run = load_run(path)
+    return Series(np.asarray(run.t, float), np.asarray(run.theta, float), np.asarray(run.q, float),
+                  np.asarray(run.moment, float), str(path))
+
+
+def read_series(path):
+    """Series from ``path``: .mcap via the log reader, else CSV."""
+    return read_mcap(path) if str(path).endswith(".mcap") else read_csv(path)
+
+
+def check_series(series, t_start=None, t_end=None):
+    """Validated (and optionally windowed) copy: finite, ≥ 20 samples, uniform Δt."""
+    t = np.asarray(series.t, float)
+    keep = np.ones(t.size, bool)
+    if t_start is not None:
+        keep &= t >= t_start - 1e-12
+    if t_end is not None:
+        keep &= t <= t_end + 1e-12
+    cols = [np.asarray(getattr(series, n), float)[keep] for n in ("t", "theta", "q", "moment")]
+    t, theta, q, moment = cols
+    if t.size < 20:
+        raise ParameterError("log", series.source, f"has {t.size} samples in the window; at least 20 are needed")
+    # The last moment only acts after the last state; it may be unknown (NaN).
+    for name, values in (("t", t), ("theta", theta), ("q", q), ("moment", moment[:-1])):
+        bad = ~np.isfinite(values)
+        if bad.any():
+            raise ParameterError(name, float(values[np.argmax(bad)]),
+                                 f"must be finite (first bad sample {int(np.argmax(bad))})")
+    steps = np.diff(t)
+    dt = float(np.median(steps))
+    if dt <= 0 or np.max(np.abs(steps - dt)) > UNIFORM_RTOL * max(dt, 1.0) + 1e-9 * dt:
+        worst = int(np.argmax(np.abs(steps - dt)))
+        raise ParameterError("t", f"step {steps[worst]!r} at sample {worst}",
+                             f"must be uniformly sampled (median Δt = {dt!r} s)")
+    return Series(t, theta, q, moment, series.source)
+
+
+def simulate(params, moment, n, dt):
+    """(θ, q) arrays of n samples: x_{k+1} = Φ x_k + Γ (u_k + b) from (θ0, q0)."""
+    inertia, damping, stiffness, bias, theta0, q0 = params
+    a = np.array([[0.0, 1.0], [-stiffness / inertia, -damping / inertia]])
+    b = np.array([0.0, 1.0 / inertia])
+    phi, gamma = rk4_map(a, b, dt)
+    p00, p01, p10, p11 = (float(v) for v in phi.ravel())
+    g0, g1 = float(gamma[0]), float(gamma[1])
+    u = (np.asarray(moment[:n - 1], float) + bias).tolist()
+    th_out = [0.0] * n
+    q_out = [0.0] * n
+    th, q = float(theta0), float(q0)
+    th_out[0], q_out[0] = th, q
+    for k in range(n - 1):
+        uk = u[k]
+        th, q = p00 * th + p01 * q + g0 * uk, p10 * th + p11 * q + g1 * uk
+        th_out[k + 1] = th
+        q_out[k + 1] = q
+    return np.array(th_out), np.array(q_out)
+
+
+def noise_level(x):
+    """Robust white-noise σ from second differences: MAD(Δ²x)·1.4826/√6."""
+    d2 = np.diff(x, 2)
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
+
+
+def smoothed_derivative(x, dt, half_width):
+    """Central difference over ±half_width samples of a moving average (same length)."""
+    w = max(1, int(half_width))
+    kernel = np.ones(2 * w + 1) / (2 * w + 1)
+    xs = np.convolve(np.pad(x, w, mode="edge"), kernel, mode="valid")
+    d = np.empty_like(xs)
+    d[w:-w] = (xs[2 * w:] - xs[:-2 * w]) / (2 * w * dt)
+    d[:w] = d[w]
+    d[-w:] = d[-w - 1]
+    return xs, d
+
+
+def equation_error(series, fit_bias=True):
+    """Start values (I, c, k, b) from u = I q̇ + c q + k θ − b (linear least squares)."""
+    dt = series.dt
+    w = max(2, int(round(0.02 / dt)))
+    q_s, qdot = smoothed_derivative(series.q, dt, w)
+    th_s, _ = smoothed_derivative(series.theta, dt, w)
+    u_s, _ = smoothed_derivative(series.moment[:-1], dt, w)
+    sl = slice(2 * w, series.t.size - 1 - 2 * w)
+    cols = [qdot[sl], q_s[sl], th_s[sl]]
+    if fit_bias:
+        cols.append(-np.ones(qdot[sl].size))
+    x, *_ = np.linalg.lstsq(np.column_stack(cols), u_s[sl], rcond=None)
+    return {"inertia": float(x[0]), "damping": float(x[1]), "stiffness": float(x[2]),
+            "bias": float(x[3]) if fit_bias else 0.0}
+
+
+def _r2(y, y_fit):
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    ss_res = float(np.sum((y - y_fit) ** 2))
+    return 1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan
+
+
+def identify(series, fit_bias=True, t_start=None, t_end=None):
+    """Identification of (I, c, k[, b]) from a Series; see the module docstring."""
+    from scipy.optimize import least_squares
+
+    s = check_series(series, t_start, t_end)
+    n, dt = s.t.size, s.dt
+    u = s.moment[:-1]
+    if np.ptp(u) <= 1e-12 * max(1.0, float(np.max(np.abs(u)))):
+        raise ParameterError("moment", f"constant {float(u[0])!r} N·m",
+                             "must vary over the log: with a constant moment I, c, k and the bias "
+                             "are not identifiable (use a step, doublet, chirp or closed-loop log)")
+    sigma_theta = max(noise_level(s.theta), 1e-12 * max(1.0, float(np.ptp(s.theta))))
+    sigma_q = max(noise_level(s.q), 1e-12 * max(1.0, float(np.ptp(s.q))))
+    start = equation_error(s, fit_bias)
+    x0 = [start["inertia"], start["damping"], start["stiffness"], start["bias"], s.theta[0], s.q[0]]
+    if not (x0[0] > 0 and math.isfinite(x0[0])):
+        x0[0] = 1.0
+    free = [0, 1, 2, 3, 4, 5] if fit_bias else [0, 1, 2, 4, 5]
+
+    def full(p):
+        x = np.array(x0, float)
+        x[free] = p
+        if not fit_bias:
+            x[3] = 0.0
+        return x
+
+    def residuals(p):
+        th, q = simulate(full(p), s.moment, n, dt)
+        return np.concatenate([(th - s.theta) / sigma_theta, (q - s.q) / sigma_q])
+
+    lower = np.full(len(free), -np.inf)
+    lower[0] = 1e-12
+    sol = least_squares(residuals, np.array(x0)[free], bounds=(lower, np.inf), x_scale="jac",
+                        method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
+    p = full(sol.x)
+    jac = sol.jac
+    dof = max(1, 2 * n - len(free))
+    s2 = float(np.sum(sol.fun ** 2) / dof)
+    jtj = jac.T @ jac
+    cond = float(np.linalg.cond(jtj))
+    if not math.isfinite(cond) or cond > 1e14:
+        raise ParameterError("log", s.source, f"does not excite the dynamics enough to identify "
+                             f"I, c, k{', b' if fit_bias else ''} (cond(JᵀJ) = {cond:.3g})")
+    cov = np.linalg.inv(jtj) * s2
+    se_free = np.sqrt(np.diag(cov))
+    names = ("inertia", "damping", "stiffness", "bias", "theta0", "q0")
+    free_names = [names[i] for i in free]
+    se = {name: float(v) for name, v in zip(free_names, se_free)}
+    if not fit_bias:
+        se["bias"] = 0.0
+    corr = cov / np.outer(se_free, se_free)
+    th, q = simulate(p, s.moment, n, dt)
+    fit = {"r2_theta": _r2(s.theta, th), "r2_q": _r2(s.q, q),
+           "nrmse_theta": float(np.sqrt(np.mean((th - s.theta) ** 2)) / max(np.ptp(s.theta), 1e-300)),
+           "nrmse_q": float(np.sqrt(np.mean((q - s.q) ** 2)) / max(np.ptp(s.q), 1e-300)),
+           "rms_residual_theta": float(np.sqrt(np.mean((th - s.theta) ** 2))),
+           "rms_residual_q": float(np.sqrt(np.mean((q - s.q) ** 2))),
+           "weighted_residual_variance": s2, "condition_number": cond, "evaluations": int(sol.nfev)}
+    return Identification(
+        estimates={name: float(v) for name, v in zip(names, p)},
+        standard_errors=se,
+        correlation={"parameters": free_names, "matrix": corr.tolist()},
+        fit=fit, noise={"theta": sigma_theta, "q": sigma_q}, start=start, samples=n, dt=dt,
+        bias_fitted=fit_bias, source=s.source, simulated={"t": s.t, "theta": th, "q": q})
+
+
+def fit_figure(series, result):
+    """θ and q of the log with the fitted model's free simulation, and the residuals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = result.simulated["t"]
+    keep = (series.t >= t[0] - 1e-12) & (series.t <= t[-1] + 1e-12)
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 8))
+    axes[0].plot(series.t[keep], series.theta[keep], ".", ms=1.5, color="grey", label="log")
+    axes[0].plot(t, result.simulated["theta"], lw=1.2, label="fitted model (free simulation)")
+    axes[0].set_ylabel("θ [rad]")
+    axes[1].plot(series.t[keep], series.q[keep], ".", ms=1.5, color="grey", label="log")
+    axes[1].plot(t, result.simulated["q"], lw=1.2, label="fitted model")
+    axes[1].set_ylabel("q [rad/s]")
+    axes[2].plot(t, series.theta[keep] - result.simulated["theta"], lw=0.6, label="θ residual [rad]")
+    axes[2].plot(t, series.q[keep] - result.simulated["q"], lw=0.6, label="q residual [rad/s]")
+    axes[2].set_ylabel("residual")
+    axes[2].set_xlabel("t [s]")
+    e = result.estimates
+    axes[0].set_title(f"Identified I = {e['inertia']:.4g} kg·m², c = {e['damping']:.4g} N·m·s/rad, "
+                      f"k = {e['stiffness']:.4g} N·m/rad, b = {e['bias']:.3g} N·m")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,162 @@
+"""Study 5 — open-loop step vs PD (study §4.5, figure 6), and PD tracking a θ_ref step.
+
+Cases (I = 1, c = 0.5, k = 2, Δt = 1 ms, T = 6 s as in the study):
+
+* open loop: step U0 = 1 N·m at t = 2 s (config/step_c0.5.yaml);
+* PD Kp = 4, Kd = 1 rejecting the same step, θ_ref = 0 (config/pd.yaml);
+* PD tracking θ_ref = 0.2 rad from rest (config/pd_track.yaml), and the same with
+  feed-forward k_ff = k.
+
+Closed loop I θ'' + (c + Kd) θ' + (k + Kp) θ = Kp θ_ref + k_ff θ_ref + u_dist:
+ζ_cl = (c + Kd)/(2√(I(k + Kp))), ω_n,cl = √((k + Kp)/I), θ_ss = ((Kp + k_ff) θ_ref + U0)/(k + Kp).
+"""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from ..control import PDController
+from ..engine import simulate_scenario
+from ..evaluation import scenario_step
+from ..metrics import step_metrics
+from ..resources import config_path
+from ..scenario import Scenario
+from .common import (STUDY_DURATION, Discrepancy, StudyResult, Table, none_if_nan, save_figure,
+                     theoretical_overshoot)
+
+NAME = "step-vs-pd"
+TITLE = "Open-loop step vs PD control"
+LONG_EXTRA = 30.0
+
+
+def scenarios():
+    """[(label, Scenario)] of the study's comparison."""
+    step = Scenario.from_yaml(config_path("step_c0.5"))
+    pd = Scenario.from_yaml(config_path("pd"))
+    track = Scenario.from_yaml(config_path("pd_track"))
+    c = track.controller
+    ff = replace(track, controller=PDController(kp=c.kp, kd=c.kd, theta_ref=c.theta_ref,
+                                                feedforward_stiffness=track.plant.stiffness),
+                 name="pd_track_ff")
+    return [("open-loop step", step), ("PD rejecting step", pd), ("PD tracking θ_ref", track),
+            ("PD tracking θ_ref + feed-forward", ff)]
+
+
+def theory(scenario):
+    """{zeta, natural_frequency, theta_ss, overshoot, peak_time} of the (closed) loop."""
+    p, c = scenario.plant, scenario.controller
+    u0 = float(scenario.inputs(scenario.duration))
+    if c is None:
+        zeta, wn, k_cl, drive = p.damping_ratio, p.natural_frequency, p.stiffness, u0
+    else:
+        zeta, wn, _ = c.closed_loop(p)
+        k_cl = p.stiffness + c.kp
+        drive = (c.kp + c.feedforward_stiffness) * c.theta_ref + u0
+    theta_ss = drive / k_cl
+    wd = wn * math.sqrt(1 - zeta ** 2) if zeta < 1 else 0.0
+    return {"zeta": zeta, "natural_frequency": wn, "theta_ss": theta_ss,
+            "overshoot": float(theoretical_overshoot(zeta)),
+            "peak_time": math.pi / wd if wd > 0 else None}
+
+
+def scenario_metrics(scenario, trajectory, final_value=None):
+    """StepMetrics dict of θ for a scenario run (offline or through the nodes): effort is the
+    controller's moment (total − input profile) for closed loops."""
+    t_step, reference = scenario_step(scenario)
+    effort = trajectory.moment
+    if scenario.controller is not None:
+        effort = effort - scenario.inputs(trajectory.t)
+    return step_metrics(trajectory.t, trajectory.theta, t_step, u=effort, reference=reference,
+                        final_value=final_value).as_dict()
+
+
+def run(out_dir, quick=False, progress=None):
+    import matplotlib.pyplot as plt
+
+    rows, per_case, runs = [], {}, {}
+    for label, sc in scenarios():
+        th = theory(sc)
+        traj = simulate_scenario(sc)
+        m6 = scenario_metrics(sc, traj, final_value=th["theta_ss"])
+        long_sc = replace(sc, duration=sc.duration + LONG_EXTRA)
+        m_long = scenario_metrics(long_sc, simulate_scenario(long_sc))
+        ref = sc.controller.theta_ref if sc.controller is not None else None
+        case = {
+            "scenario": sc.name, "theory": th,
+            "kp": sc.controller.kp if sc.controller else None,
+            "kd": sc.controller.kd if sc.controller else None,
+            "feedforward_stiffness": sc.controller.feedforward_stiffness if sc.controller else None,
+            "overshoot": m6["overshoot"], "peak_time": m6["peak_time"], "rise_time": m6["rise_time"],
+            "settled_within_window": m6["settled"], "settling_time_window": m6["settling_time"],
+            "settling_time": m_long["settling_time"], "theta_final": m_long["y_final"],
+            "steady_state_error": m_long["steady_state_error"],
+            "steady_state_error_theory": None if ref is None else ref - th["theta_ss"],
+            "iae_window": m6["iae"], "effort_max": m6["effort_max"], "metrics_window": m6,
+        }
+        per_case[label] = case
+        runs[label] = (sc, traj)
+        settle = (f"{m6['settling_time']:.3f}" if m6["settled"]
+                  else f"not settled within {sc.duration - scenario_step(sc)[0]:g} s (needs {m_long['settling_time']:.2f} s)")
+        rows.append([label, th["zeta"], th["natural_frequency"], m6["overshoot"], th["overshoot"],
+                     m6["peak_time"], th["peak_time"], settle, m_long["y_final"], th["theta_ss"],
+                     case["steady_state_error"], case["steady_state_error_theory"], m6["effort_max"]])
+
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7.5), sharex=True)
+    for col, labels in enumerate((("open-loop step", "PD rejecting step"),
+                                  ("PD tracking θ_ref", "PD tracking θ_ref + feed-forward"))):
+        for label in labels:
+            sc, traj = runs[label]
+            axes[0, col].plot(traj.t, traj.theta, lw=1.3, label=label)
+            axes[1, col].step(traj.t, traj.moment, where="post", lw=1.1, label=label)
+            axes[0, col].axhline(per_case[label]["theory"]["theta_ss"], ls="--", lw=0.7,
+                                 color=axes[0, col].lines[-1].get_color())
+        axes[0, col].set_ylabel("θ [rad]")
+        axes[1, col].set_ylabel("u [N·m] (total moment)")
+        axes[1, col].set_xlabel("t [s]")
+        for ax in axes[:, col]:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    axes[0, 1].axhline(0.2, color="k", lw=0.8, label="θ_ref")
+    axes[0, 0].set_title("Step moment U0 = 1 N·m at 2 s: open loop vs PD (Kp = 4, Kd = 1)")
+    axes[0, 1].set_title("PD tracking θ_ref = 0.2 rad (dashed: theoretical θ_ss)")
+    fig.tight_layout()
+    figure = save_figure(fig, out_dir, "step_vs_pd")
+
+    table = Table(
+        "Open loop vs PD; overshoot/peak in the study's 6 s window against the theoretical θ_ss; "
+        f"θ_final and e_ss = θ_ref − θ_final measured {LONG_EXTRA:g} s later.",
+        [("case", "{}"), ("ζ_cl", "{:.4f}"), ("ω_n,cl [rad/s]", "{:.4f}"), ("OS [%]", "{:.3f}"),
+         ("OS theory [%]", "{:.3f}"), ("t_peak [s]", "{:.4f}"), ("π/ω_d [s]", "{:.4f}"),
+         ("t_settle [s]", "{}"), ("θ_final [rad]", "{:.5f}"), ("θ_ss theory [rad]", "{:.5f}"),
+         ("e_ss [rad]", "{:.5f}"), ("e_ss theory [rad]", "{:.5f}"), ("max|u_ctrl| [N·m]", "{:.4f}")],
+        rows)
+    ol, pd = per_case["open-loop step"], per_case["PD rejecting step"]
+    tr, ff = per_case["PD tracking θ_ref"], per_case["PD tracking θ_ref + feed-forward"]
+    discrepancies = [
+        Discrepancy("§4.5: the PD response matches how an overdamped system would act.",
+                    f"ζ_cl = (c + Kd)/(2√(I(k + Kp))) = {pd['theory']['zeta']:.4f} < 1: the PD loop is underdamped; "
+                    f"it overshoots by {pd['overshoot']:.2f} % (theory {pd['theory']['overshoot']:.2f} %).",
+                    pd["theory"]["zeta"]),
+        Discrepancy("§4.5: the PD controller drives the pitch to equilibrium (θ_ref = 0).",
+                    f"PD without integral action leaves a steady-state error: under U0 = 1 N·m θ settles at "
+                    f"{pd['theta_final']:.5f} rad = U0/(k + Kp), e_ss = {pd['steady_state_error']:.5f} rad; "
+                    f"tracking θ_ref = 0.2 it leaves e_ss = {tr['steady_state_error']:.5f} rad "
+                    f"(feed-forward k_ff = k removes it: {ff['steady_state_error']:.1e} rad).",
+                    pd["steady_state_error"], "rad"),
+        Discrepancy("§4.5: PD stabilizes within the study's window (faster settling).",
+                    f"PD does settle faster than the open loop ({pd['settling_time']:.2f} s vs "
+                    f"{ol['settling_time']:.2f} s after the step), but not within the 4 s left in the 6 s window.",
+                    pd["settling_time"], "s"),
+    ]
+    reading = [
+        f"PD (ζ_cl = {pd['theory']['zeta']:.3f}, ω_n,cl = {pd['theory']['natural_frequency']:.3f} rad/s) cuts the "
+        f"overshoot from {ol['overshoot']:.1f} % to {pd['overshoot']:.1f} % and settling from {ol['settling_time']:.1f} s "
+        f"to {pd['settling_time']:.1f} s, and the deflection from {ol['theta_final']:.3f} to {pd['theta_final']:.3f} rad.",
+        f"Tracking θ_ref = 0.2 rad plain PD stops at {tr['theta_final']:.4f} rad (Kp θ_ref/(k + Kp)); with "
+        f"k_ff = k it reaches {ff['theta_final']:.4f} rad with the same ζ_cl and overshoot.",
+    ]
+    return StudyResult(NAME, TITLE, reading, [figure], [table], {"cases": per_case},
+                       {label: {"plant": sc.plant_params(), "controller": sc.controller_params()}
+                        for label, sc in scenarios()},
+                       discrepancies)
