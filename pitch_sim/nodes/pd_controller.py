@@ -6,6 +6,8 @@ first state, and after a reset, seen as a stamp that goes back). ``pitch/referen
 sets θ_ref live; so do ``ros2 param set`` on the gains.
 """
 
+import time
+
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -17,6 +19,9 @@ from ..control import PDController as Law
 from ..validation import ParameterError, finite
 from . import topics
 from .ros_params import ParameterSet
+
+#: Longest time [s] the fast path keeps the executor waiting (parameter services stay responsive).
+FAST_TURN = 0.02
 
 LAW_PARAMS = tuple(p.name for p in parameters.CONTROLLER if p.name != "qos_depth")
 
@@ -32,8 +37,9 @@ class PDController(Node):
         self._previous_ns = None
         self._command = Float64()
         self.moment_pub = self.create_publisher(Float64, topics.MOMENT, qos)
-        self.create_subscription(JointState, topics.STATE, self._on_state, qos)
-        self.create_subscription(Float64, topics.REFERENCE, self._on_reference, qos)
+        self.state_sub = self.create_subscription(JointState, topics.STATE, self._on_state, qos)
+        self.reference_sub = self.create_subscription(Float64, topics.REFERENCE, self._on_reference, qos)
+        self._fast = topics.FastWait(self, [self.state_sub, self.reference_sub])
         self.get_logger().info(
             f"pd_controller ready: kp={self.law.kp}, kd={self.law.kd}, θ_ref={self.law.theta_ref} rad")
 
@@ -42,6 +48,19 @@ class PDController(Node):
         self.law.configure(**{name: values[name] for name in changed if name in LAW_PARAMS})
 
     def _on_state(self, msg):
+        """Answer this state, then the ones that follow within FAST_TURN s (see topics.FastWait)."""
+        self._answer(msg)
+        deadline = time.monotonic() + FAST_TURN
+        while True:
+            taken = self._fast.take(deadline)
+            if taken is None:
+                return
+            if taken[0] is self.state_sub:
+                self._answer(taken[1])
+            else:
+                self._on_reference(taken[1])
+
+    def _answer(self, msg):
         stamp = msg.header.stamp
         t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         previous = self._previous_ns

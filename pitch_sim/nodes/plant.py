@@ -38,6 +38,13 @@ from . import topics
 from .ros_params import ParameterSet
 
 PHYSICS = ("inertia", "damping", "stiffness", "allow_unstable", "dt")
+#: Longest time [s] the lockstep fast path keeps the executor waiting (services stay responsive).
+FAST_TURN = 0.02
+#: Steps of input(t) evaluated at once on the time grid.
+INPUT_BLOCK = 4096
+#: Period [s] of the graph checks; diagnostics go out every DIAGNOSTICS_EVERY of them (1 Hz).
+HOUSEKEEPING = 0.25
+DIAGNOSTICS_EVERY = 4
 
 
 class Plant(Node):
@@ -50,6 +57,11 @@ class Plant(Node):
         self.inputs = None
         self._tick = None
         self._pace = None
+        self._input_block = None
+        self._end = None
+        self.n = 0
+        self._n_base = 0
+        self._t_base = 0.0
         self.params = ParameterSet(self, parameters.PLANT, self._apply)
         self._realtime = self.params["mode"] == "realtime"
         depth = self.params["qos_depth"]
@@ -57,12 +69,12 @@ class Plant(Node):
 
         self.theta = self.params["theta0"]
         self.q = self.params["q0"]
-        self.n = 0
-        self._n_base = 0
-        self._t_base = 0.0
         self.last_command = 0.0
         self.last_moment = 0.0
         self.counts = collections.Counter()
+        self.steps = 0
+        self._clock_subscribers = 0
+        self._housekeeping_n = 0
         self.started = False
         self.paused = False
         self.finished = False
@@ -82,6 +94,8 @@ class Plant(Node):
         self._blocked = ""
         self._publishers_seen = 0
         self._start_mono = time.monotonic()
+        self._run_mono = self._start_mono
+        self._run_wall = None
 
         self._state = topics.state_message()
         self._clock_msg = ClockMsg()
@@ -91,9 +105,9 @@ class Plant(Node):
         self.command_sub = self.create_subscription(Float64, topics.MOMENT, self._on_command, qos)
         self.create_service(Trigger, topics.RESET, self._on_reset)
         self.create_service(SetBool, topics.PAUSE, self._on_pause)
-        self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
+        self._fast = topics.FastWait(self, [self.command_sub])
+        self.create_timer(HOUSEKEEPING, self._housekeeping, clock=self._steady)
         self._start_timer = self.create_timer(0.01, self._try_start, clock=self._steady)
-        self._graph_timer = self.create_timer(0.25, self._check_publishers, clock=self._steady)
         self._watchdog = self.create_timer(self.params["command_timeout"], self._on_timeout,
                                            clock=self._steady, autostart=False)
         self._open_loop = self.create_guard_condition(self._run_open_loop)
@@ -125,7 +139,10 @@ class Plant(Node):
                 self._set_watchdog_period(values["command_timeout"])
             if "real_time_factor" in changed:
                 self._rt_rebase()
+        if self.stepper is not None and (inputs is not self.inputs or stepper is not self.stepper):
+            self._input_block = None
         self.stepper, self.inputs = stepper, inputs
+        self._end = self._end_step(values)
         if changed & {"dt", "real_time_factor"}:
             self._tick = self._retime(self._tick, self._on_tick)
             self._pace = self._retime(self._pace, self._on_pace)
@@ -150,45 +167,58 @@ class Plant(Node):
         """Simulation time of the current state t_n [s]."""
         return self._t_base + (self.n - self._n_base) * self.stepper.dt
 
-    def _duration_steps(self):
-        duration = self.params.values["duration"]
+    def _input(self):
+        """input(t_n), evaluated in blocks on the engine's time grid t = t_base + k·Δt."""
+        k = self.n - self._n_base
+        block = self._input_block
+        if block is None or not block[0] <= k < block[0] + len(block[1]):
+            ks = np.arange(k, k + INPUT_BLOCK)
+            values = np.asarray(self.inputs(self._t_base + ks * self.stepper.dt), dtype=float)
+            block = self._input_block = (k, values.tolist())
+        return block[1][k - block[0]]
+
+    def _end_step(self, values=None):
+        """Index n of the last state of the run (None: run until stopped)."""
+        duration = (values or self.params.values)["duration"]
         if duration <= 0:
             return None
         return self._n_base + int(round((duration - self._t_base) / self.stepper.dt))
 
     def _publish_state(self):
         t_ns = topics.to_nanoseconds(self.sim_time())
-        if self.clock_pub is not None:
+        if self._clock_subscribers:
             topics.set_stamp(self._clock_msg.clock, t_ns)
             self.clock_pub.publish(self._clock_msg)
         topics.fill_state(self._state, t_ns, self.theta, self.q, self.last_moment)
         self._published_ns = time.time_ns()
         self._published_mono = time.monotonic()
         self.state_pub.publish(self._state)
-        self.counts["states"] += 1
 
     def _step(self, command):
-        """Integrate one step with u = command + input(t_n) held, then publish the new state."""
-        u = command + self.inputs(self.sim_time())
+        """Integrate one step with u = command + input(t_n) held, then publish the new state.
+
+        Returns False when the run's duration is reached.
+        """
+        u = command + self._input()
         self.theta, self.q = self.stepper.step(self.theta, self.q, u)
         self.n += 1
         self.last_moment = u
-        self.counts["steps"] += 1
+        self.steps += 1
         self._publish_state()
-        end = self._duration_steps()
-        if end is not None and self.n >= end:
+        if self._end is not None and self.n >= self._end:
             self._finish()
             return False
         return True
 
     def _finish(self):
+        self._run_wall = time.monotonic() - self._run_mono
         self.finished = True
         self.waiting = False
         self._watchdog.cancel()
         if self._tick is not None:
             self._tick.cancel()
         self.get_logger().info(
-            f"finished at t={self.sim_time():.6g} s after {self.counts['steps']} steps "
+            f"finished at t={self.sim_time():.6g} s after {self.steps} steps "
             f"(timeouts {self.counts['timeouts']}, rejected {self.counts['rejected']})")
         self._publish_diagnostics()
 
@@ -204,12 +234,14 @@ class Plant(Node):
         waited = time.monotonic() - self._start_mono
         if not ready and waited < self.params["start_timeout"]:
             return
-        self._start_timer.cancel()
+        self.destroy_timer(self._start_timer)
         if not ready:
             self.get_logger().warning(
                 f"start_timeout {self.params['start_timeout']} s passed with {pubs} command publisher(s) "
                 f"and {subs} state subscriber(s) matched; starting anyway")
         self.started = True
+        self._run_mono = time.monotonic()
+        self._check_graph()
         self.get_logger().info(f"starting: {pubs} command publisher(s), {subs} state subscriber(s)")
         if self._realtime:
             self._last_command_mono = time.monotonic()
@@ -252,13 +284,43 @@ class Plant(Node):
         target = (self.n - self._rt_n0 + 1) * self._rt_period()
         return (time.monotonic_ns() - self._rt_wall0) * 1e-9 >= target
 
-    def _advance(self, command):
-        """Lockstep: step with ``command`` and wait for the next one (or finish)."""
-        if self._step(command):
-            if self.params.values["command_publishers"] == 0:
+    def _run_lockstep(self, command):
+        """Step with ``command``; then keep answering commands on the fast path for one turn.
+
+        The fast path waits on a wait set holding only the command subscription (no executor
+        overhead per step) for at most FAST_TURN s, then returns to the executor so services,
+        parameters and timers run; the watchdog takes over the command timeout from there.
+        """
+        turn_end = time.monotonic() + FAST_TURN
+        while True:
+            if not self._step(command) or self.params.values["command_publishers"] == 0:
                 return
             self.waiting = True
-            self._watchdog.reset()
+            command = self._fast_wait(turn_end)
+            if command is None:
+                if self.waiting:
+                    self._watchdog.reset()
+                return
+
+    def _fast_wait(self, turn_end):
+        """The next command to step with, or None to hand back to the executor."""
+        if self.params.values["real_time_factor"] > 0:
+            return None
+        timeout = self.params.values["command_timeout"]
+        while True:
+            now = time.monotonic()
+            if now >= self._published_mono + timeout:
+                return self._timed_out_moment()
+            taken = self._fast.take(min(turn_end, self._published_mono + timeout))
+            if taken is None:
+                if time.monotonic() >= self._published_mono + timeout and self.context.ok():
+                    continue
+                return None
+            value = self._accept(taken[1].data, taken[2])
+            if value is not None:
+                return value
+            if not self.waiting:
+                return None
 
     def _run_open_loop(self):
         """Open-loop lockstep: a burst of steps per executor turn, so services stay responsive."""
@@ -278,49 +340,62 @@ class Plant(Node):
             self._run_open_loop()
         elif self._pending is not None and self._behind_schedule():
             command, self._pending = self._pending, None
-            self._advance(command)
+            self._run_lockstep(command)
 
-    def _on_timeout(self):
-        if not self.waiting or self.paused:
-            self._watchdog.cancel()
-            return
+    def _timed_out_moment(self):
         self.waiting = False
         self.counts["timeouts"] += 1
         self._check_stale = True
         self.get_logger().warning(
             f"no command within {self.params['command_timeout']} s at t={self.sim_time():.6g} s; "
             f"applying policy '{self.params['timeout_policy']}'", throttle_duration_sec=5.0)
-        self._advance(self._policy_moment())
+        return self._policy_moment()
+
+    def _on_timeout(self):
+        if not self.waiting or self.paused:
+            self._watchdog.cancel()
+            return
+        self._watchdog.cancel()
+        self._run_lockstep(self._timed_out_moment())
 
     # Commands ------------------------------------------------------------------------------
 
     def _on_command(self, msg, info):
+        value = self._accept(msg.data, info)
+        if value is not None:
+            self._watchdog.cancel()
+            self._run_lockstep(value)
+
+    def _accept(self, value, info):
+        """Check one command; return the moment to step with now, or None.
+
+        Refused commands (not finite, over the limit with limit_policy refuse) answer the
+        state with the timeout policy's moment. In realtime mode the command is stored
+        (zero-order hold) and None returned.
+        """
         if self._blocked:
             self.counts["rejected"] += 1
-            return
+            return None
         if self._check_stale:
             if info["source_timestamp"] < self._published_ns:
                 self.counts["stale"] += 1
-                return
+                return None
             self._check_stale = False
-        value = msg.data
         limit = self.params.values["moment_limit"]
-        refused = False
         if not math.isfinite(value):
-            refused = True
             self.counts["rejected"] += 1
             self.get_logger().warning(f"command {value} N·m refused: not finite", throttle_duration_sec=5.0)
+            value = self._policy_moment()
         elif abs(value) > limit:
             self.counts["over_limit"] += 1
             if self.params.values["limit_policy"] == "clamp":
                 value = math.copysign(limit, value)
+                self.last_command = value
             else:
-                refused = True
                 self.counts["rejected"] += 1
                 self.get_logger().warning(f"command {value} N·m refused: |u| > moment_limit {limit}",
                                           throttle_duration_sec=5.0)
-        if refused:
-            value = self._policy_moment()
+                value = self._policy_moment()
         else:
             self.last_command = value
         now = time.monotonic()
@@ -329,16 +404,15 @@ class Plant(Node):
             if self._sent:
                 self._record_latency(now - self._sent.popleft())
             self._timed_out = False
-            return
+            return None
         if not self.waiting:
-            return
+            return None
         self.waiting = False
-        self._watchdog.cancel()
         self._record_latency(now - self._published_mono)
         if self.paused or not self._behind_schedule():
             self._pending = value
-            return
-        self._advance(value)
+            return None
+        return value
 
     def _record_latency(self, seconds):
         if self._latency_n < self._latency.size:
@@ -385,10 +459,14 @@ class Plant(Node):
         self._t_base = 0.0
         self.last_command = self.last_moment = 0.0
         self._pending = None
+        self._input_block = None
         self._sent.clear()
         self.counts["resets"] += 1
+        self._end = self._end_step()
         if self.finished:
             self.finished = False
+            self._run_wall = None
+            self._run_mono = time.monotonic()
             if self._tick is not None:
                 self._tick.reset()
         self._rt_rebase()
@@ -431,7 +509,15 @@ class Plant(Node):
 
     # Graph and diagnostics -----------------------------------------------------------------
 
-    def _check_publishers(self):
+    def _housekeeping(self):
+        self._check_graph()
+        self._housekeeping_n += 1
+        if self._housekeeping_n % DIAGNOSTICS_EVERY == 0:
+            self._publish_diagnostics()
+
+    def _check_graph(self):
+        """Clock subscribers, several command publishers, publishers not in allowed_controllers."""
+        self._clock_subscribers = self.clock_pub.get_subscription_count() if self.clock_pub else 0
         count = self.command_sub.get_publisher_count()
         allowed = [a for a in self.params.values["allowed_controllers"] if a]
         if count > 1 and count != self._publishers_seen:
@@ -472,13 +558,14 @@ class Plant(Node):
         else:
             mode = self.params["mode"]
         return {
-            "mode": mode, "t": self.sim_time(), "steps": self.counts["steps"],
+            "mode": mode, "t": self.sim_time(), "steps": self.steps,
             "overruns": self.counts["overruns"], "late_steps": self.counts["late_steps"],
             "commands_rejected": self.counts["rejected"], "commands_over_limit": self.counts["over_limit"],
             "commands_stale": self.counts["stale"], "command_timeouts": self.counts["timeouts"],
             "command_publishers": self.command_sub.get_publisher_count(),
             "state_subscribers": self.state_pub.get_subscription_count(),
             "blocked_publishers": self._blocked, "resets": self.counts["resets"],
+            "wall_time": self._run_wall if self._run_wall is not None else time.monotonic() - self._run_mono,
             "sim_minus_wall": self.sim_minus_wall, "latency_p50": p50, "latency_p99": p99,
         }
 

@@ -15,6 +15,9 @@ with a configurable depth (bounded memory; the depth must cover the longest burs
 subscriber may fall behind, e.g. a recorder during an open-loop run), volatile.
 """
 
+import time
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
@@ -74,3 +77,36 @@ def from_state(msg):
         raise ValueError(f"JointState has no joint named {JOINT!r}: {list(msg.name)}") from None
     effort = msg.effort[i] if len(msg.effort) > i else float("nan")
     return stamp_nanoseconds(msg.header.stamp) / 1e9, msg.position[i], msg.velocity[i], effort
+
+
+class FastWait:
+    """Take the next message of a few subscriptions directly from a private wait set.
+
+    The nodes answer a burst of lockstep messages this way, without a full executor turn
+    per message (rclpy rebuilds its wait set from every entity of the node on each turn),
+    and return to the executor at a deadline so services, parameters and timers still run.
+    """
+
+    def __init__(self, node, subscriptions):
+        self.context = node.context
+        self.subscriptions = tuple(subscriptions)
+        self.wait_set = _rclpy.WaitSet(len(self.subscriptions), 0, 0, 0, 0, 0, self.context.handle)
+
+    def take(self, deadline):
+        """(subscription, message, info) of the next message before ``deadline`` (time.monotonic), or None."""
+        wait_set = self.wait_set
+        while self.context.ok():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            wait_set.clear_entities()
+            for sub in self.subscriptions:
+                wait_set.add_subscription(sub.handle)
+            wait_set.wait(int(remaining * 1e9))
+            ready = wait_set.get_ready_entities("subscription")
+            for sub in self.subscriptions:
+                if sub.handle.pointer in ready:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if taken is not None:
+                        return sub, taken[0], taken[1]
+        return None
