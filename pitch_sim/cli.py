@@ -12,6 +12,7 @@ from .validation import ParameterError
 
 COMMANDS = {
     "simulate": "Run a scenario offline (no ROS): metrics table, CSV, JSON, figures",
+    "run": "Run a scenario through real ROS processes (plant, controller): metrics and self-check",
     "study": "Reproduce the study: every figure, table, report.md and metrics.json",
     "identify": "Estimate I, c, k and a moment bias from a recorded log (MCAP or CSV)",
     "analyze": "Analyze recorded MCAP logs (no ROS): metrics, series CSV, figures, --compare",

@@ -1,0 +1,117 @@
+"""``pitch-sim run``: run a scenario through real ROS processes (plant, controller) over DDS.
+
+Prints the same metrics table as ``pitch-sim simulate`` and max |θ_ros − θ_offline|, the
+self-check that a lockstep run reproduces the offline engine. Isolated by default:
+localhost-only discovery, domain from --domain, else ROS_DOMAIN_ID, else one picked and printed.
+"""
+
+import math
+import sys
+import tempfile
+from pathlib import Path
+
+
+def add_arguments(parser):
+    from .simulate import add_scenario_arguments
+
+    add_scenario_arguments(parser)
+    parser.add_argument("--domain", type=int, default=None,
+                        help="ROS_DOMAIN_ID for the processes (default: environment, else picked)")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default=None,
+                        help="plant mode (default: the scenario's, lockstep)")
+    parser.add_argument("--real-time-factor", dest="real_time_factor", type=float, default=None)
+    parser.add_argument("--timeout", type=float, default=None, help="wall seconds before giving up")
+    parser.add_argument("--out", default=None, help="also write trajectory.csv, metrics.json, figures here")
+    parser.add_argument("--no-plots", action="store_true", help="with --out: skip the figures")
+
+
+def _nest(values):
+    """{'input.type': 'step'} -> {'input': {'type': 'step'}}; infinite values left to defaults."""
+    out = {}
+    for name, value in values.items():
+        if isinstance(value, float) and math.isinf(value):
+            continue
+        *parents, leaf = name.split(".")
+        node = out
+        for key in parents:
+            node = node.setdefault(key, {})
+        node[leaf] = value
+    return out
+
+
+def write_params_file(args, path):
+    """The scenario file with the command-line overrides applied, every plant parameter kept."""
+    import yaml
+
+    from ..resources import config_path
+    from ..scenario import CONTROLLER_NODE, PLANT_NODE, load_params
+    from .simulate import OVERRIDES
+
+    plant_values, controller_values = load_params(config_path(args.scenario))
+    if args.open_loop:
+        controller_values = None
+    for flag, (node, name) in OVERRIDES.items():
+        value = getattr(args, flag)
+        if value is None:
+            continue
+        if node == "plant":
+            plant_values[name] = value
+        else:
+            controller_values = {**(controller_values or {}), name: value}
+    data = {PLANT_NODE: {"ros__parameters": _nest(plant_values)}}
+    if controller_values is not None:
+        data[CONTROLLER_NODE] = {"ros__parameters": _nest(controller_values)}
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+def main(args):
+    import numpy as np
+
+    from ..engine import simulate_scenario
+    from ..evaluation import evaluate
+    from ..integrator import check_dt
+    from ..launcher import pick_domain_id, run_loop
+    from ..tables import metrics_table
+    from .simulate import load_scenario, write_outputs
+
+    scenario = load_scenario(args)
+    c = scenario.controller
+    check_dt(scenario.plant, scenario.dt, c.kp if c else 0.0, c.kd if c else 0.0)
+    offline = simulate_scenario(scenario)
+    extra = {}
+    if args.mode:
+        extra["mode"] = args.mode
+    if args.real_time_factor is not None:
+        extra["real_time_factor"] = args.real_time_factor
+    domain = pick_domain_id(args.domain)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{scenario.name}.yaml"
+        write_params_file(args, path)
+        print(f"scenario {scenario.name}: {'PD Kp=%g Kd=%g' % (c.kp, c.kd) if c else 'open loop'}, "
+              f"dt={scenario.dt:g} s, T={scenario.duration:g} s, mode={extra.get('mode', 'lockstep')}; "
+              f"ROS_DOMAIN_ID={domain}, localhost discovery", flush=True)
+        result = run_loop(path, domain_id=domain, extra_plant_params=extra, timeout=args.timeout)
+    traj = result.trajectory
+    codes = ", ".join(f"{k}={v}" for k, v in result.returncodes.items())
+    if not result.complete:
+        print(f"pitch-sim run: error: received {traj.t.size} of {offline.t.size} states (exit codes {codes})",
+              file=sys.stderr)
+        for name, log in result.logs.items():
+            print(f"--- {name} ---\n{log}", file=sys.stderr)
+        return 1
+    # The last state's moment is never applied; hold the previous one for the effort metrics.
+    traj.moment[-1] = traj.moment[-2]
+    metrics = evaluate(scenario, traj)
+    print(metrics_table({f"{scenario.name} (ros)": metrics.as_dict(),
+                         f"{scenario.name} (offline)": evaluate(scenario, offline).as_dict()}))
+    d = result.diagnostics
+    wall = float(d.get("wall_time", "nan"))
+    print(f"max |θ_ros − θ_offline| = {np.max(np.abs(traj.theta - offline.theta)):.3g} rad "
+          f"over {traj.t.size} states; {d.get('steps', '?')} steps in {wall:.3g} s wall "
+          f"({float(d.get('steps', 0)) / wall if wall > 0 else math.nan:,.0f} steps/s); "
+          f"timeouts {d.get('command_timeouts', '?')}, rejected {d.get('commands_rejected', '?')}, "
+          f"overruns {d.get('overruns', '?')}; exit codes {codes}")
+    if args.out:
+        for written in write_outputs(scenario, traj, metrics, Path(args.out), plots=not args.no_plots, label="ros"):
+            print(f"wrote {written}")
+    return 0 if all(code == 0 for code in result.returncodes.values()) else 1
