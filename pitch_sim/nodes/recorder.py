@@ -106,8 +106,9 @@ class Recorder(Node):
         self.declare_parameter("chunk_size", 1 << 20, d(
             description="Uncompressed chunk size that closes a chunk [bytes]",
             integer_range=[IntegerRange(from_value=1024, to_value=1 << 30)], read_only=True))
-        self.declare_parameter("qos_depth", 1000, d(
-            description="Keep-last depth of the reliable subscriptions",
+        self.declare_parameter("qos_depth", 100000, d(
+            description="Keep-last depth of the reliable subscriptions: the backlog the recorder may "
+                        "fall behind a fast (lockstep) loop without losing messages",
             integer_range=[IntegerRange(from_value=1, to_value=100000)], read_only=True))
         self.declare_parameter("discovery_period", 0.2, d(
             description="How often to look for the topics in the ROS graph [s]",
@@ -135,12 +136,18 @@ class Recorder(Node):
             except OSError as exc:
                 raise ParameterError("scenario", p["scenario"], f"cannot be read ({exc.strerror})") from None
         output = p["output"] or datetime.now(timezone.utc).strftime("pitch_sim_%Y%m%d_%H%M%S.mcap")
-        self.file, self.path = open_output(output, p["if_exists"])
-        self._start_writer(p, scenario_text)
         self.stats = {}
         self.schema_ids = {}
-        self.failed = None
         self.finished = False
+        self.file, self.path = open_output(output, p["if_exists"])
+        self._start_writer(p, scenario_text)
+        try:
+            self._start(p)
+        except BaseException:  # e.g. SIGINT while starting: still leave a complete file
+            self.finish()
+            raise
+
+    def _start(self, p):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.flush_timer = self.create_timer(p["flush_interval"], self.flush, clock=steady)
         self.discovery_timer = self.create_timer(p["discovery_period"], self.discover, clock=steady)
@@ -272,6 +279,10 @@ def main(args=None):
     except (ParameterError, RecorderError) as exc:
         print(f"recorder: error: {exc}", flush=True)
         code = 1
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGTERM/SIGINT shut the context down while the executor was waiting: a normal stop.
     finally:
         if node is not None:
             node.finish()

@@ -1,0 +1,230 @@
+"""recorder node: a recorded lockstep run read back (layout, values, three decoders), late
+topics, never overwriting, SIGTERM → complete file, SIGKILL → salvage. Real processes."""
+
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import DOMAIN_ID, wait_for
+
+from pitch_sim import rosbag_schema
+from pitch_sim.log_reader import read_log
+
+#: A test publisher process: JointState on pitch/state and Float64 on pitch/moment, message k
+#: carries position k, velocity -k, effort k/2, stamp = its wall publish time; optionally a
+#: std_msgs/String on /late starting after ``late_after`` messages. Prints each 100th k.
+PUBLISHER = r'''
+import sys, time, rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+count, period, late_after = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+rclpy.init()
+node = Node("test_publisher")
+ps = node.create_publisher(JointState, "pitch/state", 1000)
+pm = node.create_publisher(Float64, "pitch/moment", 1000)
+pl = None
+deadline = time.monotonic() + 20
+while (ps.get_subscription_count() < 1 or pm.get_subscription_count() < 1) and time.monotonic() < deadline:
+    time.sleep(0.02)
+time.sleep(0.3)
+t0 = time.perf_counter()
+for k in range(count):
+    if k == late_after:
+        pl = node.create_publisher(String, "/late", 10)
+        end = time.monotonic() + 10
+        while pl.get_subscription_count() < 1 and time.monotonic() < end:
+            time.sleep(0.02)
+    now = time.time_ns()
+    m = JointState(name=["pitch"], position=[float(k)], velocity=[-float(k)], effort=[k / 2])
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(now, 1_000_000_000)
+    ps.publish(m)
+    pm.publish(Float64(data=k * 0.25))
+    if pl is not None:
+        pl.publish(String(data=f"late {k}"))
+    if k % 100 == 0:
+        print(k, flush=True)
+    while time.perf_counter() < t0 + (k + 1) * period:
+        time.sleep(0.0002)
+print("done", flush=True)
+time.sleep(2.0)
+'''
+
+
+@pytest.fixture
+def publisher_script(tmp_path):
+    path = tmp_path / "publisher.py"
+    path.write_text(PUBLISHER)
+    return path
+
+
+def start_publisher(processes, script, count, period=0.002, late_after=-1):
+    return processes.start([sys.executable, str(script), str(count), str(period), str(late_after)],
+                           name="publisher")
+
+
+def log_text(proc):
+    return proc.log_path.read_text(errors="replace")
+
+
+def written_counts(text):
+    """{topic: (received, written)} from the recorder's exit report."""
+    out = {}
+    for line in text.splitlines():
+        if line.startswith("[recorder] /") and "received" in line:
+            topic = line.split()[1].rstrip(":")
+            parts = line.replace(",", "").split()
+            out[topic] = (int(parts[parts.index("received") + 1]), int(parts[parts.index("written") + 1]))
+    return out
+
+
+@pytest.fixture(scope="module")
+def lockstep_log(tmp_path_factory):
+    """The PD scenario run in lockstep through plant + controller + recorder processes."""
+    from pitch_sim.launcher import run_loop
+    from pitch_sim.resources import config_path
+    path = tmp_path_factory.mktemp("lockstep") / "pd.mcap"
+    result = run_loop(config_path("pd"), record=path, domain_id=DOMAIN_ID)
+    (path.parent / "logs.txt").write_text("\n".join(f"== {k}\n{v}" for k, v in result.logs.items()))
+    assert result.complete and result.returncodes == {"plant": 0, "pd_controller": 0, "recorder": 0}
+    return path, result
+
+
+def test_lockstep_run_recorded_with_rosbag2_layout(lockstep_log):
+    from mcap.reader import make_reader
+    path, result = lockstep_log
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        header = reader.get_header()
+        summary = reader.get_summary()
+    assert header.profile == "ros2"
+    schemas = {s.name: s for s in summary.schemas.values()}
+    assert set(schemas) == {"sensor_msgs/msg/JointState", "std_msgs/msg/Float64", "rosgraph_msgs/msg/Clock",
+                            "diagnostic_msgs/msg/DiagnosticArray"}
+    for name, schema in schemas.items():
+        assert schema.encoding == "ros2msg"
+        assert schema.data.decode() == rosbag_schema.full_definition(name)
+    js = schemas["sensor_msgs/msg/JointState"].data.decode()
+    assert js.count("=" * 80 + "\nMSG: std_msgs/Header\n") == 1
+    assert js.count("=" * 80 + "\nMSG: builtin_interfaces/Time\n") == 1
+    channels = {c.topic: c for c in summary.channels.values()}
+    assert set(channels) == {"/pitch/state", "/pitch/moment", "/clock", "/diagnostics"}
+    for topic, ch in channels.items():
+        assert ch.message_encoding == "cdr"
+        qos = yaml.safe_load(ch.metadata["offered_qos_profiles"])
+        assert len(qos) == 1 or topic == "/diagnostics"  # one QoS entry per publisher
+        assert qos[0]["reliability"] == "reliable" and qos[0]["durability"] == "volatile"
+        assert qos[0]["deadline"] == {"sec": 9223372036, "nsec": 854775807}
+        assert ch.metadata["topic_type_hash"].startswith("RIHS01_") and len(ch.metadata["topic_type_hash"]) == 71
+    stats = summary.statistics
+    counts = {summary.channels[cid].topic: n for cid, n in stats.channel_message_counts.items()}
+    assert counts["/pitch/state"] == counts["/pitch/moment"] == counts["/clock"] == 6001
+    assert stats.chunk_count == len(summary.chunk_indexes) > 0
+    assert all(ci.message_index_length > 0 for ci in summary.chunk_indexes)
+    # The recorder's report: nothing dropped.
+    report = written_counts(result.logs["recorder"])
+    assert report["/pitch/state"] == (6001, 6001) and report["/pitch/moment"] == (6001, 6001)
+
+
+def test_recorded_values_equal_published_by_three_decoders(lockstep_log):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    path, result = lockstep_log
+    published = result.trajectory  # what the in-process collector received from the plant
+    log = read_log(path)
+    fixed = log.columns("pitch/state")
+    assert log.complete and log.series[log.channel("pitch/state").id].fallback == 0
+    np.testing.assert_array_equal(fixed["position"], published.theta)
+    np.testing.assert_array_equal(fixed["velocity"], published.q)
+    np.testing.assert_array_equal(fixed["effort"][1:], published.moment[:-1])
+    stamp_ns = fixed["sec"].astype(np.int64) * 1_000_000_000 + fixed["nanosec"]
+    np.testing.assert_array_equal(stamp_ns / 1e9, published.t)
+    assert np.all(fixed["publish_time"] <= fixed["log_time"])  # sent before received
+    generic, raw = [], []
+    with open(path, "rb") as fh:
+        for _, _, message, decoded in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=["/pitch/state"], log_time_order=False):
+            generic.append((decoded.position[0], decoded.velocity[0], decoded.effort[0]))
+            m = deserialize_message(message.data, JointState)
+            raw.append((m.position[0], m.velocity[0], m.effort[0]))
+    ours = np.column_stack([fixed["position"], fixed["velocity"], fixed["effort"]])
+    np.testing.assert_array_equal(np.array(generic), ours)
+    np.testing.assert_array_equal(np.array(raw), ours)
+
+
+def test_late_topic_recorded_and_counts_match(processes, tmp_path, publisher_script):
+    out = tmp_path / "late.mcap"
+    rec = processes.node("recorder", params={"output": str(out), "topics": "[pitch/state,pitch/moment,/late]"})
+    pub = start_publisher(processes, publisher_script, 600, late_after=300)
+    assert wait_for(lambda: "done" in log_text(pub), timeout=60)
+    time.sleep(0.5)
+    assert processes.stop(rec, signal.SIGINT) == 0
+    log = read_log(out)
+    assert log.complete
+    late = log.decoded("/late")
+    assert len(late) == 300 and late[0][2].data == "late 300" and late[-1][2].data == "late 599"
+    np.testing.assert_array_equal(log.columns("pitch/state")["position"], np.arange(600.0))
+    np.testing.assert_array_equal(log.columns("pitch/moment")["data"], np.arange(600) * 0.25)
+    report = written_counts(log_text(rec))
+    assert report == {"/pitch/state": (600, 600), "/pitch/moment": (600, 600), "/late": (300, 300)}
+
+
+def test_existing_output_is_an_error_or_gets_a_suffix(processes, tmp_path):
+    out = tmp_path / "taken.mcap"
+    out.write_bytes(b"keep me")
+    rec = processes.node("recorder", params={"output": str(out)}, name="rec_error")
+    assert rec.wait(30) == 1
+    assert "output=" in log_text(rec) and "never overwrites" in log_text(rec)
+    assert out.read_bytes() == b"keep me"
+    rec = processes.node("recorder", params={"output": str(out), "if_exists": "suffix"}, name="rec_suffix")
+    assert wait_for(lambda: "recording" in log_text(rec), timeout=30)
+    assert processes.stop(rec) == 0
+    assert str(tmp_path / "taken_1.mcap") in log_text(rec)
+    assert read_log(tmp_path / "taken_1.mcap").complete and out.read_bytes() == b"keep me"
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    rec = processes.node("recorder", params={"output": str(blocker / "x.mcap")}, name="rec_bad")
+    assert rec.wait(30) == 1
+    assert f"cannot create folder {blocker}" in log_text(rec)
+
+
+def test_sigterm_mid_run_leaves_a_complete_file(processes, tmp_path, publisher_script):
+    out = tmp_path / "term.mcap"
+    rec = processes.node("recorder", params={"output": str(out)})
+    pub = start_publisher(processes, publisher_script, 100000, period=0.001)
+    assert wait_for(lambda: "\n1000\n" in log_text(pub), timeout=60)
+    assert processes.stop(rec, signal.SIGTERM) == 0
+    from mcap.reader import make_reader
+    with open(out, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    log = read_log(out)
+    assert log.complete and summary is not None
+    report = written_counts(log_text(rec))
+    n = len(log.columns("pitch/state")["position"])
+    assert report["/pitch/state"][1] == n == summary.statistics.channel_message_counts[log.channel("pitch/state").id]
+    np.testing.assert_array_equal(log.columns("pitch/state")["position"], np.arange(n))
+
+
+def test_sigkill_mid_run_salvages_all_but_the_last_flush_interval(processes, tmp_path, publisher_script):
+    out = tmp_path / "kill.mcap"
+    rec = processes.node("recorder", params={"output": str(out), "flush_interval": 0.5})
+    pub = start_publisher(processes, publisher_script, 100000, period=0.001)
+    assert wait_for(lambda: "\n2000\n" in log_text(pub), timeout=60)
+    killed_at = time.time_ns()
+    assert processes.stop(rec, signal.SIGKILL) == -signal.SIGKILL
+    log = read_log(out)
+    assert not log.complete and log.problem
+    states = log.columns("pitch/state")
+    k = states["position"]
+    assert k.size > 500
+    np.testing.assert_array_equal(k, np.arange(k.size))  # a gap-free prefix of what was sent
+    stamp = states["sec"].astype(np.int64) * 1_000_000_000 + states["nanosec"]
+    # Everything published more than the flush interval (plus generous slack for a loaded
+    # box) before the kill is in the file.
+    assert stamp[-1] >= killed_at - int((0.5 + 2.0) * 1e9)
