@@ -8,7 +8,10 @@ localhost-only discovery, domain from --domain, else ROS_DOMAIN_ID, else one pic
 import math
 import sys
 import tempfile
+import time
 from pathlib import Path
+
+from ..validation import ParameterError
 
 
 def add_arguments(parser):
@@ -23,6 +26,9 @@ def add_arguments(parser):
     parser.add_argument("--timeout", type=float, default=None, help="wall seconds before giving up")
     parser.add_argument("--out", default=None, help="also write trajectory.csv, metrics.json, figures here")
     parser.add_argument("--no-plots", action="store_true", help="with --out: skip the figures")
+    parser.add_argument("--record", default=None, metavar="LOG.mcap",
+                        help="MCAP log of the run (default: logs/<scenario>_<UTC time>.mcap); never overwritten")
+    parser.add_argument("--no-record", action="store_true", help="do not start the recorder")
 
 
 def _nest(values):
@@ -84,13 +90,19 @@ def main(args):
     if args.real_time_factor is not None:
         extra["real_time_factor"] = args.real_time_factor
     domain = pick_domain_id(args.domain)
+    record = None if args.no_record else Path(args.record or time.strftime(
+        f"logs/{scenario.name}_%Y%m%d_%H%M%S.mcap", time.gmtime()))
+    if record is not None and record.exists():
+        raise ParameterError("record", str(record), "exists; the recorder never overwrites a log")
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"{scenario.name}.yaml"
         write_params_file(args, path)
         print(f"scenario {scenario.name}: {'PD Kp=%g Kd=%g' % (c.kp, c.kd) if c else 'open loop'}, "
               f"dt={scenario.dt:g} s, T={scenario.duration:g} s, mode={extra.get('mode', 'lockstep')}; "
               f"ROS_DOMAIN_ID={domain}, localhost discovery", flush=True)
-        result = run_loop(path, domain_id=domain, extra_plant_params=extra, timeout=args.timeout)
+        result = run_loop(path, domain_id=domain, extra_plant_params=extra, timeout=args.timeout, record=record)
+    if record is not None:
+        print(f"recorded {record} (pitch-sim analyze {record})")
     traj = result.trajectory
     codes = ", ".join(f"{k}={v}" for k, v in result.returncodes.items())
     if not result.complete:
