@@ -247,6 +247,7 @@ class Plant(Node):
             self._last_command_mono = time.monotonic()
             self._rt_rebase()
             self._publish_state()
+            self._sent.append(self._published_ns)
             self._tick = self.create_timer(self._rt_period(), self._on_tick, clock=self._steady)
         else:
             if self.params["real_time_factor"] > 0:
@@ -401,8 +402,7 @@ class Plant(Node):
         now = time.monotonic()
         self._last_command_mono = now
         if self._realtime:
-            if self._sent:
-                self._record_latency(now - self._sent.popleft())
+            self._record_realtime_latency(info["source_timestamp"])
             self._timed_out = False
             return None
         if not self.waiting:
@@ -414,6 +414,16 @@ class Plant(Node):
             return None
         return value
 
+    def _record_realtime_latency(self, sent_ns):
+        """Receipt time minus the publish time of the newest state published before the
+        command was sent (system clock): exact while the controller keeps up, a lower bound
+        when it answers a backlog (commands carry no stamp)."""
+        sent = self._sent
+        for i in range(len(sent) - 1, -1, -1):
+            if sent[i] <= sent_ns:
+                self._record_latency((time.time_ns() - sent[i]) * 1e-9)
+                return
+
     def _record_latency(self, seconds):
         if self._latency_n < self._latency.size:
             self._latency[self._latency_n] = seconds
@@ -422,21 +432,37 @@ class Plant(Node):
     # Real time -----------------------------------------------------------------------------
 
     def _on_tick(self):
-        if self.paused or self.finished:
-            return
-        now = time.monotonic_ns()
-        rtf = self._rt_factor()
-        dt = self.stepper.dt
-        k_target = int((now - self._rt_wall0) * 1e-9 * rtf / dt)
+        """Real time: integrate every step that is due, then wait for commands until the next.
+
+        Runs for at most FAST_TURN s per executor turn; step k is due at
+        t_0 + k·Δt/real_time_factor on the monotonic clock, so lateness never stretches time.
+        """
+        turn_end = time.monotonic() + FAST_TURN
+        period_ns = self.stepper.dt / self._rt_factor() * 1e9
+        while not (self.paused or self.finished):
+            if not self._due_steps(period_ns):
+                return
+            next_due = (self._rt_wall0 + (self._rt_k + 1) * period_ns) * 1e-9
+            if next_due > turn_end:
+                return
+            while True:
+                taken = self._fast.take(next_due)
+                if taken is None:
+                    break
+                self._accept(taken[1].data, taken[2])
+
+    def _due_steps(self, period_ns):
+        """Integrate the steps due by now (ZOH of the latest command); False when finished."""
+        k_target = int((time.monotonic_ns() - self._rt_wall0) / period_ns)
         missed = k_target - self._rt_k
         if missed <= 0:
-            return
+            return True
         if missed > 1:
             self.counts["overruns"] += 1
             self.counts["late_steps"] += missed - 1
         if (self._last_command_mono is not None and not self._timed_out
-                and self.params["command_publishers"] > 0
-                and time.monotonic() - self._last_command_mono > self.params["command_timeout"]):
+                and self.params.values["command_publishers"] > 0
+                and time.monotonic() - self._last_command_mono > self.params.values["command_timeout"]):
             self._timed_out = True
             self.counts["timeouts"] += 1
             self._sent.clear()
@@ -445,10 +471,11 @@ class Plant(Node):
         command = self._policy_moment() if self._timed_out else self.last_command
         for _ in range(missed):
             self._rt_k += 1
-            self._sent.append(time.monotonic())
             if not self._step(command):
-                return
-        self.sim_minus_wall = self._rt_k * dt - (time.monotonic_ns() - self._rt_wall0) * 1e-9 * rtf
+                return False
+            self._sent.append(self._published_ns)
+        self.sim_minus_wall = (self._rt_k * period_ns - (time.monotonic_ns() - self._rt_wall0)) * 1e-9 * self._rt_factor()
+        return True
 
     # Services ------------------------------------------------------------------------------
 
