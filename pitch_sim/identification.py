@@ -31,6 +31,8 @@ from .validation import ParameterError
 
 #: Relative tolerance on the uniformity of the sample times.
 UNIFORM_RTOL = 1e-6
+#: Shortest run of consecutive samples used from a log with missing samples.
+MIN_SEGMENT = 10
 NAMES = ("inertia", "damping", "stiffness", "bias")
 UNITS = {"inertia": "kg·m²", "damping": "N·m·s/rad", "stiffness": "N·m/rad", "bias": "N·m",
          "theta0": "rad", "q0": "rad/s"}
@@ -48,7 +50,8 @@ class Series:
 
     @property
     def dt(self):
-        return float(self.t[1] - self.t[0])
+        """Median sample step [s]."""
+        return float(np.median(np.diff(self.t)))
 
 
 @dataclass
@@ -57,7 +60,7 @@ class Identification:
 
     estimates: dict
     standard_errors: dict
-    correlation: list
+    correlation: dict
     fit: dict
     noise: dict
     start: dict
@@ -113,7 +116,11 @@ def read_series(path):
 
 
 def check_series(series, t_start=None, t_end=None):
-    """Validated (and optionally windowed) copy: finite, ≥ 20 samples, uniform Δt."""
+    """Validated (optionally windowed) copy: finite, ≥ 20 samples, on a uniform Δt grid.
+
+    Missing samples (a lossy log) are allowed: every time step must be a whole multiple of
+    the median Δt; the log is then fitted segment by segment (see ``segments``).
+    """
     t = np.asarray(series.t, float)
     keep = np.ones(t.size, bool)
     if t_start is not None:
@@ -132,11 +139,23 @@ def check_series(series, t_start=None, t_end=None):
                                  f"must be finite (first bad sample {int(np.argmax(bad))})")
     steps = np.diff(t)
     dt = float(np.median(steps))
-    if dt <= 0 or np.max(np.abs(steps - dt)) > UNIFORM_RTOL * max(dt, 1.0) + 1e-9 * dt:
-        worst = int(np.argmax(np.abs(steps - dt)))
+    ratio = steps / dt if dt > 0 else steps
+    off_grid = np.abs(ratio - np.rint(ratio)) > UNIFORM_RTOL * np.maximum(1.0, ratio) + 1e-9
+    if dt <= 0 or (np.rint(ratio) < 1).any() or off_grid.any():
+        worst = int(np.argmax(off_grid | (np.rint(ratio) < 1)))
         raise ParameterError("t", f"step {steps[worst]!r} at sample {worst}",
-                             f"must be uniformly sampled (median Δt = {dt!r} s)")
+                             f"must be a whole multiple of the median Δt = {dt!r} s (uniform sampling)")
     return Series(t, theta, q, moment, series.source)
+
+
+def segments(series, min_samples=MIN_SEGMENT):
+    """[(start, stop)] index ranges of the runs of consecutive samples (no missing Δt) with at
+    least ``min_samples`` samples, longest first."""
+    steps = np.diff(series.t)
+    gaps = np.nonzero(steps > 1.5 * series.dt)[0]
+    bounds = np.concatenate([[0], gaps + 1, [series.t.size]])
+    runs = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b - a >= min_samples]
+    return sorted(runs, key=lambda r: r[0] - r[1])
 
 
 def simulate(params, moment, n, dt):
@@ -163,6 +182,12 @@ def simulate(params, moment, n, dt):
 def noise_level(x):
     """Robust white-noise σ from second differences: MAD(Δ²x)·1.4826/√6."""
     d2 = np.diff(x, 2)
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
+
+
+def noise_level_runs(runs):
+    """``noise_level`` over several runs of consecutive samples (second differences within runs)."""
+    d2 = np.concatenate([np.diff(r, 2) for r in runs if r.size >= 3])
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
@@ -200,43 +225,78 @@ def _r2(y, y_fit):
     return 1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan
 
 
+def _subseries(s, run):
+    a, b = run
+    return Series(s.t[a:b], s.theta[a:b], s.q[a:b], s.moment[a:b], s.source)
+
+
 def identify(series, fit_bias=True, t_start=None, t_end=None):
-    """Identification of (I, c, k[, b]) from a Series; see the module docstring."""
+    """Identification of (I, c, k[, b]) from a Series; see the module docstring.
+
+    A log with missing samples is fitted on its runs of consecutive samples, each simulated
+    from its own fitted initial state (the moment over a gap is unknown).
+    """
     from scipy.optimize import least_squares
+    from scipy.sparse import lil_matrix
 
     s = check_series(series, t_start, t_end)
-    n, dt = s.t.size, s.dt
-    u = s.moment[:-1]
+    dt = s.dt
+    runs = sorted(segments(s))
+    if not runs:
+        raise ParameterError("log", s.source, f"has no run of {MIN_SEGMENT} consecutive samples")
+    parts = [_subseries(s, r) for r in runs]
+    n = sum(p.t.size for p in parts)
+    u = np.concatenate([p.moment[:-1] for p in parts])
     if np.ptp(u) <= 1e-12 * max(1.0, float(np.max(np.abs(u)))):
         raise ParameterError("moment", f"constant {float(u[0])!r} N·m",
                              "must vary over the log: with a constant moment I, c, k and the bias "
                              "are not identifiable (use a step, doublet, chirp or closed-loop log)")
-    sigma_theta = max(noise_level(s.theta), 1e-12 * max(1.0, float(np.ptp(s.theta))))
-    sigma_q = max(noise_level(s.q), 1e-12 * max(1.0, float(np.ptp(s.q))))
-    start = equation_error(s, fit_bias)
-    x0 = [start["inertia"], start["damping"], start["stiffness"], start["bias"], s.theta[0], s.q[0]]
-    if not (x0[0] > 0 and math.isfinite(x0[0])):
-        x0[0] = 1.0
-    free = [0, 1, 2, 3, 4, 5] if fit_bias else [0, 1, 2, 4, 5]
+    theta_all = np.concatenate([p.theta for p in parts])
+    q_all = np.concatenate([p.q for p in parts])
+    sigma_theta = max(noise_level_runs([p.theta for p in parts]), 1e-12 * max(1.0, float(np.ptp(theta_all))))
+    sigma_q = max(noise_level_runs([p.q for p in parts]), 1e-12 * max(1.0, float(np.ptp(q_all))))
+    longest = max(parts, key=lambda p: p.t.size)
+    start = equation_error(longest, fit_bias) if longest.t.size >= 60 else {
+        "inertia": 1.0, "damping": 0.5, "stiffness": 2.0, "bias": 0.0}
+    if not (start["inertia"] > 0 and math.isfinite(start["inertia"])):
+        start["inertia"] = 1.0
+    n_global = 4 if fit_bias else 3
+    x0 = [start["inertia"], start["damping"], start["stiffness"]] + ([start["bias"]] if fit_bias else [])
+    for p in parts:
+        x0 += [p.theta[0], p.q[0]]
+    x0 = np.array(x0, float)
 
-    def full(p):
-        x = np.array(x0, float)
-        x[free] = p
-        if not fit_bias:
-            x[3] = 0.0
-        return x
+    def plant_of(x, k):
+        bias = x[3] if fit_bias else 0.0
+        j = n_global + 2 * k
+        return (x[0], x[1], x[2], bias, x[j], x[j + 1])
 
-    def residuals(p):
-        th, q = simulate(full(p), s.moment, n, dt)
-        return np.concatenate([(th - s.theta) / sigma_theta, (q - s.q) / sigma_q])
+    def simulate_all(x):
+        return [simulate(plant_of(x, k), p.moment, p.t.size, dt) for k, p in enumerate(parts)]
 
-    lower = np.full(len(free), -np.inf)
+    def residuals(x):
+        out = []
+        for (th, q), p in zip(simulate_all(x), parts):
+            out += [(th - p.theta) / sigma_theta, (q - p.q) / sigma_q]
+        return np.concatenate(out)
+
+    lower = np.full(x0.size, -np.inf)
     lower[0] = 1e-12
-    sol = least_squares(residuals, np.array(x0)[free], bounds=(lower, np.inf), x_scale="jac",
-                        method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
-    p = full(sol.x)
-    jac = sol.jac
-    dof = max(1, 2 * n - len(free))
+    options = {}
+    if len(parts) > 1:
+        sparsity = lil_matrix((2 * n, x0.size), dtype=int)
+        row = 0
+        for k, p in enumerate(parts):
+            rows = slice(row, row + 2 * p.t.size)
+            sparsity[rows, :n_global] = 1
+            sparsity[rows, n_global + 2 * k:n_global + 2 * k + 2] = 1
+            row += 2 * p.t.size
+        options = {"jac_sparsity": sparsity, "tr_solver": "lsmr"}
+    sol = least_squares(residuals, x0, bounds=(lower, np.inf), x_scale="jac", method="trf",
+                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400, **options)
+    x = sol.x
+    jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
+    dof = max(1, 2 * n - x.size)
     s2 = float(np.sum(sol.fun ** 2) / dof)
     jtj = jac.T @ jac
     cond = float(np.linalg.cond(jtj))
@@ -244,26 +304,33 @@ def identify(series, fit_bias=True, t_start=None, t_end=None):
         raise ParameterError("log", s.source, f"does not excite the dynamics enough to identify "
                              f"I, c, k{', b' if fit_bias else ''} (cond(JᵀJ) = {cond:.3g})")
     cov = np.linalg.inv(jtj) * s2
-    se_free = np.sqrt(np.diag(cov))
-    names = ("inertia", "damping", "stiffness", "bias", "theta0", "q0")
-    free_names = [names[i] for i in free]
-    se = {name: float(v) for name, v in zip(free_names, se_free)}
+    se_all = np.sqrt(np.diag(cov))
+    names = ["inertia", "damping", "stiffness"] + (["bias"] if fit_bias else []) + ["theta0", "q0"]
+    idx = list(range(n_global + 2))
+    estimates = dict(zip(("inertia", "damping", "stiffness", "bias", "theta0", "q0"),
+                         (float(v) for v in plant_of(x, 0))))
+    se = {name: float(se_all[i]) for name, i in zip(names, idx)}
     if not fit_bias:
         se["bias"] = 0.0
-    corr = cov / np.outer(se_free, se_free)
-    th, q = simulate(p, s.moment, n, dt)
-    fit = {"r2_theta": _r2(s.theta, th), "r2_q": _r2(s.q, q),
-           "nrmse_theta": float(np.sqrt(np.mean((th - s.theta) ** 2)) / max(np.ptp(s.theta), 1e-300)),
-           "nrmse_q": float(np.sqrt(np.mean((q - s.q) ** 2)) / max(np.ptp(s.q), 1e-300)),
-           "rms_residual_theta": float(np.sqrt(np.mean((th - s.theta) ** 2))),
-           "rms_residual_q": float(np.sqrt(np.mean((q - s.q) ** 2))),
-           "weighted_residual_variance": s2, "condition_number": cond, "evaluations": int(sol.nfev)}
+    sub = cov[np.ix_(idx, idx)]
+    corr = sub / np.outer(se_all[idx], se_all[idx])
+    sims = simulate_all(x)
+    th = np.concatenate([a for a, _ in sims])
+    q = np.concatenate([b for _, b in sims])
+    fit = {"r2_theta": _r2(theta_all, th), "r2_q": _r2(q_all, q),
+           "nrmse_theta": float(np.sqrt(np.mean((th - theta_all) ** 2)) / max(np.ptp(theta_all), 1e-300)),
+           "nrmse_q": float(np.sqrt(np.mean((q - q_all) ** 2)) / max(np.ptp(q_all), 1e-300)),
+           "rms_residual_theta": float(np.sqrt(np.mean((th - theta_all) ** 2))),
+           "rms_residual_q": float(np.sqrt(np.mean((q - q_all) ** 2))),
+           "weighted_residual_variance": s2, "condition_number": cond, "evaluations": int(sol.nfev),
+           "segments": len(parts), "missing_samples": int(round((s.t[-1] - s.t[0]) / dt)) + 1 - s.t.size,
+           "unused_samples": s.t.size - n}
     return Identification(
-        estimates={name: float(v) for name, v in zip(names, p)},
-        standard_errors=se,
-        correlation={"parameters": free_names, "matrix": corr.tolist()},
+        estimates=estimates, standard_errors=se,
+        correlation={"parameters": names, "matrix": corr.tolist()},
         fit=fit, noise={"theta": sigma_theta, "q": sigma_q}, start=start, samples=n, dt=dt,
-        bias_fitted=fit_bias, source=s.source, simulated={"t": s.t, "theta": th, "q": q})
+        bias_fitted=fit_bias, source=s.source,
+        simulated={"t": np.concatenate([p.t for p in parts]), "theta": th, "q": q})
 
 
 def fit_figure(series, result):
@@ -274,7 +341,7 @@ def fit_figure(series, result):
     import matplotlib.pyplot as plt
 
     t = result.simulated["t"]
-    keep = (series.t >= t[0] - 1e-12) & (series.t <= t[-1] + 1e-12)
+    keep = np.isin(series.t, t)
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 8))
     axes[0].plot(series.t[keep], series.theta[keep], ".", ms=1.5, color="grey", label="log")
     axes[0].plot(t, result.simulated["theta"], lw=1.2, label="fitted model (free simulation)")

@@ -33,6 +33,10 @@ def main(args):
     result = identify(series, fit_bias=not args.no_bias, t_start=args.t_start, t_end=args.t_end)
     print(f"log {args.log}: {result.samples} samples, Δt = {result.dt:g} s, "
           f"noise σ_θ = {result.noise['theta']:.3g} rad, σ_q = {result.noise['q']:.3g} rad/s")
+    if result.fit["segments"] > 1 or result.fit["missing_samples"]:
+        print(f"  the log misses {result.fit['missing_samples']} samples: fitted on {result.fit['segments']} runs "
+              f"of consecutive samples, each from its own initial state ({result.fit['unused_samples']} "
+              f"samples in runs too short to use)")
     head = f"{'parameter':<10} {'estimate':>12} {'std. error':>11} {'95 % interval':>27}  unit"
     if truth:
         head += f"  {'true':>9} {'error [%]':>9}"
@@ -43,8 +47,8 @@ def main(args):
         line = (f"{name:<10} {est:>12.6g} {se:>11.3g} [{est - 1.96 * se:>12.6g}, {est + 1.96 * se:>12.6g}]  "
                 f"{UNITS[name]}")
         if truth and name in truth:
-            err = (100.0 * (est - truth[name]) / truth[name]) if truth[name] else float("nan")
-            line += f"  {truth[name]:>9.6g} {err:>9.4f}"
+            err = f"{100.0 * (est - truth[name]) / truth[name]:>9.4f}" if truth[name] else f"{'n/a':>9}"
+            line += f"  {truth[name]:>9.6g} {err}"
         print(line)
     d = result.derived()
     f = result.fit

@@ -74,7 +74,10 @@ class Table:
 
 
 def fmt_cell(value, fmt):
-    """Format one cell: None/NaN → 'n/a', bools → yes/no, strings as they are."""
+    """Format one cell: None/NaN → 'n/a', bools → yes/no, strings as they are; ``fmt`` is a
+    format string or a callable(value) -> str."""
+    if callable(fmt):
+        return fmt(value)
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "n/a"
     if isinstance(value, (bool, np.bool_)):
@@ -105,6 +108,14 @@ def json_value(value):
         value = float(value)
         return value if math.isfinite(value) else None
     return value
+
+
+def settling_cell(value):
+    """Cell for {"settled", "settling_time", "needed", "window"}: the time, or 'not settled
+    within W s (needs X s)'."""
+    if value["settled"]:
+        return f"{value['settling_time']:.3f}"
+    return f"not settled within {value['window']:g} s (needs {value['needed']:.2f} s)"
 
 
 def none_if_nan(value):

@@ -18,7 +18,7 @@ from ..inputs import Step
 from ..metrics import step_metrics_batch
 from .common import (INERTIA, STEP_MOMENT, STEP_TIME, STIFFNESS, STUDY_DT, STUDY_DURATION,
                      Discrepancy, StudyResult, Table, damping_set, exact_step_metrics,
-                     none_if_nan, save_figure, study_plant, theoretical_overshoot,
+                     none_if_nan, save_figure, settling_cell, study_plant, theoretical_overshoot,
                      theoretical_peak_time)
 
 NAME = "damping"
@@ -74,10 +74,10 @@ def run(out_dir, quick=False, progress=None):
             "peak_time_rel_error": (abs(peak_time - tp_theory) / tp_theory if zeta < 1 else None),
         }
         per_case[label] = case
-        settle_text = (f"{ts6:.3f}" if settled6 else
-                       f"not settled within {STUDY_DURATION - STEP_TIME:g} s after the step (needs {ts_long:.2f} s)")
+        settle = {"settled": settled6, "settling_time": ts6, "needed": ts_long,
+                  "window": STUDY_DURATION - STEP_TIME}
         rows.append([label, zeta, plant.regime(), case["overshoot"], os_theory, peak_time, tp_theory,
-                     case["rise_time"], settle_text, ts_long, exact.settling_time, ss_6, ss_measured, theta_ss])
+                     case["rise_time"], settle, ts_long, exact.settling_time, ss_6, ss_measured, theta_ss])
 
     fig, ax = plt.subplots(figsize=(8.5, 5.5))
     for i, label in enumerate(labels):
@@ -113,7 +113,7 @@ def run(out_dir, quick=False, progress=None):
         "'exact t_s' is the 2 % settling time of the closed-form solution.",
         [("case", "{}"), ("ζ", "{:.4f}"), ("regime", "{}"), ("OS [%]", "{:.4f}"),
          ("exp(−ζπ/√(1−ζ²)) [%]", "{:.4f}"), ("t_peak [s]", "{:.4f}"), ("π/ω_d [s]", "{:.4f}"),
-         ("t_rise [s]", "{:.4f}"), ("t_settle, 6 s window [s]", "{}"), ("t_settle [s]", "{:.3f}"),
+         ("t_rise [s]", "{:.4f}"), ("t_settle, 6 s window [s]", settling_cell), ("t_settle [s]", "{:.3f}"),
          ("exact t_s [s]", "{:.3f}"), ("θ(6 s) [rad]", "{:.4f}"), (f"θ({LONG_DURATION:g} s) [rad]", "{:.5f}"),
          ("U0/k [rad]", "{:.4f}")],
         rows)

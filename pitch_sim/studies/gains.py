@@ -57,6 +57,7 @@ def best_pair(kp, kd, overshoot, settling):
 
 def run(out_dir, quick=False, progress=None):
     import matplotlib.pyplot as plt
+    from matplotlib.colors import TwoSlopeNorm
 
     kps, kds, dt = grid(quick)
     KP, KD = np.meshgrid(kps, kds, indexing="ij")
@@ -77,8 +78,9 @@ def run(out_dir, quick=False, progress=None):
     panels = ((overshoot, "overshoot [%]", "viridis"), (settling, "2 % settling time [s]", "magma_r"),
               (zeta, "ζ_cl", "coolwarm"))
     for ax, (values, label, cmap) in zip(axes, panels):
+        norm = TwoSlopeNorm(vmin=0.0, vcenter=1.0, vmax=max(2.0, float(np.nanmax(zeta)))) if label == "ζ_cl" else None
         img = ax.imshow(values.T, origin="lower", extent=ext, aspect="auto", cmap=cmap,
-                        interpolation="nearest")
+                        interpolation="nearest", norm=norm)
         fig.colorbar(img, ax=ax, label=label)
         ax.plot(kp_line, kd_crit, "w-", lw=2)
         ax.plot(kp_line, kd_crit, "k--", lw=1, label="ζ_cl = 1")

@@ -25,6 +25,7 @@ K_RANGE = (0.25, 10.0)
 
 def run(out_dir, quick=False, progress=None):
     import matplotlib.pyplot as plt
+    from matplotlib.colors import TwoSlopeNorm
 
     n = 25 if quick else 80
     cs = np.linspace(*C_RANGE, n)
@@ -56,8 +57,9 @@ def run(out_dir, quick=False, progress=None):
     k_line = np.linspace(*K_RANGE, 400)
     for ax, values, label, cmap in ((axes[0], zeta, "ζ", "coolwarm"),
                                     (axes[1], settling, "2 % settling time [s]", "magma_r")):
+        norm = TwoSlopeNorm(vmin=0.0, vcenter=1.0, vmax=3.0) if label == "ζ" else None
         img = ax.imshow(values.T, origin="lower", extent=ext, aspect="auto", cmap=cmap,
-                        interpolation="nearest", vmax=3.0 if label == "ζ" else None)
+                        interpolation="nearest", norm=norm)
         fig.colorbar(img, ax=ax, label=label)
         ax.plot(2.0 * np.sqrt(INERTIA * k_line), k_line, "w-", lw=2.2)
         ax.plot(2.0 * np.sqrt(INERTIA * k_line), k_line, "k--", lw=1,
@@ -69,9 +71,9 @@ def run(out_dir, quick=False, progress=None):
         ax.set_ylabel("k [N·m/rad]")
         ax.text(1.0, 8.5, "underdamped", fontsize=9, color="k")
         ax.text(7.5, 1.2, "overdamped", fontsize=9, color="k")
-    axes[0].set_title("damping ratio ζ (colour clipped at 3)")
+    axes[0].set_title("damping ratio ζ (white: ζ = 1; colour clipped at 3)")
     axes[1].set_title(f"settling time, open-loop step (blank: not settled in {DURATION:g} s)")
-    axes[0].legend(fontsize=7, loc="lower right")
+    axes[0].legend(fontsize=7, loc="center right")
     ax = axes[2]
     ax.plot(zetas, ts_wn, lw=1.2)
     ax.axvline(1.0, color="k", ls="--", lw=0.8, label="ζ = 1")

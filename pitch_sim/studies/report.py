@@ -76,7 +76,22 @@ def via_ros_section(via_ros):
     for name, row in via_ros["cases"].items():
         lines.append(f"| {name} | {row['samples']} | {row['max_theta_difference']:.3e} | "
                      f"{row['max_metric_difference']:.3e} | {'yes' if row['equal'] else 'no'} |")
-    return lines + ["", f"All equal: {'yes' if via_ros['all_equal'] else 'no'}.", ""]
+    lines += ["", f"All equal (tolerance {via_ros.get('tolerance', 0):g}): {'yes' if via_ros['all_equal'] else 'no'}.", ""]
+    ident = via_ros.get("identification")
+    if ident and not ident.get("error"):
+        lines += ["Identification (`pitch-sim identify`) on the recorded MCAP log of the PD run "
+                  f"(`{ident['log']}`), as recorded and with white sensor noise σ_θ = {ident['noise']['theta']:g} rad, "
+                  f"σ_q = {ident['noise']['q']:g} rad/s added:", "",
+                  "| log | I | c | k | max relative error | R²(θ) | runs of samples |", "|---|---|---|---|---|---|---|"]
+        for key in ("recorded", "with_noise"):
+            r = ident[key]
+            e = r["estimates"]
+            lines.append(f"| {key.replace('_', ' ')} | {e['inertia']:.6g} | {e['damping']:.6g} | {e['stiffness']:.6g} | "
+                         f"{max(r['relative_errors'].values()):.2e} | {r['fit']['r2_theta']:.6f} | {r['fit']['segments']} |")
+        lines.append("")
+    elif ident:
+        lines += [f"Identification on the recorded log failed: {ident['error']}", ""]
+    return lines
 
 
 def write(out_dir, results, runtime=None, quick=False, via_ros=None):

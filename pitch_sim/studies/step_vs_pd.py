@@ -22,7 +22,7 @@ from ..evaluation import scenario_step
 from ..metrics import step_metrics
 from ..resources import config_path
 from ..scenario import Scenario
-from .common import (STUDY_DURATION, Discrepancy, StudyResult, Table, none_if_nan, save_figure,
+from .common import (Discrepancy, StudyResult, Table, save_figure, settling_cell,
                      theoretical_overshoot)
 
 NAME = "step-vs-pd"
@@ -96,8 +96,8 @@ def run(out_dir, quick=False, progress=None):
         }
         per_case[label] = case
         runs[label] = (sc, traj)
-        settle = (f"{m6['settling_time']:.3f}" if m6["settled"]
-                  else f"not settled within {sc.duration - scenario_step(sc)[0]:g} s (needs {m_long['settling_time']:.2f} s)")
+        settle = {"settled": m6["settled"], "settling_time": m6["settling_time"],
+                  "needed": m_long["settling_time"], "window": sc.duration - scenario_step(sc)[0]}
         rows.append([label, th["zeta"], th["natural_frequency"], m6["overshoot"], th["overshoot"],
                      m6["peak_time"], th["peak_time"], settle, m_long["y_final"], th["theta_ss"],
                      case["steady_state_error"], case["steady_state_error_theory"], m6["effort_max"]])
@@ -128,7 +128,7 @@ def run(out_dir, quick=False, progress=None):
         f"θ_final and e_ss = θ_ref − θ_final measured {LONG_EXTRA:g} s later.",
         [("case", "{}"), ("ζ_cl", "{:.4f}"), ("ω_n,cl [rad/s]", "{:.4f}"), ("OS [%]", "{:.3f}"),
          ("OS theory [%]", "{:.3f}"), ("t_peak [s]", "{:.4f}"), ("π/ω_d [s]", "{:.4f}"),
-         ("t_settle [s]", "{}"), ("θ_final [rad]", "{:.5f}"), ("θ_ss theory [rad]", "{:.5f}"),
+         ("t_settle [s]", settling_cell), ("θ_final [rad]", "{:.5f}"), ("θ_ss theory [rad]", "{:.5f}"),
          ("e_ss [rad]", "{:.5f}"), ("e_ss theory [rad]", "{:.5f}"), ("max|u_ctrl| [N·m]", "{:.4f}")],
         rows)
     ol, pd = per_case["open-loop step"], per_case["PD rejecting step"]

@@ -1,0 +1,141 @@
+"""``pitch-sim study --via-ros``: the damping and step-vs-PD scenarios through the real node loop.
+
+Each scenario runs through plant (and pd_controller) processes in lockstep via
+``launcher.run_loop`` (the PD run also with the recorder, writing an MCAP log) and its θ, q
+and step metrics are compared with the offline engine's. The last sample's moment is not
+published by the node loop (it would act after the run), so both sides use moment[N] =
+moment[N-1] for the effort metrics. Scenarios without a config file are written with
+``Scenario.to_yaml()`` to a temporary folder.
+"""
+
+import math
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ..engine import Trajectory, simulate_scenario
+from ..resources import config_path
+from ..scenario import Scenario
+from . import step_vs_pd
+from .common import critical_damping
+
+#: Metrics whose offline and node-loop values must agree to this (absolute, same units).
+TOLERANCE = 1e-9
+
+
+def cases(tmp):
+    """[(label, scenario file, Scenario)] of the damping set and the step-vs-PD comparison."""
+    out = []
+    for c in ("0.2", "0.5", "1", "1.5", "2", "4", "10"):
+        path = config_path(f"step_c{c}")
+        out.append((f"open-loop c = {c}", path, Scenario.from_yaml(path)))
+    base = Scenario.from_yaml(config_path("step_c0.5"))
+    crit = replace(base, plant=replace(base.plant, damping=critical_damping()), name="step_ccrit")
+    path = Path(tmp) / "step_ccrit.yaml"
+    path.write_text(crit.to_yaml())
+    out.append(("open-loop c = c_crit", path, crit))
+    for label, sc in step_vs_pd.scenarios()[1:]:
+        if sc.name == "pd_track_ff":
+            path = Path(tmp) / "pd_track_ff.yaml"
+            path.write_text(sc.to_yaml())
+        else:
+            path = config_path(sc.name)
+        out.append((label, path, sc))
+    return out
+
+
+def _held_last(traj):
+    moment = np.array(traj.moment, float)
+    moment[-1] = moment[-2]
+    return Trajectory(traj.t, traj.theta, traj.q, moment)
+
+
+def compare_one(label, path, scenario, domain_id=None, record=None):
+    """Offline vs node-loop comparison of one scenario: a result row (dict)."""
+    from ..launcher import run_loop
+
+    offline = simulate_scenario(scenario)
+    result = run_loop(path, domain_id=domain_id, record=record)
+    ros = result.trajectory
+    row = {"scenario": str(path), "samples": int(ros.t.size), "expected_samples": int(offline.t.size),
+           "complete": bool(result.complete), "returncodes": result.returncodes}
+    if ros.t.size != offline.t.size:
+        row.update(max_theta_difference=math.inf, max_q_difference=math.inf,
+                   max_metric_difference=math.inf, equal=False, metrics_offline=None, metrics_ros=None)
+        return row
+    stamp_error = float(np.max(np.abs(ros.t - offline.t)))
+    ros_traj = _held_last(Trajectory(offline.t, ros.theta, ros.q, ros.moment))
+    m_off = step_vs_pd.scenario_metrics(scenario, _held_last(offline))
+    m_ros = step_vs_pd.scenario_metrics(scenario, ros_traj)
+    diffs = {}
+    for key, a in m_off.items():
+        b = m_ros[key]
+        if a is None or b is None:
+            diffs[key] = 0.0 if a is b else math.inf
+        else:
+            diffs[key] = abs(float(a) - float(b))
+    worst = max(diffs.values())
+    row.update(stamp_error=stamp_error,
+               max_theta_difference=float(np.max(np.abs(ros.theta - offline.theta))),
+               max_q_difference=float(np.max(np.abs(ros.q - offline.q))),
+               max_moment_difference=float(np.max(np.abs(ros.moment[:-1] - offline.moment[:-1]))),
+               max_metric_difference=worst, metric_differences=diffs, metrics_offline=m_off,
+               metrics_ros=m_ros, equal=bool(worst <= TOLERANCE and stamp_error <= 1e-9))
+    return row
+
+
+def compare(out_dir, domain_id=None, progress=print):
+    """Run every case through the node loop; {"cases": {label: row}, "all_equal", ...}."""
+    try:
+        from .. import launcher  # noqa: F401
+    except ImportError as exc:
+        return {"error": f"the node loop is not available ({exc})", "cases": {}, "all_equal": False}
+    rows = {}
+    log_dir = Path(out_dir) / "via_ros"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    identification = None
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, path, scenario in cases(tmp):
+            record = log_dir / "pd.mcap" if scenario.name == "pd" else None
+            if record is not None and record.exists():
+                record.unlink()
+            row = compare_one(label, path, scenario, domain_id=domain_id, record=record)
+            rows[label] = row
+            if progress:
+                progress(f"  {label}: {row['samples']} samples, max |Δθ| = {row['max_theta_difference']:.3g} rad, "
+                         f"max |Δmetric| = {row['max_metric_difference']:.3g} -> "
+                         f"{'equal' if row['equal'] else 'DIFFERENT'}")
+            if record is not None and record.exists():
+                identification = identify_recorded(record, scenario)
+                row["log"] = str(record)
+    return {"cases": rows, "all_equal": all(r["equal"] for r in rows.values()),
+            "tolerance": TOLERANCE, "identification": identification}
+
+
+#: Sensor noise added to the recorded PD log for the noisy identification [rad], [rad/s].
+NOISE_THETA, NOISE_Q, NOISE_SEED = 1e-3, 2e-3, 5
+
+
+def identify_recorded(path, scenario):
+    """Identification on the recorded MCAP of the PD run, as recorded (the node loop has no
+    sensor noise) and with seeded white noise (σ_θ = 1 mrad, σ_q = 2 mrad/s) added."""
+    from ..identification import Series, identify, read_mcap
+
+    truth = {"inertia": scenario.plant.inertia, "damping": scenario.plant.damping,
+             "stiffness": scenario.plant.stiffness}
+    out = {"log": str(path), "noise": {"theta": NOISE_THETA, "q": NOISE_Q, "seed": NOISE_SEED}}
+    try:
+        series = read_mcap(path)
+        rng = np.random.default_rng(NOISE_SEED)
+        noisy = Series(series.t, series.theta + rng.normal(0, NOISE_THETA, series.t.size),
+                       series.q + rng.normal(0, NOISE_Q, series.t.size), series.moment, series.source)
+        for key, data in (("recorded", series), ("with_noise", noisy)):
+            result = identify(data)
+            out[key] = {"estimates": result.estimates, "standard_errors": result.standard_errors,
+                        "relative_errors": {k: abs(result.estimates[k] - v) / v for k, v in truth.items()},
+                        "fit": result.fit}
+    except Exception as exc:  # report, do not abort the comparison
+        out["error"] = str(exc)
+    return out

@@ -1,0 +1,200 @@
+"""pitch-sim study: the numbers of the reproduced study, the report and its figure files.
+
+The studies run once per module in quick mode (reduced grids, coarser steps where the
+study allows it); every assertion below holds on what is run."""
+
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+
+from pitch_sim import cli
+from pitch_sim.commands.study import run_studies
+from pitch_sim.model import PitchPlant
+from pitch_sim.studies import STUDIES, gains, report
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study")
+    results = run_studies([], out, quick=True, echo=lambda *a: None)
+    report.write(out, results, runtime=1.0, quick=True)
+    return out, {r.name: r for r in results}, json.loads((out / "metrics.json").read_text())
+
+
+def test_every_study_ran_in_order(study):
+    _, results, data = study
+    assert list(results) == list(STUDIES) == list(data["studies"])
+
+
+def test_convergence_slope_is_four(study):
+    m = study[1]["convergence"].metrics
+    assert m["slope"] == pytest.approx(4.0, abs=0.15)
+    # each halving of Δt divides the error by about 2⁴
+    assert np.all(np.abs(m["local_order"][2:] - 4.0) < 0.2)
+
+
+def test_timestep_stability_limits(study):
+    m = study[1]["timestep"].metrics
+    assert m["max_stable_dt"]["c=10"] == pytest.approx(0.284335, abs=1e-5)
+    assert m["max_stable_dt"]["c=0.5"] == pytest.approx(2.0876, abs=1e-3)
+    assert m["stiff_dt_0.3_stable"] is False and m["stiff_dt_0.3_radius"] > 1.2
+    assert m["check_max_error"] < 1e-8
+
+
+def test_damping_table_matches_theory(study):
+    cases = study[1]["damping"].metrics["cases"]
+    assert len(cases) == 8
+    under = [c for c in cases.values() if c["damping_ratio"] < 1]
+    assert len(under) == 5
+    for c in under:
+        assert c["overshoot"] == pytest.approx(c["overshoot_theory"], rel=0.005)
+        assert c["peak_time"] == pytest.approx(c["peak_time_theory"], rel=0.005)
+        assert c["settling_time"] == pytest.approx(c["settling_time_theory"], rel=0.01)
+    for c in cases.values():
+        assert c["theta_end_long"] == pytest.approx(0.5, abs=2e-3)
+        if c["damping_ratio"] >= 1:
+            assert c["overshoot"] < 1e-6 and c["peak_time"] is None
+    by_c = {c["damping"]: c for c in cases.values()}
+    assert by_c[4.0]["regime"] == "overdamped" and by_c[4.0]["damping_ratio"] == pytest.approx(math.sqrt(2))
+    assert by_c[2 * math.sqrt(2)]["regime"] == "critically damped"
+    # past critical, more damping is slower
+    assert by_c[2 * math.sqrt(2)]["settling_time"] < by_c[4.0]["settling_time"] < by_c[10.0]["settling_time"]
+    # c = 0.2 cannot settle in the study's 6 s window; it needs ≈ 38 s
+    assert by_c[0.2]["settled_within_6s"] is False
+    assert by_c[0.2]["settling_time"] == pytest.approx(38.2, abs=0.2)
+
+
+def test_phase_crossings_follow_regime(study):
+    for c in study[1]["phase"].metrics["cases"].values():
+        assert (c["step_crossings"] > 0) == (c["damping_ratio"] < 1)
+        assert c["step_distance_end"] < c["step_distance_6s"]
+
+
+def test_step_vs_pd_closed_loop(study):
+    cases = study[1]["step-vs-pd"].metrics["cases"]
+    pd = cases["PD rejecting step"]
+    assert pd["theory"]["zeta"] == pytest.approx(1.5 / (2 * math.sqrt(6)))
+    assert pd["theory"]["natural_frequency"] == pytest.approx(math.sqrt(6))
+    assert pd["steady_state_error"] == pytest.approx(-1 / 6, abs=1e-6)
+    assert pd["overshoot"] == pytest.approx(pd["theory"]["overshoot"], rel=0.005)
+    assert cases["PD tracking θ_ref"]["steady_state_error"] == pytest.approx(0.2 * 2 / 6, abs=1e-6)
+    assert abs(cases["PD tracking θ_ref + feed-forward"]["steady_state_error"]) < 1e-9
+    assert cases["open-loop step"]["theta_final"] == pytest.approx(0.5, abs=1e-3)
+
+
+def test_best_gain_pair_matches_brute_force(study):
+    m = study[1]["gains"].metrics
+    best = m["best"]
+    brute = gains.evaluate_pair(best["kp"], best["kd"], m["dt"])
+    assert brute["overshoot"] <= gains.OVERSHOOT_LIMIT
+    assert brute["settling_time"] == pytest.approx(best["settling_time"], abs=1e-9)
+    assert brute["overshoot"] == pytest.approx(best["overshoot"], abs=1e-9)
+    # every grid point with a shorter settling time overshoots more than the limit
+    kps, kds = m["kp"], m["kd"]
+    faster = 0
+    for kp in kps[-3:]:
+        for kd in kds:
+            point = gains.evaluate_pair(float(kp), float(kd), m["dt"])
+            if point["settling_time"] is not None and point["settling_time"] < best["settling_time"] - 1e-12:
+                faster += 1
+                assert point["overshoot"] > gains.OVERSHOOT_LIMIT
+    assert best["zeta_cl"] < 1
+
+
+def test_regimes_are_right(study):
+    m = study[1]["regimes"].metrics
+    assert m["regime_mismatches"] == 0
+    assert m["max_overshoot_rel_error"] < 0.005
+    assert m["counts"]["underdamped"] + m["counts"]["overdamped"] + m["counts"]["critical"] == m["grid"] ** 2
+    assert 0.75 < m["zeta_fastest"] < 0.81
+    assert m["ts_wn_critical"] == pytest.approx(5.834, abs=0.01)
+    assert PitchPlant(1, 4, 2).regime() == "overdamped"
+    assert PitchPlant(1, 2 * math.sqrt(2), 2).regime() == "critically damped"
+
+
+def test_report_figures_exist_and_are_not_empty(study):
+    out, results, _ = study
+    text = (out / "report.md").read_text()
+    figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    expected = [f for r in results.values() for f in r.figures]
+    assert figures == expected and len(figures) >= 8
+    for name in figures:
+        for ext in ("png", "svg"):
+            path = out / name.replace(".png", f".{ext}")
+            assert path.stat().st_size > 5000, path
+    assert (out / "convergence.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:e[-+]\d+)?")
+
+
+def numbers_of(value):
+    """Every number in a JSON value (nested dicts/lists)."""
+    if isinstance(value, dict):
+        return [x for v in value.values() for x in numbers_of(v)]
+    if isinstance(value, list):
+        return [x for v in value for x in numbers_of(v)]
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return [float(value)]
+    return []
+
+
+def shown_matches(text, values):
+    """True if the printed number ``text`` is one of ``values`` rounded as printed."""
+    mantissa, _, exponent = text.partition("e")
+    digits = len(mantissa.split(".")[1]) if "." in mantissa else 0
+    half_unit = 0.51 * 10.0 ** (-digits) * (10.0 ** int(exponent) if exponent else 1.0)
+    return any(abs(v - float(text)) <= half_unit + 1e-12 for v in values)
+
+
+def test_metrics_json_holds_every_table_number(study):
+    out, results, data = study
+    text = (out / "report.md").read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| ") and not line.startswith("| ---")]
+    cells_in_report = {c.strip() for line in rows for c in re.split(r"(?<!\\)\|", line)[1:-1]}
+    checked = 0
+    for name, result in results.items():
+        stored = data["studies"][name]["tables"]
+        assert len(stored) == len(result.tables)
+        for table, table_json in zip(result.tables, stored):
+            for json_row, cells in zip(table_json["rows"], table.cells()):
+                for value, cell in zip(json_row, cells):
+                    assert cell.replace("|", "\\|") in cells_in_report, (name, cell)
+                    if isinstance(value, str):
+                        assert value == cell
+                        continue
+                    for number in NUMBER.findall(cell):
+                        assert shown_matches(number, numbers_of(value)), (name, cell, value)
+                        checked += 1
+    assert checked > 150
+    assert f"{data['studies']['convergence']['metrics']['slope']:.3f}" in text
+
+
+def test_discrepancies_listed_with_numbers(study):
+    out, _, data = study
+    text = (out / "report.md").read_text()
+    found = data["discrepancies"]
+    claims = " ".join(d["claim"] for d in found)
+    for phrase in ("c = 4 is the critically damped", "overdamped system", "steady", "faster stabilization",
+                   "critical damping is the balance point"):
+        assert phrase in claims or phrase in " ".join(d["finding"] for d in found), phrase
+    assert len(found) >= 8
+    for d in found:
+        assert d["value"] is not None and d["claim"] in text
+    c4 = next(d for d in found if "c = 4 is the critically" in d["claim"])
+    assert c4["value"] == pytest.approx(math.sqrt(2))
+
+
+def test_cli_runs_one_study(tmp_path, capsys):
+    assert cli.main(["study", "convergence", "--out", str(tmp_path), "--quick"]) == 0
+    data = json.loads((tmp_path / "metrics.json").read_text())
+    assert list(data["studies"]) == ["convergence"]
+    assert "convergence slope" in capsys.readouterr().out
+
+
+def test_cli_rejects_unknown_study(tmp_path, capsys):
+    assert cli.main(["study", "nonsense", "--out", str(tmp_path)]) == 2
+    assert "study='nonsense'" in capsys.readouterr().err
