@@ -198,3 +198,22 @@ def test_cli_runs_one_study(tmp_path, capsys):
 def test_cli_rejects_unknown_study(tmp_path, capsys):
     assert cli.main(["study", "nonsense", "--out", str(tmp_path)]) == 2
     assert "study='nonsense'" in capsys.readouterr().err
+
+
+def test_via_ros_metrics_equal_offline(tmp_path):
+    """One short PD scenario through plant + controller processes equals the offline run."""
+    pytest.importorskip("rclpy")
+    from dataclasses import replace
+
+    from conftest import DOMAIN_ID
+    from pitch_sim.studies import step_vs_pd, via_ros
+
+    label, scenario = step_vs_pd.scenarios()[1]
+    short = replace(scenario, duration=2.5)
+    path = tmp_path / "pd_short.yaml"
+    path.write_text(short.to_yaml())
+    row = via_ros.compare_one(label, path, short, domain_id=DOMAIN_ID)
+    assert row["samples"] == row["expected_samples"] == 2501
+    assert row["max_theta_difference"] == 0.0 and row["max_q_difference"] == 0.0
+    assert row["max_metric_difference"] <= via_ros.TOLERANCE and row["equal"]
+    assert row["metrics_ros"]["overshoot"] == row["metrics_offline"]["overshoot"]

@@ -145,7 +145,7 @@ def run(out_dir, quick=False, progress=None):
     unsettled = [k for k, v in per_case.items() if not v["settled_within_6s"]]
     if unsettled:
         discrepancies.append(Discrepancy(
-            "§3: a 6 s window (4 s after the step) is used to read settling times.",
+            "§3–§4.3: the 6 s run (step at 2 s) is used to judge settling of the damping cases.",
             f"{len(unsettled)} of {len(per_case)} cases are not settled within it "
             f"(e.g. c = 0.2 needs {per_case[labels[0]]['settling_time']:.1f} s, c = 10 needs "
             f"{c10['settling_time']:.1f} s).",

@@ -43,6 +43,15 @@ def scenarios():
             ("PD tracking θ_ref + feed-forward", ff)]
 
 
+def describe(scenario):
+    """Short text of a scenario's parameters."""
+    p, c = scenario.plant, scenario.controller
+    text = f"{scenario.name}: c = {p.damping:g}, input {type(scenario.inputs).__name__.lower()}"
+    if c is not None:
+        text += f", Kp = {c.kp:g}, Kd = {c.kd:g}, θ_ref = {c.theta_ref:g}, k_ff = {c.feedforward_stiffness:g}"
+    return text
+
+
 def theory(scenario):
     """{zeta, natural_frequency, theta_ss, overshoot, peak_time} of the (closed) loop."""
     p, c = scenario.plant, scenario.controller
@@ -138,15 +147,16 @@ def run(out_dir, quick=False, progress=None):
                     f"ζ_cl = (c + Kd)/(2√(I(k + Kp))) = {pd['theory']['zeta']:.4f} < 1: the PD loop is underdamped; "
                     f"it overshoots by {pd['overshoot']:.2f} % (theory {pd['theory']['overshoot']:.2f} %).",
                     pd["theory"]["zeta"]),
-        Discrepancy("§4.5: the PD controller drives the pitch to equilibrium (θ_ref = 0).",
+        Discrepancy("§4.5: the PD-controlled response 'converges to equilibrium' (θ = 0 for u = −Kp θ − Kd q, eq. 9).",
                     f"PD without integral action leaves a steady-state error: under U0 = 1 N·m θ settles at "
                     f"{pd['theta_final']:.5f} rad = U0/(k + Kp), e_ss = {pd['steady_state_error']:.5f} rad; "
                     f"tracking θ_ref = 0.2 it leaves e_ss = {tr['steady_state_error']:.5f} rad "
                     f"(feed-forward k_ff = k removes it: {ff['steady_state_error']:.1e} rad).",
                     pd["steady_state_error"], "rad"),
-        Discrepancy("§4.5: PD stabilizes within the study's window (faster settling).",
+        Discrepancy("§4.5 / figure 6: in the 6 s plot the PD response 'converges to equilibrium'.",
                     f"PD does settle faster than the open loop ({pd['settling_time']:.2f} s vs "
-                    f"{ol['settling_time']:.2f} s after the step), but not within the 4 s left in the 6 s window.",
+                    f"{ol['settling_time']:.2f} s after the step), but it is still outside the 2 % band at 6 s: "
+                    f"the window leaves only 4 s after the step.",
                     pd["settling_time"], "s"),
     ]
     reading = [
@@ -157,6 +167,5 @@ def run(out_dir, quick=False, progress=None):
         f"k_ff = k it reaches {ff['theta_final']:.4f} rad with the same ζ_cl and overshoot.",
     ]
     return StudyResult(NAME, TITLE, reading, [figure], [table], {"cases": per_case},
-                       {label: {"plant": sc.plant_params(), "controller": sc.controller_params()}
-                        for label, sc in scenarios()},
+                       {label: describe(sc) for label, sc in scenarios()},
                        discrepancies)

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..engine import simulate
 from ..integrator import max_stable_dt, rk4_amplification
-from .common import StudyResult, Table, save_figure, study_plant
+from .common import Discrepancy, StudyResult, Table, save_figure, study_plant
 
 NAME = "timestep"
 TITLE = "Time step and RK4 stability"
@@ -118,7 +118,17 @@ def run(out_dir, quick=False, progress=None):
         f"(eigenvalue {min(stiff.eigenvalues().real):.3f} 1/s): Δt = 0.3 s diverges there "
         f"(|R| = {spectral_radius(stiff, 0.3):.3f} per step).",
     ]
+    err_03 = next(r[3] for r in rows_a if r[1] == 0.3)
+    metrics["validation_dt_0.3_max_error"] = err_03
+    discrepancies = [Discrepancy(
+        "§4.2: time steps 'on the order of 0.3 or less' are valid.",
+        f"Not for the study's own stiff case: with c = 10 the RK4 limit is Δt* = {h_stiff:.4f} s and Δt = 0.3 s "
+        f"diverges (|R| = {spectral_radius(stiff, 0.3):.3f} per step); for c = 0.5 it is stable but already "
+        f"{err_03:.1e} rad off, {err_03 / next(r[3] for r in rows_a if r[1] == 0.03):.0f} times the error at "
+        "Δt = 0.03 s.",
+        h_stiff, "s")]
     return StudyResult(NAME, TITLE, reading, [figure], [limits, table], metrics,
                        {"inertia": 1.0, "stiffness": 2.0, "dampings": [0.5, 10.0], "theta0": 1.0,
                         "q0": 0.0, "window": LONG_WINDOW},
+                       discrepancies,
                        printed=[f"largest stable dt: c=0.5 -> {h_base:.6f} s, c=10 -> {h_stiff:.6f} s"])

@@ -109,7 +109,7 @@ def compare(out_dir, domain_id=None, progress=print):
                          f"{'equal' if row['equal'] else 'DIFFERENT'}")
             if record is not None and record.exists():
                 identification = identify_recorded(record, scenario)
-                row["log"] = str(record)
+                row["log"] = str(record.relative_to(out_dir)) if record.is_relative_to(out_dir) else str(record)
     return {"cases": rows, "all_equal": all(r["equal"] for r in rows.values()),
             "tolerance": TOLERANCE, "identification": identification}
 
@@ -125,7 +125,7 @@ def identify_recorded(path, scenario):
 
     truth = {"inertia": scenario.plant.inertia, "damping": scenario.plant.damping,
              "stiffness": scenario.plant.stiffness}
-    out = {"log": str(path), "noise": {"theta": NOISE_THETA, "q": NOISE_Q, "seed": NOISE_SEED}}
+    out = {"log": f"{Path(path).parent.name}/{Path(path).name}", "noise": {"theta": NOISE_THETA, "q": NOISE_Q, "seed": NOISE_SEED}}
     try:
         series = read_mcap(path)
         rng = np.random.default_rng(NOISE_SEED)
