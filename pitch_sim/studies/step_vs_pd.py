@@ -14,8 +14,6 @@ Closed loop I θ'' + (c + Kd) θ' + (k + Kp) θ = Kp θ_ref + k_ff θ_ref + u_di
 import math
 from dataclasses import replace
 
-import numpy as np
-
 from ..control import PDController
 from ..engine import simulate_scenario
 from ..evaluation import scenario_step
