@@ -523,7 +523,7 @@ class Plant(Node):
             if not self._realtime and self.started and not self.finished:
                 if self._pending is not None:
                     command, self._pending = self._pending, None
-                    self._advance(command)
+                    self._run_lockstep(command)
                 elif self.params["command_publishers"] == 0:
                     self._open_loop.trigger()
                 elif self.waiting:

@@ -1,0 +1,373 @@
+"""The plant and PD controller nodes as real processes over DDS (isolated domain, see conftest).
+
+The probe is an rclpy node in the test process: it records ``pitch/state``, reads
+``/diagnostics``, calls the plant's parameter and pitch services, and in some tests is
+itself the controller, so every lockstep step is under the test's control.
+"""
+
+import math
+import py_compile
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import DOMAIN_ID
+
+ROOT = Path(__file__).resolve().parent.parent
+PD = ROOT / "config" / "pd.yaml"
+
+
+@pytest.fixture(scope="module")
+def ros():
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+class Probe:
+    """Test-side node: state log, diagnostics, optional command publisher, service clients."""
+
+    def __init__(self, context, name="probe", command=False):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rcl_interfaces.srv import GetParameters, SetParameters
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64
+        from std_srvs.srv import SetBool, Trigger
+
+        from pitch_sim.nodes import topics
+
+        self.node = rclpy.create_node(name, context=context, start_parameter_services=False)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.states, self.diagnostics, self.status = [], {}, None
+        self.node.create_subscription(JointState, topics.STATE, self._on_state, topics.qos(100000))
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, 10)
+        self.command = self.node.create_publisher(Float64, topics.MOMENT, topics.qos()) if command else None
+        self.Float64 = Float64
+        self.set_client = self.node.create_client(SetParameters, "/plant/set_parameters")
+        self.get_client = self.node.create_client(GetParameters, "/plant/get_parameters")
+        self.reset_client = self.node.create_client(Trigger, "/" + topics.RESET)
+        self.pause_client = self.node.create_client(SetBool, "/" + topics.PAUSE)
+
+    def _on_state(self, msg):
+        from pitch_sim.nodes.topics import from_state
+
+        self.states.append(from_state(msg))
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            if status.hardware_id == "pitch_sim":
+                self.status = status
+                self.diagnostics = {kv.key: kv.value for kv in status.values}
+
+    def spin_until(self, predicate, timeout=20.0):
+        deadline = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+        return predicate()
+
+    def spin_for(self, seconds):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def send(self, value):
+        self.command.publish(self.Float64(data=float(value)))
+
+    def call(self, client, request, timeout=10.0):
+        assert client.wait_for_service(timeout_sec=timeout), client.srv_name
+        future = client.call_async(request)
+        assert self.spin_until(future.done, timeout)
+        return future.result()
+
+    def set_parameter(self, name, value):
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+        return self.call(self.set_client, request).results[0]
+
+    def get_parameter(self, name):
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        result = self.call(self.get_client, GetParameters.Request(names=[name]))
+        return parameter_value_to_python(result.values[0])
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def probe(ros):
+    p = Probe(ros)
+    yield p
+    p.close()
+
+
+@pytest.fixture
+def controlling_probe(ros):
+    p = Probe(ros, name="test_controller", command=True)
+    yield p
+    p.close()
+
+
+def offline(scenario_path=PD, controller=None, open_loop=False, **plant):
+    """Offline engine run of a scenario with plant overrides (and an optional law object)."""
+    from pitch_sim.engine import simulate
+    from pitch_sim.scenario import Scenario, load_params
+
+    plant_values, controller_values = load_params(scenario_path)
+    scenario = Scenario.from_params({**plant_values, **plant}, None if open_loop else controller_values)
+    law = controller if controller is not None else scenario.controller
+    return scenario, simulate(scenario.plant, scenario.inputs, law, scenario.theta0, scenario.q0,
+                              scenario.dt, scenario.duration)
+
+
+def received(states):
+    t, theta, q, effort = (np.array(v) for v in zip(*states))
+    return t, theta, q, effort
+
+
+def test_lockstep_pd_matches_offline_engine(processes, probe):
+    """Study PD case through plant + pd_controller processes: trajectory equals the engine's."""
+    plant = processes.node("plant", params_file=PD, params={"state_subscribers": 2, "qos_depth": 7000})
+    processes.node("pd_controller", params_file=PD)
+    assert probe.spin_until(lambda: len(probe.states) >= 6001 and probe.diagnostics.get("mode") == "finished",
+                            timeout=90), (len(probe.states), plant.log_path.read_text())
+    _, ref = offline()
+    t, theta, q, effort = received(probe.states)
+    assert len(t) == 6001
+    assert np.max(np.abs(t - ref.t)) < 1e-12
+    assert np.max(np.abs(theta - ref.theta)) <= 1e-12
+    assert np.max(np.abs(q - ref.q)) <= 1e-12
+    # effort of state n+1 is the moment applied from t_n (PD command + step disturbance).
+    assert np.max(np.abs(effort[1:] - ref.moment[:-1])) <= 1e-12
+    assert effort[0] == 0.0
+    assert probe.diagnostics["steps"] == "6000"
+    assert probe.diagnostics["command_timeouts"] == "0"
+
+
+def test_open_loop_step_steady_state_and_overshoot(processes):
+    """Open-loop step U0 = 1 N·m, c = 2 (ζ = 0.707) for 20 s: θ → U0/k, overshoot = engine's metric."""
+    from pitch_sim.evaluation import evaluate
+    from pitch_sim.launcher import run_loop
+
+    scenario, ref = offline(ROOT / "config" / "step_c2.yaml", duration=20.0)
+    result = run_loop(ROOT / "config" / "step_c2.yaml", domain_id=DOMAIN_ID, extra_plant_params={"duration": 20.0})
+    assert result.complete, result.logs
+    traj = result.trajectory
+    assert np.max(np.abs(traj.theta - ref.theta)) <= 1e-12
+    assert traj.theta[-1] == pytest.approx(1.0 / 2.0, abs=1e-6)
+    traj.moment[-1] = traj.moment[-2]
+    ros_metrics, offline_metrics = evaluate(scenario, traj), evaluate(scenario, ref)
+    assert ros_metrics.overshoot == pytest.approx(offline_metrics.overshoot, abs=1e-9)
+    zeta = scenario.plant.damping_ratio
+    assert ros_metrics.overshoot == pytest.approx(100 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta ** 2)), abs=0.01)
+    assert result.returncodes == {"plant": 0}
+
+
+EXTERNAL_CONTROLLER = '''
+"""A controller that is not pitch_sim's: u = -6 tanh(3 θ) - 2 q, on the same topics."""
+import math
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+rclpy.init()
+node = rclpy.create_node("saturating_controller")
+qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+pub = node.create_publisher(Float64, "pitch/moment", qos)
+node.create_subscription(JointState, "pitch/state",
+    lambda m: pub.publish(Float64(data=-6.0 * math.tanh(3.0 * m.position[0]) - 2.0 * m.velocity[0])), qos)
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+'''
+
+
+class SaturatingLaw:
+    def reset(self):
+        pass
+
+    def moment(self, theta, q, dt):
+        return -6.0 * math.tanh(3.0 * theta) - 2.0 * q
+
+
+def test_external_controller_replaces_pd_controller(processes, probe, tmp_path):
+    """A different law in its own process drives the unchanged plant through the topic contract."""
+    script = tmp_path / "saturating_controller.py"
+    script.write_text(EXTERNAL_CONTROLLER)
+    processes.node("plant", params_file=PD, params={"state_subscribers": 2, "qos_depth": 7000,
+                                                    "theta0": 0.3, "duration": 3.0})
+    processes.start([sys.executable, str(script)], name="external")
+    assert probe.spin_until(lambda: probe.diagnostics.get("mode") == "finished" and len(probe.states) >= 3001,
+                            timeout=90)
+    _, ref = offline(controller=SaturatingLaw(), theta0=0.3, duration=3.0)
+    t, theta, q, effort = received(probe.states)
+    assert np.max(np.abs(theta - ref.theta)) <= 1e-12
+    assert np.max(np.abs(effort[1:] - ref.moment[:-1])) <= 1e-12
+    # The law differs from the PD one: the first command is -6 tanh(0.9), not -Kp·θ0.
+    assert effort[1] == pytest.approx(-6.0 * math.tanh(0.9))
+
+
+def _step_once(probe, value, timeout=10.0):
+    n = len(probe.states)
+    probe.send(value)
+    assert probe.spin_until(lambda: len(probe.states) > n, timeout)
+    return probe.states[-1]
+
+
+def test_live_parameters_reset_and_pause(processes, controlling_probe):
+    """The probe is the controller: every step is checked against Stepper.step with live values."""
+    from pitch_sim.integrator import Stepper
+    from pitch_sim.model import PitchPlant
+
+    probe = controlling_probe
+    processes.node("plant", params_file=PD, params={"theta0": 0.1, "duration": 0.0, "input.type": "none",
+                                                    "command_timeout": 60.0})
+    assert probe.spin_until(lambda: len(probe.states) >= 1)
+    t0, theta, q, _ = probe.states[0]
+    assert (t0, theta, q) == (0.0, 0.1, 0.0)
+    t, theta1, q1, u = _step_once(probe, 0.5)
+    assert (theta1, q1) == Stepper(PitchPlant(1.0, 0.5, 2.0), 0.001).step(0.1, 0.0, 0.5) and u == 0.5
+
+    result = probe.set_parameter("inertia", 2.5)
+    assert result.successful, result.reason
+    _, theta2, q2, _ = _step_once(probe, -0.25)
+    assert (theta2, q2) == Stepper(PitchPlant(2.5, 0.5, 2.0), 0.001).step(theta1, q1, -0.25)
+
+    for name, value, words in (("inertia", -1.0, "inertia"), ("inertia", math.nan, "inertia"),
+                               ("dt", 0.0, "dt"), ("damping", "soft", "damping")):
+        result = probe.set_parameter(name, value)
+        assert not result.successful and words in result.reason, (name, value, result.reason)
+    assert probe.set_parameter("stiffness", 1e6).successful
+    result = probe.set_parameter("dt", 0.01)
+    assert not result.successful and "RK4" in result.reason and "dt" in result.reason
+    assert probe.get_parameter("dt") == 0.001 and probe.get_parameter("inertia") == 2.5
+    assert probe.set_parameter("stiffness", 2.0).successful
+    _, theta3, q3, _ = _step_once(probe, 0.0)
+    assert (theta3, q3) == Stepper(PitchPlant(2.5, 0.5, 2.0), 0.001).step(theta2, q2, 0.0)
+
+    from std_srvs.srv import SetBool, Trigger
+
+    response = probe.call(probe.pause_client, SetBool.Request(data=True))
+    assert response.success
+    n = len(probe.states)
+    probe.send(1.0)
+    probe.spin_for(0.5)
+    assert len(probe.states) == n, "a paused plant must not step"
+    assert probe.call(probe.pause_client, SetBool.Request(data=False)).success
+    assert probe.spin_until(lambda: len(probe.states) == n + 1)
+    assert probe.states[-1][3] == 1.0 and probe.states[-1][0] == pytest.approx(0.004)
+
+    assert probe.call(probe.reset_client, Trigger.Request()).success
+    assert probe.spin_until(lambda: probe.states[-1][0] == 0.0)
+    assert probe.states[-1][1:] == (0.1, 0.0, 0.0)
+    _, theta_r, q_r, _ = _step_once(probe, 0.5)
+    assert (theta_r, q_r) == Stepper(PitchPlant(2.5, 0.5, 2.0), 0.001).step(0.1, 0.0, 0.5)
+
+
+def test_nan_inf_and_over_limit_commands_are_refused(processes, controlling_probe):
+    """Refused commands answer the step with the timeout policy (hold) and are counted."""
+    probe = controlling_probe
+    processes.node("plant", params_file=PD, params={"duration": 0.0, "input.type": "none",
+                                                    "moment_limit": 5.0, "command_timeout": 60.0})
+    assert probe.spin_until(lambda: len(probe.states) >= 1)
+    assert _step_once(probe, 0.75)[3] == 0.75
+    for bad in (math.nan, math.inf, -math.inf, 7.0):
+        assert _step_once(probe, bad)[3] == 0.75, bad   # held last accepted command
+    assert _step_once(probe, -0.5)[3] == -0.5
+    assert probe.spin_until(lambda: probe.diagnostics.get("commands_rejected") == "4", timeout=5)
+    assert probe.diagnostics["commands_over_limit"] == "1"
+    assert probe.diagnostics["steps"] == "6"
+
+
+def test_command_timeout_policy_and_recovery(processes, probe):
+    """Kill the controller mid-run: the plant applies 'zero', counts timeouts, resumes on restart."""
+    plant = processes.node("plant", params_file=PD, params={
+        "state_subscribers": 2, "duration": 0.0, "command_timeout": 0.05, "timeout_policy": "zero",
+        "input.type": "step", "input.time": 0.0, "input.magnitude": 0.25, "qos_depth": 100000})
+    controller = processes.node("pd_controller", params_file=PD)
+    assert probe.spin_until(lambda: len(probe.states) >= 500, timeout=60), plant.log_path.read_text()
+    processes.stop(controller, signal.SIGKILL)
+    assert probe.spin_until(lambda: int(probe.diagnostics.get("command_timeouts", 0)) >= 5, timeout=30)
+    n_dead = len(probe.states)
+    # While no controller answers, the moment is the policy's zero plus the input profile.
+    assert probe.states[-1][3] == 0.25
+    processes.node("pd_controller", params_file=PD, name="pd_controller_2")
+    assert probe.spin_until(lambda: len(probe.states) >= n_dead + 2000, timeout=60)
+    timeouts = int(probe.diagnostics["command_timeouts"])
+    assert probe.states[-1][3] != 0.25          # PD commands again
+    probe.spin_for(1.5)
+    assert int(probe.diagnostics["command_timeouts"]) <= timeouts + 1
+    assert probe.diagnostics["mode"] == "lockstep"
+
+
+def test_two_command_publishers_are_reported_and_allowed_controllers_enforced(processes, controlling_probe):
+    probe = controlling_probe
+    processes.node("plant", params_file=PD, params={"duration": 0.0, "command_timeout": 0.05,
+                                                    "allowed_controllers": "[pd_controller]",
+                                                    "state_subscribers": 2, "qos_depth": 100000})
+    processes.node("pd_controller", params_file=PD)
+    assert probe.spin_until(lambda: probe.status is not None and "2 publishers" in probe.status.message, timeout=30)
+    assert probe.diagnostics["blocked_publishers"] == "test_controller"
+    probe.send(1.0)
+    assert probe.spin_until(lambda: int(probe.diagnostics.get("commands_rejected", 0)) > 0, timeout=10)
+    probe.node.destroy_publisher(probe.command)
+    assert probe.spin_until(lambda: probe.diagnostics.get("blocked_publishers") == ""
+                            and probe.diagnostics.get("command_publishers") == "1", timeout=30)
+    n = len(probe.states)
+    assert probe.spin_until(lambda: len(probe.states) > n + 1000, timeout=30)
+
+
+def test_pitch_sim_run_prints_metrics_and_exact_self_check(tmp_path):
+    from conftest import ros_environment
+
+    env = ros_environment()
+    out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record"],
+                         capture_output=True, text=True, env=env, timeout=120, cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert f"ROS_DOMAIN_ID={DOMAIN_ID}" in out.stdout
+    assert "pd (ros)" in out.stdout and "pd (offline)" in out.stdout
+    assert "max |θ_ros − θ_offline| = 0 rad over 6001 states" in out.stdout
+
+
+def test_parameter_declarations_follow_the_tables(ros):
+    """Descriptors carry unit, range and read-only from pitch_sim.parameters; bad values name the rule."""
+    from pitch_sim import parameters
+    from pitch_sim.nodes.ros_params import coerce, descriptor
+    from pitch_sim.validation import ParameterError
+
+    table = {p.name: p for p in parameters.PLANT}
+    d = descriptor(table["dt"])
+    assert "[s]" in d.description and d.floating_point_range[0].from_value == 1e-7
+    assert descriptor(table["mode"]).read_only and "lockstep" in descriptor(table["mode"]).additional_constraints
+    assert descriptor(table["command_publishers"]).integer_range[0].to_value == 100
+    assert coerce(table["inertia"], 2) == 2.0
+    with pytest.raises(ParameterError, match="mode"):
+        coerce(table["mode"], "fast")
+    with pytest.raises(ParameterError, match="dt"):
+        coerce(table["dt"], 5.0)
+
+
+def test_launch_file_compiles_and_uses_the_default_scenario():
+    path = ROOT / "launch" / "pitch_sim.launch.py"
+    py_compile.compile(str(path), doraise=True)
+    text = path.read_text()
+    assert "def generate_launch_description" in text
+    assert "pd.yaml" in text and "FindPackageShare" in text and "executable='plant'" in text
