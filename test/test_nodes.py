@@ -371,3 +371,29 @@ def test_launch_file_compiles_and_uses_the_default_scenario():
     text = path.read_text()
     assert "def generate_launch_description" in text
     assert "pd.yaml" in text and "FindPackageShare" in text and "executable='plant'" in text
+
+
+def test_realtime_mode_steps_on_the_schedule_without_gaps():
+    """1 s at 1 kHz in real time: every step published once, stamps k·Δt, loop closed by the PD."""
+    from pitch_sim.launcher import run_loop
+
+    result = run_loop(PD, domain_id=DOMAIN_ID, extra_plant_params={"mode": "realtime", "duration": 1.0,
+                                                                   "input.time": 0.2})
+    assert result.complete, result.logs
+    t = result.trajectory.t
+    assert np.array_equal(np.round(t * 1e3), np.arange(1001))
+    assert result.diagnostics["steps"] == "1000" and result.diagnostics["mode"] == "finished"
+    # Closed loop: after the disturbance at 0.2 s the PD moment opposes θ > 0.
+    theta, moment = result.trajectory.theta, result.trajectory.moment
+    assert theta[-1] > 0 and moment[-2] < 1.0
+    assert abs(float(result.diagnostics["sim_minus_wall"])) < 1.0   # sanity, not a timing claim
+    assert result.returncodes == {"pd_controller": 0, "plant": 0}
+
+
+def test_lockstep_paced_by_real_time_factor_stays_exact():
+    from pitch_sim.launcher import run_loop
+
+    result = run_loop(PD, domain_id=DOMAIN_ID, extra_plant_params={"real_time_factor": 4.0, "duration": 2.5})
+    assert result.complete, result.logs
+    _, ref = offline(duration=2.5)
+    assert np.max(np.abs(result.trajectory.theta - ref.theta)) <= 1e-12
