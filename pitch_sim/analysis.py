@@ -7,7 +7,9 @@ Series of a run (``Run``), rebuilt from ``pitch/state`` (sensor_msgs/JointState)
 * moment[n] [N·m] = the moment applied over [t_n, t_{n+1}) = effort of state n+1 (the plant
   publishes the moment that produced a state with it). The last moment[N] is the last
   recorded ``pitch/moment`` command plus the input profile at t_N (the engine's convention)
-  when the scenario is known, else it repeats moment[N-1].
+  when the scenario is known and a command answered every state (open loop: the input
+  profile at t_N), else it repeats moment[N-1]. It is never applied, so θ and q do not
+  depend on it.
 * θ_ref(t_n) [rad]: the last ``pitch/reference`` value received before state n (by receive
   time), or the scenario's θ_ref.
 
@@ -121,7 +123,8 @@ def load_run(path, scenario=None, t_step=None, name=None):
     moments = log.columns(MOMENT) if (log.channel(MOMENT) and log.channel(MOMENT).schema_name == FLOAT64) else {}
     moment = np.empty_like(theta)
     moment[:-1] = effort[1:]
-    last_command = float(moments["data"][-1]) if moments and len(moments["data"]) else None
+    # The command answering the last state exists only if the controller sent it before it stopped.
+    last_command = float(moments["data"][-1]) if moments and len(moments["data"]) >= theta.size else None
     if scenario is not None:
         u_in = float(np.asarray(scenario.inputs(np.array([t[-1]])), float)[0])
         if scenario.controller is not None and last_command is not None:
@@ -161,6 +164,9 @@ def load_run(path, scenario=None, t_step=None, name=None):
             step = float(t[max(change[0] - 1, 0)] if change.size and change[0] > 0 else t[0])
     if t_step is not None:
         step = t_step
+    if not t[0] <= step < t[-1]:
+        raise LogError(f"{log.path}: the states span t = {t[0]:g} … {t[-1]:g} s, which does not contain "
+                       f"the step at {step:g} s" + ("" if log.complete else f" (file incomplete: {log.problem})"))
     counts = {topic: n for topic, (_, n) in log.topics().items()}
     return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
                float(step), reference, log.complete, log.problem, log.message_count(), counts)

@@ -10,19 +10,23 @@ profile ``ros2``, one ``ros2msg`` schema per type (full definition, rosbag2 layo
 ``pitch_sim`` metadata record (the scenario parameters file, when given).
 
 Durability: the open chunk is written and the file flushed every ``flush_interval`` s, so a
-SIGKILL loses at most that much; SIGINT/SIGTERM write the summary and footer. An existing
+SIGKILL loses at most that much; SIGINT/SIGTERM first drain the subscription queues (until
+0.2 s pass without a message, at most 5 s), then write the summary and footer. An existing
 output path is never overwritten.
 """
 
 import importlib
 import os
+import signal
+import time
 from datetime import datetime, timezone
 from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -116,9 +120,18 @@ class Recorder(Node):
         self.declare_parameter("scenario", "", d(
             description="Scenario parameters file stored in the log's 'pitch_sim' metadata record "
                         "(used by pitch-sim analyze); '' = none", read_only=True))
+        self.declare_parameter("wait_for_publishers", [""], d(
+            description="Topics that must have a publisher before gate_topic is subscribed (a plant "
+                        "that waits for its state subscribers then starts only when these are recorded)",
+            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
+        self.declare_parameter("gate_topic", "pitch/state", d(
+            description="Topic subscribed last, after wait_for_publishers", read_only=True))
+        self.declare_parameter("gate_timeout", 10.0, d(
+            description="Subscribe to gate_topic after this long anyway [s]",
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)], read_only=True))
         p = {name: self.get_parameter(name).value for name in (
             "topics", "output", "if_exists", "flush_interval", "compression", "chunk_size",
-            "qos_depth", "discovery_period", "scenario")}
+            "qos_depth", "discovery_period", "scenario", "wait_for_publishers", "gate_topic", "gate_timeout")}
         if p["compression"] not in COMPRESSIONS:
             raise ParameterError("compression", p["compression"], f"must be one of {', '.join(COMPRESSIONS)}")
         if p["if_exists"] not in IF_EXISTS:
@@ -137,6 +150,7 @@ class Recorder(Node):
                 raise ParameterError("scenario", p["scenario"], f"cannot be read ({exc.strerror})") from None
         output = p["output"] or datetime.now(timezone.utc).strftime("pitch_sim_%Y%m%d_%H%M%S.mcap")
         self.stats = {}
+        self.subs = {}
         self.schema_ids = {}
         self.finished = False
         self.file, self.path = open_output(output, p["if_exists"])
@@ -154,8 +168,16 @@ class Recorder(Node):
         self.get_logger().info(
             f"recording {', '.join(self.wanted)} to {self.path.resolve()} "
             f"(compression {p['compression']}, flush every {p['flush_interval']:g} s)")
+        self.gate = self.resolve_topic_name(p["gate_topic"]) if p["gate_topic"] else None
+        self.wait_for = [self.resolve_topic_name(t) for t in p["wait_for_publishers"] if t]
+        self.gate_deadline = time.monotonic() + p["gate_timeout"]
+        if self.gate not in self.wanted or not self.wait_for:
+            self.gate = None
+        else:
+            self.get_logger().info(f"subscribing to {self.gate} once {', '.join(self.wait_for)} "
+                                   f"have a publisher (at most {p['gate_timeout']:g} s)")
         for topic in self.wanted:
-            if topic in CONTRACT_TYPES:
+            if topic in CONTRACT_TYPES and topic != self.gate:
                 self.subscribe(topic, CONTRACT_TYPES[topic])
         self.discover()
 
@@ -180,24 +202,38 @@ class Recorder(Node):
 
     def discover(self):
         """Subscribe to each wanted topic that has appeared in the graph (its type from there)."""
+        if self.gate is not None:
+            matched = all(t in self.subs and self.subs[t].get_publisher_count() > 0 for t in self.wait_for)
+            if matched or time.monotonic() > self.gate_deadline:
+                if not matched:
+                    self.get_logger().warning(f"no publisher on {', '.join(self.wait_for)} yet; "
+                                              f"subscribing to {self.gate} anyway")
+                gate, self.gate = self.gate, None
+                self.subscribe(gate, CONTRACT_TYPES.get(gate) or self._graph_type(gate))
         if len(self.stats) == len(self.wanted):
             self.destroy_timer(self.discovery_timer)
             return
         for topic, types in self.get_topic_names_and_types():
-            if topic in self.wanted and topic not in self.stats and types:
+            if topic in self.wanted and topic not in self.stats and topic != self.gate and types:
                 if len(types) > 1:
                     self.get_logger().warning(f"{topic} has several types {types}; recording {types[0]}")
                 self.subscribe(topic, types[0])
 
+    def _graph_type(self, topic):
+        types = dict(self.get_topic_names_and_types()).get(topic)
+        return types[0] if types else None
+
     def subscribe(self, topic, type_name):
         """Raw subscription to ``topic``; its channel is registered at the first message."""
+        if type_name is None:
+            return
         try:
             msg_type = message_class(type_name)
         except (ImportError, AttributeError, ValueError) as exc:
             self.get_logger().error(f"cannot record {topic} ({type_name}): {exc}")
             return
         stats = self.stats[topic] = TopicStats(topic, type_name)
-        self.create_subscription(msg_type, topic, self._callback(stats), self.qos, raw=True)
+        self.subs[topic] = self.create_subscription(msg_type, topic, self._callback(stats), self.qos, raw=True)
         self.get_logger().info(f"subscribed to {topic} [{type_name}]")
 
     def _register(self, stats):
@@ -239,6 +275,10 @@ class Recorder(Node):
             stats.written += 1
         return on_message
 
+    def received(self):
+        """Messages received so far (all topics)."""
+        return sum(st.received for st in self.stats.values())
+
     def flush(self):
         """Write the open chunk and flush the file to the OS."""
         try:
@@ -267,22 +307,48 @@ class Recorder(Node):
               f"{self.path.stat().st_size} bytes", flush=True)
 
 
+class StopRequest:
+    """SIGINT/SIGTERM handler: ask the spin loop to drain the queues and stop."""
+
+    def __init__(self):
+        self.requested = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self)
+
+    def __call__(self, signum, frame):
+        self.requested = True
+
+
+def spin_until_stopped(node, stop, drain_idle=0.2, drain_timeout=5.0):
+    """Spin until a stop request; then keep taking messages until none came for
+    ``drain_idle`` s (or ``drain_timeout`` s passed), so what was sent before the signal is written."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    while not stop.requested and rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+    deadline = time.monotonic() + drain_timeout
+    idle_since, seen = time.monotonic(), node.received()
+    while rclpy.ok() and time.monotonic() < deadline and time.monotonic() - idle_since < drain_idle:
+        executor.spin_once(timeout_sec=0.02)
+        if node.received() != seen:
+            idle_since, seen = time.monotonic(), node.received()
+    executor.remove_node(node)
+
+
 def main(args=None):
-    rclpy.init(args=args)
+    # The recorder handles SIGINT/SIGTERM itself: it drains its queues before closing the file.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest()
     node = None
     code = 0
     try:
         node = Recorder()
-        rclpy.spin(node)
+        spin_until_stopped(node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, RecorderError) as exc:
         print(f"recorder: error: {exc}", flush=True)
         code = 1
-    except Exception:
-        if rclpy.ok():
-            raise
-        # SIGTERM/SIGINT shut the context down while the executor was waiting: a normal stop.
     finally:
         if node is not None:
             node.finish()

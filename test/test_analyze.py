@@ -1,0 +1,224 @@
+"""pitch-sim analyze: recorded runs give the offline engine's metrics (without rclpy), the
+fast decoder agrees with mcap_ros2 on odd layouts and every compression, truncated logs are
+salvaged, bad inputs get named errors, --compare tabulates differences."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import DOMAIN_ID
+
+from pitch_sim import rosbag_schema
+from pitch_sim.engine import simulate_scenario
+from pitch_sim.evaluation import evaluate
+from pitch_sim.log_reader import read_log
+from pitch_sim.resources import config_path
+from pitch_sim.scenario import Scenario
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """{scenario name: log path} of lockstep runs recorded through real processes."""
+    from pitch_sim.launcher import run_loop
+    folder = tmp_path_factory.mktemp("runs")
+    logs = {}
+    for name in ("pd", "step_c0.5"):
+        logs[name] = folder / f"{name}.mcap"
+        result = run_loop(config_path(name), record=logs[name], domain_id=DOMAIN_ID)
+        assert result.complete and all(code == 0 for code in result.returncodes.values())
+    return logs
+
+
+def analyze(*args):
+    """Run ``pitch-sim analyze`` in a subprocess where rclpy cannot be imported."""
+    code = ("import sys; sys.modules['rclpy'] = None\n"
+            "from pitch_sim.cli import main\n"
+            f"sys.exit(main({['analyze', *map(str, args)]!r}))")
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("name", ["pd", "step_c0.5"])
+def test_recorded_run_metrics_equal_the_offline_engine_without_rclpy(recorded, tmp_path, name):
+    done = analyze(recorded[name], "--out", tmp_path)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "metrics.json").read_text())
+    scenario = Scenario.from_yaml(config_path(name))
+    expected = evaluate(scenario, simulate_scenario(scenario)).as_dict()
+    assert summary["complete"] is True and summary["samples"] == 6001
+    assert summary["scenario"]["name"] == name and summary["t_step"] == 2.0
+    for key, value in expected.items():
+        if isinstance(value, float):
+            assert summary["metrics"][key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
+        else:
+            assert summary["metrics"][key] == value, key
+    series = np.loadtxt(tmp_path / "series.csv", delimiter=",", skiprows=1)
+    offline = simulate_scenario(scenario)
+    np.testing.assert_array_equal(series[:, 1], offline.theta)
+    np.testing.assert_array_equal(series[:-1, 3], offline.moment[:-1])  # the last is never applied
+    for figure in ("response.png", "phase.png"):
+        assert (tmp_path / figure).read_bytes()[:4] == b"\x89PNG"
+    assert f"{name}" in done.stdout and "6001 states" in done.stdout
+
+
+def test_compare_tabulates_differences(recorded, tmp_path):
+    done = analyze("--compare", recorded["step_c0.5"], recorded["pd"], "--out", tmp_path, "--no-plots")
+    assert done.returncode == 0, done.stderr
+    result = json.loads((tmp_path / "compare.json").read_text())
+    a, b = result["metrics"]["step_c0.5"], result["metrics"]["pd"]
+    diff = result["difference_b_minus_a"]
+    for key in ("overshoot", "y_final", "peak", "iae", "effort_abs"):
+        assert diff[key] == pytest.approx(b[key] - a[key], rel=1e-12)
+    engine = {n: evaluate(s, simulate_scenario(s)).as_dict()
+              for n, s in ((n, Scenario.from_yaml(config_path(n))) for n in ("pd", "step_c0.5"))}
+    assert a["y_final"] == pytest.approx(engine["step_c0.5"]["y_final"], rel=1e-12)
+    assert diff["y_final"] == pytest.approx(engine["pd"]["y_final"] - engine["step_c0.5"]["y_final"], rel=1e-12)
+    assert diff["settling_time"] is None  # neither run settles within the 6 s window
+    assert "pd − step_c0.5" in done.stdout
+    assert (tmp_path / "pd" / "metrics.json").exists() and (tmp_path / "step_c0.5" / "series.csv").exists()
+
+
+def engine_log(path, scenario, chunk_size=16384):
+    """A log of the offline engine's trajectory as the plant publishes it (state n carries
+    effort u_{n-1}; command n on pitch/moment), with the scenario in the 'pitch_sim' record."""
+    from mcap.writer import CompressionType, Writer
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+    tr = simulate_scenario(scenario)
+    command = tr.moment - np.asarray(scenario.inputs(tr.t), float)
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        w.start(profile="ros2", library="test")
+        w.add_metadata("pitch_sim", {"scenario_yaml": scenario.to_yaml(), "scenario_file": "pd.yaml"})
+        ids = {}
+        for topic, type_name in (("/pitch/state", "sensor_msgs/msg/JointState"), ("/pitch/moment", "std_msgs/msg/Float64")):
+            sid = w.register_schema(type_name, "ros2msg", rosbag_schema.full_definition(type_name).encode())
+            ids[topic] = w.register_channel(topic, "cdr", sid, rosbag_schema.channel_metadata([rosbag_schema.qos_dict()]))
+        for n in range(tr.t.size):
+            m = JointState(name=["pitch"], position=[tr.theta[n]], velocity=[tr.q[n]],
+                           effort=[tr.moment[n - 1] if n else 0.0])
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(n * 1_000_000, 1_000_000_000)
+            w.add_message(ids["/pitch/state"], log_time=10**9 + 2 * n, data=serialize_message(m), publish_time=10**9 + 2 * n)
+            w.add_message(ids["/pitch/moment"], log_time=10**9 + 2 * n + 1, data=serialize_message(Float64(data=command[n])),
+                          publish_time=10**9 + 2 * n + 1)
+        w.finish()
+    return tr
+
+
+def test_truncated_log_is_salvaged_chunk_by_chunk(tmp_path):
+    from mcap.reader import make_reader
+    from mcap.records import Chunk, Message
+    from mcap.data_stream import ReadDataStream
+    from mcap.stream_reader import breakup_chunk
+    scenario = Scenario.from_yaml(config_path("pd"))
+    full = tmp_path / "full.mcap"
+    tr = engine_log(full, scenario)
+    with open(full, "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+        counts = []
+        for ci in chunks:
+            fh.seek(ci.chunk_start_offset + 9)
+            counts.append(sum(isinstance(r, Message) for r in breakup_chunk(Chunk.read(ReadDataStream(fh)))))
+    keep = int(len(chunks) * 0.7)
+    cut = chunks[keep].chunk_start_offset + chunks[keep].chunk_length // 2  # inside chunk `keep`
+    broken = tmp_path / "broken.mcap"
+    broken.write_bytes(full.read_bytes()[:cut])
+    log = read_log(broken)
+    assert not log.complete and "ends" in log.problem
+    assert log.message_count() == sum(counts[:keep])
+    done = analyze(broken, "--out", tmp_path / "out", "--no-plots")
+    assert done.returncode == 0, done.stderr
+    assert "file incomplete" in done.stdout and f"recovered {sum(counts[:keep])} messages" in done.stdout
+    summary = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    n = summary["samples"]
+    assert summary["complete"] is False and n == log.columns("pitch/state")["position"].size
+    from pitch_sim.engine import Trajectory
+    head = Trajectory(tr.t[:n], tr.theta[:n], tr.q[:n], tr.moment[:n])
+    expected = evaluate(scenario, head).as_dict()
+    assert summary["metrics"]["overshoot"] == pytest.approx(expected["overshoot"], rel=1e-12)
+    assert summary["metrics"]["iae"] == pytest.approx(expected["iae"], rel=1e-12)
+    # Cut before the step: a named error, not a crash.
+    early = tmp_path / "early.mcap"
+    early.write_bytes(full.read_bytes()[:chunks[1].chunk_start_offset])
+    done = analyze(early, "--no-plots", "--out", tmp_path / "early")
+    assert done.returncode == 2 and "does not contain the step at 2 s" in done.stderr and "file incomplete" in done.stderr
+
+
+def test_empty_foreign_and_topicless_inputs_get_named_errors(tmp_path):
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    done = analyze(empty)
+    assert done.returncode == 2 and "empty (0 bytes)" in done.stderr
+    foreign = tmp_path / "notes.mcap"
+    foreign.write_text("plain text, not a log\n" * 10)
+    done = analyze(foreign)
+    assert done.returncode == 2 and "not an MCAP file" in done.stderr
+    other = tmp_path / "other.mcap"
+    write_log(other, [("/chatter", "std_msgs/msg/Float64", [float_cdr(1.0)])])
+    done = analyze(other)
+    assert done.returncode == 2
+    assert "no /pitch/state (sensor_msgs/msg/JointState)" in done.stderr and "/chatter" in done.stderr
+    done = analyze(tmp_path / "missing.mcap")
+    assert done.returncode == 2 and "no such file" in done.stderr
+
+
+def float_cdr(value):
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64
+    return serialize_message(Float64(data=value))
+
+
+def joint_cdr(k, frame_id="", names=("pitch",)):
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    m = JointState(name=list(names), position=[k * 0.5] * len(names), velocity=[-k] * len(names),
+                   effort=[k / 3] * len(names))
+    m.header.frame_id = frame_id
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
+    return serialize_message(m)
+
+
+def write_log(path, topics, compression="zstd", chunk_size=4096):
+    """A ros2-profile log with [(topic, type, [cdr payloads])], messages 1 ms apart."""
+    from mcap.writer import CompressionType, Writer
+    kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=chunk_size, compression=kinds[compression])
+        w.start(profile="ros2", library="test")
+        ids = []
+        for topic, type_name, _ in topics:
+            sid = w.register_schema(type_name, "ros2msg", rosbag_schema.full_definition(type_name).encode())
+            ids.append(w.register_channel(topic, "cdr", sid, rosbag_schema.channel_metadata([rosbag_schema.qos_dict()])))
+        for cid, (_, _, payloads) in zip(ids, topics):
+            for k, data in enumerate(payloads):
+                w.add_message(cid, log_time=1_000_000 * k + cid, data=data, publish_time=1_000_000 * k)
+        w.finish()
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_fast_decoder_equals_mcap_ros2_with_odd_messages(tmp_path, compression):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    payloads = [joint_cdr(k, frame_id="base_link") for k in range(3000)]
+    payloads[100] = joint_cdr(100, frame_id="x")          # another size
+    payloads[200] = joint_cdr(200, frame_id="base_lInk")  # same size, other bytes
+    payloads[300] = joint_cdr(300, names=("pitch", "roll"))
+    path = tmp_path / f"odd_{compression}.mcap"
+    write_log(path, [("/pitch/state", "sensor_msgs/msg/JointState", payloads),
+                     ("/pitch/moment", "std_msgs/msg/Float64", [float_cdr(k / 7) for k in range(3000)])],
+              compression=compression)
+    log = read_log(path)
+    cols = log.columns("/pitch/state")
+    assert log.series[log.channel("/pitch/state").id].fallback == 3
+    with open(path, "rb") as fh:
+        ref = [(m.log_time, d.position[0], d.velocity[0], d.effort[0], d.header.stamp.nanosec)
+               for _, _, m, d in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                   topics=["/pitch/state"])]
+    ref = np.array(ref, dtype=float)
+    ours = np.column_stack([cols["log_time"], cols["position"], cols["velocity"], cols["effort"], cols["nanosec"]])
+    np.testing.assert_array_equal(ours, ref)
+    np.testing.assert_array_equal(log.columns("/pitch/moment")["data"], np.arange(3000) / 7)
