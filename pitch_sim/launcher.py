@@ -77,10 +77,12 @@ def node_command(module, params_file, params=None):
     return args
 
 
-def recorder_processes(record, params_file):
+def recorder_processes(record, params_file, closed_loop=True):
     """[(name, argv, subscribes to pitch/state)] of the recorder writing the log ``record``
-    (a .mcap path; the scenario file goes into its 'pitch_sim' metadata)."""
-    params = {"output": str(record), "scenario": str(params_file)}
+    (a .mcap path; the scenario file goes into its 'pitch_sim' metadata). It subscribes to
+    pitch/state (which starts the plant) only once /clock and pitch/moment are matched."""
+    wait = ["/clock", "pitch/moment"] if closed_loop else ["/clock"]
+    params = {"output": str(record), "scenario": str(params_file), "wait_for_publishers": wait}
     return [("recorder", node_command("recorder", params_file, params), True)]
 
 
@@ -166,7 +168,7 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
     if closed_loop:
         processes.append(("pd_controller", node_command("pd_controller", scenario_path), True))
     if record is not None:
-        processes.extend(recorder_processes(record, scenario_path))
+        processes.extend(recorder_processes(record, scenario_path, closed_loop))
     plant_params = dict(extra_plant_params or {})
     plant_params["state_subscribers"] = 1 + sum(1 for _, _, subscribes in processes if subscribes)
     if not closed_loop:
