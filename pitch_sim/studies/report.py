@@ -69,14 +69,22 @@ def via_ros_section(via_ros):
     """Markdown of the node-loop comparison."""
     lines = ["## Through the ROS node loop (`--via-ros`)", "",
              "The damping and step-vs-PD scenarios run through real plant (and controller) processes in "
-             "lockstep; their metrics are compared with the offline engine's.", ""]
+             "lockstep, recorded to `via_ros/<scenario>.mcap`; the metrics of the states received live and "
+             "of the states read back from the log are compared with the offline engine's.", ""]
     if via_ros.get("error"):
         return lines + [f"Not run: {via_ros['error']}", ""]
-    lines += ["| scenario | samples | max abs Δθ [rad] | max abs metric difference | equal |", "|---|---|---|---|---|"]
+    lines += ["| scenario | samples | max abs Δθ [rad] | max abs metric difference | equal | log samples "
+              "| log max abs metric difference | log equal |", "|---|---|---|---|---|---|---|---|"]
     for name, row in via_ros["cases"].items():
+        log = row.get("log") or {}
+        log_diff = log.get("max_metric_difference")
         lines.append(f"| {name} | {row['samples']} | {row['max_theta_difference']:.3e} | "
-                     f"{row['max_metric_difference']:.3e} | {'yes' if row['equal'] else 'no'} |")
-    lines += ["", f"All equal (tolerance {via_ros.get('tolerance', 0):g}): {'yes' if via_ros['all_equal'] else 'no'}.", ""]
+                     f"{row['max_metric_difference']:.3e} | {'yes' if row['equal'] else 'no'} | "
+                     f"{log.get('samples', 'n/a')} | {'n/a' if log_diff is None else f'{log_diff:.3e}'} | "
+                     f"{'yes' if log.get('equal') else 'no'} |")
+    lines += ["", f"Live states equal the offline run (tolerance {via_ros.get('tolerance', 0):g}): "
+              f"{'yes' if via_ros['all_equal'] else 'no'}; recorded logs equal: "
+              f"{'yes' if via_ros.get('logs_equal') else 'no'}.", ""]
     ident = via_ros.get("identification")
     if ident and not ident.get("error"):
         lines += ["Identification (`pitch-sim identify`) on the recorded MCAP log of the PD run "

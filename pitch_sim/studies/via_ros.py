@@ -1,8 +1,8 @@
 """``pitch-sim study --via-ros``: the damping and step-vs-PD scenarios through the real node loop.
 
 Each scenario runs through plant (and pd_controller) processes in lockstep via
-``launcher.run_loop`` (the PD run also with the recorder, writing an MCAP log) and its θ, q
-and step metrics are compared with the offline engine's. The last sample's moment is not
+``launcher.run_loop`` with the recorder writing DIR/via_ros/<scenario>.mcap; the θ, q and step
+metrics received live and those read back from the log are compared with the offline engine's. The last sample's moment is not
 published by the node loop (it would act after the run), so both sides use moment[N] =
 moment[N-1] for the effort metrics. Scenarios without a config file are written with
 ``Scenario.to_yaml()`` to a temporary folder.
@@ -52,8 +52,36 @@ def _held_last(traj):
     return Trajectory(traj.t, traj.theta, traj.q, moment)
 
 
+def _metric_differences(m_off, m_other):
+    diffs = {}
+    for key, a in m_off.items():
+        b = m_other[key]
+        if a is None or b is None:
+            diffs[key] = 0.0 if a is b else math.inf
+        else:
+            diffs[key] = abs(float(a) - float(b))
+    return diffs
+
+
+def compare_log(path, scenario, offline, m_off):
+    """The recorded MCAP log of a run against the offline run: samples, max |Δθ|, metrics."""
+    from ..analysis import load_run
+
+    try:
+        run = load_run(path, scenario=scenario)
+    except Exception as exc:  # a broken log is reported, not fatal
+        return {"path": Path(path).name, "error": str(exc), "equal": False}
+    row = {"path": Path(path).name, "samples": int(run.t.size), "complete": bool(run.complete)}
+    if run.t.size != offline.t.size:
+        return {**row, "equal": False, "max_theta_difference": math.inf, "max_metric_difference": math.inf}
+    m_log = step_vs_pd.scenario_metrics(scenario, _held_last(run.trajectory()))
+    worst = max(_metric_differences(m_off, m_log).values())
+    return {**row, "max_theta_difference": float(np.max(np.abs(run.theta - offline.theta))),
+            "max_metric_difference": worst, "equal": bool(worst <= TOLERANCE)}
+
+
 def compare_one(label, path, scenario, domain_id=None, record=None):
-    """Offline vs node-loop comparison of one scenario: a result row (dict)."""
+    """Offline vs node-loop comparison of one scenario (and of its log when ``record``)."""
     from ..launcher import run_loop
 
     offline = simulate_scenario(scenario)
@@ -69,13 +97,7 @@ def compare_one(label, path, scenario, domain_id=None, record=None):
     ros_traj = _held_last(Trajectory(offline.t, ros.theta, ros.q, ros.moment))
     m_off = step_vs_pd.scenario_metrics(scenario, _held_last(offline))
     m_ros = step_vs_pd.scenario_metrics(scenario, ros_traj)
-    diffs = {}
-    for key, a in m_off.items():
-        b = m_ros[key]
-        if a is None or b is None:
-            diffs[key] = 0.0 if a is b else math.inf
-        else:
-            diffs[key] = abs(float(a) - float(b))
+    diffs = _metric_differences(m_off, m_ros)
     worst = max(diffs.values())
     row.update(stamp_error=stamp_error,
                max_theta_difference=float(np.max(np.abs(ros.theta - offline.theta))),
@@ -83,6 +105,8 @@ def compare_one(label, path, scenario, domain_id=None, record=None):
                max_moment_difference=float(np.max(np.abs(ros.moment[:-1] - offline.moment[:-1]))),
                max_metric_difference=worst, metric_differences=diffs, metrics_offline=m_off,
                metrics_ros=m_ros, equal=bool(worst <= TOLERANCE and stamp_error <= 1e-9))
+    if record is not None:
+        row["log"] = compare_log(record, scenario, offline, m_off)
     return row
 
 
@@ -98,19 +122,21 @@ def compare(out_dir, domain_id=None, progress=print):
     identification = None
     with tempfile.TemporaryDirectory() as tmp:
         for label, path, scenario in cases(tmp):
-            record = log_dir / "pd.mcap" if scenario.name == "pd" else None
-            if record is not None and record.exists():
+            record = log_dir / f"{scenario.name}.mcap"
+            if record.exists():
                 record.unlink()
             row = compare_one(label, path, scenario, domain_id=domain_id, record=record)
             rows[label] = row
+            log = row.get("log", {})
             if progress:
                 progress(f"  {label}: {row['samples']} samples, max |Δθ| = {row['max_theta_difference']:.3g} rad, "
                          f"max |Δmetric| = {row['max_metric_difference']:.3g} -> "
-                         f"{'equal' if row['equal'] else 'DIFFERENT'}")
-            if record is not None and record.exists():
+                         f"{'equal' if row['equal'] else 'DIFFERENT'}; log {log.get('samples', 0)} samples -> "
+                         f"{'equal' if log.get('equal') else 'DIFFERENT'}")
+            if scenario.name == "pd" and record.exists():
                 identification = identify_recorded(record, scenario)
-                row["log"] = str(record.relative_to(out_dir)) if record.is_relative_to(out_dir) else str(record)
     return {"cases": rows, "all_equal": all(r["equal"] for r in rows.values()),
+            "logs_equal": all(r.get("log", {}).get("equal", False) for r in rows.values()),
             "tolerance": TOLERANCE, "identification": identification}
 
 
