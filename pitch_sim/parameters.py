@@ -74,7 +74,7 @@ CONTROLLER = (
     Param("feedforward_stiffness", 0.0, "N·m/rad", "Feed-forward k_ff·θ_ref; set to k to remove the PD offset", -1e9, 1e9),
     Param("ki", 0.0, "N·m/(rad·s)", "Integral gain Ki (0 = plain PD)", 0.0, 1e9),
     Param("integral_limit", math.inf, "N·m", "Anti-windup bound on |Ki·∫e dt|", 1e-12, math.inf),
-    Param("qos_depth", 10, "", "Keep-last depth of the reliable topics", 1, 10000, live=False),
+    Param("qos_depth", 10, "", "Keep-last depth of the reliable topics", 1, 1000000, live=False),
 )
 
 
