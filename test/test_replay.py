@@ -1,0 +1,127 @@
+"""replay node: a subscriber gets the log's messages in order, byte for byte, with the
+recorded timing (span ratio at rate 1 vs 2), topic selection, remap and start offset."""
+
+import time
+
+import numpy as np
+import pytest
+
+from conftest import wait_for
+
+from pitch_sim import rosbag_schema
+
+N = 200
+PERIOD_NS = 10_000_000  # 100 Hz for 2 s
+
+
+def write_log(path):
+    """/pitch/state (position k) and /pitch/moment (k/4) every 10 ms, k = 0..N-1."""
+    from mcap.writer import Writer
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+    payloads = {"state": [], "moment": []}
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=4096)
+        w.start(profile="ros2", library="test")
+        ids = {}
+        for topic, type_name in (("/pitch/state", "sensor_msgs/msg/JointState"), ("/pitch/moment", "std_msgs/msg/Float64")):
+            sid = w.register_schema(type_name, "ros2msg", rosbag_schema.full_definition(type_name).encode())
+            ids[topic] = w.register_channel(topic, "cdr", sid, rosbag_schema.channel_metadata([rosbag_schema.qos_dict()]))
+        for k in range(N):
+            state = serialize_message(JointState(name=["pitch"], position=[float(k)], velocity=[0.0], effort=[0.0]))
+            moment = serialize_message(Float64(data=k / 4))
+            payloads["state"].append(state)
+            payloads["moment"].append(moment)
+            w.add_message(ids["/pitch/state"], log_time=5 * 10**9 + k * PERIOD_NS, data=state, publish_time=0)
+            w.add_message(ids["/pitch/moment"], log_time=5 * 10**9 + k * PERIOD_NS + 1, data=moment, publish_time=0)
+        w.finish()
+    return payloads
+
+
+class Probe:
+    """In-process raw subscriber recording (wall receive time, bytes) per topic."""
+
+    def __init__(self, topics):
+        import rclpy
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("replay_probe", context=self.context)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.got = {t: [] for t in topics}
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        for topic, msg_type in topics.items():
+            self.node.create_subscription(msg_type, topic, self._cb(topic), qos, raw=True)
+
+    def _cb(self, topic):
+        return lambda data: self.got[topic].append((time.monotonic(), data))
+
+    def spin_until(self, predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def log(tmp_path):
+    path = tmp_path / "replay_me.mcap"
+    return path, write_log(path)
+
+
+def replay(processes, probe, path, name, expect, topic, **params):
+    proc = processes.node("replay", params={"path": str(path), "wait_for_subscribers": 1, **params}, name=name)
+    probe.spin_until(lambda: len(probe.got[topic]) >= expect or proc.poll() is not None, timeout=60)
+    probe.spin_until(lambda: False, timeout=0.3)  # anything extra would arrive now
+    assert wait_for(lambda: proc.poll() is not None, timeout=20) and proc.returncode == 0
+    return list(probe.got[topic])
+
+
+def test_replay_in_order_with_recorded_timing_scaled_by_rate(processes, log):
+    from sensor_msgs.msg import JointState
+    path, payloads = log
+    spans = {}
+    for rate in (1.0, 2.0):
+        probe = Probe({"/pitch/state": JointState})
+        try:
+            got = replay(processes, probe, path, f"replay_rate{rate:g}", N, "/pitch/state", rate=rate)
+        finally:
+            probe.close()
+        assert [data for _, data in got] == payloads["state"]  # all, in order, byte for byte
+        spans[rate] = got[-1][0] - got[0][0]
+    recorded_span = (N - 1) * PERIOD_NS / 1e9
+    assert 0.8 * recorded_span <= spans[1.0] <= 1.5 * recorded_span
+    assert spans[1.0] / spans[2.0] == pytest.approx(2.0, rel=0.2)
+
+
+def test_replay_selected_topic_remapped_from_an_offset(processes, log):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+    path, payloads = log
+    probe = Probe({"/replayed/moment": Float64, "/pitch/state": JointState})
+    try:
+        got = replay(processes, probe, path, "replay_select", N // 2, "/replayed/moment", rate=4.0,
+                     topics="[pitch/moment]", remap="['pitch/moment:=/replayed/moment']", start_offset=1.0)
+        state_count = len(probe.got["/pitch/state"])
+    finally:
+        probe.close()
+    # start_offset 1 s skips k = 0..99; only the selected topic is published, under its new name.
+    assert [data for _, data in got] == payloads["moment"][N // 2:]
+    assert state_count == 0
+    values = np.frombuffer(b"".join(d[4:] for _, d in got), "<f8")
+    np.testing.assert_array_equal(values, np.arange(N // 2, N) / 4)
+
+
+def test_replay_unknown_topic_is_a_named_error(processes, log):
+    path, _ = log
+    proc = processes.node("replay", params={"path": str(path), "topics": "[/nope]"}, name="replay_bad")
+    assert proc.wait(30) == 1
+    text = proc.log_path.read_text()
+    assert "topics=['/nope']" in text and "not in the log" in text and "/pitch/state" in text
