@@ -83,6 +83,10 @@ def test_step_vs_pd_closed_loop(study):
     assert cases["PD tracking θ_ref"]["steady_state_error"] == pytest.approx(0.2 * 2 / 6, abs=1e-6)
     assert abs(cases["PD tracking θ_ref + feed-forward"]["steady_state_error"]) < 1e-9
     assert cases["open-loop step"]["theta_final"] == pytest.approx(0.5, abs=1e-3)
+    # the sampled PD's excess overshoot over the continuous formula is O(Δt): it halves with Δt
+    s = study[1]["step-vs-pd"].metrics["sampled_data"]
+    excess, excess_half = s["overshoot"] - s["overshoot_theory"], s["overshoot_half_dt"] - s["overshoot_theory"]
+    assert excess > 0 and excess / excess_half == pytest.approx(2.0, rel=0.05)
 
 
 def test_best_gain_pair_matches_brute_force(study):

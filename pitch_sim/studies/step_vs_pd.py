@@ -109,6 +109,14 @@ def run(out_dir, quick=False, progress=None):
                      m6["peak_time"], th["peak_time"], settle, m_long["y_final"], th["theta_ss"],
                      case["steady_state_error"], case["steady_state_error_theory"], m6["effort_max"]])
 
+    pd_sc = runs["PD rejecting step"][0]
+    half = replace(pd_sc, dt=pd_sc.dt / 2)
+    os_half = scenario_metrics(half, simulate_scenario(half),
+                               final_value=per_case["PD rejecting step"]["theory"]["theta_ss"])["overshoot"]
+    sampled = {"dt": pd_sc.dt, "overshoot": per_case["PD rejecting step"]["overshoot"],
+               "half_dt": half.dt, "overshoot_half_dt": os_half,
+               "overshoot_theory": per_case["PD rejecting step"]["theory"]["overshoot"]}
+
     fig, axes = plt.subplots(2, 2, figsize=(12, 7.5), sharex=True)
     for col, labels in enumerate((("open-loop step", "PD rejecting step"),
                                   ("PD tracking θ_ref", "PD tracking θ_ref + feed-forward"))):
@@ -132,7 +140,10 @@ def run(out_dir, quick=False, progress=None):
 
     table = Table(
         "Open loop vs PD; overshoot/peak in the study's 6 s window against the theoretical θ_ss; "
-        f"θ_final and e_ss = θ_ref − θ_final measured {LONG_EXTRA:g} s later.",
+        f"θ_final and e_ss = θ_ref − θ_final measured {LONG_EXTRA:g} s later. The PD overshoot exceeds the "
+        f"continuous-time formula by {sampled['overshoot'] - sampled['overshoot_theory']:.3f} % points because the "
+        f"command is computed from θ_n and held over the step (a Δt/2 delay): at Δt = {sampled['half_dt']:g} s the "
+        f"excess is {sampled['overshoot_half_dt'] - sampled['overshoot_theory']:.3f}.",
         [("case", "{}"), ("ζ_cl", "{:.4f}"), ("ω_n,cl [rad/s]", "{:.4f}"), ("OS [%]", "{:.3f}"),
          ("OS theory [%]", "{:.3f}"), ("t_peak [s]", "{:.4f}"), ("π/ω_d [s]", "{:.4f}"),
          ("t_settle [s]", settling_cell), ("θ_final [rad]", "{:.5f}"), ("θ_ss theory [rad]", "{:.5f}"),
@@ -164,6 +175,6 @@ def run(out_dir, quick=False, progress=None):
         f"Tracking θ_ref = 0.2 rad plain PD stops at {tr['theta_final']:.4f} rad (Kp θ_ref/(k + Kp)); with "
         f"k_ff = k it reaches {ff['theta_final']:.4f} rad with the same ζ_cl and overshoot.",
     ]
-    return StudyResult(NAME, TITLE, reading, [figure], [table], {"cases": per_case},
+    return StudyResult(NAME, TITLE, reading, [figure], [table], {"cases": per_case, "sampled_data": sampled},
                        {label: describe(sc) for label, sc in scenarios()},
                        discrepancies)
