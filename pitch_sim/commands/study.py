@@ -4,12 +4,12 @@ import sys
 import time
 from pathlib import Path
 
-NAMES = ("convergence", "timestep", "damping", "phase", "step-vs-pd", "gains", "regimes")
+from ..studies import STUDIES
 
 
 def add_arguments(parser):
     parser.add_argument("names", nargs="*", metavar="NAME",
-                        help=f"studies to run (default: all): {', '.join(NAMES)}")
+                        help=f"studies to run (default: all): {', '.join(STUDIES)}")
     parser.add_argument("--out", default="out/study", help="output folder (default: out/study)")
     parser.add_argument("--quick", action="store_true",
                         help="reduced grids and coarser steps (for tests and previews)")
@@ -22,7 +22,7 @@ def add_arguments(parser):
 
 def run_studies(names, out, quick=False, echo=print):
     """Run the named studies (all if empty) into ``out``; return their StudyResults."""
-    from ..studies import STUDIES, study_module
+    from ..studies import study_module
     from ..studies.common import Progress
 
     out.mkdir(parents=True, exist_ok=True)
