@@ -1,6 +1,7 @@
 """Lockstep throughput: closed-loop steps/s through plant + pd_controller processes, next to a
 bare rclpy ping-pong (two processes, JointState out, Float64 back, SingleThreadedExecutor,
-event-driven) measured in the same run.
+event-driven) measured in the same run, and to the same ping-pong taking messages from a private
+wait set (``topics.FastWait``, what the nodes do within a burst): the transport floor.
 
     .venv/bin/python bench/lockstep.py [--steps 20000] [--repeat 3] [--domain 11]
 
@@ -26,7 +27,7 @@ def _environment(domain):
     return env
 
 
-def pong():
+def pong(fast=False):
     """Echo: answer every JointState on ping with a Float64 on pong."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -40,11 +41,20 @@ def pong():
     reply = Float64()
     pub = node.create_publisher(Float64, "pong", topics.qos())
 
-    def on_ping(msg):
+    def answer(msg):
         reply.data = msg.position[0]
         pub.publish(reply)
 
-    node.create_subscription(JointState, "ping", on_ping, topics.qos())
+    def on_ping(msg):
+        answer(msg)
+        while fast:
+            taken = waiter.take(time.monotonic() + 0.02)
+            if taken is None:
+                return
+            answer(taken[1])
+
+    sub = node.create_subscription(JointState, "ping", on_ping, topics.qos())
+    waiter = topics.FastWait(node, [sub])
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
@@ -55,7 +65,7 @@ def pong():
         rclpy.try_shutdown()
 
 
-def ping(count):
+def ping(count, fast=False):
     """Send ``count`` JointStates, each after the previous reply; print round trips/s."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -86,17 +96,24 @@ def ping(count):
     time.sleep(0.2)
     done["t0"] = time.perf_counter()
     pub.publish(msg)
+    waiter = topics.FastWait(node, [sub])
     while done["n"] < count:
-        executor.spin_once()
+        if fast:
+            taken = waiter.take(time.monotonic() + 1.0)
+            if taken is not None:
+                on_pong(taken[1])
+        else:
+            executor.spin_once()
     print(count / (done["t1"] - done["t0"]))
     rclpy.try_shutdown()
 
 
-def run_pingpong(domain, count):
+def run_pingpong(domain, count, fast=False):
     env = _environment(domain)
-    server = subprocess.Popen([sys.executable, __file__, "pong"], env=env)
+    suffix = ["--fast"] if fast else []
+    server = subprocess.Popen([sys.executable, __file__, "pong"] + suffix, env=env)
     try:
-        out = subprocess.run([sys.executable, __file__, "ping", str(count)], env=env,
+        out = subprocess.run([sys.executable, __file__, "ping", str(count)] + suffix, env=env,
                              capture_output=True, text=True, timeout=300)
         return float(out.stdout.strip().splitlines()[-1])
     finally:
@@ -144,24 +161,29 @@ def main():
     parser.add_argument("count", nargs="?", type=int, default=0)
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--fast", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "11") or 11))
     args = parser.parse_args()
     if args.role == "pong":
-        return pong()
+        return pong(args.fast)
     if args.role == "ping":
-        return ping(args.count)
+        return ping(args.count, args.fast)
     rows = []
     for i in range(args.repeat):
         pp = run_pingpong(args.domain, args.steps)
         ls = run_lockstep(args.domain, args.steps)
-        rows.append((pp, ls))
-        print(f"run {i + 1}: ping-pong {pp:,.0f} round trips/s, lockstep {ls:,.0f} steps/s, "
-              f"ratio {ls / pp:.3f}, {ls * 0.001:.2f}× real time at dt = 1 ms", flush=True)
-    pp = max(r[0] for r in rows)
-    ls = max(r[1] for r in rows)
+        pf = run_pingpong(args.domain, args.steps, fast=True)
+        rows.append((pp, ls, pf))
+        print(f"run {i + 1}: ping-pong {pp:,.0f} round trips/s (private wait set {pf:,.0f}), "
+              f"lockstep {ls:,.0f} steps/s, ratio {ls / pp:.3f} ({ls / pf:.3f}), "
+              f"{ls * 0.001:.2f}× real time at dt = 1 ms", flush=True)
+    pp, ls, pf = (max(r[i] for r in rows) for i in range(3))
     print(f"\n| measure | best of {args.repeat} |\n|---|---|\n"
-          f"| ping-pong round trips/s | {pp:,.0f} |\n| lockstep steps/s | {ls:,.0f} |\n"
-          f"| lockstep / ping-pong | {ls / pp:.3f} (target ≥ 0.9) |\n"
+          f"| ping-pong, executor, round trips/s | {pp:,.0f} |\n"
+          f"| ping-pong, private wait set, round trips/s | {pf:,.0f} |\n"
+          f"| lockstep plant + pd_controller, steps/s | {ls:,.0f} |\n"
+          f"| lockstep / executor ping-pong | {ls / pp:.3f} (target ≥ 0.9) |\n"
+          f"| lockstep / private-wait-set ping-pong | {ls / pf:.3f} |\n"
           f"| × real time at dt = 1 ms | {ls * 0.001:.2f} (target ≥ 3) |")
 
 

@@ -324,13 +324,16 @@ class Plant(Node):
                 return None
 
     def _run_open_loop(self):
-        """Open-loop lockstep: a burst of steps per executor turn, so services stay responsive."""
+        """Open-loop lockstep: a burst of steps per executor turn, so services stay responsive.
+
+        The moment is the input profile plus the latest command, if anyone sends one (ZOH).
+        """
         if not self.started or self.paused or self.finished:
             return
         for _ in range(200):
             if not self._behind_schedule():
                 return
-            if not self._step(0.0):
+            if not self._step(self.last_command):
                 return
         self._open_loop.trigger()
 
