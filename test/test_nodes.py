@@ -90,12 +90,14 @@ class Probe:
         assert self.spin_until(future.done, timeout)
         return future.result()
 
-    def set_parameter(self, name, value):
+    def set_parameter(self, name, value, node="plant"):
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
 
+        client = self.set_client if node == "plant" else self.node.create_client(
+            SetParameters, f"/{node}/set_parameters")
         request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
-        return self.call(self.set_client, request).results[0]
+        return self.call(client, request).results[0]
 
     def get_parameter(self, name):
         from rcl_interfaces.srv import GetParameters
@@ -280,6 +282,41 @@ def test_live_parameters_reset_and_pause(processes, controlling_probe):
     assert probe.states[-1][1:] == (0.1, 0.0, 0.0)
     _, theta_r, q_r, _ = _step_once(probe, 0.5)
     assert (theta_r, q_r) == Stepper(PitchPlant(2.5, 0.5, 2.0), 0.001).step(0.1, 0.0, 0.5)
+
+
+def test_controller_gains_and_reference_are_live(processes, ros):
+    """kp set through the parameter service and θ_ref on pitch/reference change the next commands."""
+    from std_msgs.msg import Float64
+
+    from pitch_sim.nodes import topics
+
+    probe = Probe(ros, name="gain_probe")
+    try:
+        processes.node("plant", params_file=PD, params={"state_subscribers": 2, "duration": 0.0, "theta0": 0.3,
+                                                        "input.type": "none", "qos_depth": 100000})
+        processes.node("pd_controller", params_file=PD)
+        assert probe.spin_until(lambda: len(probe.states) > 100, timeout=30)
+
+        def follows(kp, kd, theta_ref, last=50):
+            s = probe.states[-last - 1:]
+            return all(b[3] == kp * (theta_ref - a[1]) - kd * a[2] for a, b in zip(s, s[1:]))
+
+        assert follows(4.0, 1.0, 0.0)
+        result = probe.set_parameter("kp", 10.0, node="pd_controller")
+        assert result.successful, result.reason
+        n = len(probe.states)
+        assert probe.spin_until(lambda: len(probe.states) > n + 100)
+        assert follows(10.0, 1.0, 0.0)
+        result = probe.set_parameter("ki", -1.0, node="pd_controller")
+        assert not result.successful and "ki" in result.reason
+        reference = probe.node.create_publisher(Float64, topics.REFERENCE, topics.qos())
+        assert probe.spin_until(lambda: reference.get_subscription_count() > 0)
+        reference.publish(Float64(data=0.2))
+        n = len(probe.states)
+        assert probe.spin_until(lambda: len(probe.states) > n + 200)
+        assert follows(10.0, 1.0, 0.2)
+    finally:
+        probe.close()
 
 
 def test_nan_inf_and_over_limit_commands_are_refused(processes, controlling_probe):
