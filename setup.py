@@ -16,8 +16,8 @@ setup(
     ],
     # Only what rosdep cannot be assumed to provide and is safe to pip. Never the ROS
     # wheels: on a machine without ROS they come from requirements-ros.txt.
-    install_requires=['setuptools', 'numpy', 'matplotlib', 'pyyaml', 'mcap'],
-    extras_require={'test': ['pytest<9', 'hypothesis', 'scipy']},
+    install_requires=['setuptools', 'numpy', 'scipy', 'matplotlib', 'pyyaml', 'mcap'],
+    extras_require={'test': ['pytest<9', 'hypothesis']},
     python_requires='>=3.10',
     zip_safe=True,
     maintainer='pitch_sim maintainers',
