@@ -1,8 +1,11 @@
 """Fast, ROS-free reading of MCAP logs, with salvage of truncated files.
 
-The file's top-level records are read with mcap's ``StreamReader`` (chunks are not broken
-up by it). Each chunk is decompressed once (zstd / lz4 / none) and the message records of a
-channel are located with the MessageIndex records that follow the chunk; when a chunk's
+The file is memory-mapped and its top-level records (opcode, length, content; MCAP spec)
+are walked here, MessageIndex records read with numpy (mcap's StreamReader parses them one
+entry at a time in Python, which dominates on large logs); schema, channel, header and
+metadata records are parsed with mcap's record classes. Each chunk is decompressed once
+(zstd / lz4 / none) and the message records of a channel are located with the
+MessageIndex records that follow the chunk; when a chunk's
 indexes are missing (the last chunk of a truncated file, an unindexed writer) its records
 are walked instead. Message records are gathered with numpy and decoded by fixed layouts:
 
@@ -27,7 +30,8 @@ MAGIC = b"\x89MCAP0\r\n"
 JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64 = "std_msgs/msg/Float64"
 CLOCK = "rosgraph_msgs/msg/Clock"
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
+_OP_CHUNK, _OP_MESSAGE_INDEX, _OP_METADATA = 0x06, 0x07, 0x0C
 #: Message record content before the payload: opcode u8, length u64, channel u16, sequence
 #: u32, log_time u64, publish_time u64.
 _PREFIX = 1 + 8 + 2 + 4 + 8 + 8
@@ -180,16 +184,25 @@ def lengths_of(buf, offsets):
     return buf[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
 
 
-def _decompress(chunk):
-    if chunk.compression == "zstd":
+def _chunk_fields(content):
+    """(compression, compressed bytes, uncompressed size) of a Chunk record's content."""
+    _, _, uncompressed_size, _, clen = struct.unpack_from("<QQQII", content, 0)
+    compression = bytes(content[32:32 + clen]).decode()
+    (nbytes,) = struct.unpack_from("<Q", content, 32 + clen)
+    start = 40 + clen
+    return compression, content[start:start + nbytes], uncompressed_size
+
+
+def _decompress(compression, data, uncompressed_size):
+    if compression == "zstd":
         import zstandard
-        return zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
-    if chunk.compression == "lz4":
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
+    if compression == "lz4":
         import lz4.frame
-        return lz4.frame.decompress(chunk.data)
-    if chunk.compression == "":
-        return chunk.data
-    raise LogError(f"chunk compression {chunk.compression!r} is not supported (zstd, lz4, none)")
+        return lz4.frame.decompress(data)
+    if compression == "":
+        return bytes(data)
+    raise LogError(f"chunk compression {compression!r} is not supported (zstd, lz4, none)")
 
 
 def _walk(data):
@@ -252,18 +265,15 @@ class Log:
         return dec
 
     def _chunk(self, chunk, indexes):
-        data = _decompress(chunk)
+        """Decode one chunk; ``indexes`` {channel_id: record offsets} or None to walk it."""
+        data = _decompress(*chunk)
         buf = np.frombuffer(data, np.uint8)
         if indexes is None:
             by_channel, found = _walk(data)
             for record in found:
                 self._register(record)
         else:
-            by_channel = {}
-            for index in indexes:
-                if index.records:
-                    arr = np.array(index.records, np.int64)[:, 1]
-                    by_channel[index.channel_id] = np.sort(arr)
+            by_channel = {cid: np.sort(off) for cid, off in indexes.items() if off.size}
             if any(cid not in self.channels for cid in by_channel):
                 for record in _walk(data)[1]:
                     self._register(record)
@@ -273,8 +283,7 @@ class Log:
 
     def read(self):
         """Read the file; raises LogError for an empty or non-MCAP file."""
-        from mcap.records import Chunk, Footer, Header, Message, MessageIndex, Metadata
-        from mcap.stream_reader import StreamReader
+        import mmap
 
         size = self.path.stat().st_size if self.path.exists() else None
         if size is None:
@@ -284,40 +293,70 @@ class Log:
         with open(self.path, "rb") as fh:
             if fh.read(8) != MAGIC:
                 raise LogError(f"{self.path}: not an MCAP file (the first 8 bytes are not the MCAP magic)")
-        pending, indexes = None, []
-        with open(self.path, "rb") as fh:
-            reader = StreamReader(fh, emit_chunks=True, record_size_limit=None)
-            try:
-                for record in reader.records:
-                    if isinstance(record, MessageIndex):
-                        indexes.append(record)
-                        continue
+            with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+                self._read_records(memoryview(mm), size)
+        self._finish()
+        return self
+
+    def _read_records(self, mv, size):
+        """Top-level records of the file (see module doc); stops at the footer or the cut."""
+        pending, indexes = None, {}
+        pos = 8
+        try:
+            while True:
+                if pos + 9 > size:
+                    self.problem = f"file ends at byte {size} inside the record header at byte {pos} (no footer)"
+                    break
+                opcode = mv[pos]
+                (length,) = struct.unpack_from("<Q", mv, pos + 1)
+                body = pos + 9
+                if body + length > size:
+                    self.problem = (f"file ends at byte {size} inside a record of {length} bytes "
+                                    f"(opcode 0x{opcode:02x}) that starts at byte {pos}")
+                    break
+                content = mv[body:body + length]
+                if opcode == _OP_MESSAGE_INDEX:
+                    (channel_id,) = struct.unpack_from("<H", content, 0)
+                    (nbytes,) = struct.unpack_from("<I", content, 2)
+                    pairs = np.frombuffer(content, "<u8", count=nbytes // 8, offset=6)
+                    indexes[channel_id] = pairs[1::2].astype(np.int64)
+                else:
                     if pending is not None:
                         self._chunk(pending, indexes)
-                        pending, indexes = None, []
-                    if isinstance(record, Chunk):
-                        pending = record
-                    elif isinstance(record, Header):
-                        self.profile, self.library = record.profile, record.library
-                    elif isinstance(record, Message):
-                        self.series.setdefault(record.channel_id, Series()).raw.append(
-                            (record.log_time, record.publish_time, bytes(record.data)))
-                    elif isinstance(record, Metadata):
-                        self.metadata[record.name] = dict(record.metadata)
-                    elif isinstance(record, Footer):
+                        pending, indexes = None, {}
+                    if opcode == _OP_CHUNK:
+                        pending = _chunk_fields(content)
+                    elif opcode == _OP_FOOTER:
                         self.complete = True
+                        break
                     else:
-                        self._register(record)
-            except Exception as exc:  # truncated or damaged: keep what was complete
-                self.problem = (f"file ends or is damaged after byte {fh.tell() if not fh.closed else '?'} "
-                                f"of {size} ({type(exc).__name__}: {exc})")
+                        self._top_level(opcode, content)
+                pos = body + length
+        finally:
             if pending is not None:
                 # Its MessageIndex records may be cut short: walk the chunk itself.
                 self._chunk(pending, indexes if self.complete else None)
-        if not self.complete and self.problem is None:
-            self.problem = f"file has no footer (ends at byte {size})"
-        self._finish()
-        return self
+
+    def _top_level(self, opcode, content):
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import Channel, Header, Metadata, Schema
+        import io
+
+        if opcode not in (_OP_HEADER, _OP_SCHEMA, _OP_CHANNEL, _OP_METADATA, _OP_MESSAGE):
+            return
+        if opcode == _OP_MESSAGE:
+            channel_id, _, log_time, publish_time = struct.unpack_from("<HIQQ", content, 0)
+            self.series.setdefault(channel_id, Series()).raw.append((log_time, publish_time, bytes(content[22:])))
+            return
+        stream = ReadDataStream(io.BytesIO(bytes(content)))
+        if opcode == _OP_HEADER:
+            header = Header.read(stream)
+            self.profile, self.library = header.profile, header.library
+        elif opcode == _OP_METADATA:
+            meta = Metadata.read(stream)
+            self.metadata[meta.name] = dict(meta.metadata)
+        else:
+            self._register((Schema if opcode == _OP_SCHEMA else Channel).read(stream))
 
     def _finish(self):
         for channel_id, series in self.series.items():
