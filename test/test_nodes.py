@@ -434,3 +434,18 @@ def test_lockstep_paced_by_real_time_factor_stays_exact():
     assert result.complete, result.logs
     _, ref = offline(duration=2.5)
     assert np.max(np.abs(result.trajectory.theta - ref.theta)) <= 1e-12
+
+
+def test_real_time_factor_is_live_and_the_run_stays_exact(processes, probe):
+    """Paced at 0.5× real time, then set free-running: the run finishes and equals the engine's."""
+    processes.node("plant", params_file=PD, params={"state_subscribers": 2, "qos_depth": 7000,
+                                                    "duration": 4.0, "real_time_factor": 0.5})
+    processes.node("pd_controller", params_file=PD)
+    assert probe.spin_until(lambda: len(probe.states) >= 20, timeout=30)
+    assert probe.set_parameter("real_time_factor", 0.0).successful
+    assert probe.spin_until(lambda: probe.diagnostics.get("mode") == "finished" and len(probe.states) >= 4001,
+                            timeout=60)
+    _, ref = offline(duration=4.0)
+    _, theta, _, effort = received(probe.states)
+    assert np.max(np.abs(theta - ref.theta)) <= 1e-12
+    assert np.max(np.abs(effort[1:] - ref.moment[:-1])) <= 1e-12

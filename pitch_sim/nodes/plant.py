@@ -87,6 +87,7 @@ class Plant(Node):
         self._timed_out = False
         self._rt_wall0 = 0
         self._rt_k = 0
+        self._rt_n0 = 0
         self.sim_minus_wall = 0.0
         self._sent = collections.deque(maxlen=64)
         self._latency = np.empty(1 << 20)
@@ -146,6 +147,19 @@ class Plant(Node):
         if changed & {"dt", "real_time_factor"}:
             self._tick = self._retime(self._tick, self._on_tick)
             self._pace = self._retime(self._pace, self._on_pace)
+            if getattr(self, "started", False) and not self._realtime:
+                self._set_pacing(values["real_time_factor"] > 0)
+
+    def _set_pacing(self, paced):
+        """Lockstep pacing timer on (real_time_factor > 0) or off."""
+        if paced and self._pace is None:
+            self._pace = self.create_timer(self._rt_period(), self._on_pace, clock=self._steady)
+        elif not paced and self._pace is not None:
+            self.destroy_timer(self._pace)
+            self._pace = None
+            if self._pending is not None and not self.paused:
+                command, self._pending = self._pending, None
+                self._run_lockstep(command)
 
     def _retime(self, timer, callback):
         """Recreate a schedule timer after Δt or the real-time factor changed."""
@@ -250,9 +264,8 @@ class Plant(Node):
             self._sent.append(self._published_ns)
             self._tick = self.create_timer(self._rt_period(), self._on_tick, clock=self._steady)
         else:
-            if self.params["real_time_factor"] > 0:
-                self._rt_rebase()
-                self._pace = self.create_timer(self._rt_period(), self._on_pace, clock=self._steady)
+            self._rt_rebase()
+            self._set_pacing(self.params["real_time_factor"] > 0)
             self._begin_state()
 
     def _begin_state(self):
