@@ -160,6 +160,8 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
     n_steps = int(round(duration / dt))
     closed_loop = controller and controller_values is not None
     domain = pick_domain_id(domain_id)
+    if domain_id is None and not os.environ.get("ROS_DOMAIN_ID", "").strip():
+        print(f"pitch_sim: ROS_DOMAIN_ID={domain} (picked; localhost discovery)", file=sys.stderr)
     env = ros_environment(domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
