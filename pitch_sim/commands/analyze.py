@@ -78,7 +78,8 @@ def main(args):
         if not args.no_plots:
             from .. import plots as figures
             written += figures.save(analysis.compare_figure(dict(zip(labels, runs))), base / "compare_response")
-            written += figures.save(figures.phase_figure({l: (r.theta, r.q) for l, r in zip(labels, runs)}),
+            sl = {label: analysis.plot_slice(r.t.size) for label, r in zip(labels, runs)}
+            written += figures.save(figures.phase_figure({l: (r.theta[sl[l]], r.q[sl[l]]) for l, r in zip(labels, runs)}),
                                     base / "compare_phase")
     for path in written:
         print(f"wrote {path}")
