@@ -80,7 +80,7 @@ def main():
         wall = time.monotonic() - start
         cpu = cpu_seconds(procs["recorder"].pid) - cpu0
     finally:
-        for name in ("plant", "controller", "recorder"):  # recorder last: it drains its queues
+        for name in ("recorder", "controller", "plant"):  # recorder first: it drains while they are alive
             p = procs.get(name)
             if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGINT)

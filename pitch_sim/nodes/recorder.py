@@ -11,7 +11,8 @@ profile ``ros2``, one ``ros2msg`` schema per type (full definition, rosbag2 layo
 
 Durability: the open chunk is written and the file flushed every ``flush_interval`` s, so a
 SIGKILL loses at most that much; SIGINT/SIGTERM first drain the subscription queues (until
-0.2 s pass without a message, at most 5 s), then write the summary and footer. An existing
+0.5 s pass without a message, at most 8 s), then write the summary and footer. Stop the
+recorder before the publishers: what they still hold is delivered during the drain. An existing
 output path is never overwritten.
 """
 
@@ -319,7 +320,7 @@ class StopRequest:
         self.requested = True
 
 
-def spin_until_stopped(node, stop, drain_idle=0.2, drain_timeout=5.0):
+def spin_until_stopped(node, stop, drain_idle=0.5, drain_timeout=8.0):
     """Spin until a stop request; then keep taking messages until none came for
     ``drain_idle`` s (or ``drain_timeout`` s passed), so what was sent before the signal is written."""
     executor = SingleThreadedExecutor()
