@@ -207,8 +207,9 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
                 break
     finally:
         returncodes = {}
-        # The recorder stops last, so it still writes what the others sent before they stopped.
-        for name in sorted(reversed(list(children)), key=lambda n: n == "recorder"):
+        # The recorder (started last) stops first: it drains its queues while the publishers
+        # are still alive, so nothing they sent is lost with them.
+        for name in reversed(list(children)):
             returncodes[name] = _stop(children[name])
             outputs[name].seek(0)
             logs[name] = outputs[name].read().decode(errors="replace")
