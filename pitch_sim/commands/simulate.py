@@ -19,9 +19,16 @@ def add_scenario_arguments(parser):
     """Scenario file plus per-parameter overrides (shared with ``pitch-sim run``)."""
     parser.add_argument("scenario", nargs="?", default="pd",
                         help="scenario YAML (a path, or a name in config/: pd, step_c0.5, ...); default: pd")
-    for flag in OVERRIDES:
+    from .. import parameters
+
+    tables = {"plant": {p.name: p for p in parameters.PLANT},
+              "controller": {p.name: p for p in parameters.CONTROLLER}}
+    for flag, (node, name) in OVERRIDES.items():
         kind = str if flag == "input" else float
-        parser.add_argument(f"--{flag.replace('_', '-')}", dest=flag, type=kind, default=None)
+        param = tables[node][name]
+        parser.add_argument(f"--{flag.replace('_', '-')}", dest=flag, type=kind, default=None,
+                            metavar="TYPE" if kind is str else "VALUE",
+                            help=f"override {node} {name}: {param.describe()}")
     parser.add_argument("--open-loop", action="store_true", help="drop the controller section")
 
 
