@@ -16,7 +16,7 @@ def add_arguments(parser):
     parser.add_argument("--via-ros", action="store_true",
                         help="also run the damping and step-vs-pd scenarios through the ROS node loop "
                              "and compare their metrics with the offline ones")
-    parser.add_argument("--domain-id", type=int, default=None,
+    parser.add_argument("--domain", "--domain-id", dest="domain_id", type=int, default=None,
                         help="ROS_DOMAIN_ID for --via-ros (default: ROS_DOMAIN_ID or one from the PID)")
 
 
