@@ -3,7 +3,6 @@ fast decoder agrees with mcap_ros2 on odd layouts and every compression, truncat
 salvaged, bad inputs get named errors, --compare tabulates differences."""
 
 import json
-import shutil
 import subprocess
 import sys
 

@@ -1,9 +1,10 @@
 """recorder node: writes the loop's topics to an MCAP file that rosbag2 (Jazzy) plays.
 
 The loop's contract topics are subscribed at start (their types are known); any other topic
-is subscribed with ``raw=True`` as soon as it appears in the ROS graph (its type taken from
-the graph, so late topics are recorded too). A topic's channel is registered at its first
-message, with the publishers' QoS and type hash, and its CDR bytes are written unchanged: log_time = receive time [ns], publish_time = source timestamp [ns]. The file has
+is subscribed as soon as it appears in the ROS graph (its type taken from the graph, so late
+topics are recorded too). Subscriptions are ``raw=True``; a topic's channel is registered at
+its first message, with the publishers' QoS and type hash, and its CDR bytes are written
+unchanged: log_time = receive time [ns], publish_time = source timestamp [ns]. The file has
 profile ``ros2``, one ``ros2msg`` schema per type (full definition, rosbag2 layout, see
 ``pitch_sim.rosbag_schema``), ``cdr`` channels with ``offered_qos_profiles`` and
 ``topic_type_hash`` metadata, chunks, message indexes, a summary and statistics, and a
@@ -12,8 +13,8 @@ profile ``ros2``, one ``ros2msg`` schema per type (full definition, rosbag2 layo
 Durability: the open chunk is written and the file flushed every ``flush_interval`` s, so a
 SIGKILL loses at most that much; SIGINT/SIGTERM first drain the subscription queues (until
 0.5 s pass without a message, at most 8 s), then write the summary and footer. Stop the
-recorder before the publishers: what they still hold is delivered during the drain. An existing
-output path is never overwritten.
+recorder before the publishers: what they still hold is delivered during the drain. An
+existing output path is never overwritten.
 """
 
 import importlib
