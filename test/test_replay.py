@@ -125,3 +125,57 @@ def test_replay_unknown_topic_is_a_named_error(processes, log):
     assert proc.wait(30) == 1
     text = proc.log_path.read_text()
     assert "topics=['/nope']" in text and "not in the log" in text and "/pitch/state" in text
+
+
+def test_replayed_moment_stream_drives_a_plant_open_loop(processes, tmp_path):
+    """Replay only pitch/moment into a realtime plant with other parameters: every moment
+    the plant applied is one of the recorded commands, and its states are exactly the
+    core's RK4 map of its own parameters driven by those moments (a re-simulation)."""
+    from mcap.writer import Writer
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from pitch_sim.integrator import Stepper
+    from pitch_sim.model import PitchPlant
+
+    commands = 0.5 + np.arange(1500) / 1000.0  # distinct values, 1 kHz for 1.5 s
+    path = tmp_path / "moments.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=4096)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("std_msgs/msg/Float64", "ros2msg",
+                                rosbag_schema.full_definition("std_msgs/msg/Float64").encode())
+        cid = w.register_channel("/pitch/moment", "cdr", sid, rosbag_schema.channel_metadata([rosbag_schema.qos_dict()]))
+        for k, value in enumerate(commands):
+            w.add_message(cid, log_time=10**9 + k * 1_000_000, data=serialize_message(Float64(data=value)),
+                          publish_time=0)
+        w.finish()
+    probe = Probe({"/pitch/state": JointState})
+    try:
+        plant = processes.node("plant", params={
+            "mode": "realtime", "real_time_factor": 1.0, "duration": 2.0, "inertia": 2.0, "damping": 3.0,
+            "stiffness": 5.0, "command_publishers": 1, "state_subscribers": 1, "input.type": "none"})
+        replay(processes, probe, path, "replay_moments", 0, "/pitch/state", topics="[pitch/moment]")
+        probe.spin_until(lambda: any(deserialize(d).header.stamp.sec >= 2 for _, d in probe.got["/pitch/state"][-5:])
+                         or plant.poll() is not None, timeout=30)
+    finally:
+        probe.close()
+    states = [deserialize(data) for _, data in probe.got["/pitch/state"]]
+    theta = np.array([s.position[0] for s in states])
+    q = np.array([s.velocity[0] for s in states])
+    effort = np.array([s.effort[0] for s in states])
+    applied = effort[effort != 0]
+    assert applied.size > 100
+    assert np.all(np.isin(applied, commands))  # only recorded commands were applied
+    assert np.unique(applied).size > 50
+    step = Stepper(PitchPlant(2.0, 3.0, 5.0), 0.001).step
+    for n in range(len(states) - 1):  # consecutive states received: the plant's own RK4 map
+        if states[n + 1].header.stamp.nanosec - states[n].header.stamp.nanosec == 1_000_000:
+            assert step(theta[n], q[n], effort[n + 1]) == (theta[n + 1], q[n + 1])
+
+
+def deserialize(data):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    return deserialize_message(data, JointState)
