@@ -52,6 +52,7 @@ class Run:
     problem: str | None
     messages: int
     counts: dict = field(default_factory=dict)
+    step_override: bool = False  # t_step given although the scenario defines one
 
     def trajectory(self):
         """The series as an engine Trajectory."""
@@ -153,7 +154,8 @@ def _require(log, topic, type_name):
     info = log.channel(topic)
     present = ", ".join(f"{k} [{v[0]}]" for k, v in sorted(log.topics().items())) or "none"
     if info is None:
-        raise LogError(f"{log.path}: no {topic} ({type_name}) channel in the log; topics present: {present}")
+        raise LogError(f"{log.path}: no {topic} ({type_name}) channel in the log; topics present: {present}"
+                       + ("" if log.complete else f" (file incomplete: {log.problem})"))
     if info.schema_name != type_name:
         raise LogError(f"{log.path}: {topic} has type {info.schema_name}, expected {type_name}")
     cols = log.columns(topic)
@@ -235,21 +237,28 @@ def load_run(path, scenario=None, t_step=None, name=None):
             step = float(t[max(change[0] - 1, 0)] if change.size and change[0] > 0 else t[0])
     if t_step is not None:
         step = t_step
+        override = scenario is not None
+    else:
+        override = False
     if not t[0] <= step < t[-1]:
         raise LogError(f"{log.path}: the states span t = {t[0]:g} … {t[-1]:g} s, which does not contain "
                        f"the step at {step:g} s" + ("" if log.complete else f" (file incomplete: {log.problem})"))
     counts = {topic: n for topic, (_, n) in log.topics().items()}
     return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
-               float(step), reference, log.complete, log.problem, log.message_count(), counts)
+               float(step), reference, log.complete, log.problem, log.message_count(), counts,
+               step_override=override)
 
 
 def run_metrics(run, **options):
     """StepMetrics of a run: ``evaluate`` with its scenario, else step_metrics on the series."""
-    if run.scenario is not None:
+    from .metrics import step_metrics
+    if run.scenario is not None and not run.step_override:
         from .evaluation import evaluate
         return evaluate(run.scenario, run.trajectory(), **options)
-    from .metrics import step_metrics
-    return step_metrics(run.t, run.theta, run.t_step, u=run.moment, reference=run.reference, **options)
+    effort = run.moment
+    if run.scenario is not None and run.scenario.controller is not None:
+        effort = effort - np.asarray(run.scenario.inputs(run.t), float)  # as evaluate: the command
+    return step_metrics(run.t, run.theta, run.t_step, u=effort, reference=run.reference, **options)
 
 
 def summary(run, metrics):

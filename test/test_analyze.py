@@ -221,3 +221,12 @@ def test_fast_decoder_equals_mcap_ros2_with_odd_messages(tmp_path, compression):
     ours = np.column_stack([cols["log_time"], cols["position"], cols["velocity"], cols["effort"], cols["nanosec"]])
     np.testing.assert_array_equal(ours, ref)
     np.testing.assert_array_equal(log.columns("/pitch/moment")["data"], np.arange(3000) / 7)
+
+
+def test_t_step_option_overrides_the_scenario_step(recorded):
+    from pitch_sim import analysis
+    default = analysis.run_metrics(analysis.load_run(recorded["pd"])).as_dict()
+    same = analysis.run_metrics(analysis.load_run(recorded["pd"], t_step=2.0)).as_dict()
+    assert same == default  # the override path computes what evaluate() does
+    later = analysis.load_run(recorded["pd"], t_step=2.5)
+    assert later.t_step == 2.5 and analysis.run_metrics(later).peak_time == pytest.approx(default["peak_time"] - 0.5)
