@@ -124,6 +124,8 @@ def test_lockstep_run_recorded_with_rosbag2_layout(lockstep_log):
     counts = {summary.channels[cid].topic: n for cid, n in stats.channel_message_counts.items()}
     assert counts["/pitch/state"] == counts["/pitch/moment"] == counts["/clock"] == 6001
     assert stats.chunk_count == len(summary.chunk_indexes) > 0
+    with open(path, "rb") as fh:  # every chunk CRC checks out
+        assert sum(1 for _ in make_reader(fh, validate_crcs=True).iter_messages(log_time_order=False)) == stats.message_count
     assert all(ci.message_index_length > 0 for ci in summary.chunk_indexes)
     # The recorder's report: nothing dropped.
     report = written_counts(result.logs["recorder"])
