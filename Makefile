@@ -20,10 +20,10 @@ $(VENV)/.installed: setup.py requirements-ros.txt requirements-dev.txt
 	touch $@
 
 run: setup
-	$(VENV)/bin/pitch-sim simulate $(SCENARIO)
+	$(VENV)/bin/pitch-sim run $(SCENARIO) --out out/$(SCENARIO)_ros
 
 simulate: setup
-	$(VENV)/bin/pitch-sim simulate $(SCENARIO)
+	$(VENV)/bin/pitch-sim simulate $(SCENARIO) --out out/$(SCENARIO)
 
 study: setup
 	$(VENV)/bin/pitch-sim study --out out/study
@@ -33,6 +33,10 @@ test: setup
 
 bench: setup
 	$(PY) bench/engine.py --write bench/results/engine.md
+	$(PY) bench/lockstep.py
+	$(PY) bench/realtime.py
+	$(PY) bench/recorder.py
+	$(PY) bench/analyze.py
 
 clean:
-	rm -rf out build install log *.egg-info
+	rm -rf out logs build install log *.egg-info
