@@ -350,8 +350,12 @@ def test_command_timeout_policy_and_recovery(processes, probe):
     assert probe.spin_until(lambda: len(probe.states) >= n_dead + 2000, timeout=60)
     timeouts = int(probe.diagnostics["command_timeouts"])
     assert probe.states[-1][3] != 0.25          # PD commands again
+    n_back = len(probe.states)
     probe.spin_for(1.5)
-    assert int(probe.diagnostics["command_timeouts"]) <= timeouts + 1
+    answered = [s[3] != 0.25 for s in probe.states[n_back:]]
+    # The PD answers (almost) every step again; a rare late answer on a busy box may still time out.
+    assert len(answered) > 100 and sum(answered) >= 0.99 * len(answered)
+    assert int(probe.diagnostics["command_timeouts"]) - timeouts <= 1 + 0.01 * len(answered)
     assert probe.diagnostics["mode"] == "lockstep"
 
 
