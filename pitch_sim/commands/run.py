@@ -49,21 +49,10 @@ def write_params_file(args, path):
     """The scenario file with the command-line overrides applied, every plant parameter kept."""
     import yaml
 
-    from ..resources import config_path
-    from ..scenario import CONTROLLER_NODE, PLANT_NODE, load_params
-    from .simulate import OVERRIDES
+    from ..scenario import CONTROLLER_NODE, PLANT_NODE
+    from .simulate import scenario_params
 
-    plant_values, controller_values = load_params(config_path(args.scenario))
-    if args.open_loop:
-        controller_values = None
-    for flag, (node, name) in OVERRIDES.items():
-        value = getattr(args, flag)
-        if value is None:
-            continue
-        if node == "plant":
-            plant_values[name] = value
-        else:
-            controller_values = {**(controller_values or {}), name: value}
+    _, plant_values, controller_values = scenario_params(args)
     data = {PLANT_NODE: {"ros__parameters": _nest(plant_values)}}
     if controller_values is not None:
         data[CONTROLLER_NODE] = {"ros__parameters": _nest(controller_values)}

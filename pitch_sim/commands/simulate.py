@@ -32,10 +32,10 @@ def add_scenario_arguments(parser):
     parser.add_argument("--open-loop", action="store_true", help="drop the controller section")
 
 
-def load_scenario(args):
-    """Scenario from ``args.scenario`` with the command-line overrides applied."""
+def scenario_params(args):
+    """(path, plant values, controller values or None): the scenario file plus the overrides."""
     from ..resources import config_path
-    from ..scenario import Scenario, load_params
+    from ..scenario import load_params
 
     path = config_path(args.scenario)
     plant_values, controller_values = load_params(path)
@@ -49,6 +49,14 @@ def load_scenario(args):
             plant_values[name] = value
         else:
             controller_values = {**(controller_values or {}), name: value}
+    return path, plant_values, controller_values
+
+
+def load_scenario(args):
+    """Scenario from ``args.scenario`` with the command-line overrides applied."""
+    from ..scenario import Scenario
+
+    path, plant_values, controller_values = scenario_params(args)
     return Scenario.from_params(plant_values, controller_values, name=Path(path).stem)
 
 

@@ -8,8 +8,6 @@ sets θ_ref live; so do ``ros2 param set`` on the gains.
 
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -19,6 +17,7 @@ from ..control import PDController as Law
 from ..validation import ParameterError, finite
 from . import topics
 from .ros_params import ParameterSet
+from .spin import spin_node
 
 #: Longest time [s] the fast path keeps the executor waiting (parameter services stay responsive).
 FAST_TURN = 0.02
@@ -84,24 +83,7 @@ class PDController(Node):
 
 def main(args=None):
     """``ros2 run pitch_sim pd_controller [--ros-args ...]``."""
-    rclpy.init(args=args)
-    try:
-        node = PDController()
-    except ParameterError as exc:
-        rclpy.logging.get_logger("pd_controller").error(str(exc))
-        rclpy.try_shutdown()
-        return 2
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spin_node(PDController, "pd_controller", args)
 
 
 if __name__ == "__main__":

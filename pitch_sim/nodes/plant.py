@@ -20,10 +20,8 @@ import math
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
@@ -36,6 +34,7 @@ from ..scenario import input_from_params
 from ..validation import ParameterError
 from . import topics
 from .ros_params import ParameterSet
+from .spin import spin_node
 
 PHYSICS = ("inertia", "damping", "stiffness", "allow_unstable", "dt")
 #: Longest time [s] the lockstep fast path keeps the executor waiting (services stay responsive).
@@ -630,24 +629,7 @@ class Plant(Node):
 
 def main(args=None):
     """``ros2 run pitch_sim plant [--ros-args ...]``."""
-    rclpy.init(args=args)
-    try:
-        node = Plant()
-    except ParameterError as exc:
-        rclpy.logging.get_logger("plant").error(str(exc))
-        rclpy.try_shutdown()
-        return 2
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spin_node(Plant, "plant", args)
 
 
 if __name__ == "__main__":
