@@ -12,9 +12,9 @@ profile ``ros2``, one ``ros2msg`` schema per type (full definition, rosbag2 layo
 
 Durability: the open chunk is written and the file flushed every ``flush_interval`` s, so a
 SIGKILL loses at most that much; SIGINT/SIGTERM first drain the subscription queues (until
-0.5 s pass without a message, at most 8 s), then write the summary and footer. Stop the
-recorder before the publishers: what they still hold is delivered during the drain. An
-existing output path is never overwritten.
+no message sent before the signal came for ``drain_idle`` s, at most 8 s), then write the
+summary and footer. Stop the recorder before the publishers: what they still hold is
+delivered during the drain. An existing output path is never overwritten.
 """
 
 import importlib
@@ -131,9 +131,17 @@ class Recorder(Node):
         self.declare_parameter("gate_timeout", 10.0, d(
             description="Subscribe to gate_topic after this long anyway [s]",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)], read_only=True))
+        self.declare_parameter("drain_idle", 3.5, d(
+            description="On SIGINT/SIGTERM keep recording until no message sent before the signal "
+                        "came for this long [s]; more than one Fast DDS heartbeat period (3 s), so "
+                        "samples the transport dropped under load are repaired before the file closes",
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0)], read_only=True))
         p = {name: self.get_parameter(name).value for name in (
             "topics", "output", "if_exists", "flush_interval", "compression", "chunk_size",
             "qos_depth", "discovery_period", "scenario", "wait_for_publishers", "gate_topic", "gate_timeout")}
+        self.drain_idle = self.get_parameter("drain_idle").value
+        self.stop_ns = None
+        self.sent_before_stop = 0
         if p["compression"] not in COMPRESSIONS:
             raise ParameterError("compression", p["compression"], f"must be one of {', '.join(COMPRESSIONS)}")
         if p["if_exists"] not in IF_EXISTS:
@@ -267,6 +275,8 @@ class Recorder(Node):
             if stats.last_sequence is not None and sequence > stats.last_sequence + 1:
                 stats.gaps += sequence - stats.last_sequence - 1
             stats.last_sequence = sequence
+            if self.stop_ns is not None and info["source_timestamp"] < self.stop_ns:
+                self.sent_before_stop += 1
             try:
                 if stats.channel_id is None:
                     stats.channel_id = self._register(stats)
@@ -321,19 +331,21 @@ class StopRequest:
         self.requested = True
 
 
-def spin_until_stopped(node, stop, drain_idle=0.5, drain_timeout=8.0):
-    """Spin until a stop request; then keep taking messages until none came for
-    ``drain_idle`` s (or ``drain_timeout`` s passed), so what was sent before the signal is written."""
+def spin_until_stopped(node, stop, drain_timeout=8.0):
+    """Spin until a stop request; then keep taking messages until none that was sent before
+    the request came for ``node.drain_idle`` s (or ``drain_timeout`` s passed), so everything
+    sent before the signal, including samples the transport repairs late, is written."""
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     while not stop.requested and rclpy.ok():
         executor.spin_once(timeout_sec=0.1)
+    node.stop_ns = time.time_ns()
     deadline = time.monotonic() + drain_timeout
-    idle_since, seen = time.monotonic(), node.received()
-    while rclpy.ok() and time.monotonic() < deadline and time.monotonic() - idle_since < drain_idle:
+    idle_since, seen = time.monotonic(), node.sent_before_stop
+    while rclpy.ok() and time.monotonic() < deadline and time.monotonic() - idle_since < node.drain_idle:
         executor.spin_once(timeout_sec=0.02)
-        if node.received() != seen:
-            idle_since, seen = time.monotonic(), node.received()
+        if node.sent_before_stop != seen:
+            idle_since, seen = time.monotonic(), node.sent_before_stop
     executor.remove_node(node)
 
 
