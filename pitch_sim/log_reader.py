@@ -71,13 +71,18 @@ def _cdr_le(data):
 
 
 def joint_state_layout(data):
-    """Byte offsets {sec, nanosec, position, velocity, effort} of a one-joint JointState
-    CDR payload (little endian), or None when the message is not of that shape."""
+    """(offsets {sec, nanosec, position, velocity, effort}, padding [(start, end)]) of a
+    one-joint JointState CDR payload (little endian), or None when the message is not of that
+    shape. Padding bytes are whatever the serializer left in memory: never compare them."""
     if not _cdr_le(data):
         return None
+    padding = []
 
     def align(pos, n):
-        return 4 + -(-(pos - 4) // n) * n
+        aligned = 4 + -(-(pos - 4) // n) * n
+        if aligned > pos:
+            padding.append((pos, aligned))
+        return aligned
 
     try:
         pos = 12
@@ -99,7 +104,7 @@ def joint_state_layout(data):
             pos += 8
     except struct.error:
         return None
-    return offsets if pos == len(data) else None
+    return (offsets, padding) if pos == len(data) else None
 
 
 class _FixedDecoder:
@@ -113,10 +118,12 @@ class _FixedDecoder:
         self.reference = None
 
     def _detect(self, payload):
+        padding = []
         if self.schema_name == JOINT_STATE:
-            off = joint_state_layout(payload)
-            if off is None:
+            layout = joint_state_layout(payload)
+            if layout is None:
                 return False
+            off, padding = layout
             self.fields = {"sec": (off["sec"], "<i4"), "nanosec": (off["nanosec"], "<u4"),
                            "position": (off["position"], "<f8"), "velocity": (off["velocity"], "<f8"),
                            "effort": (off["effort"], "<f8")}
@@ -134,6 +141,8 @@ class _FixedDecoder:
         mask = np.ones(self.size, bool)
         for off, dt in self.fields.values():
             mask[off:off + np.dtype(dt).itemsize] = False
+        for start, end in padding:
+            mask[start:end] = False
         self.mask = mask
         self.reference = np.frombuffer(payload, np.uint8)[mask]
         return True

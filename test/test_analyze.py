@@ -230,3 +230,20 @@ def test_t_step_option_overrides_the_scenario_step(recorded):
     assert same == default  # the override path computes what evaluate() does
     later = analysis.load_run(recorded["pd"], t_step=2.5)
     assert later.t_step == 2.5 and analysis.run_metrics(later).peak_time == pytest.approx(default["peak_time"] - 0.5)
+
+
+def test_fast_decoder_ignores_cdr_padding_bytes(tmp_path):
+    """Serializers leave alignment padding uninitialised: it must not send messages to the slow path."""
+    from pitch_sim.log_reader import joint_state_layout
+    payloads = []
+    for k in range(500):
+        data = bytearray(joint_cdr(k, frame_id="base_link"))
+        _, padding = joint_state_layout(bytes(data))
+        for start, end in padding:
+            data[start:end] = bytes((k * 37 + i) % 256 for i in range(start, end))
+        payloads.append(bytes(data))
+    path = tmp_path / "padding.mcap"
+    write_log(path, [("/pitch/state", "sensor_msgs/msg/JointState", payloads)])
+    log = read_log(path)
+    assert log.series[log.channel("/pitch/state").id].fallback == 0
+    np.testing.assert_array_equal(log.columns("/pitch/state")["position"], np.arange(500) * 0.5)
