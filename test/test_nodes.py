@@ -304,17 +304,15 @@ def test_controller_gains_and_reference_are_live(processes, ros):
         assert follows(4.0, 1.0, 0.0)
         result = probe.set_parameter("kp", 10.0, node="pd_controller")
         assert result.successful, result.reason
-        n = len(probe.states)
-        assert probe.spin_until(lambda: len(probe.states) > n + 100)
-        assert follows(10.0, 1.0, 0.0)
+        # The probe may still be taking states computed before the change: wait for new ones.
+        assert probe.spin_until(lambda: follows(10.0, 1.0, 0.0), timeout=15)
         result = probe.set_parameter("ki", -1.0, node="pd_controller")
         assert not result.successful and "ki" in result.reason
         reference = probe.node.create_publisher(Float64, topics.REFERENCE, topics.qos())
         assert probe.spin_until(lambda: reference.get_subscription_count() > 0)
         reference.publish(Float64(data=0.2))
-        n = len(probe.states)
-        assert probe.spin_until(lambda: len(probe.states) > n + 200)
-        assert follows(10.0, 1.0, 0.2)
+        # Reliable delivery may repair a sample sent during discovery only at the next heartbeat.
+        assert probe.spin_until(lambda: follows(10.0, 1.0, 0.2), timeout=15)
     finally:
         probe.close()
 
