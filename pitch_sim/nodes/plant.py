@@ -41,6 +41,10 @@ PHYSICS = ("inertia", "damping", "stiffness", "allow_unstable", "dt")
 FAST_TURN = 0.02
 #: Steps of input(t) evaluated at once on the time grid.
 INPUT_BLOCK = 4096
+#: Time [s] the start condition must hold before the first state goes out. The plant sees only
+#: its own side of each match; the subscriber's side (its reader matching our writer) may lag,
+#: and a state sent before it would only be repaired at the next DDS heartbeat (3 s).
+START_SETTLE = 0.3
 #: Period [s] of the graph checks; diagnostics go out every DIAGNOSTICS_EVERY of them (1 Hz).
 HOUSEKEEPING = 0.25
 DIAGNOSTICS_EVERY = 4
@@ -94,6 +98,7 @@ class Plant(Node):
         self._blocked = ""
         self._publishers_seen = 0
         self._start_mono = time.monotonic()
+        self._ready_since = None
         self._run_mono = self._start_mono
         self._run_wall = None
 
@@ -244,8 +249,10 @@ class Plant(Node):
         pubs = self.command_sub.get_publisher_count()
         subs = self.state_pub.get_subscription_count()
         ready = pubs >= self.params["command_publishers"] and subs >= self.params["state_subscribers"]
-        waited = time.monotonic() - self._start_mono
-        if not ready and waited < self.params["start_timeout"]:
+        now = time.monotonic()
+        self._ready_since = (self._ready_since or now) if ready else None
+        settled = ready and now - self._ready_since >= START_SETTLE
+        if not settled and now - self._start_mono < self.params["start_timeout"]:
             return
         self.destroy_timer(self._start_timer)
         if not ready:
