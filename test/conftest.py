@@ -10,18 +10,14 @@ import time
 
 import pytest
 
+from pitch_sim import launcher
+
 DOMAIN_ID = int(os.environ.get("PITCH_SIM_TEST_DOMAIN", os.getpid() % 100 + 1))
 
 
 def ros_environment():
-    """Environment for ROS processes of this test session."""
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
+    """Environment for ROS processes of this test session (the launcher's, on DOMAIN_ID)."""
+    return launcher.ros_environment(DOMAIN_ID)
 
 
 # In-process rclpy nodes (test probes) must use the same isolation as the child processes.
