@@ -132,9 +132,10 @@ class _Collector:
         self.rclpy.try_shutdown(context=self.context)
 
 
-def _stop(proc, timeout=10.0):
+def stop_process(proc, sig=signal.SIGINT, timeout=10.0):
+    """Send ``sig`` to one child, wait ``timeout`` s, then SIGKILL it if still alive; its code."""
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         try:
             proc.wait(timeout)
         except subprocess.TimeoutExpired:
@@ -210,7 +211,7 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
         # The recorder (started last) stops first: it drains its queues while the publishers
         # are still alive, so nothing they sent is lost with them.
         for name in reversed(list(children)):
-            returncodes[name] = _stop(children[name])
+            returncodes[name] = stop_process(children[name])
             outputs[name].seek(0)
             logs[name] = outputs[name].read().decode(errors="replace")
             outputs[name].close()

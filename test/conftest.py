@@ -3,7 +3,6 @@ test session (1–100, from the PID unless PITCH_SIM_TEST_DOMAIN is set) and loc
 discovery. Only processes started here are ended, by PID."""
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -53,17 +52,7 @@ class Processes:
         args += list(ros_args)
         return self.start(args, name=name or module)
 
-    @staticmethod
-    def stop(proc, sig=signal.SIGINT, timeout=10.0):
-        """Send ``sig`` to one child, wait, then SIGKILL if it is still alive; return its code."""
-        if proc.poll() is None:
-            proc.send_signal(sig)
-            try:
-                proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
-        return proc.returncode
+    stop = staticmethod(launcher.stop_process)
 
     def stop_all(self):
         for proc in reversed(self.children):
