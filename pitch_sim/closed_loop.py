@@ -24,7 +24,13 @@ back with shape (..., 3, 3). Units: SI, θ in rad, moments in N·m.
 
 import numpy as np
 
-from .validation import ParameterError
+from .validation import positive_int
+
+
+def control_period_steps(value):
+    """``control_period`` checked: plant steps per controller update, an integer >= 1."""
+    return positive_int("control_period", value, "must be an integer >= 1 (plant steps per control update)")
+
 
 #: ρ(M) ≤ 1 − STABILITY_MARGIN counts as stable (asymptotically, with rounding to spare).
 STABILITY_MARGIN = 1e-12
@@ -55,7 +61,7 @@ def plant_step_map(inertia, damping, stiffness, dt):
 
 def held_map(phi, gamma, control_period):
     """(Φ^m, Γ_m = Σ_{j<m} Φ^j Γ) of m steps with the moment held (exact powers by squaring)."""
-    m = _period(control_period)
+    m = control_period_steps(control_period)
     shape = phi.shape[:-2]
     affine = np.zeros(shape + (3, 3))
     affine[..., :2, :2] = phi
@@ -65,19 +71,12 @@ def held_map(phi, gamma, control_period):
     return power[..., :2, :2], power[..., :2, 2]
 
 
-def _period(control_period):
-    m = int(control_period) if float(control_period) == int(control_period) else -1
-    if m < 1:
-        raise ParameterError("control_period", control_period, "must be an integer >= 1 (plant steps per control update)")
-    return m
-
-
 def loop_map(inertia, damping, stiffness, dt, kp=0.0, kd=0.0, ki=0.0, control_period=1,
              feedforward_stiffness=0.0):
     """(M, N) of the sampled loop (module doc): M (..., 3, 3), N (..., 3, 2) for [θ_ref, d]."""
     inertia, damping, stiffness, dt, kp, kd, ki, kff = _broadcast(
         inertia, damping, stiffness, dt, kp, kd, ki, feedforward_stiffness)
-    m = _period(control_period)
+    m = control_period_steps(control_period)
     phi, gamma = plant_step_map(inertia, damping, stiffness, dt)
     phi_m, gamma_m = held_map(phi, gamma, m)
     tc = m * dt

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .closed_loop import control_period_steps
 from .inputs import Zero
 from .integrator import BatchStepper, Stepper
 from .metrics import step_metrics_batch
@@ -45,10 +46,17 @@ def _count_steps(dt, duration):
     return int(round(n))
 
 
-def simulate(plant, inputs=None, controller=None, theta0=0.0, q0=0.0, dt=0.001, duration=6.0):
-    """Run one trajectory; ``controller`` (a PDController) is reset first, None = open loop."""
+def simulate(plant, inputs=None, controller=None, theta0=0.0, q0=0.0, dt=0.001, duration=6.0,
+             control_period=1):
+    """Run one trajectory; ``controller`` (a PDController) is reset first, None = open loop.
+
+    The controller is evaluated at the control instants n % control_period == 0 with the
+    time since its previous evaluation (0 the first time) and its command is held between
+    them (zero-order hold), as in the plant node.
+    """
     dt = positive("dt", dt)
     n_steps = _count_steps(dt, duration)
+    period = control_period_steps(control_period)
     inputs = inputs or Zero()
     step = Stepper(plant, dt).step
     t = np.arange(n_steps + 1) * dt
@@ -61,9 +69,12 @@ def simulate(plant, inputs=None, controller=None, theta0=0.0, q0=0.0, dt=0.001, 
         controller.reset()
         law = controller.moment
         gap = 0.0
+        command = 0.0
         for n in range(n_steps + 1):
-            u = law(th, q, gap) + u_in[n]
-            gap = dt
+            if n % period == 0:
+                command = law(th, q, gap)
+                gap = period * dt
+            u = command + u_in[n]
             theta_out[n] = th
             q_out[n] = q
             moment_out[n] = u
@@ -81,7 +92,7 @@ def simulate(plant, inputs=None, controller=None, theta0=0.0, q0=0.0, dt=0.001, 
 def simulate_scenario(scenario):
     """``simulate`` with a Scenario's plant, input, controller, initial state, Δt, duration."""
     return simulate(scenario.plant, scenario.inputs, scenario.controller,
-                    scenario.theta0, scenario.q0, scenario.dt, scenario.duration)
+                    scenario.theta0, scenario.q0, scenario.dt, scenario.duration, scenario.control_period)
 
 
 def sweep(inertia=1.0, damping=0.5, stiffness=2.0, kp=0.0, kd=0.0, theta_ref=0.0,

@@ -50,6 +50,8 @@ PLANT = (
     Param("input.frequency", 1.0, "Hz", "Sine frequency / chirp start frequency", 0.0, 1e6),
     Param("input.frequency_end", 2.0, "Hz", "Chirp end frequency", 0.0, 1e6),
     Param("input.duration", 10.0, "s", "Chirp duration", 1e-9, 1e9),
+    Param("control_period", 1, "", "Plant steps per controller update; the command is held in between "
+          "(at m > 1 the control instants' states also go to pitch/sample)", 1, 1000000, live=False),
     Param("duration", 0.0, "s", "Simulated time to run, 0 = until stopped", 0.0, 1e9),
     Param("mode", "lockstep", "", "lockstep: wait for each command; realtime: fixed wall-clock schedule",
           choices=("lockstep", "realtime"), live=False),

@@ -20,6 +20,7 @@ from pathlib import Path
 import yaml
 
 from . import parameters
+from .closed_loop import control_period_steps
 from .control import PDController
 from .inputs import Zero, describe_input, make_input
 from .model import PitchPlant
@@ -113,6 +114,7 @@ class Scenario:
     dt: float = 0.001
     duration: float = 6.0
     name: str = "scenario"
+    control_period: int = 1
 
     @classmethod
     def from_params(cls, plant_values, controller_values=None, name="scenario"):
@@ -130,7 +132,7 @@ class Scenario:
         duration = float(v["duration"])
         return cls(plant=plant, inputs=input_from_params(v), controller=controller,
                    theta0=float(v["theta0"]), q0=float(v["q0"]), dt=positive("dt", v["dt"]),
-                   duration=duration, name=name)
+                   duration=duration, name=name, control_period=control_period_steps(v["control_period"]))
 
     @classmethod
     def from_yaml(cls, path):
@@ -153,6 +155,7 @@ class Scenario:
         return {"inertia": self.plant.inertia, "damping": self.plant.damping,
                 "stiffness": self.plant.stiffness, "allow_unstable": self.plant.allow_unstable,
                 "dt": self.dt, "theta0": self.theta0, "q0": self.q0, "duration": self.duration,
+                "control_period": self.control_period,
                 **input_to_params(self.inputs)}
 
     def controller_params(self):

@@ -49,3 +49,14 @@ def positive_or_inf(name, value):
     if math.isnan(x) or x <= 0.0:
         raise ParameterError(name, value, "must be > 0 (inf for no limit)")
     return x
+
+
+def positive_int(name, value, rule="must be an integer >= 1"):
+    """Return ``value`` as int; raise unless it is a whole number >= 1 (bools refused)."""
+    try:
+        whole = not isinstance(value, bool) and float(value) == int(value)
+    except (TypeError, ValueError, OverflowError):
+        whole = False
+    if not whole or int(value) < 1:
+        raise ParameterError(name, value, rule)
+    return int(value)

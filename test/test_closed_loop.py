@@ -79,3 +79,25 @@ def test_stability_and_broadcasting():
     assert closed_loop.is_stable(1.0, 0.5, 2.0, 0.001, 4.0, 1.0)
     with pytest.raises(ParameterError, match="control_period"):
         closed_loop.loop_map(1.0, 0.5, 2.0, 0.001, 4.0, 1.0, control_period=0)
+
+
+@pytest.mark.parametrize("period", [1, 10, 37])
+def test_engine_control_period_follows_the_map(period):
+    """engine.simulate with control_period m: the law every m steps, held in between."""
+    plant = PitchPlant(1.0, 0.5, 2.0)
+    dt, ref = 0.001, 0.2
+    law = PDController(kp=4.0, kd=1.0, ki=0.5, theta_ref=ref)
+    run = simulate(plant, Step(0.0, 1.0), law, theta0=0.1, dt=dt, duration=3.7, control_period=period)
+    big_m, big_n = closed_loop.loop_map(1.0, 0.5, 2.0, dt, 4.0, 1.0, 0.5, control_period=period)
+    tc = period * dt
+    s = iterate(big_m, big_n, [0.1, 0.0, -tc * (ref - 0.1)], np.array([ref, 1.0]), 3700 // period)
+    np.testing.assert_allclose(s[:, 0], run.theta[::period], rtol=0, atol=1e-12)
+    held = run.moment[: (run.moment.size // period) * period].reshape(-1, period)
+    assert np.all(held == held[:, :1])  # zero-order hold between control instants
+
+
+def test_control_period_is_validated():
+    plant = PitchPlant()
+    for bad in (0, 2.5, True, "x"):
+        with pytest.raises(ParameterError, match="control_period"):
+            simulate(plant, control_period=bad)

@@ -4,6 +4,8 @@ Relative names, so ``--ros-args -r __ns:=/uav1`` or remaps move the whole loop:
 
 - ``pitch/state``     sensor_msgs/JointState, joint ``pitch``: position [θ rad], velocity [q rad/s],
   effort [u N·m applied over the step that produced the state]; header.stamp = simulation time.
+- ``pitch/sample``    the same JointState at the control instants only, when the plant's
+  control_period m > 1 (every m-th state); a controller then subscribes to it.
 - ``pitch/moment``    std_msgs/Float64, control moment [N·m], positive increases θ.
 - ``pitch/reference`` std_msgs/Float64, θ_ref [rad] for the controller.
 - ``/clock``          rosgraph_msgs/Clock, the plant's simulation time.
@@ -22,6 +24,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 STATE = "pitch/state"
+#: The states of the control instants when control_period > 1 (the controller's input then).
+SAMPLE = "pitch/sample"
 MOMENT = "pitch/moment"
 REFERENCE = "pitch/reference"
 CLOCK = "/clock"
@@ -91,6 +95,14 @@ class FastWait:
         self.context = node.context
         self.subscriptions = tuple(subscriptions)
         self.wait_set = _rclpy.WaitSet(len(self.subscriptions), 0, 0, 0, 0, 0, self.context.handle)
+
+    def take_now(self):
+        """(subscription, message, info) of a message already delivered, or None (no wait)."""
+        for sub in self.subscriptions:
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is not None:
+                return sub, taken[0], taken[1]
+        return None
 
     def take(self, deadline):
         """(subscription, message, info) of the next message before ``deadline`` (time.monotonic), or None."""

@@ -1,0 +1,114 @@
+"""The plant's state and simulation time, stepped by the core's ``Stepper.step`` (ROS-free).
+
+State n: x_n = [θ_n rad, q_n rad/s] at t_n = t_base + (n − n_base)·Δt [s] (t_n = n·Δt unless Δt
+changed during the run: the current time is kept and the grid restarts from it). One step
+applies u_n = command_n + input(t_n) [N·m], held over [t_n, t_{n+1}), the engine's convention;
+input(t) is evaluated in blocks on that grid. ``last_moment`` is u_{n−1} (0 for n = 0), the
+effort a state carries. ``end`` is the index of the run's last state (None: no duration).
+The command is recomputed every ``control_period`` steps (control instants n % m == 0) and
+held in between.
+"""
+
+import numpy as np
+
+from .integrator import Stepper, check_dt
+from .model import PitchPlant
+from .scenario import input_from_params
+from .validation import ParameterError
+
+PHYSICS = ("inertia", "damping", "stiffness", "allow_unstable", "dt")
+#: Steps of input(t) evaluated at once on the time grid.
+INPUT_BLOCK = 4096
+
+
+class PlantSimulation:
+    """x_n, t_n and the step function of the plant node (see module doc)."""
+
+    def __init__(self, values):
+        self.stepper = None
+        self.inputs = None
+        self.values = {}
+        self.n = self._n_base = 0
+        self._t_base = 0.0
+        self.steps = 0
+        self._block = None
+        self.end = None
+        self.configure(values, set(values))
+        self.theta, self.q = float(values["theta0"]), float(values["q0"])
+        self.last_moment = 0.0
+        self.control_period = int(values.get("control_period", 1))
+
+    def configure(self, values, changed):
+        """Validate a full candidate set of plant parameters and switch to it (all or nothing).
+
+        Raises ParameterError (nothing changes) for an invalid plant, an RK4-unstable Δt, a
+        bad input profile or moment_limit ≤ 0.
+        """
+        stepper, inputs = self.stepper, self.inputs
+        if stepper is None or changed & set(PHYSICS):
+            plant = PitchPlant(values["inertia"], values["damping"], values["stiffness"],
+                               values["allow_unstable"])
+            check_dt(plant, values["dt"])
+            stepper = Stepper(plant, values["dt"])
+        if inputs is None or any(name.startswith("input.") for name in changed):
+            inputs = input_from_params(values)
+        if values["moment_limit"] <= 0:
+            raise ParameterError("moment_limit", values["moment_limit"], "must be > 0")
+        if self.stepper is not None and stepper.dt != self.stepper.dt:
+            self._t_base, self._n_base = self.t, self.n
+        if inputs is not self.inputs or stepper is not self.stepper:
+            self._block = None
+        self.stepper, self.inputs, self.values = stepper, inputs, dict(values)
+        self.end = self._end_step()
+
+    @property
+    def dt(self):
+        """Δt [s]."""
+        return self.stepper.dt
+
+    @property
+    def t(self):
+        """Simulation time t_n [s] of the current state."""
+        return self._t_base + (self.n - self._n_base) * self.stepper.dt
+
+    @property
+    def finished(self):
+        """True once the state with index ``end`` exists."""
+        return self.end is not None and self.n >= self.end
+
+    def control_instant(self):
+        """True when the command is recomputed for the current state (n % control_period == 0)."""
+        return self.n % self.control_period == 0
+
+    def _end_step(self):
+        duration = self.values["duration"]
+        if duration <= 0:
+            return None
+        return self._n_base + int(round((duration - self._t_base) / self.stepper.dt))
+
+    def input_moment(self):
+        """input(t_n) [N·m], evaluated in blocks on the grid t_base + k·Δt."""
+        k = self.n - self._n_base
+        block = self._block
+        if block is None or not block[0] <= k < block[0] + len(block[1]):
+            ks = np.arange(k, k + INPUT_BLOCK)
+            values = np.asarray(self.inputs(self._t_base + ks * self.stepper.dt), dtype=float)
+            block = self._block = (k, values.tolist())
+        return block[1][k - block[0]]
+
+    def step(self, command):
+        """Integrate one step with u = command + input(t_n) held; n → n + 1."""
+        u = command + self.input_moment()
+        self.theta, self.q = self.stepper.step(self.theta, self.q, u)
+        self.n += 1
+        self.last_moment = u
+        self.steps += 1
+
+    def reset(self):
+        """Back to θ0, q0 at t = 0 (n = 0)."""
+        self.theta, self.q = float(self.values["theta0"]), float(self.values["q0"])
+        self.n = self._n_base = 0
+        self._t_base = 0.0
+        self.last_moment = 0.0
+        self._block = None
+        self.end = self._end_step()

@@ -1,0 +1,98 @@
+"""The plant node's ROS-free parts: the simulation (state, time, step) and the command gate."""
+
+import math
+
+import pytest
+
+from pitch_sim import parameters
+from pitch_sim.command_gate import CommandGate
+from pitch_sim.engine import simulate
+from pitch_sim.inputs import Step
+from pitch_sim.model import PitchPlant
+from pitch_sim.simulation import PlantSimulation
+from pitch_sim.validation import ParameterError
+
+
+def plant_values(**changes):
+    return {**parameters.defaults(parameters.PLANT), **changes}
+
+
+def test_simulation_steps_like_the_engine_open_loop():
+    values = plant_values(**{"input.type": "step", "input.time": 0.5, "duration": 2.0, "theta0": 0.1})
+    sim = PlantSimulation(values)
+    theta = [sim.theta]
+    while not sim.finished:
+        sim.step(0.0)
+        theta.append(sim.theta)
+    run = simulate(PitchPlant(1.0, 0.5, 2.0), Step(0.5, 1.0), None, theta0=0.1, dt=0.001, duration=2.0)
+    assert sim.n == sim.end == 2000 and sim.t == pytest.approx(2.0, abs=1e-12)
+    assert theta == run.theta.tolist()  # bit for bit
+    assert sim.last_moment == 1.0
+
+
+def test_simulation_dt_change_keeps_time_and_invalid_change_keeps_everything():
+    values = plant_values(duration=1.0)
+    sim = PlantSimulation(values)
+    for _ in range(100):
+        sim.step(0.0)
+    sim.configure({**values, "dt": 0.002}, {"dt"})
+    assert sim.t == pytest.approx(0.1) and sim.end == 100 + 450
+    sim.step(0.0)
+    assert sim.t == pytest.approx(0.102)
+    before = (sim.stepper, sim.values)
+    with pytest.raises(ParameterError, match="dt"):
+        sim.configure({**sim.values, "stiffness": 1e6, "dt": 0.01}, {"stiffness", "dt"})
+    assert (sim.stepper, sim.values) == before
+    with pytest.raises(ParameterError, match="inertia"):
+        sim.configure({**sim.values, "inertia": -1.0}, {"inertia"})
+    sim.reset()
+    assert (sim.n, sim.t, sim.theta, sim.last_moment) == (0, 0.0, 0.0, 0.0)
+
+
+def test_simulation_control_instants():
+    sim = PlantSimulation(plant_values(control_period=4))
+    instants = []
+    for _ in range(9):
+        instants.append(sim.control_instant())
+        sim.step(0.0)
+    assert instants == [True, False, False, False, True, False, False, False, True]
+
+
+def gate(**changes):
+    return CommandGate(plant_values(**changes))
+
+
+def test_gate_refuses_non_finite_and_over_limit_with_the_policy_moment():
+    g = gate(moment_limit=2.0)
+    assert g.admit(1.5, 10, 0.0) == (1.5, None)
+    moment, problem = g.admit(math.nan, 11, 0.0)
+    assert moment == 1.5 and "not finite" in problem  # hold: last accepted command
+    moment, problem = g.admit(-3.0, 12, 0.0)
+    assert moment == 1.5 and "moment_limit 2.0" in problem
+    assert (g.counts["rejected"], g.counts["over_limit"], g.last_command) == (2, 1, 1.5)
+    g = gate(moment_limit=2.0, limit_policy="clamp", timeout_policy="zero")
+    assert g.admit(-3.0, 1, 0.0) == (-2.0, None) and g.last_command == -2.0
+    assert g.admit(math.inf, 2, 0.0)[0] == 0.0  # zero policy
+
+
+def test_gate_stale_answers_after_a_timeout_and_blocked_publishers():
+    g = gate()
+    g.published_ns = 100
+    assert g.timeout() == 0.0 and g.counts["timeouts"] == 1
+    g.published_ns = 200  # the next state went out
+    assert g.admit(1.0, 150, 0.0) == (None, None)  # the late answer to the old state
+    assert g.counts["stale"] == 1
+    assert g.admit(2.0, 250, 0.0) == (2.0, None)
+    assert g.admit(3.0, 10, 0.0) == (3.0, None)  # stale check ends with a fresh command
+    g.blocked = "intruder"
+    assert g.admit(4.0, 300, 0.0) == (None, None) and g.counts["rejected"] == 1
+
+
+def test_gate_zero_order_hold_timeout():
+    g = gate(timeout_policy="zero")
+    g.admit(1.0, 1, 10.0)
+    assert not g.check_timeout(10.5, 1.0) and g.held_moment() == 1.0
+    assert g.check_timeout(11.5, 1.0) and g.held_moment() == 0.0
+    assert not g.check_timeout(12.5, 1.0) and g.counts["timeouts"] == 1  # counted once
+    g.admit(2.0, 2, 13.0)
+    assert g.held_moment() == 2.0
