@@ -31,6 +31,7 @@ setup(
             'pd_controller = pitch_sim.nodes.pd_controller:main',
             'recorder = pitch_sim.nodes.recorder:main',
             'replay = pitch_sim.nodes.replay:main',
+            'composed = pitch_sim.nodes.composed:main',
             'pitch-sim = pitch_sim.cli:main',
         ],
     },

@@ -1,9 +1,11 @@
-"""Run a scenario through real ROS processes (plant, controller, optional recorder).
+"""Run a scenario through the real ROS nodes (plant, controller, optional recorder).
 
 ``run_loop(scenario_path)`` starts each node as its own process (``python -m
 pitch_sim.nodes.<node> --ros-args --params-file <scenario>``), collects every
-``pitch/state`` in this process, stops the children cleanly (SIGINT, wait, then SIGKILL)
-and returns a ``LoopResult`` with the trajectory in the engine's convention.
+``pitch/state`` in this process (``nodes.collector``), stops the children cleanly (SIGINT,
+wait, then SIGKILL) and returns a ``LoopResult`` with the trajectory in the engine's
+convention. ``run_loop(..., composed=True)`` composes the same nodes in this process instead
+(``nodes.composed``).
 
 Isolation: discovery is always localhost-only; the domain is ``domain_id``, else
 ROS_DOMAIN_ID from the environment, else one picked from the process id (never 0).
@@ -17,8 +19,6 @@ import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
-
-import numpy as np
 
 from .engine import Trajectory
 from .scenario import load_params
@@ -65,71 +65,32 @@ def ros_environment(domain_id):
     return env
 
 
-def node_command(module, params_file, params=None):
-    """argv of one node process with a params file and ``-p name:=value`` overrides."""
-    args = [sys.executable, "-m", f"pitch_sim.nodes.{module}", "--ros-args", "--params-file", str(params_file)]
+def ros_args(params_file=None, params=None, remaps=None):
+    """ROS arguments: ``--params-file`` then ``-p name:=value`` overrides and ``-r from:=to``."""
+    args = ["--params-file", str(params_file)] if params_file else []
     for name, value in (params or {}).items():
         if isinstance(value, bool):
             value = str(value).lower()
         elif isinstance(value, (list, tuple)):
             value = "[" + ",".join(str(v) for v in value) + "]"
         args += ["-p", f"{name}:={value}"]
+    for src, dst in (remaps or {}).items():
+        args += ["-r", f"{src}:={dst}"]
     return args
 
 
-def recorder_processes(record, params_file, closed_loop=True):
-    """[(name, argv, subscribes to pitch/state)] of the recorder writing the log ``record``
-    (a .mcap path; the scenario file goes into its 'pitch_sim' metadata). It subscribes to
-    pitch/state (which starts the plant) only once /clock and pitch/moment are matched."""
+def node_command(module, params_file, params=None, remaps=None):
+    """argv of one node process with a params file, ``-p`` overrides and ``-r`` remaps."""
+    return [sys.executable, "-m", f"pitch_sim.nodes.{module}", "--ros-args",
+            *ros_args(params_file, params, remaps)]
+
+
+def recorder_params(record, params_file, closed_loop=True):
+    """Parameters of the recorder writing the log ``record`` (a .mcap path; the scenario file
+    goes into its 'pitch_sim' metadata). It subscribes to pitch/state (which starts the
+    plant) only once /clock and pitch/moment are matched."""
     wait = ["/clock", "pitch/moment"] if closed_loop else ["/clock"]
-    params = {"output": str(record), "scenario": str(params_file), "wait_for_publishers": wait}
-    return [("recorder", node_command("recorder", params_file, params), True)]
-
-
-class _Collector:
-    """In-process subscriber of pitch/state and /diagnostics on its own rclpy context."""
-
-    def __init__(self, domain_id, depth):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import JointState
-
-        from .nodes import topics
-
-        self.rclpy = rclpy
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node("pitch_sim_collector", context=self.context,
-                                      start_parameter_services=False)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.stamps, self.theta, self.q, self.effort = [], [], [], []
-        self.diagnostics = {}
-        self.node.create_subscription(JointState, topics.STATE, self._on_state, topics.qos(depth))
-        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, 10)
-        self.node.create_timer(0.1, lambda: None)
-
-    def _on_state(self, msg):
-        s = msg.header.stamp
-        self.stamps.append(s.sec * 1_000_000_000 + s.nanosec)
-        self.theta.append(msg.position[0])
-        self.q.append(msg.velocity[0])
-        self.effort.append(msg.effort[0] if len(msg.effort) else math.nan)
-
-    def _on_diagnostics(self, msg):
-        for status in msg.status:
-            if status.hardware_id == "pitch_sim":
-                self.diagnostics = {kv.key: kv.value for kv in status.values}
-
-    def spin_once(self):
-        """Handle one event; the 0.1 s timer bounds the wait without a timer per call."""
-        self.executor.spin_once()
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.context)
+    return {"output": str(record), "scenario": str(params_file), "wait_for_publishers": wait}
 
 
 def stop_process(proc, sig=signal.SIGINT, timeout=10.0):
@@ -144,14 +105,23 @@ def stop_process(proc, sig=signal.SIGINT, timeout=10.0):
     return proc.returncode
 
 
-def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=None, record=None,
-             controller=True, verbose=False):
-    """Run ``scenario_path`` (a ROS params file) through plant + controller processes.
+@dataclass
+class RunPlan:
+    """One run of a scenario file through the nodes: what each layout needs."""
 
-    extra_plant_params: {name: value} passed to the plant with ``-p``. timeout: wall seconds
-    before giving up (default: generous for the scenario's mode). controller: False runs
-    open loop even if the file has a pd_controller section. Returns a LoopResult.
-    """
+    scenario_path: object
+    dt: float
+    n_steps: int
+    closed_loop: bool
+    domain: int
+    plant_params: dict  # -p overrides of the plant
+    controller_remaps: dict  # pitch/state -> pitch/sample when control_period > 1
+    depth: int  # keep-last depth of pitch/state for the collector (the run length)
+    timeout: float  # wall seconds before giving up
+
+
+def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=None, controller=True):
+    """The RunPlan of ``run_loop``'s arguments; isolates this process (localhost discovery)."""
     plant_values, controller_values = load_params(scenario_path)
     plant_values = {**plant_values, **(extra_plant_params or {})}
     dt = float(plant_values.get("dt", 0.001))
@@ -163,44 +133,77 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
     domain = pick_domain_id(domain_id)
     if domain_id is None and not os.environ.get("ROS_DOMAIN_ID", "").strip():
         print(f"pitch_sim: ROS_DOMAIN_ID={domain} (picked; localhost discovery)", file=sys.stderr)
-    env = ros_environment(domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
-
-    processes = []
-    if closed_loop:
-        processes.append(("pd_controller", node_command("pd_controller", scenario_path), True))
-    if record is not None:
-        processes.extend(recorder_processes(record, scenario_path, closed_loop))
     plant_params = dict(extra_plant_params or {})
-    plant_params["state_subscribers"] = 1 + sum(1 for _, _, subscribes in processes if subscribes)
     if not closed_loop:
         plant_params["command_publishers"] = 0
     # Every state must reach the collector (and recorder) even when they lag: depth = run length.
     depth = max(10, min(n_steps + 1, 1_000_000))
     plant_params.setdefault("qos_depth", depth)
-    processes.insert(0, ("plant", node_command("plant", scenario_path, plant_params), False))
+    remaps = {"pitch/state": "pitch/sample"} if int(plant_values.get("control_period", 1)) > 1 else {}
     if timeout is None:
         rtf = float(plant_values.get("real_time_factor", 0.0))
         if plant_values.get("mode") == "realtime":
             timeout = 30.0 + duration / (rtf if rtf > 0 else 1.0)
         else:
             timeout = 30.0 + n_steps * 2e-3 + (duration / rtf if rtf > 0 else 0.0)
+    return RunPlan(scenario_path, dt, n_steps, closed_loop, domain, plant_params, remaps, depth, timeout)
 
-    collector = _Collector(domain, depth)
+
+def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=None, record=None,
+             controller=True, verbose=False, composed=False):
+    """Run ``scenario_path`` (a ROS params file) through the plant and controller nodes.
+
+    Separate processes (default) or, with ``composed``, the nodes composed in this process.
+    extra_plant_params: {name: value} passed to the plant with ``-p``. timeout: wall seconds
+    before giving up (default: generous for the scenario's mode). controller: False runs
+    open loop even if the file has a pd_controller section. record: MCAP path of a recorder.
+    Returns a LoopResult.
+    """
+    plan = plan_run(scenario_path, domain_id, extra_plant_params, timeout, controller)
+    if composed:
+        from .nodes.composed import run_in_process
+        return run_in_process(plan, record)
+    return _run_processes(plan, record, verbose)
+
+
+def _run_processes(plan, record, verbose):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from .nodes.collector import Collector
+
+    processes = []
+    if plan.closed_loop:
+        processes.append(("pd_controller", node_command("pd_controller", plan.scenario_path,
+                                                        remaps=plan.controller_remaps)))
+    if record is not None:
+        processes.append(("recorder", node_command(
+            "recorder", plan.scenario_path, recorder_params(record, plan.scenario_path, plan.closed_loop))))
+    plant_params = {**plan.plant_params, "state_subscribers": 1 + len(processes)}
+    processes.insert(0, ("plant", node_command("plant", plan.scenario_path, plant_params)))
+    env = ros_environment(plan.domain)
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=plan.domain)
+    collector = Collector(plan.depth, context=context)
+    collector.create_timer(0.1, lambda: None)  # bounds spin_once() without a timer per call
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(collector)
     children, outputs, logs = {}, {}, {}
     try:
-        for name, argv, _ in processes:
+        for name, argv in processes:
             outputs[name] = tempfile.TemporaryFile()
-            children[name] = subprocess.Popen(argv, env=env, stdout=outputs[name],
-                                              stderr=subprocess.STDOUT)
+            children[name] = subprocess.Popen(argv, env=env, stdout=outputs[name], stderr=subprocess.STDOUT)
             if verbose:
                 print(f"started {name} (pid {children[name].pid})", file=sys.stderr)
-        deadline = time.monotonic() + timeout
+        deadline = time.monotonic() + plan.timeout
         last = None
         while time.monotonic() < deadline:
-            collector.spin_once()
-            if collector.stamps and round(collector.stamps[-1] * 1e-9 / dt) >= n_steps:
+            executor.spin_once()
+            n = collector.last_step(plan.dt)
+            if n is not None and n >= plan.n_steps:
                 last = last or time.monotonic()
                 if collector.diagnostics.get("mode") == "finished" or time.monotonic() - last > 2.0:
                     break
@@ -215,12 +218,8 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
             outputs[name].seek(0)
             logs[name] = outputs[name].read().decode(errors="replace")
             outputs[name].close()
-        collector.close()
-
-    theta = np.array(collector.theta)
-    effort = np.array(collector.effort)
-    moment = np.append(effort[1:], math.nan) if effort.size else effort
-    trajectory = Trajectory(np.array(collector.stamps, dtype=float) / 1e9, theta,
-                            np.array(collector.q), moment)
-    complete = len(collector.stamps) == n_steps + 1
-    return LoopResult(trajectory, collector.diagnostics, returncodes, domain, complete, logs)
+        executor.shutdown()
+        collector.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return LoopResult(collector.trajectory(), collector.diagnostics, returncodes, plan.domain,
+                      collector.received() == plan.n_steps + 1, logs)

@@ -63,6 +63,7 @@ class Probe:
         deadline = time.monotonic() + timeout
         while not predicate() and time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.05)
+        return predicate()
 
     def close(self):
         self.executor.shutdown()
@@ -154,11 +155,15 @@ def test_replayed_moment_stream_drives_a_plant_open_loop(processes, tmp_path):
     probe = Probe({"/pitch/state": JointState})
     try:
         plant = processes.node("plant", params={
-            "mode": "realtime", "real_time_factor": 1.0, "duration": 2.0, "inertia": 2.0, "damping": 3.0,
-            "stiffness": 5.0, "command_publishers": 1, "state_subscribers": 1, "input.type": "none"})
-        replay(processes, probe, path, "replay_moments", 0, "/pitch/state", topics="[pitch/moment]")
-        probe.spin_until(lambda: any(deserialize(d).header.stamp.sec >= 2 for _, d in probe.got["/pitch/state"][-5:])
-                         or plant.poll() is not None, timeout=30)
+            "mode": "realtime", "real_time_factor": 1.0, "duration": 0.0, "inertia": 2.0, "damping": 3.0,
+            "stiffness": 5.0, "command_publishers": 0, "state_subscribers": 1, "input.type": "none"})
+        # the plant steps (zero moment) before the replay starts, so no command comes before it runs
+        assert probe.spin_until(lambda: len(probe.got["/pitch/state"]) > 0, timeout=30)
+        proc = processes.node("replay", params={"path": str(path), "wait_for_subscribers": 1,
+                                                "topics": "[pitch/moment]"}, name="replay_moments")
+        probe.spin_until(lambda: proc.poll() is not None, timeout=60)  # keep taking states meanwhile
+        probe.spin_until(lambda: False, timeout=0.3)
+        assert proc.returncode == 0 and plant.poll() is None, plant.log_path.read_text()
     finally:
         probe.close()
     states = [deserialize(data) for _, data in probe.got["/pitch/state"]]
@@ -166,7 +171,7 @@ def test_replayed_moment_stream_drives_a_plant_open_loop(processes, tmp_path):
     q = np.array([s.velocity[0] for s in states])
     effort = np.array([s.effort[0] for s in states])
     applied = effort[effort != 0]
-    assert applied.size > 100
+    assert applied.size > 100, plant.log_path.read_text()
     assert np.all(np.isin(applied, commands))  # only recorded commands were applied
     assert np.unique(applied).size > 50
     step = Stepper(PitchPlant(2.0, 3.0, 5.0), 0.001).step

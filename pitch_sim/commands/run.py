@@ -29,6 +29,9 @@ def add_arguments(parser):
     parser.add_argument("--record", default=None, metavar="LOG.mcap",
                         help="MCAP log of the run (default: logs/<scenario>_<UTC time>.mcap); never overwritten")
     parser.add_argument("--no-record", action="store_true", help="do not start the recorder")
+    parser.add_argument("--composed", action="store_true",
+                        help="compose plant, controller and recorder in this process (same nodes and "
+                             "topics, no process hop: several times faster in lockstep)")
 
 
 def _nest(values):
@@ -89,7 +92,8 @@ def main(args):
         print(f"scenario {scenario.name}: {'PD Kp=%g Kd=%g' % (c.kp, c.kd) if c else 'open loop'}, "
               f"dt={scenario.dt:g} s, T={scenario.duration:g} s, mode={extra.get('mode', 'lockstep')}; "
               f"ROS_DOMAIN_ID={domain}, localhost discovery", flush=True)
-        result = run_loop(path, domain_id=domain, extra_plant_params=extra, timeout=args.timeout, record=record)
+        result = run_loop(path, domain_id=domain, extra_plant_params=extra, timeout=args.timeout, record=record,
+                          composed=args.composed)
     if record is not None:
         print(f"recorded {record} (pitch-sim analyze {record})")
     traj = result.trajectory

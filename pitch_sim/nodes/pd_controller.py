@@ -28,8 +28,9 @@ LAW_PARAMS = tuple(p.name for p in parameters.CONTROLLER if p.name != "qos_depth
 class PDController(Node):
     """Answers each pitch state with the PD(+I) moment."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, fast_wait=True, **kwargs):
         super().__init__("pd_controller", **kwargs)
+        self.fast_wait = fast_wait  # False in the composed layout: the plant serves us inline
         self.law = Law()
         self.params = ParameterSet(self, parameters.CONTROLLER, self._apply)
         qos = topics.qos(self.params["qos_depth"])
@@ -39,6 +40,7 @@ class PDController(Node):
         self.state_sub = self.create_subscription(JointState, topics.STATE, self._on_state, qos)
         self.reference_sub = self.create_subscription(Float64, topics.REFERENCE, self._on_reference, qos)
         self._fast = topics.FastWait(self, [self.state_sub, self.reference_sub])
+        self._answer_taken = lambda msg, info: self._answer(msg)
         self.get_logger().info(
             f"pd_controller ready: kp={self.law.kp}, kd={self.law.kd}, θ_ref={self.law.theta_ref} rad")
 
@@ -49,6 +51,8 @@ class PDController(Node):
     def _on_state(self, msg):
         """Answer this state, then the ones that follow within FAST_TURN s (see topics.FastWait)."""
         self._answer(msg)
+        if not self.fast_wait:
+            return
         deadline = time.monotonic() + FAST_TURN
         while True:
             taken = self._fast.take(deadline)
@@ -58,6 +62,11 @@ class PDController(Node):
                 self._answer(taken[1])
             else:
                 self._on_reference(taken[1])
+
+    def serve(self):
+        """Composed layout: answer the state just delivered (no executor turn; references and
+        any backlog are handled by the executor between turns)."""
+        topics.serve(self.state_sub, self._answer_taken, limit=1)
 
     def _answer(self, msg):
         stamp = msg.header.stamp

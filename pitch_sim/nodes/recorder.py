@@ -33,6 +33,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .. import rosbag_schema
+from . import topics
 from ..validation import ParameterError
 
 DEFAULT_TOPICS = ["pitch/state", "pitch/moment", "pitch/reference", "/clock", "/diagnostics"]
@@ -92,8 +93,8 @@ class TopicStats:
 class Recorder(Node):
     """Record topics (raw CDR) to one MCAP file; see the module doc."""
 
-    def __init__(self):
-        super().__init__("recorder")
+    def __init__(self, **kwargs):
+        super().__init__("recorder", **kwargs)
         d = ParameterDescriptor
         self.declare_parameter("topics", DEFAULT_TOPICS, d(
             description="Topics to record (relative names resolve in the node's namespace)",
@@ -146,10 +147,10 @@ class Recorder(Node):
             raise ParameterError("compression", p["compression"], f"must be one of {', '.join(COMPRESSIONS)}")
         if p["if_exists"] not in IF_EXISTS:
             raise ParameterError("if_exists", p["if_exists"], f"must be one of {', '.join(IF_EXISTS)}")
-        topics = [t for t in p["topics"] if t]
-        if not topics:
+        names = [t for t in p["topics"] if t]
+        if not names:
             raise ParameterError("topics", p["topics"], "must name at least one topic")
-        self.wanted = {self.resolve_topic_name(t): t for t in topics}
+        self.wanted = {self.resolve_topic_name(t): t for t in names}
         self.qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p["qos_depth"],
                               reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         scenario_text = ""
@@ -161,6 +162,7 @@ class Recorder(Node):
         output = p["output"] or datetime.now(timezone.utc).strftime("pitch_sim_%Y%m%d_%H%M%S.mcap")
         self.stats = {}
         self.subs = {}
+        self.callbacks = {}
         self.schema_ids = {}
         self.finished = False
         self.file, self.path = open_output(output, p["if_exists"])
@@ -243,7 +245,8 @@ class Recorder(Node):
             self.get_logger().error(f"cannot record {topic} ({type_name}): {exc}")
             return
         stats = self.stats[topic] = TopicStats(topic, type_name)
-        self.subs[topic] = self.create_subscription(msg_type, topic, self._callback(stats), self.qos, raw=True)
+        callback = self.callbacks[topic] = self._callback(stats)
+        self.subs[topic] = self.create_subscription(msg_type, topic, callback, self.qos, raw=True)
         self.get_logger().info(f"subscribed to {topic} [{type_name}]")
 
     def _register(self, stats):
@@ -286,6 +289,10 @@ class Recorder(Node):
                 raise RecorderError(f"writing {self.path} failed: {exc.strerror}") from None
             stats.written += 1
         return on_message
+
+    def serve(self):
+        """Composed layout: write the messages already delivered (no executor turn); their count."""
+        return sum(topics.serve(sub, self.callbacks[topic]) for topic, sub in list(self.subs.items()))
 
     def received(self):
         """Messages received so far (all topics)."""

@@ -27,6 +27,8 @@ from rclpy.clock import Clock, ClockType
 FAST_TURN = 0.02
 #: Open-loop lockstep steps per executor turn at most.
 OPEN_LOOP_BURST = 200
+#: Composed layout: observers (recorder, collector) take what was delivered every this many steps.
+OBSERVE_EVERY = 64
 
 
 class _Policy:
@@ -88,7 +90,9 @@ class Lockstep(_Policy):
         self.open_loop = self.params["command_publishers"] == 0
         self.awaiting = False  # a control-instant state is out and its command not in yet
         self.command = None  # moment held over the current control period (None: awaiting)
-        self.peers = ()  # in-process nodes with serve(), composed layout
+        self.peers = ()  # in-process nodes with serve() that answer states (composed layout)
+        self.observers = ()  # in-process nodes with serve() that only listen (served in batches)
+        self._unobserved = 0
         self._published_mono = 0.0
         self._pace = None
         self._watchdog = self.timer(self.params["command_timeout"], self.on_timeout, autostart=False)
@@ -104,7 +108,9 @@ class Lockstep(_Policy):
         """Publish the current state and wait for its command (or go on, open loop)."""
         self.node.publish_state()
         self._after_state()
-        if self.command is not None:
+        if self.awaiting:
+            self._watchdog.reset()
+        if self.command is not None or self.peers:
             self._burst.trigger()
 
     def _after_state(self):
@@ -115,7 +121,6 @@ class Lockstep(_Policy):
         elif self.sim.control_instant():
             self.command = None
             self.awaiting = True
-            self._watchdog.reset()
 
     def finish(self):
         self.awaiting = False
@@ -178,8 +183,12 @@ class Lockstep(_Policy):
                 return
             self._after_state()
             burst += 1
-            if self.open_loop and burst >= OPEN_LOOP_BURST:
-                self._burst.trigger()  # let services and timers run between bursts
+            if (self.open_loop and burst >= OPEN_LOOP_BURST) or (self.peers and time.monotonic() > turn_end):
+                self.serve_observers()
+                # let services and timers run between bursts; the guard condition resumes
+                if self.awaiting:
+                    self._watchdog.reset()
+                self._burst.trigger()
                 return
 
     def _continue(self):
@@ -206,6 +215,9 @@ class Lockstep(_Policy):
             return None
         for peer in self.peers:
             peer.serve()
+        self._unobserved += 1
+        if self._unobserved >= OBSERVE_EVERY:
+            self.serve_observers()
         timeout = self.params.values["command_timeout"]
         fast = self.node.fast
         while True:
@@ -224,6 +236,12 @@ class Lockstep(_Policy):
                 return moment
             if not self.awaiting:
                 return None
+
+    def serve_observers(self):
+        """Let the in-process observers take what was delivered to them."""
+        self._unobserved = 0
+        for observer in self.observers:
+            observer.serve()
 
     def admit(self, value, info):
         """A command from the fast path or the executor: the moment for the awaited state or None."""

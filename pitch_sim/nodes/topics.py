@@ -83,6 +83,34 @@ def from_state(msg):
     return stamp_nanoseconds(msg.header.stamp) / 1e9, msg.position[i], msg.velocity[i], effort
 
 
+def wait_acknowledged(publishers, timeout):
+    """Wait until every reliable reader acknowledged what ``publishers`` sent, for at most
+    ``timeout`` s in all; returns the topic names still not acknowledged (empty: all delivered)."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    pending = []
+    for pub in publishers:
+        remaining = max(0.0, deadline - time.monotonic())
+        if not pub.wait_for_all_acked(Duration(nanoseconds=int(remaining * 1e9))):
+            pending.append(pub.topic_name)
+    return pending
+
+
+def serve(subscription, callback, limit=None):
+    """Take the messages already delivered to ``subscription`` (at most ``limit``) and hand
+    each to ``callback(message, info)``; no executor turn, no wait. Returns the count taken."""
+    handle, msg_type, raw = subscription.handle, subscription.msg_type, subscription.raw
+    count = 0
+    while limit is None or count < limit:
+        taken = handle.take_message(msg_type, raw)
+        if taken is None:
+            break
+        callback(*taken)
+        count += 1
+    return count
+
+
 class FastWait:
     """Take the next message of a few subscriptions directly from a private wait set.
 

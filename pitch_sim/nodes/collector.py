@@ -1,0 +1,90 @@
+"""collector: the node ``pitch-sim run`` uses to receive every ``pitch/state`` and the plant's
+/diagnostics, in its own process context (cross-process layout) or as a peer of the composed
+layout (``serve`` takes what was delivered without an executor turn).
+
+States are taken as serialized CDR (no per-message conversion) and decoded at the end:
+by the fixed one-joint layout (``log_reader.joint_state_layout``) with numpy when every
+message has it, else one by one with rclpy.serialization. ``trajectory()`` gives the run in
+the engine's convention: t from header.stamp [s], θ [rad], q [rad/s], moment[n] = effort of
+state n+1 [N·m] (the moment applied from t_n; NaN for the last).
+"""
+
+import math
+import struct
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+
+from ..engine import Trajectory
+from ..log_reader import joint_state_layout
+from . import topics
+from .plant_diagnostics import HARDWARE_ID
+
+
+class Collector(Node):
+    """Subscriber of pitch/state (depth ``depth``) and /diagnostics that keeps everything."""
+
+    def __init__(self, depth, **kwargs):
+        super().__init__("pitch_sim_collector", start_parameter_services=False, **kwargs)
+        self.states = []  # CDR bytes of every pitch/state received
+        self.diagnostics = {}
+        self.state_sub = self.create_subscription(JointState, topics.STATE, self._on_state,
+                                                  topics.qos(depth), raw=True)
+        self.diagnostics_sub = self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                                        self._on_diagnostics, 10)
+        self._take_state = lambda data, info: self.states.append(data)
+        self._decoded = None
+
+    def _on_state(self, data):
+        self.states.append(data)
+
+    def received(self):
+        """States received so far."""
+        return len(self.states)
+
+    def decode(self):
+        """(stamp [ns], θ, q, effort) arrays of the states received (cached)."""
+        if self._decoded is not None and len(self._decoded[0]) == len(self.states):
+            return self._decoded
+        states = self.states
+        layout = joint_state_layout(states[0]) if states else None
+        size = len(states[0]) if states else 0
+        if layout is not None and all(len(d) == size for d in states):
+            rows = np.frombuffer(b"".join(states), np.uint8).reshape(len(states), size)
+            offsets = layout[0]
+
+            def column(name, dtype):
+                start = offsets[name]
+                return rows[:, start:start + np.dtype(dtype).itemsize].copy().view(dtype).ravel()
+            stamps = column("sec", "<i4").astype(np.int64) * 1_000_000_000 + column("nanosec", "<u4")
+            self._decoded = (stamps, column("position", "<f8"), column("velocity", "<f8"), column("effort", "<f8"))
+        else:
+            msgs = [topics.from_state(deserialize_message(d, JointState)) for d in states]
+            t, theta, q, effort = (np.array(c, float) for c in zip(*msgs)) if msgs else [np.empty(0)] * 4
+            self._decoded = (np.rint(t * 1e9).astype(np.int64), theta, q, effort)
+        return self._decoded
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            if status.hardware_id == HARDWARE_ID:
+                self.diagnostics = {kv.key: kv.value for kv in status.values}
+
+    def serve(self):
+        """Composed layout: take the states already delivered (diagnostics come by the executor)."""
+        topics.serve(self.state_sub, self._take_state)
+
+    def last_step(self, dt):
+        """Index n of the newest state received (None before the first)."""
+        if not self.states:
+            return None
+        sec, nanosec = struct.unpack_from("<iI", self.states[-1], 4)
+        return round((sec * 1_000_000_000 + nanosec) * 1e-9 / dt)
+
+    def trajectory(self):
+        """The received states as an engine Trajectory (module doc)."""
+        stamps, theta, q, effort = self.decode()
+        moment = np.append(effort[1:], math.nan) if effort.size else effort
+        return Trajectory(stamps.astype(float) / 1e9, theta, q, moment)

@@ -1,0 +1,177 @@
+"""composed: plant, PD controller and optionally the recorder as nodes of one process.
+
+    ros2 run pitch_sim composed --ros-args --params-file <scenario.yaml>
+    ros2 run pitch_sim composed --record run.mcap --ros-args --params-file <scenario.yaml>
+    ros2 run pitch_sim composed --no-controller --ros-args ...   # an outside controller closes the loop
+
+The nodes are the separate executables' classes with their names, parameters, services and
+real DDS topics — ``ros2 node list``, ``ros2 param set``, an outside recorder or controller
+work as before — composed in one process the way ROS 2 composes components (ros2/demos
+``manual_composition``); only the process layout changes. In lockstep the plant lets its
+in-process peers take what it just published (``serve``: controller, recorder, collector)
+before it takes the command, so a step costs neither a process hop nor an executor turn. The
+trajectory is the separate layout's, bit for bit. The process ends when the plant finishes a
+finite scenario (``--stay-up`` keeps it up) or on SIGINT/SIGTERM, after the recorder wrote
+what was delivered and closed its file.
+"""
+
+import argparse
+import sys
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from ..validation import ParameterError
+from .pd_controller import PDController
+from .plant import Plant
+from .recorder import Recorder, RecorderError, StopRequest
+from . import topics
+from .timing import Lockstep
+
+#: Longest wait [s] for outside subscribers to acknowledge the last messages before exiting.
+ACK_TIMEOUT = 10.0
+
+
+def node_args(ros_args):
+    """cli_args of one node: ``--ros-args`` + the given ROS arguments (may be empty)."""
+    return ["--ros-args", *ros_args] if ros_args else []
+
+
+class Composition:
+    """The loop's nodes in one context; ``peers`` of the plant are served inline (module doc).
+
+    plant_args / controller_args / recorder_args: ROS arguments of each node (``--params-file
+    f``, ``-p name:=value``, ``-r from:=to``); controller_args None = no controller in the
+    process; recorder_args None = no recorder. ``collector``: a node with ``serve()`` built
+    by ``collector(context)`` (pitch-sim run's), created before the plant.
+    """
+
+    def __init__(self, context=None, plant_args=(), controller_args=(), recorder_args=None, collector=None):
+        self.context = context or rclpy.get_default_context()
+        kw = {"context": self.context, "use_global_arguments": context is None}
+        self.controller = PDController(fast_wait=False, cli_args=node_args(controller_args), **kw) if controller_args is not None else None
+        self.recorder = Recorder(cli_args=node_args(recorder_args), **kw) if recorder_args is not None else None
+        self.collector = collector(self.context) if collector is not None else None
+        observers = [n for n in (self.recorder, self.collector) if n is not None]
+        peers = ([self.controller] if self.controller is not None else []) + observers
+        subscribers = len(peers)
+        settle = 0.0 if self.controller is not None else None
+        extra = ["-p", f"state_subscribers:={subscribers}"] if subscribers else []
+        self.plant = Plant(cli_args=node_args([*plant_args, *extra]), **kw,
+                           **({} if settle is None else {"start_settle": settle}))
+        if isinstance(self.plant.timing, Lockstep):
+            self.plant.timing.peers = (self.controller,) if self.controller is not None else ()
+            self.plant.timing.observers = tuple(observers)
+        self.peers = tuple(peers)
+        self.nodes = [self.plant, *peers]
+        self.executor = SingleThreadedExecutor(context=self.context)
+        for node in self.nodes:
+            self.executor.add_node(node)
+
+    def spin(self, stop=None, stay_up=False, timeout=None):
+        """Spin until the plant finishes (unless ``stay_up``), ``stop.requested``, shutdown or
+        ``timeout`` wall seconds; then serve the peers what is still delivered."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.context.ok() and not (stop is not None and stop.requested):
+            if self.plant.finished and not stay_up:
+                break
+            if deadline is not None and time.monotonic() > deadline:
+                break
+            self.executor.spin_once(timeout_sec=0.05)
+        self.serve_peers()
+        if self.plant.finished:
+            self.deliver()
+
+    def deliver(self, timeout=ACK_TIMEOUT):
+        """Before the process ends: wait until outside subscribers acknowledged what the nodes
+        published (reliable QoS), so a subscriber that lags loses nothing; says what is missing."""
+        publishers = [pub for node in self.nodes for pub in node.publishers]
+        pending = topics.wait_acknowledged(publishers, timeout)
+        if pending:
+            self.plant.get_logger().warning(
+                f"after {timeout:g} s a subscriber still had not acknowledged all of {', '.join(pending)}")
+        return pending
+
+    def serve_peers(self):
+        """Let every peer take what was delivered to it (the controller first, so its answer to
+        the last state reaches the recorder)."""
+        for peer in self.peers:
+            peer.serve()
+
+    def close(self):
+        """Finish the recorder's file, destroy the nodes."""
+        if self.recorder is not None:
+            self.recorder.finish()
+        self.executor.shutdown()
+        for node in self.nodes:
+            node.destroy_node()
+
+
+def run_in_process(plan, record=None):
+    """``pitch-sim run --composed``: a launcher.RunPlan through a Composition in this process,
+    with a Collector peer; returns a launcher.LoopResult."""
+    from ..launcher import LoopResult, recorder_params, ros_args
+    from .collector import Collector
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=plan.domain)
+    names = ["plant"] + (["pd_controller"] if plan.closed_loop else []) + (["recorder"] if record else [])
+    composition = None
+    try:
+        composition = Composition(
+            context, plant_args=ros_args(plan.scenario_path, plan.plant_params),
+            controller_args=ros_args(plan.scenario_path, remaps=plan.controller_remaps) if plan.closed_loop else None,
+            recorder_args=None if record is None else ros_args(
+                params=recorder_params(record, plan.scenario_path, plan.closed_loop)),
+            collector=lambda ctx: Collector(plan.depth, context=ctx, use_global_arguments=False))
+        composition.spin(timeout=plan.timeout)
+        collector = composition.collector
+        diagnostics = {k: str(v) for k, v in composition.plant.diagnostics().items()}
+        code = 0 if composition.plant.finished else 1
+    finally:
+        if composition is not None:
+            composition.close()
+        rclpy.try_shutdown(context=context)
+    return LoopResult(collector.trajectory(), diagnostics, {"composed": code}, plan.domain,
+                      collector.received() == plan.n_steps + 1, {"composed": "nodes: " + ", ".join(names)})
+
+
+def parse_args(argv):
+    """Own options (before --ros-args) of the composed executable."""
+    parser = argparse.ArgumentParser(prog="composed", description=__doc__.splitlines()[0])
+    parser.add_argument("--no-controller", action="store_true",
+                        help="no pd_controller in the process (an outside controller publishes pitch/moment)")
+    parser.add_argument("--record", metavar="LOG.mcap", default=None,
+                        help="add the recorder writing this MCAP file (never overwritten)")
+    parser.add_argument("--stay-up", action="store_true",
+                        help="keep running after the plant finished a finite scenario")
+    return parser.parse_args(argv)
+
+
+def main(args=None):
+    """``ros2 run pitch_sim composed [--record LOG.mcap] [--no-controller] [--ros-args ...]``."""
+    argv = sys.argv if args is None else args
+    options = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest()
+    composition = None
+    code = 0
+    try:
+        composition = Composition(controller_args=None if options.no_controller else (),
+                                  recorder_args=None if options.record is None else
+                                  ["-p", f"output:={options.record}"])
+        composition.spin(stop, stay_up=options.stay_up)
+    except (ParameterError, RecorderError) as exc:
+        print(f"composed: error: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    finally:
+        if composition is not None:
+            composition.close()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
