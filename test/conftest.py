@@ -67,6 +67,17 @@ def processes(tmp_path):
     procs.stop_all()
 
 
+@pytest.fixture(scope="module")
+def ros():
+    """An rclpy context of this test module for in-process probes (the session's domain)."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
 def wait_for(predicate, timeout=20.0, period=0.02):
     """Poll ``predicate`` until true or ``timeout`` s pass; return its last value."""
     deadline = time.monotonic() + timeout

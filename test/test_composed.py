@@ -14,16 +14,6 @@ from test_nodes import PD, Probe, offline, received
 ROOT = Path(__file__).resolve().parent.parent
 
 
-@pytest.fixture(scope="module")
-def ros():
-    import rclpy
-
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.try_shutdown(context=context)
-
-
 def composed(processes, *options, params=None, name="composed"):
     args = [sys.executable, "-m", "pitch_sim.nodes.composed", *options, "--ros-args", "--params-file", str(PD)]
     for key, value in (params or {}).items():

@@ -22,16 +22,6 @@ ROOT = Path(__file__).resolve().parent.parent
 PD = ROOT / "config" / "pd.yaml"
 
 
-@pytest.fixture(scope="module")
-def ros():
-    import rclpy
-
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.try_shutdown(context=context)
-
-
 class Probe:
     """Test-side node: state log, diagnostics, optional command publisher, service clients."""
 
