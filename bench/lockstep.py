@@ -1,11 +1,22 @@
-"""Lockstep throughput: closed-loop steps/s through plant + pd_controller processes, next to a
-bare rclpy ping-pong (two processes, JointState out, Float64 back, SingleThreadedExecutor,
-event-driven) measured in the same run, and to the same ping-pong taking messages from a private
-wait set (``topics.FastWait``, what the nodes do within a burst): the transport floor.
+"""Lockstep throughput of the node loop in both process layouts, against bare rclpy ping-pongs
+measured in the same run.
 
     .venv/bin/python bench/lockstep.py [--steps 20000] [--repeat 3] [--domain 11]
 
-Targets: lockstep ≥ 0.9 × ping-pong round trips/s, and ≥ 3 × real time at dt = 1 ms.
+Measured per repetition (rates; ratios to the faster cross-process ping-pong of that run):
+
+* ping-pong, two processes: JointState out, Float64 back, SingleThreadedExecutor, one message
+  per executor turn; and the same taking messages from a private wait set (``topics.FastWait``,
+  what the nodes do within a burst) — the cross-process transport floor;
+* ping-pong, one process: two nodes publishing and taking from each other's subscription
+  without an executor turn — the in-process floor;
+* lockstep, plant + pd_controller processes (``ros2 run`` layout), control_period 1 and 10;
+* lockstep, composed (``ros2 run pitch_sim composed``), without and with the in-process
+  recorder, and at control_period 10.
+
+Lockstep rates come from the plant's own "starting" and "finished" log stamps (steps / s).
+Targets (issue 10): composed ≥ 5 × and composed with recorder ≥ 2.5 × the faster
+cross-process ping-pong.
 """
 
 import argparse
@@ -108,6 +119,43 @@ def ping(count, fast=False):
     rclpy.try_shutdown()
 
 
+def pingpong_in_process(count):
+    """Two nodes in one process: ping publishes a JointState, pong takes it and answers a Float64,
+    ping takes that; no executor turn. Prints round trips/s."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from pitch_sim.nodes import topics
+
+    rclpy.init()
+    a, b = rclpy.create_node("ping"), rclpy.create_node("pong")
+    msg, reply = topics.state_message(), Float64()
+    ping_pub = a.create_publisher(JointState, "ping", topics.qos())
+    pong_pub = b.create_publisher(Float64, "pong", topics.qos())
+    ping_sub = b.create_subscription(JointState, "ping", lambda m: None, topics.qos())
+    pong_sub = a.create_subscription(Float64, "pong", lambda m: None, topics.qos())
+    to_pong, to_ping = topics.FastWait(b, [ping_sub]), topics.FastWait(a, [pong_sub])
+    while ping_pub.get_subscription_count() < 1 or pong_pub.get_subscription_count() < 1:
+        time.sleep(0.01)
+    t0 = time.perf_counter()
+    for n in range(count):
+        topics.fill_state(msg, n * 1_000_000, float(n), 0.0, reply.data)
+        ping_pub.publish(msg)
+        taken = to_pong.take_now() or to_pong.take(time.monotonic() + 1.0)
+        reply.data = taken[1].position[0]
+        pong_pub.publish(reply)
+        to_ping.take_now() or to_ping.take(time.monotonic() + 1.0)
+    print(count / (time.perf_counter() - t0))
+    rclpy.try_shutdown()
+
+
+def run_pingpong_in_process(domain, count):
+    out = subprocess.run([sys.executable, __file__, "ping-local", str(count)], env=_environment(domain),
+                         capture_output=True, text=True, timeout=300)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def run_pingpong(domain, count, fast=False):
     env = _environment(domain)
     suffix = ["--fast"] if fast else []
@@ -121,18 +169,26 @@ def run_pingpong(domain, count, fast=False):
         server.wait(10)
 
 
-def run_lockstep(domain, steps):
-    """steps/s of plant + pd_controller (lockstep, no other subscriber), from the plant's diagnostics."""
+def run_lockstep(domain, steps, composed=False, record=False, control_period=1):
+    """steps/s of the lockstep loop (plant + pd_controller, no other subscriber), from the plant's
+    "starting" / "finished" log stamps; separate processes or the composed executable."""
     from pitch_sim.launcher import node_command
 
     env = _environment(domain)
     scenario = ROOT / "config" / "pd.yaml"
-    duration = steps * 0.001
-    plant = node_command("plant", scenario, {"duration": duration, "state_subscribers": 1})
-    controller = node_command("pd_controller", scenario)
-    with tempfile.TemporaryFile() as log:
-        c = subprocess.Popen(controller, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        p = subprocess.Popen(plant, env=env, stdout=log, stderr=subprocess.STDOUT)
+    params = {"duration": steps * 0.001, "control_period": control_period}
+    remaps = {"pitch/state": "pitch/sample"} if control_period > 1 else {}
+    with tempfile.TemporaryDirectory() as tmp, tempfile.TemporaryFile() as log:
+        if composed:
+            options = ["--record", str(Path(tmp) / "bench.mcap")] if record else []
+            argv = [sys.executable, "-m", "pitch_sim.nodes.composed", *options,
+                    *node_command("plant", scenario, params, remaps)[3:]]
+            procs = [subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)]
+        else:
+            controller = node_command("pd_controller", scenario, remaps=remaps)
+            plant = node_command("plant", scenario, {**params, "state_subscribers": 1})
+            procs = [subprocess.Popen(controller, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
+                     subprocess.Popen(plant, env=env, stdout=log, stderr=subprocess.STDOUT)]
         try:
             deadline = time.monotonic() + 300
             while time.monotonic() < deadline:
@@ -142,22 +198,39 @@ def run_lockstep(domain, steps):
                 if "finished at" in text:
                     break
         finally:
-            for proc in (p, c):
-                proc.send_signal(2)
-                proc.wait(10)
+            for proc in reversed(procs):
+                if proc.poll() is None:
+                    proc.send_signal(2)
+                proc.wait(20)
     start = finish = None
     for line in text.splitlines():
         stamp = line.split("[")[2].split("]")[0] if line.count("[") >= 3 else None
-        if "starting:" in line:
+        if "[plant]: starting:" in line:
             start = float(stamp)
-        if "finished at" in line:
+        if "[plant]: finished at" in line:
             finish = float(stamp)
     return steps / (finish - start)
 
 
+#: (key, label, runner(domain, steps)) of everything measured per repetition.
+MEASURES = (
+    ("pp", "ping-pong, 2 processes, executor [round trips/s]", lambda d, n: run_pingpong(d, n)),
+    ("pf", "ping-pong, 2 processes, private wait set [round trips/s]", lambda d, n: run_pingpong(d, n, fast=True)),
+    ("pl", "ping-pong, 1 process, no executor turn [round trips/s]", run_pingpong_in_process),
+    ("ls", "lockstep, plant + pd_controller processes [steps/s]", run_lockstep),
+    ("ls10", "lockstep, processes, control_period 10 [steps/s]",
+     lambda d, n: run_lockstep(d, n, control_period=10)),
+    ("cp", "lockstep, composed [steps/s]", lambda d, n: run_lockstep(d, n, composed=True)),
+    ("cpr", "lockstep, composed with recorder [steps/s]", lambda d, n: run_lockstep(d, n, composed=True, record=True)),
+    ("cp10", "lockstep, composed, control_period 10 [steps/s]",
+     lambda d, n: run_lockstep(d, n, composed=True, control_period=10)),
+)
+TARGETS = {"cp": 5.0, "cpr": 2.5}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("role", nargs="?", default="bench", choices=("bench", "ping", "pong"))
+    parser.add_argument("role", nargs="?", default="bench", choices=("bench", "ping", "pong", "ping-local"))
     parser.add_argument("count", nargs="?", type=int, default=0)
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--repeat", type=int, default=3)
@@ -168,23 +241,22 @@ def main():
         return pong(args.fast)
     if args.role == "ping":
         return ping(args.count, args.fast)
+    if args.role == "ping-local":
+        return pingpong_in_process(args.count)
     rows = []
     for i in range(args.repeat):
-        pp = run_pingpong(args.domain, args.steps)
-        ls = run_lockstep(args.domain, args.steps)
-        pf = run_pingpong(args.domain, args.steps, fast=True)
-        rows.append((pp, ls, pf))
-        print(f"run {i + 1}: ping-pong {pp:,.0f} round trips/s (private wait set {pf:,.0f}), "
-              f"lockstep {ls:,.0f} steps/s, ratio {ls / pp:.3f} ({ls / pf:.3f}), "
-              f"{ls * 0.001:.2f}× real time at dt = 1 ms", flush=True)
-    pp, ls, pf = (max(r[i] for r in rows) for i in range(3))
-    print(f"\n| measure | best of {args.repeat} |\n|---|---|\n"
-          f"| ping-pong, executor, round trips/s | {pp:,.0f} |\n"
-          f"| ping-pong, private wait set, round trips/s | {pf:,.0f} |\n"
-          f"| lockstep plant + pd_controller, steps/s | {ls:,.0f} |\n"
-          f"| lockstep / executor ping-pong | {ls / pp:.3f} (target ≥ 0.9) |\n"
-          f"| lockstep / private-wait-set ping-pong | {ls / pf:.3f} |\n"
-          f"| × real time at dt = 1 ms | {ls * 0.001:.2f} (target ≥ 3) |")
+        row = {key: runner(args.domain, args.steps) for key, _, runner in MEASURES}
+        base = max(row["pp"], row["pf"])
+        rows.append((row, base))
+        print(f"run {i + 1}: " + ", ".join(f"{key} {value:,.0f} ({value / base:.2f}×)" for key, value in row.items()),
+              flush=True)
+    print(f"\nRatios are to the faster cross-process ping-pong of the same run; best of {args.repeat} runs by "
+          f"composed ratio.\n\n| measure | rate | × cross-process ping-pong | target |\n|---|---|---|---|")
+    row, base = max(rows, key=lambda r: r[0]["cp"] / r[1])
+    for key, label, _ in MEASURES:
+        target = f"≥ {TARGETS[key]:g}×" if key in TARGETS else ""
+        print(f"| {label} | {row[key]:,.0f} | {row[key] / base:.2f} | {target} |")
+    print(f"| × real time at dt = 1 ms, composed | {row['cp'] * 0.001:.1f} | | |")
 
 
 if __name__ == "__main__":

@@ -61,7 +61,7 @@ PLANT = (
     Param("moment_limit", math.inf, "N·m", "Largest accepted |command|", 1e-12, math.inf),
     Param("limit_policy", "refuse", "", "What to do with a command over moment_limit", choices=("refuse", "clamp")),
     Param("command_publishers", 1, "", "Command publishers to wait for before stepping (0 = open loop)", 0, 100, live=False),
-    Param("state_subscribers", 1, "", "pitch/state subscribers to wait for before stepping", 0, 100, live=False),
+    Param("state_subscribers", 1, "", "pitch/state (and pitch/sample) subscribers to wait for before stepping", 0, 100, live=False),
     Param("start_timeout", 10.0, "s", "Wall time to wait for those before starting anyway", 0.0, 1e6, live=False),
     Param("allowed_controllers", [""], "", "Node names whose commands are accepted; [''] = any"),
     Param("publish_clock", True, "", "Publish /clock (the plant owns simulation time)", live=False),

@@ -29,8 +29,8 @@ def test_composed_executable_keeps_node_names_topics_and_exactness(processes, ro
     log = tmp_path / "composed.mcap"
     probe = Probe(ros, name="outside_probe")
     try:
-        # state_subscribers counts the in-process subscribers; an outside one starts first
-        proc = composed(processes, "--record", str(log), params={"qos_depth": 7000, "start_timeout": 30.0})
+        proc = composed(processes, "--record", str(log), "--outside-subscribers", "1",
+                        params={"qos_depth": 7000, "start_timeout": 30.0})
         assert probe.spin_until(lambda: {"plant", "pd_controller", "recorder"} <= set(probe.node.get_node_names()),
                                 timeout=30), probe.node.get_node_names()
         assert probe.spin_until(lambda: len(probe.states) >= 6001, timeout=60), (len(probe.states), proc.log_path.read_text())

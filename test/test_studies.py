@@ -119,6 +119,21 @@ def test_regimes_are_right(study):
     assert PitchPlant(1, 2 * math.sqrt(2), 2).regime() == "critically damped"
 
 
+def test_control_rate_limit_is_the_exact_map_and_the_engine_agrees(study):
+    """The stability limit of the sampled PD loop (exact map) and the engine beside it."""
+    from pitch_sim import closed_loop
+
+    m = study[1]["control-rate"].metrics
+    limit = m["stability_limit_m"]
+    assert limit == 778  # study PD loop at Δt = 1 ms: ρ(M) crosses 1 between m = 777 and 778
+    rho = [closed_loop.spectral_radius(1.0, 0.5, 2.0, 0.001, 4.0, 1.0, control_period=k) for k in (limit - 1, limit)]
+    assert rho[0] < 1.0 <= rho[1]
+    cases = {c["m"]: c for c in m["cases"]}
+    assert cases[1]["overshoot"] == pytest.approx(36.45, abs=0.01)  # the 1 kHz loop
+    assert cases[1]["zeta_eq"] == pytest.approx(0.306, abs=1e-3)  # ζ_cl of the continuous loop
+    assert cases[10]["overshoot"] > cases[1]["overshoot"] and cases[100]["overshoot"] > cases[10]["overshoot"]
+
+
 def test_report_figures_exist_and_are_not_empty(study):
     out, results, _ = study
     text = (out / "report.md").read_text()

@@ -16,6 +16,8 @@ def add_arguments(parser):
     parser.add_argument("--via-ros", action="store_true",
                         help="also run the damping and step-vs-pd scenarios through the ROS node loop "
                              "and compare their metrics with the offline ones")
+    parser.add_argument("--composed", action="store_true",
+                        help="with --via-ros: compose the nodes in one process instead of one process each")
     parser.add_argument("--domain", "--domain-id", dest="domain_id", type=int, default=None,
                         help="ROS_DOMAIN_ID for --via-ros (default: ROS_DOMAIN_ID or one from the PID)")
 
@@ -55,8 +57,9 @@ def main(args):
     if args.via_ros:
         from ..studies import via_ros as ros_check
 
-        print("[via-ros] damping and step-vs-pd scenarios through the node loop")
-        via_ros = ros_check.compare(out, domain_id=args.domain_id, progress=print)
+        layout = "composed in one process" if args.composed else "one process per node"
+        print(f"[via-ros] damping and step-vs-pd scenarios through the node loop ({layout})")
+        via_ros = ros_check.compare(out, domain_id=args.domain_id, progress=print, composed=args.composed)
     runtime = time.monotonic() - start
     paths = report.write(out, results, runtime=runtime, quick=args.quick, via_ros=via_ros)
     for path in paths:

@@ -28,6 +28,7 @@ from .pd_controller import PDController
 from .plant import Plant
 from .recorder import Recorder, RecorderError, StopRequest
 from . import topics
+from .topics import SAMPLE, STATE
 from .timing import Lockstep
 
 #: Longest wait [s] for outside subscribers to acknowledge the last messages before exiting.
@@ -45,27 +46,33 @@ class Composition:
     plant_args / controller_args / recorder_args: ROS arguments of each node (``--params-file
     f``, ``-p name:=value``, ``-r from:=to``); controller_args None = no controller in the
     process; recorder_args None = no recorder. ``collector``: a node with ``serve()`` built
-    by ``collector(context)`` (pitch-sim run's), created before the plant.
+    by ``collector(context)`` (pitch-sim run's). The plant waits for the in-process subscribers
+    and ``outside_subscribers`` more before it steps. With control_period > 1 the controller's input
+    is remapped to pitch/sample unless controller_args remap pitch/state already.
     """
 
-    def __init__(self, context=None, plant_args=(), controller_args=(), recorder_args=None, collector=None):
+    def __init__(self, context=None, plant_args=(), controller_args=(), recorder_args=None, collector=None,
+                 outside_subscribers=0):
         self.context = context or rclpy.get_default_context()
         kw = {"context": self.context, "use_global_arguments": context is None}
-        self.controller = PDController(fast_wait=False, cli_args=node_args(controller_args), **kw) if controller_args is not None else None
+        subscribers = outside_subscribers + sum(x is not None for x in (controller_args, recorder_args, collector))
+        extra = ["-p", f"state_subscribers:={subscribers}"] if subscribers else []
+        self.plant = Plant(cli_args=node_args([*plant_args, *extra]), **kw)
+        self.controller = None
+        if controller_args is not None:
+            if self.plant.sim.control_period > 1 and not any(a.startswith(f"{STATE}:=") for a in controller_args):
+                controller_args = [*controller_args, "-r", f"{STATE}:={SAMPLE}"]  # the controller's input
+            self.controller = PDController(fast_wait=False, cli_args=node_args(controller_args), **kw)
         self.recorder = Recorder(cli_args=node_args(recorder_args), **kw) if recorder_args is not None else None
         self.collector = collector(self.context) if collector is not None else None
-        observers = [n for n in (self.recorder, self.collector) if n is not None]
-        peers = ([self.controller] if self.controller is not None else []) + observers
-        subscribers = len(peers)
-        settle = 0.0 if self.controller is not None else None
-        extra = ["-p", f"state_subscribers:={subscribers}"] if subscribers else []
-        self.plant = Plant(cli_args=node_args([*plant_args, *extra]), **kw,
-                           **({} if settle is None else {"start_settle": settle}))
+        if not outside_subscribers and (self.controller is not None or self.plant.params["command_publishers"] == 0):
+            self.plant.start_settle = 0.0  # every match it waits for is in this process
+        observers = tuple(n for n in (self.recorder, self.collector) if n is not None)
         if isinstance(self.plant.timing, Lockstep):
             self.plant.timing.peers = (self.controller,) if self.controller is not None else ()
-            self.plant.timing.observers = tuple(observers)
-        self.peers = tuple(peers)
-        self.nodes = [self.plant, *peers]
+            self.plant.timing.observers = observers
+        self.peers = ((self.controller,) if self.controller is not None else ()) + observers
+        self.nodes = [self.plant, *self.peers]
         self.executor = SingleThreadedExecutor(context=self.context)
         for node in self.nodes:
             self.executor.add_node(node)
@@ -145,6 +152,9 @@ def parse_args(argv):
                         help="no pd_controller in the process (an outside controller publishes pitch/moment)")
     parser.add_argument("--record", metavar="LOG.mcap", default=None,
                         help="add the recorder writing this MCAP file (never overwritten)")
+    parser.add_argument("--outside-subscribers", type=int, default=0, metavar="N",
+                        help="pitch/state subscribers in other processes the plant waits for before "
+                             "stepping, besides its in-process peers (default 0)")
     parser.add_argument("--stay-up", action="store_true",
                         help="keep running after the plant finished a finite scenario")
     return parser.parse_args(argv)
@@ -161,7 +171,8 @@ def main(args=None):
     try:
         composition = Composition(controller_args=None if options.no_controller else (),
                                   recorder_args=None if options.record is None else
-                                  ["-p", f"output:={options.record}"])
+                                  ["-p", f"output:={options.record}"],
+                                  outside_subscribers=options.outside_subscribers)
         composition.spin(stop, stay_up=options.stay_up)
     except (ParameterError, RecorderError) as exc:
         print(f"composed: error: {exc}", file=sys.stderr, flush=True)

@@ -13,7 +13,7 @@ This node declares the parameters, owns the publishers, subscription and service
 for the loop to be wired (start gate) and watches the graph (several command publishers,
 ``allowed_controllers``). State n carries effort = u_{n−1} (0 for n = 0). Stepping starts
 once ``command_publishers`` publishers on ``pitch/moment`` and ``state_subscribers``
-subscribers on ``pitch/state`` are matched and stayed so for ``start_settle`` s, or after
+subscribers on ``pitch/state`` (or ``pitch/sample``) are matched and stayed so for ``start_settle`` s, or after
 ``start_timeout``. With ``control_period`` m > 1 the state of every control instant is also
 published on ``pitch/sample``: the controller's input (remap ``pitch/state:=pitch/sample``).
 """
@@ -131,9 +131,14 @@ class Plant(Node):
         self._publish_diagnostics()
 
     # start -----------------------------------------------------------------------------------
+    def state_subscriptions(self):
+        """Subscribers of pitch/state plus pitch/sample (a controller at control_period > 1)."""
+        return self.state_pub.get_subscription_count() + (
+            self.sample_pub.get_subscription_count() if self.sample_pub is not None else 0)
+
     def _try_start(self):
         pubs = self.command_sub.get_publisher_count()
-        subs = self.state_pub.get_subscription_count()
+        subs = self.state_subscriptions()
         ready = pubs >= self.params["command_publishers"] and subs >= self.params["state_subscribers"]
         now = time.monotonic()
         self._ready_since = (self._ready_since or now) if ready else None
@@ -232,7 +237,7 @@ class Plant(Node):
             "commands_stale": c["stale"], "commands_unexpected": c["unexpected"],
             "command_timeouts": c["timeouts"],
             "command_publishers": self.command_sub.get_publisher_count(),
-            "state_subscribers": self.state_pub.get_subscription_count(),
+            "state_subscribers": self.state_subscriptions(),
             "blocked_publishers": self.gate.blocked, "resets": c["resets"],
             "control_period": self.sim.control_period,
             "wall_time": self._run_wall if self._run_wall is not None else time.monotonic() - self._run_mono,

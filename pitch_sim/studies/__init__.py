@@ -15,6 +15,7 @@ STUDIES = {
     "step-vs-pd": "step_vs_pd",
     "gains": "gains",
     "regimes": "regimes",
+    "control-rate": "control_rate",
 }
 
 

@@ -68,8 +68,9 @@ def markdown(results, runtime=None, quick=False, via_ros=None):
 def via_ros_section(via_ros):
     """Markdown of the node-loop comparison."""
     lines = ["## Through the ROS node loop (`--via-ros`)", "",
-             "The damping and step-vs-PD scenarios run through real plant (and controller) processes in "
-             "lockstep, recorded to `via_ros/<scenario>.mcap`; the metrics of the states received live and "
+             "The damping and step-vs-PD scenarios (and the PD loop at control_period 10) run through the real "
+             f"plant (and controller) nodes in lockstep — layout: {via_ros.get('layout', 'separate processes')} — "
+             "recorded to `via_ros/<scenario>.mcap`; the metrics of the states received live and "
              "of the states read back from the log are compared with the offline engine's.", ""]
     if via_ros.get("error"):
         return lines + [f"Not run: {via_ros['error']}", ""]

@@ -23,6 +23,8 @@ from .common import critical_damping
 
 #: Metrics whose offline and node-loop values must agree to this (absolute, same units).
 TOLERANCE = 1e-9
+#: The multi-rate case: PD updated every this many plant steps (pitch/sample).
+MULTIRATE_PERIOD = 10
 
 
 def cases(tmp):
@@ -43,6 +45,11 @@ def cases(tmp):
         else:
             path = config_path(sc.name)
         out.append((label, path, sc))
+    pd = Scenario.from_yaml(config_path("pd"))
+    multirate = replace(pd, control_period=MULTIRATE_PERIOD, name=f"pd_m{MULTIRATE_PERIOD}")
+    path = Path(tmp) / f"{multirate.name}.yaml"
+    path.write_text(multirate.to_yaml())
+    out.append((f"PD rejecting step, control_period {MULTIRATE_PERIOD}", path, multirate))
     return out
 
 
@@ -80,12 +87,12 @@ def compare_log(path, scenario, offline, m_off):
             "max_metric_difference": worst, "equal": bool(worst <= TOLERANCE)}
 
 
-def compare_one(label, path, scenario, domain_id=None, record=None):
+def compare_one(label, path, scenario, domain_id=None, record=None, composed=False):
     """Offline vs node-loop comparison of one scenario (and of its log when ``record``)."""
     from ..launcher import run_loop
 
     offline = simulate_scenario(scenario)
-    result = run_loop(path, domain_id=domain_id, record=record)
+    result = run_loop(path, domain_id=domain_id, record=record, composed=composed)
     ros = result.trajectory
     row = {"scenario": str(path), "samples": int(ros.t.size), "expected_samples": int(offline.t.size),
            "complete": bool(result.complete), "returncodes": result.returncodes}
@@ -110,8 +117,9 @@ def compare_one(label, path, scenario, domain_id=None, record=None):
     return row
 
 
-def compare(out_dir, domain_id=None, progress=print):
-    """Run every case through the node loop; {"cases": {label: row}, "all_equal", ...}."""
+def compare(out_dir, domain_id=None, progress=print, composed=False):
+    """Run every case through the node loop (separate processes, or ``composed`` in one
+    process); {"cases": {label: row}, "all_equal", "layout", ...}."""
     try:
         from .. import launcher  # noqa: F401
     except ImportError as exc:
@@ -125,7 +133,7 @@ def compare(out_dir, domain_id=None, progress=print):
             record = log_dir / f"{scenario.name}.mcap"
             if record.exists():
                 record.unlink()
-            row = compare_one(label, path, scenario, domain_id=domain_id, record=record)
+            row = compare_one(label, path, scenario, domain_id=domain_id, record=record, composed=composed)
             rows[label] = row
             log = row.get("log", {})
             if progress:
@@ -136,6 +144,7 @@ def compare(out_dir, domain_id=None, progress=print):
             if scenario.name == "pd" and record.exists():
                 identification = identify_recorded(record, scenario)
     return {"cases": rows, "all_equal": all(r["equal"] for r in rows.values()),
+            "layout": "composed (one process)" if composed else "separate processes",
             "logs_equal": all(r.get("log", {}).get("equal", False) for r in rows.values()),
             "tolerance": TOLERANCE, "identification": identification}
 
