@@ -212,6 +212,22 @@ def run_lockstep(domain, steps, composed=False, record=False, control_period=1):
     return steps / (finish - start)
 
 
+def run_command(domain, composed):
+    """(total wall [s], stepping wall [s]) of the user's command `pitch-sim run pd --record LOG
+    --out DIR` (recorder and figures), separate processes or --composed."""
+    import re
+
+    with tempfile.TemporaryDirectory() as tmp:
+        argv = [sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--domain", str(domain),
+                "--record", str(Path(tmp) / "run.mcap"), "--out", str(Path(tmp) / "out")]
+        start = time.perf_counter()
+        out = subprocess.run(argv + (["--composed"] if composed else []), env=_environment(domain),
+                             capture_output=True, text=True, timeout=300, cwd=tmp)
+        total = time.perf_counter() - start
+    stepping = float(re.search(r"steps in ([0-9.]+) s wall", out.stdout).group(1))
+    return total, stepping
+
+
 #: (key, label, runner(domain, steps)) of everything measured per repetition.
 MEASURES = (
     ("pp", "ping-pong, 2 processes, executor [round trips/s]", lambda d, n: run_pingpong(d, n)),
@@ -257,6 +273,12 @@ def main():
         target = f"≥ {TARGETS[key]:g}×" if key in TARGETS else ""
         print(f"| {label} | {row[key]:,.0f} | {row[key] / base:.2f} | {target} |")
     print(f"| × real time at dt = 1 ms, composed | {row['cp'] * 0.001:.1f} | | |")
+    print("\n`pitch-sim run pd --record LOG --out DIR` (6000 steps, recorder, figures), wall time [s]:\n\n"
+          "| layout | total | stepping | everything around the stepping | target |\n|---|---|---|---|---|")
+    for composed in (False, True):
+        total, stepping = run_command(args.domain, composed)
+        print(f"| {'composed' if composed else 'separate processes'} | {total:.2f} | {stepping:.2f} | "
+              f"{total - stepping:.2f} | {'≤ 2' if composed else ''} |")
 
 
 if __name__ == "__main__":

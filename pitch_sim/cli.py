@@ -6,6 +6,7 @@ heavy or ROS dependencies inside ``main`` only, so ``pitch-sim --help`` works an
 
 import argparse
 import importlib
+import signal
 import sys
 
 from .validation import ParameterError
@@ -33,6 +34,8 @@ def build_parser():
 
 def main(argv=None):
     """Entry point; returns the process exit code (2 for bad input)."""
+    if hasattr(signal, "SIGPIPE"):  # `pitch-sim ... | head` ends quietly, as other Unix tools do
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     args = build_parser().parse_args(argv)
     try:
         return int(args._main(args) or 0)
