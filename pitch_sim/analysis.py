@@ -18,7 +18,9 @@ The scenario (plant, input, controller) comes from the log's ``pitch_sim`` metad
 ``evaluation.evaluate(scenario, trajectory)`` (identical to the offline engine's for the
 same states) and t_n = n·Δt exactly when the stamps are on the Δt grid. Without it the step
 is at ``t_step`` if given, else at the first reference change, else at the first change of
-the moment; the reference is the last θ_ref received (if any).
+the moment; the reference is the last θ_ref received (if any). θ_final follows the rule of
+``pitch_sim.final_value``: the scenario's model when its law is the one that ran (the recorded
+commands are checked against it), else estimated from the recorded tail, else the last sample.
 """
 
 import json
@@ -250,15 +252,16 @@ def load_run(path, scenario=None, t_step=None, name=None):
 
 
 def run_metrics(run, **options):
-    """StepMetrics of a run: ``evaluate`` with its scenario, else step_metrics on the series."""
-    from .metrics import step_metrics
-    if run.scenario is not None and not run.step_override:
-        from .evaluation import evaluate
-        return evaluate(run.scenario, run.trajectory(), **options)
-    effort = run.moment
-    if run.scenario is not None and run.scenario.controller is not None:
-        effort = effort - np.asarray(run.scenario.inputs(run.t), float)  # as evaluate: the command
-    return step_metrics(run.t, run.theta, run.t_step, u=effort, reference=run.reference, **options)
+    """StepMetrics of a run, judged against its final value (``evaluation`` module doc): with its
+    scenario ``evaluate`` (the recorded commands checked against the scenario's law), else
+    ``judge`` with θ_final estimated from the series."""
+    from .evaluation import evaluate, judge
+    if run.scenario is not None:
+        return evaluate(run.scenario, run.trajectory(), t_step=run.t_step, theta_ref=run.theta_ref,
+                        recorded=True, **options)
+    from .final_value import final_value
+    final = final_value(None, run.t, run.theta, run.q, run.t_step)
+    return judge(run.t, run.theta, run.t_step, final, u=run.moment, reference=run.reference, **options)
 
 
 def summary(run, metrics):

@@ -1,14 +1,40 @@
-"""Step metrics of a scenario's run: where the step is and what the target is.
+"""Step metrics of a run, judged against its final value (``final_value``: model → estimated → last sample).
 
-The step is the input profile's start time when there is an input, else t = 0 (a θ_ref
-step from the initial state). With a controller the target is θ_ref, so the steady-state
-error and the error integrals are against the reference; open loop they are against y_final.
-Control effort is the moment the controller commanded (total moment minus the input
-profile); open loop it is the input profile itself.
+Every command calls ``evaluate`` (a run under a scenario) or ``judge`` (any series):
+
+* The step is the input profile's start time when there is an input, else t = 0 (a θ_ref
+  step from the initial state). With a controller the target is θ_ref, so the steady-state
+  error and the error integrals are against the reference; open loop against θ_final.
+  Control effort is the moment the controller commanded (total moment minus the input
+  profile); open loop it is the input profile itself.
+* Overshoot, settling (band around θ_final, from the last exit to the end of the data and
+  for at least settle_hold of the window) and steady-state error use θ_final from
+  ``final_value.final_value``; the StepMetrics names it (y_final, final_value_source,
+  final_value_uncertainty, final_value_note).
+* No step: when θ_final equals θ(t_step) — |Δ| ≤ ZERO_STEP_RTOL·max(1, max|θ|), or within
+  twice the uncertainty of an estimate (pulse, doublet, regulation at the initial value) —
+  overshoot, undershoot and rise time are n/a (None) and ``step`` is False; peak and
+  peak_time are the largest deviation from θ_final, the settling band is ±settling_band
+  of that deviation, the error integrals and effort are as for a step.
+* A recorded run under a PD scenario (``recorded=True``) is first checked against the law:
+  if the applied commands (moment − input) differ from pd_controller's law on the recorded
+  states at more than LAW_TOLERANCE of the steps, an external controller (or changed gains,
+  or many command timeouts) closed the loop, so θ_final is estimated and the note says why.
 """
 
+import copy
+from dataclasses import replace
+
+import numpy as np
+
+from .final_value import final_value
 from .inputs import Zero, step_time
-from .metrics import step_metrics
+from .metrics import WINDOW_EPS, ZERO_STEP_RTOL, step_metrics
+
+#: Fraction of steps whose command may differ from the law (command timeouts, a live reference change).
+LAW_TOLERANCE = 0.01
+#: |command − law| ≤ LAW_RTOL·(1 + |law|) counts as the law's command [N·m].
+LAW_RTOL = 1e-9
 
 
 def scenario_step(scenario):
@@ -18,11 +44,69 @@ def scenario_step(scenario):
     return t_step, reference
 
 
-def evaluate(scenario, trajectory, **options):
-    """StepMetrics of θ(t) for ``trajectory`` run under ``scenario``."""
-    t_step, reference = scenario_step(scenario)
-    effort = trajectory.moment
-    if scenario.controller is not None:
-        effort = effort - scenario.inputs(trajectory.t)
-    return step_metrics(trajectory.t, trajectory.theta, t_step, u=effort,
-                        reference=reference, **options)
+def judge(t, theta, t_step, final, *, u=None, reference=None, **options):
+    """StepMetrics of θ(t) stepped at t_step [s] against ``final`` (a FinalValue); module doc."""
+    t = np.asarray(t, float)
+    theta = np.asarray(theta, float)
+    record = dict(final_value_source=final.source, final_value_uncertainty=final.uncertainty,
+                  final_value_note=final.note)
+    y0 = float(np.interp(t_step, t, theta))
+    delta = final.value - y0
+    zero = abs(delta) <= ZERO_STEP_RTOL * max(1.0, float(np.max(np.abs(theta)))) or (
+        final.uncertainty is not None and abs(delta) <= 2.0 * final.uncertainty)
+    if not zero:
+        m = step_metrics(t, theta, t_step, u=u, final_value=final.value, reference=reference, **options)
+        return replace(m, **record)
+    deviation = theta[t >= t_step - WINDOW_EPS] - final.value
+    k = int(np.argmax(np.abs(deviation))) if deviation.size else 0
+    sign = 1.0 if deviation.size == 0 or deviation[k] >= 0 else -1.0
+    scale = max(abs(float(deviation[k])) if deviation.size else 0.0,
+                1e-9 * max(1.0, float(np.max(np.abs(theta)))))
+    m = step_metrics(t, theta, t_step, u=u, y_initial=final.value - sign * scale, final_value=final.value,
+                     reference=reference, **options)
+    return replace(m, y_initial=y0, step_size=delta, overshoot=None, undershoot=None, rise_time=None,
+                   step=False, **record)
+
+
+def law_deviation(scenario, trajectory, theta_ref=None):
+    """None if the run's applied commands follow the scenario's PD law, else a one-line note.
+
+    ``theta_ref``: the reference per sample (a recorded pitch/reference series) or None for
+    the scenario's θ_ref. The law is replayed on the recorded states (integral included)."""
+    c = scenario.controller
+    t = np.asarray(trajectory.t, float)[:-1]
+    theta, q = np.asarray(trajectory.theta, float)[:-1], np.asarray(trajectory.q, float)[:-1]
+    command = np.asarray(trajectory.moment, float)[:-1] - np.asarray(scenario.inputs(t), float)
+    ref = np.broadcast_to(c.theta_ref if theta_ref is None else np.asarray(theta_ref, float)[:-1], t.shape)
+    if c.ki == 0.0:
+        law = np.clip(c.kp * (ref - theta) - c.kd * q + c.feedforward_stiffness * ref, -c.moment_limit, c.moment_limit)
+    else:
+        replay = copy.deepcopy(c)
+        replay.reset()
+        law = np.empty_like(t)
+        for n in range(t.size):
+            replay.theta_ref = float(ref[n])
+            law[n] = replay.moment(theta[n], q[n], t[n] - t[n - 1] if n else 0.0)
+    off = np.abs(command - law) > LAW_RTOL * (1.0 + np.abs(law))
+    share = float(np.mean(off)) if off.size else 0.0
+    if share <= LAW_TOLERANCE:
+        return None
+    return (f"the recorded commands differ from the scenario's PD law (Kp={c.kp:g}, Kd={c.kd:g}, Ki={c.ki:g}) "
+            f"at {share:.1%} of {off.size} steps (largest |Δu| = {np.max(np.abs(command - law)):.3g} N·m): "
+            "another controller closed the loop")
+
+
+def evaluate(scenario, trajectory, *, t_step=None, theta_ref=None, recorded=False, **options):
+    """StepMetrics of θ(t) for ``trajectory`` run under ``scenario`` (module doc).
+
+    t_step [s] defaults to the scenario's step; ``recorded`` checks a recorded run's commands
+    against the scenario's PD law (``theta_ref`` per sample, if recorded) before using the model."""
+    default_step, reference = scenario_step(scenario)
+    t_step = default_step if t_step is None else t_step
+    closed = scenario.controller is not None or scenario.external_controller
+    effort = trajectory.moment - scenario.inputs(trajectory.t) if closed else trajectory.moment
+    why = ""
+    if recorded and scenario.controller is not None:
+        why = law_deviation(scenario, trajectory, theta_ref) or ""
+    final = final_value(scenario, trajectory.t, trajectory.theta, trajectory.q, t_step, model=not why, why=why)
+    return judge(trajectory.t, trajectory.theta, t_step, final, u=effort, reference=reference, **options)

@@ -2,6 +2,9 @@
 
 Each profile is a callable on a float or a numpy array of times [s]. ``make_input``
 builds one from a mapping such as ``{"type": "step", "time": 2.0, "magnitude": 1.0}``.
+``final_moment()`` is the constant the profile ends at (step: magnitude; pulse, doublet,
+chirp, zero: 0; sine: None, it never ends constant) and ``constant_from()`` the time [s] from
+which it holds that value (None for a sine); the final value of a run is built on them.
 """
 
 import math
@@ -30,6 +33,12 @@ class Zero:
     def __call__(self, t):
         return _scalar_or_array(t, np.zeros_like(np.asarray(t, dtype=float)))
 
+    def final_moment(self):
+        return 0.0
+
+    def constant_from(self):
+        return -math.inf
+
 
 @dataclass(frozen=True)
 class _Timed:
@@ -50,6 +59,12 @@ class Step(_Timed):
     def __call__(self, t):
         return _scalar_or_array(t, np.where(_on(t, self.time), self.magnitude, 0.0))
 
+    def final_moment(self):
+        return float(self.magnitude)
+
+    def constant_from(self):
+        return float(self.time)
+
 
 @dataclass(frozen=True)
 class _Windowed(_Timed):
@@ -68,6 +83,12 @@ class Pulse(_Windowed):
         inside = _on(t, self.time) & ~_on(t, self.time + self.width)
         return _scalar_or_array(t, np.where(inside, self.magnitude, 0.0))
 
+    def final_moment(self):
+        return 0.0
+
+    def constant_from(self):
+        return float(self.time + self.width)
+
 
 @dataclass(frozen=True)
 class Doublet(_Windowed):
@@ -77,6 +98,12 @@ class Doublet(_Windowed):
         first = _on(t, self.time) & ~_on(t, self.time + self.width)
         second = _on(t, self.time + self.width) & ~_on(t, self.time + 2 * self.width)
         return _scalar_or_array(t, np.where(first, self.magnitude, np.where(second, -self.magnitude, 0.0)))
+
+    def final_moment(self):
+        return 0.0
+
+    def constant_from(self):
+        return float(self.time + 2 * self.width)
 
 
 @dataclass(frozen=True)
@@ -94,6 +121,13 @@ class Sine(_Timed):
         tau = np.asarray(t, dtype=float) - self.time
         value = self.magnitude * np.sin(2 * math.pi * self.frequency * tau)
         return _scalar_or_array(t, np.where(_on(t, self.time), value, 0.0))
+
+    def final_moment(self):
+        """None: a sine never ends constant (0 only if its magnitude or frequency is 0)."""
+        return 0.0 if self.magnitude == 0.0 or self.frequency == 0.0 else None
+
+    def constant_from(self):
+        return -math.inf if self.final_moment() is not None else None
 
 
 @dataclass(frozen=True)
@@ -117,6 +151,12 @@ class Chirp(_Timed):
         phase = 2 * math.pi * (self.frequency * tau + 0.5 * rate * tau * tau)
         inside = _on(t, self.time) & ~_on(t, self.time + self.duration)
         return _scalar_or_array(t, np.where(inside, self.magnitude * np.sin(phase), 0.0))
+
+    def final_moment(self):
+        return 0.0
+
+    def constant_from(self):
+        return float(self.time + self.duration)
 
 
 PROFILES = {"none": Zero, "zero": Zero, "step": Step, "pulse": Pulse,

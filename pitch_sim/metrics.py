@@ -8,8 +8,11 @@ Definitions (one response y over sample times t, step at t_step):
 * Window: the samples with t ≥ t_step − 1e-9 (post-step window); all metrics use only
   these. Its length is T = t[-1] − t_step [s].
 * y_initial defaults to y at t_step, linearly interpolated (the first sample when
-  t_step ≤ t[0]); y_final defaults to the last sample, or ``final_value`` (e.g. the
-  theoretical U0/k). Step size Δ = y_final − y_initial (signed), s = sign(Δ).
+  t_step ≤ t[0]); y_final is ``final_value``. The commands always supply it by the rule of
+  ``pitch_sim.final_value`` (model → estimated → last sample) through
+  ``evaluation.evaluate``/``judge``; called bare, y_final falls back to the last sample
+  (StepMetrics.final_value_source = "last_sample", else "given"). Step size
+  Δ = y_final − y_initial (signed), s = sign(Δ).
   steady_state_error = reference − y_final (None without a reference).
 * overshoot [%] = 100·max(0, max_window s·(y − y_final)) / |Δ|;
   undershoot [%] = 100·max(0, max_window −s·(y − y_initial)) / |Δ| (initial move
@@ -22,13 +25,14 @@ Definitions (one response y over sample times t, step at t_step):
   y_initial + hi·Δ ((lo, hi) = ``rise_limits``, 10–90 % by default), each linearly
   interpolated between samples (a level already reached at the first window sample is
   crossed there). None when y never reaches the upper level.
-* settling_time [s]: with the band |y − y_final| ≤ settling_band·|Δ|, the linearly
-  interpolated time of the last exit from the band, minus t_step; 0 when the window
-  never leaves the band. The response is ``settled`` only if it then stays in the band
-  for at least settle_hold·T before the end of the data; otherwise settled = False and
-  settling_time = None. A response still oscillating or creeping at the end of the data
-  is therefore not settled even though its last sample is, by construction, in a band
-  around itself.
+* settled, settling_time [s]: the band is |y − y_final| ≤ settling_band·|Δ| around the
+  final value. The response is ``settled`` only if it is inside the band from its last
+  exit to the end of the data AND that stretch lasts at least settle_hold·T; then
+  settling_time is the linearly interpolated time of that last exit, minus t_step (0 when
+  the window never leaves the band). Otherwise settled = False and settling_time = None:
+  a response that passes into the band only at the very end of the data is not settled.
+  With the last sample as y_final the last sample is in the band by construction, which
+  is why the commands judge against the model's or an estimated final value.
 * Errors e = target − y, target = reference if given, else y_final, by the trapezoidal
   rule over the window: iae = ∫|e| dt, ise = ∫e² dt, itae = ∫(t − t_step)|e| dt
   (units y·s, y²·s, y·s²).
@@ -74,8 +78,8 @@ class StepMetrics:
     y_final: float
     step_size: float
     steady_state_error: float | None
-    overshoot: float
-    undershoot: float
+    overshoot: float | None
+    undershoot: float | None
     peak: float
     peak_time: float
     rise_time: float | None
@@ -87,6 +91,12 @@ class StepMetrics:
     effort_abs: float | None
     effort_sq: float | None
     effort_max: float | None
+    #: False when y_final equals y_initial (no step; see evaluation.judge): percentages n/a.
+    step: bool = True
+    #: Where y_final came from: model | estimated | last_sample (final_value rule), or given.
+    final_value_source: str = "given"
+    final_value_uncertainty: float | None = None
+    final_value_note: str = ""
 
     def as_dict(self):
         """The fields as a plain dict."""
@@ -119,6 +129,8 @@ def step_metrics(t, y, t_step=0.0, *, u=None, y_initial=None, final_value=None,
         values["steady_state_error"] = None
     if u is None:
         values.update(effort_abs=None, effort_sq=None, effort_max=None)
+    if final_value is None:
+        values.update(final_value_source="last_sample", final_value_note="y_final = last sample (none given)")
     return StepMetrics(**values)
 
 

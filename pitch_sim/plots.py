@@ -14,8 +14,11 @@ def response_figure(t, theta, q, moment, metrics=None, t_step=0.0, title="", set
     fig, (ax_th, ax_q, ax_u) = plt.subplots(3, 1, sharex=True, figsize=(8, 7.5))
     ax_th.plot(t, theta, lw=1.4, label="θ")
     if metrics:
-        yf, dy = metrics["y_final"], abs(metrics["step_size"])
-        ax_th.axhline(yf, color="k", lw=0.8, ls="--", label="θ_final")
+        yf = metrics["y_final"]
+        # no step: the band is relative to the largest deviation (evaluation.judge)
+        dy = abs(metrics["step_size"]) if metrics.get("step", True) else abs(metrics["peak"] - yf)
+        source = metrics.get("final_value_source", "given").replace("_", " ")
+        ax_th.axhline(yf, color="k", lw=0.8, ls="--", label=f"θ_final ({source})")
         ax_th.axhspan(yf - settling_band * dy, yf + settling_band * dy, color="tab:green", alpha=0.15,
                       label=f"±{settling_band:.0%} band")
         ax_th.plot(t_step + metrics["peak_time"], metrics["peak"], "rv", label="peak")

@@ -33,3 +33,12 @@ def config_path(name):
         if candidate.exists():
             return candidate
     return p
+
+
+def shipped_scenarios():
+    """{name: path} of the shipped scenario files (config/*.yaml of the first share folder with any)."""
+    for d in share_dirs():
+        files = sorted((d / "config").glob("*.yaml"))
+        if files:
+            return {f.stem: f for f in files}
+    return {}

@@ -6,8 +6,13 @@ the nodes and the offline engine::
     plant:
       ros__parameters: {inertia: 1.0, damping: 0.5, stiffness: 2.0, dt: 0.001,
                         duration: 6.0, input: {type: step, time: 2.0, magnitude: 1.0}}
-    pd_controller:              # omit for an open-loop run
+    pd_controller:              # omit for an open-loop run (then command_publishers: 0)
       ros__parameters: {kp: 4.0, kd: 1.0}
+
+Without a pd_controller section the plant still waits for ``command_publishers`` (default 1)
+command publishers: such a file describes a loop closed by an external controller that
+pitch_sim does not know (``Scenario.external_controller``); with ``command_publishers: 0``
+it is open loop.
 
 Nested mappings flatten to dotted names (``input.type``), as ROS does; a ``/**`` section
 applies to every node.
@@ -104,7 +109,8 @@ def load_params(path):
 
 @dataclass
 class Scenario:
-    """Everything one run needs. ``controller`` None means open loop (input profile only)."""
+    """Everything one run needs. ``controller`` None means open loop (input profile only),
+    unless ``external_controller``: a controller that is not pd_controller closes the loop."""
 
     plant: PitchPlant = field(default_factory=PitchPlant)
     inputs: object = field(default_factory=Zero)
@@ -115,6 +121,7 @@ class Scenario:
     duration: float = 6.0
     name: str = "scenario"
     control_period: int = 1
+    external_controller: bool = False
 
     @classmethod
     def from_params(cls, plant_values, controller_values=None, name="scenario"):
@@ -132,7 +139,8 @@ class Scenario:
         duration = float(v["duration"])
         return cls(plant=plant, inputs=input_from_params(v), controller=controller,
                    theta0=float(v["theta0"]), q0=float(v["q0"]), dt=positive("dt", v["dt"]),
-                   duration=duration, name=name, control_period=control_period_steps(v["control_period"]))
+                   duration=duration, name=name, control_period=control_period_steps(v["control_period"]),
+                   external_controller=controller is None and int(v["command_publishers"]) >= 1)
 
     @classmethod
     def from_yaml(cls, path):
@@ -156,7 +164,8 @@ class Scenario:
                 "stiffness": self.plant.stiffness, "allow_unstable": self.plant.allow_unstable,
                 "dt": self.dt, "theta0": self.theta0, "q0": self.q0, "duration": self.duration,
                 "control_period": self.control_period,
-                **input_to_params(self.inputs)}
+                **input_to_params(self.inputs),
+                **({} if self.controller is not None else {"command_publishers": int(self.external_controller)})}
 
     def controller_params(self):
         """Flat controller-node parameters, or None for open loop."""

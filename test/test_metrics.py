@@ -205,12 +205,16 @@ def _same(a, b):
 def test_single_equals_batch_member_by_member():
     t, y, u, theory = _batch_inputs()
     batch = step_metrics_batch(t, y, T_STEP, u=u, reference=theory)
-    assert set(batch) == set(StepMetrics.__dataclass_fields__)
+    record = {"step", "final_value_source", "final_value_uncertainty", "final_value_note"}
+    assert set(batch) == set(StepMetrics.__dataclass_fields__) - record
     assert all(v.shape == (5,) for v in batch.values())
     assert batch["settled"].dtype == bool
     assert not batch["settled"][0] and np.isnan(batch["settling_time"][0])
     for k in range(5):
         single = step_metrics(t, y[k], T_STEP, u=u[k], reference=theory[k]).as_dict()
+        assert single["final_value_source"] == "last_sample" and single["step"] is True
+        for key in record:
+            single.pop(key)
         for key, value in single.items():
             expected = batch[key][k]
             if value is None:
@@ -340,7 +344,7 @@ def responses(draw):
 
 
 def _close(a, b, tol=1e-9):
-    if a is None or isinstance(a, bool):
+    if a is None or isinstance(a, (bool, str)):
         return a == b
     return b is not None and abs(a - b) <= tol * max(1.0, abs(a))
 

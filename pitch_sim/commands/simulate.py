@@ -3,6 +3,8 @@
 import json
 from pathlib import Path
 
+from ..validation import ParameterError
+
 #: Command-line overrides: flag -> (node, parameter).
 OVERRIDES = {
     "inertia": ("plant", "inertia"), "damping": ("plant", "damping"),
@@ -41,6 +43,7 @@ def scenario_params(args):
     plant_values, controller_values = load_params(path)
     if args.open_loop:
         controller_values = None
+        plant_values["command_publishers"] = 0
     for flag, (node, name) in OVERRIDES.items():
         value = getattr(args, flag)
         if value is None:
@@ -57,7 +60,13 @@ def load_scenario(args):
     from ..scenario import Scenario
 
     path, plant_values, controller_values = scenario_params(args)
-    return Scenario.from_params(plant_values, controller_values, name=Path(path).stem)
+    scenario = Scenario.from_params(plant_values, controller_values, name=Path(path).stem)
+    if scenario.external_controller:
+        raise ParameterError("scenario", str(path), "has no pd_controller section but its plant waits for "
+                             f"command_publishers={plant_values.get('command_publishers', 1)}: an external "
+                             "controller closes that loop, which pitch-sim cannot run (add a pd_controller "
+                             "section, set command_publishers: 0 for open loop, or use --open-loop)")
+    return scenario
 
 
 def add_arguments(parser):

@@ -16,6 +16,7 @@ STUDIES = {
     "gains": "gains",
     "regimes": "regimes",
     "control-rate": "control_rate",
+    "scenarios": "scenarios",
 }
 
 

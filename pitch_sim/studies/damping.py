@@ -3,7 +3,8 @@
 I = 1 kg·m², k = 2 N·m/rad, c in the study's set plus c_crit = 2√(I k) = 2√2. Theory beside
 each measurement, step from rest, ζ = c / (2√(I k)):
 
-* overshoot OS = 100·exp(−ζπ/√(1−ζ²)) % for ζ < 1, 0 for ζ ≥ 1 (against θ_ss = U0/k);
+* overshoot OS = 100·exp(−ζπ/√(1−ζ²)) % for ζ < 1, 0 for ζ ≥ 1 (against θ_ss = U0/k, the
+  model's final value from ``final_value.model_final_value`` that the measurements use);
 * peak time t_p = π/ω_d, ω_d = ω_n √(1−ζ²);
 * settling time (2 % band) of the exact solution.
 
@@ -14,8 +15,10 @@ window (60 s after the step) in which every case settles.
 import numpy as np
 
 from ..engine import sweep
+from ..final_value import model_final_value
 from ..inputs import Step
 from ..metrics import step_metrics_batch
+from ..scenario import Scenario
 from .common import (INERTIA, STEP_MOMENT, STEP_TIME, STIFFNESS, STUDY_DT, STUDY_DURATION,
                      Discrepancy, StudyResult, Table, damping_set, exact_step_metrics,
                      none_if_nan, save_figure, settling_cell, study_plant, theoretical_overshoot,
@@ -33,20 +36,28 @@ def step_runs(dampings, duration, dt=STUDY_DT, progress=None):
                  progress=progress)
 
 
+def final_values(dampings, dt=STUDY_DT):
+    """[FinalValue] of each case's step from the model (the plants are stable: all known)."""
+    return [model_final_value(Scenario(plant=study_plant(c), inputs=Step(STEP_TIME, STEP_MOMENT), dt=dt))[0]
+            for c in dampings]
+
+
 def run(out_dir, quick=False, progress=None):
     import matplotlib.pyplot as plt
 
     cases = damping_set()
     labels = [label for label, _ in cases]
     cs = np.array([c for _, c in cases])
-    theta_ss = STEP_MOMENT / STIFFNESS
+    finals = final_values(cs)
+    theta_final = np.array([f.value for f in finals])
+    theta_ss = float(theta_final[0])  # U0/k: the same for every c
     short = step_runs(cs, STUDY_DURATION, progress=progress)
     m6 = step_metrics_batch(short["t"], short["theta"], STEP_TIME, u=short["moment"],
-                            final_value=theta_ss)
+                            final_value=theta_final)
     dt_long = 0.002 if quick else STUDY_DT
     long = step_runs(cs, LONG_DURATION, dt=dt_long, progress=progress)
     m_long = step_metrics_batch(long["t"], long["theta"], STEP_TIME, u=long["moment"],
-                                final_value=theta_ss)
+                                final_value=[f.value for f in final_values(cs, dt_long)])
 
     rows, per_case = [], {}
     for i, (label, c) in enumerate(cases):
@@ -69,6 +80,8 @@ def run(out_dir, quick=False, progress=None):
             "settled_within_6s": settled6, "settling_time_6s": ts6,
             "settling_time": ts_long, "settling_time_theory": exact.settling_time,
             "theta_at_6s": ss_6, "theta_end_long": ss_measured, "theta_ss_theory": theta_ss,
+            "final_value": float(theta_final[i]), "final_value_source": finals[i].source,
+            "metrics_window": {k: v[i] for k, v in m6.items()},
             "overshoot_rel_error": (abs(float(m6["overshoot"][i]) - os_theory) / os_theory
                                     if zeta < 1 else None),
             "peak_time_rel_error": (abs(peak_time - tp_theory) / tp_theory if zeta < 1 else None),

@@ -8,7 +8,8 @@ Cases (I = 1, c = 0.5, k = 2, Δt = 1 ms, T = 6 s as in the study):
   feed-forward k_ff = k.
 
 Closed loop I θ'' + (c + Kd) θ' + (k + Kp) θ = Kp θ_ref + k_ff θ_ref + u_dist:
-ζ_cl = (c + Kd)/(2√(I(k + Kp))), ω_n,cl = √((k + Kp)/I), θ_ss = ((Kp + k_ff) θ_ref + U0)/(k + Kp).
+ζ_cl = (c + Kd)/(2√(I(k + Kp))), ω_n,cl = √((k + Kp)/I), θ_ss = ((Kp + k_ff) θ_ref + U0)/(k + Kp),
+which is the final value every metric is judged against (``final_value``, source model).
 """
 
 import math
@@ -16,8 +17,8 @@ from dataclasses import replace
 
 from ..control import PDController
 from ..engine import simulate_scenario
-from ..evaluation import scenario_step
-from ..metrics import step_metrics
+from ..evaluation import evaluate, scenario_step
+from ..final_value import model_final_value
 from ..resources import config_path
 from ..scenario import Scenario
 from .common import (Discrepancy, StudyResult, Table, save_figure, settling_cell,
@@ -51,31 +52,14 @@ def describe(scenario):
 
 
 def theory(scenario):
-    """{zeta, natural_frequency, theta_ss, overshoot, peak_time} of the (closed) loop."""
+    """{zeta, natural_frequency, theta_ss, overshoot, peak_time} of the (closed) loop; theta_ss is
+    the model's final value (``final_value.model_final_value``)."""
     p, c = scenario.plant, scenario.controller
-    u0 = float(scenario.inputs(scenario.duration))
-    if c is None:
-        zeta, wn, k_cl, drive = p.damping_ratio, p.natural_frequency, p.stiffness, u0
-    else:
-        zeta, wn, _ = c.closed_loop(p)
-        k_cl = p.stiffness + c.kp
-        drive = (c.kp + c.feedforward_stiffness) * c.theta_ref + u0
-    theta_ss = drive / k_cl
+    zeta, wn = (p.damping_ratio, p.natural_frequency) if c is None else c.closed_loop(p)[:2]
     wd = wn * math.sqrt(1 - zeta ** 2) if zeta < 1 else 0.0
-    return {"zeta": zeta, "natural_frequency": wn, "theta_ss": theta_ss,
+    return {"zeta": zeta, "natural_frequency": wn, "theta_ss": model_final_value(scenario)[0].value,
             "overshoot": float(theoretical_overshoot(zeta)),
             "peak_time": math.pi / wd if wd > 0 else None}
-
-
-def scenario_metrics(scenario, trajectory, final_value=None):
-    """StepMetrics dict of θ for a scenario run (offline or through the nodes): effort is the
-    controller's moment (total − input profile) for closed loops."""
-    t_step, reference = scenario_step(scenario)
-    effort = trajectory.moment
-    if scenario.controller is not None:
-        effort = effort - scenario.inputs(trajectory.t)
-    return step_metrics(trajectory.t, trajectory.theta, t_step, u=effort, reference=reference,
-                        final_value=final_value).as_dict()
 
 
 def run(out_dir, quick=False, progress=None):
@@ -85,20 +69,23 @@ def run(out_dir, quick=False, progress=None):
     for label, sc in scenarios():
         th = theory(sc)
         traj = simulate_scenario(sc)
-        m6 = scenario_metrics(sc, traj, final_value=th["theta_ss"])
+        m6 = evaluate(sc, traj).as_dict()
         long_sc = replace(sc, duration=sc.duration + LONG_EXTRA)
-        m_long = scenario_metrics(long_sc, simulate_scenario(long_sc))
+        long_run = simulate_scenario(long_sc)
+        m_long = evaluate(long_sc, long_run).as_dict()
         ref = sc.controller.theta_ref if sc.controller is not None else None
+        theta_end = float(long_run.theta[-1])
         case = {
             "scenario": sc.name, "theory": th,
             "kp": sc.controller.kp if sc.controller else None,
             "kd": sc.controller.kd if sc.controller else None,
             "feedforward_stiffness": sc.controller.feedforward_stiffness if sc.controller else None,
+            "final_value": m6["y_final"], "final_value_source": m6["final_value_source"],
             "overshoot": m6["overshoot"], "peak_time": m6["peak_time"], "rise_time": m6["rise_time"],
             "settled_within_window": m6["settled"], "settling_time_window": m6["settling_time"],
-            "settling_time": m_long["settling_time"], "theta_final": m_long["y_final"],
-            "steady_state_error": m_long["steady_state_error"],
-            "steady_state_error_theory": None if ref is None else ref - th["theta_ss"],
+            "settling_time": m_long["settling_time"], "theta_final": theta_end,
+            "steady_state_error": None if ref is None else ref - theta_end,
+            "steady_state_error_theory": m6["steady_state_error"],
             "iae_window": m6["iae"], "effort_max": m6["effort_max"], "metrics_window": m6,
         }
         per_case[label] = case
@@ -106,13 +93,12 @@ def run(out_dir, quick=False, progress=None):
         settle = {"settled": m6["settled"], "settling_time": m6["settling_time"],
                   "needed": m_long["settling_time"], "window": sc.duration - scenario_step(sc)[0]}
         rows.append([label, th["zeta"], th["natural_frequency"], m6["overshoot"], th["overshoot"],
-                     m6["peak_time"], th["peak_time"], settle, m_long["y_final"], th["theta_ss"],
+                     m6["peak_time"], th["peak_time"], settle, theta_end, m6["y_final"],
                      case["steady_state_error"], case["steady_state_error_theory"], m6["effort_max"]])
 
     pd_sc = runs["PD rejecting step"][0]
     half = replace(pd_sc, dt=pd_sc.dt / 2)
-    os_half = scenario_metrics(half, simulate_scenario(half),
-                               final_value=per_case["PD rejecting step"]["theory"]["theta_ss"])["overshoot"]
+    os_half = evaluate(half, simulate_scenario(half)).overshoot
     sampled = {"dt": pd_sc.dt, "overshoot": per_case["PD rejecting step"]["overshoot"],
                "half_dt": half.dt, "overshoot_half_dt": os_half,
                "overshoot_theory": per_case["PD rejecting step"]["theory"]["overshoot"]}
@@ -139,15 +125,17 @@ def run(out_dir, quick=False, progress=None):
     figure = save_figure(fig, out_dir, "step_vs_pd")
 
     table = Table(
-        "Open loop vs PD; overshoot/peak in the study's 6 s window against the theoretical θ_ss; "
-        f"θ_final and e_ss = θ_ref − θ_final measured {LONG_EXTRA:g} s later. The PD overshoot exceeds the "
+        "Open loop vs PD; overshoot/peak/settling in the study's 6 s window against the model's final value "
+        f"θ_final (closed-loop DC gain); θ measured {LONG_EXTRA:g} s later and e_ss = θ_ref − that θ beside the "
+        "model's θ_ref − θ_final. The PD overshoot exceeds the "
         f"continuous-time formula by {sampled['overshoot'] - sampled['overshoot_theory']:.3f} % points because the "
         f"command is computed from θ_n and held over the step (a Δt/2 delay): at Δt = {sampled['half_dt']:g} s the "
         f"excess is {sampled['overshoot_half_dt'] - sampled['overshoot_theory']:.3f}.",
         [("case", "{}"), ("ζ_cl", "{:.4f}"), ("ω_n,cl [rad/s]", "{:.4f}"), ("OS [%]", "{:.3f}"),
          ("OS theory [%]", "{:.3f}"), ("t_peak [s]", "{:.4f}"), ("π/ω_d [s]", "{:.4f}"),
-         ("t_settle [s]", settling_cell), ("θ_final [rad]", "{:.5f}"), ("θ_ss theory [rad]", "{:.5f}"),
-         ("e_ss [rad]", "{:.5f}"), ("e_ss theory [rad]", "{:.5f}"), ("max|u_ctrl| [N·m]", "{:.4f}")],
+         ("t_settle [s]", settling_cell), (f"θ(T + {LONG_EXTRA:g} s) [rad]", "{:.5f}"),
+         ("θ_final (model) [rad]", "{:.5f}"), ("e_ss [rad]", "{:.5f}"), ("e_ss model [rad]", "{:.5f}"),
+         ("max|u_ctrl| [N·m]", "{:.4f}")],
         rows)
     ol, pd = per_case["open-loop step"], per_case["PD rejecting step"]
     tr, ff = per_case["PD tracking θ_ref"], per_case["PD tracking θ_ref + feed-forward"]

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..engine import Trajectory, simulate_scenario
+from ..evaluation import evaluate
 from ..resources import config_path
 from ..scenario import Scenario
 from . import step_vs_pd
@@ -63,8 +64,8 @@ def _metric_differences(m_off, m_other):
     diffs = {}
     for key, a in m_off.items():
         b = m_other[key]
-        if a is None or b is None:
-            diffs[key] = 0.0 if a is b else math.inf
+        if a is None or b is None or isinstance(a, str):
+            diffs[key] = 0.0 if a == b else math.inf
         else:
             diffs[key] = abs(float(a) - float(b))
     return diffs
@@ -81,7 +82,7 @@ def compare_log(path, scenario, offline, m_off):
     row = {"path": Path(path).name, "samples": int(run.t.size), "complete": bool(run.complete)}
     if run.t.size != offline.t.size:
         return {**row, "equal": False, "max_theta_difference": math.inf, "max_metric_difference": math.inf}
-    m_log = step_vs_pd.scenario_metrics(scenario, _held_last(run.trajectory()))
+    m_log = evaluate(scenario, _held_last(run.trajectory()), theta_ref=run.theta_ref, recorded=True).as_dict()
     worst = max(_metric_differences(m_off, m_log).values())
     return {**row, "max_theta_difference": float(np.max(np.abs(run.theta - offline.theta))),
             "max_metric_difference": worst, "equal": bool(worst <= TOLERANCE)}
@@ -102,8 +103,8 @@ def compare_one(label, path, scenario, domain_id=None, record=None, composed=Fal
         return row
     stamp_error = float(np.max(np.abs(ros.t - offline.t)))
     ros_traj = _held_last(Trajectory(offline.t, ros.theta, ros.q, ros.moment))
-    m_off = step_vs_pd.scenario_metrics(scenario, _held_last(offline))
-    m_ros = step_vs_pd.scenario_metrics(scenario, ros_traj)
+    m_off = evaluate(scenario, _held_last(offline)).as_dict()
+    m_ros = evaluate(scenario, ros_traj).as_dict()
     diffs = _metric_differences(m_off, m_ros)
     worst = max(diffs.values())
     row.update(stamp_error=stamp_error,
