@@ -1,8 +1,10 @@
 """θ_final estimated from data: the fixed point of a linear model fitted to the decaying tail.
 
 The tail is the part of the post-step window where the input is constant (from ``start``).
-It is decimated to about FIT_SAMPLES samples per fit (step h = s·Δt) so that one step
-changes the state by a well-resolved amount, and fitted by least squares with the model
+It is decimated to about FIT_SAMPLES block means per fit (blocks of s samples, step h = s·Δt)
+so that one step changes the state by a well-resolved amount and sensor noise averages down
+(block means of a linear recursion obey the same recursion with Φ^s), and fitted by least
+squares with the model
 
     x_{k+1} = Σ_{i<p} Φ_i x_{k−i} + c,   x = [θ, q],   order p = 1, else 2,
 
@@ -89,7 +91,9 @@ def estimate(t, theta, q, start):
         fits = {}
         try:
             for name, first in windows.items():
-                x = np.column_stack([th[first:], qq[first:]])[::stride]
+                blocks = (n - first) // stride
+                x = np.column_stack([th[first:first + blocks * stride], qq[first:first + blocks * stride]])
+                x = x.reshape(blocks, stride, 2).mean(axis=1)
                 if x.shape[0] < MIN_SAMPLES + order:
                     break
                 fits[name] = _fit(x, order)

@@ -80,9 +80,10 @@ def test_compare_tabulates_differences(recorded, tmp_path):
     assert (tmp_path / "pd" / "metrics.json").exists() and (tmp_path / "step_c0.5" / "series.csv").exists()
 
 
-def engine_log(path, scenario, chunk_size=16384):
+def engine_log(path, scenario, chunk_size=16384, metadata=True):
     """A log of the offline engine's trajectory as the plant publishes it (state n carries
-    effort u_{n-1}; command n on pitch/moment), with the scenario in the 'pitch_sim' record."""
+    effort u_{n-1}; command n on pitch/moment), with the scenario in the 'pitch_sim' record
+    (unless not ``metadata``)."""
     from mcap.writer import CompressionType, Writer
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
@@ -92,7 +93,8 @@ def engine_log(path, scenario, chunk_size=16384):
     with open(path, "wb") as fh:
         w = Writer(fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         w.start(profile="ros2", library="test")
-        w.add_metadata("pitch_sim", {"scenario_yaml": scenario.to_yaml(), "scenario_file": "pd.yaml"})
+        if metadata:
+            w.add_metadata("pitch_sim", {"scenario_yaml": scenario.to_yaml(), "scenario_file": "pd.yaml"})
         ids = {}
         for topic, type_name in (("/pitch/state", "sensor_msgs/msg/JointState"), ("/pitch/moment", "std_msgs/msg/Float64")):
             sid = w.register_schema(type_name, "ros2msg", rosbag_schema.full_definition(type_name).encode())
@@ -145,6 +147,29 @@ def test_truncated_log_is_salvaged_chunk_by_chunk(tmp_path):
     early.write_bytes(full.read_bytes()[:chunks[1].chunk_start_offset])
     done = analyze(early, "--no-plots", "--out", tmp_path / "early")
     assert done.returncode == 2 and "does not contain the step at 2 s" in done.stderr and "file incomplete" in done.stderr
+
+
+def test_log_without_scenario_gets_an_estimated_final_value(tmp_path):
+    """No scenario, so no model: θ_final is the tail fit's, which for the linear PD loop is 1/6."""
+    engine_log(tmp_path / "bare.mcap", Scenario.from_yaml(config_path("pd")), metadata=False)
+    done = analyze(tmp_path / "bare.mcap", "--no-plots", "--out", tmp_path / "out")
+    assert done.returncode == 0, done.stderr
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())["metrics"]
+    assert m["final_value_source"] == "estimated" and "no scenario" in m["final_value_note"]
+    assert m["y_final"] == pytest.approx(1 / 6, rel=1e-9) and m["overshoot"] == pytest.approx(36.4498, abs=1e-4)
+    assert "estimated ±" in done.stdout and "note: bare: θ_final estimated" in done.stdout
+
+
+def test_log_of_a_pulse_response_has_no_step_and_does_not_crash(tmp_path):
+    from dataclasses import replace
+    from pitch_sim.inputs import Pulse
+    scenario = replace(Scenario.from_yaml(config_path("step_c0.5")), inputs=Pulse(2.0, 1.0, 0.5))
+    engine_log(tmp_path / "pulse.mcap", scenario)
+    done = analyze(tmp_path / "pulse.mcap", "--out", tmp_path / "out")
+    assert done.returncode == 0, done.stderr
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())["metrics"]
+    assert m["step"] is False and m["overshoot"] is None and m["y_final"] == 0.0
+    assert m["final_value_source"] == "model" and "no step" in done.stdout
 
 
 def test_empty_foreign_and_topicless_inputs_get_named_errors(tmp_path):

@@ -80,8 +80,10 @@ def run(out_dir, quick=False, progress=None):
             "settled_within_6s": settled6, "settling_time_6s": ts6,
             "settling_time": ts_long, "settling_time_theory": exact.settling_time,
             "theta_at_6s": ss_6, "theta_end_long": ss_measured, "theta_ss_theory": theta_ss,
-            "final_value": float(theta_final[i]), "final_value_source": finals[i].source,
-            "metrics_window": {k: v[i] for k, v in m6.items()},
+            "metrics_window": {**{k: v[i] for k, v in m6.items()}, "step": True,
+                               "final_value_source": finals[i].source,
+                               "final_value_uncertainty": finals[i].uncertainty,
+                               "final_value_note": finals[i].note},
             "overshoot_rel_error": (abs(float(m6["overshoot"][i]) - os_theory) / os_theory
                                     if zeta < 1 else None),
             "peak_time_rel_error": (abs(peak_time - tp_theory) / tp_theory if zeta < 1 else None),
