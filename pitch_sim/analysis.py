@@ -54,7 +54,6 @@ class Run:
     problem: str | None
     messages: int
     counts: dict = field(default_factory=dict)
-    step_override: bool = False  # t_step given although the scenario defines one
 
     def trajectory(self):
         """The series as an engine Trajectory."""
@@ -239,16 +238,12 @@ def load_run(path, scenario=None, t_step=None, name=None):
             step = float(t[max(change[0] - 1, 0)] if change.size and change[0] > 0 else t[0])
     if t_step is not None:
         step = t_step
-        override = scenario is not None
-    else:
-        override = False
     if not t[0] <= step < t[-1]:
         raise LogError(f"{log.path}: the states span t = {t[0]:g} … {t[-1]:g} s, which does not contain "
                        f"the step at {step:g} s" + ("" if log.complete else f" (file incomplete: {log.problem})"))
     counts = {topic: n for topic, (_, n) in log.topics().items()}
     return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
-               float(step), reference, log.complete, log.problem, log.message_count(), counts,
-               step_override=override)
+               float(step), reference, log.complete, log.problem, log.message_count(), counts)
 
 
 def run_metrics(run, **options):

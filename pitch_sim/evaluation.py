@@ -57,11 +57,11 @@ def judge(t, theta, t_step, final, *, u=None, reference=None, **options):
     if not zero:
         m = step_metrics(t, theta, t_step, u=u, final_value=final.value, reference=reference, **options)
         return replace(m, **record)
-    deviation = theta[t >= t_step - WINDOW_EPS] - final.value
-    k = int(np.argmax(np.abs(deviation))) if deviation.size else 0
-    sign = 1.0 if deviation.size == 0 or deviation[k] >= 0 else -1.0
-    scale = max(abs(float(deviation[k])) if deviation.size else 0.0,
-                1e-9 * max(1.0, float(np.max(np.abs(theta)))))
+    window = theta[t >= t_step - WINDOW_EPS]
+    deviation = (window if window.size else theta) - final.value  # an empty window: step_metrics says so
+    k = int(np.argmax(np.abs(deviation)))
+    sign = 1.0 if deviation[k] >= 0 else -1.0
+    scale = max(abs(float(deviation[k])), 1e-9 * max(1.0, float(np.max(np.abs(theta)))))
     m = step_metrics(t, theta, t_step, u=u, y_initial=final.value - sign * scale, final_value=final.value,
                      reference=reference, **options)
     return replace(m, y_initial=y0, step_size=delta, overshoot=None, undershoot=None, rise_time=None,
@@ -72,21 +72,26 @@ def law_deviation(scenario, trajectory, theta_ref=None):
     """None if the run's applied commands follow the scenario's PD law, else a one-line note.
 
     ``theta_ref``: the reference per sample (a recorded pitch/reference series) or None for
-    the scenario's θ_ref. The law is replayed on the recorded states (integral included)."""
+    the scenario's θ_ref. The law is replayed on the recorded states of the control instants
+    (n % control_period == 0, integral included) and held in between, as the plant applies it."""
     c = scenario.controller
     t = np.asarray(trajectory.t, float)[:-1]
     theta, q = np.asarray(trajectory.theta, float)[:-1], np.asarray(trajectory.q, float)[:-1]
     command = np.asarray(trajectory.moment, float)[:-1] - np.asarray(scenario.inputs(t), float)
     ref = np.broadcast_to(c.theta_ref if theta_ref is None else np.asarray(theta_ref, float)[:-1], t.shape)
+    instants = np.arange(0, t.size, scenario.control_period)
     if c.ki == 0.0:
-        law = np.clip(c.kp * (ref - theta) - c.kd * q + c.feedforward_stiffness * ref, -c.moment_limit, c.moment_limit)
+        r = ref[instants]
+        law = c.kp * (r - theta[instants]) - c.kd * q[instants] + c.feedforward_stiffness * r
+        law = np.clip(law, -c.moment_limit, c.moment_limit)
     else:
         replay = copy.deepcopy(c)
         replay.reset()
-        law = np.empty_like(t)
-        for n in range(t.size):
+        law = np.empty(instants.size)
+        for j, n in enumerate(instants):
             replay.theta_ref = float(ref[n])
-            law[n] = replay.moment(theta[n], q[n], t[n] - t[n - 1] if n else 0.0)
+            law[j] = replay.moment(theta[n], q[n], t[n] - t[instants[j - 1]] if j else 0.0)
+    law = np.repeat(law, scenario.control_period)[:t.size]
     off = np.abs(command - law) > LAW_RTOL * (1.0 + np.abs(law))
     share = float(np.mean(off)) if off.size else 0.0
     if share <= LAW_TOLERANCE:

@@ -40,11 +40,6 @@ class FinalValue:
         return asdict(self)
 
 
-def _plant_stable(plant, dt, period):
-    return bool(closed_loop.is_stable(plant.inertia, plant.damping, plant.stiffness, dt,
-                                      control_period=period))
-
-
 def model_final_value(scenario):
     """(FinalValue from the model, "") or (None, why the model gives none) for a Scenario."""
     if scenario.external_controller:
@@ -53,8 +48,7 @@ def model_final_value(scenario):
     if d is None:
         return None, f"the input ({type(scenario.inputs).__name__.lower()}) never ends constant: no final value"
     p, c = scenario.plant, scenario.controller
-    # control_period: plant steps per control update, once scenarios carry it (default 1)
-    period = getattr(scenario, "control_period", 1)
+    period = scenario.control_period
     gains = dict(kp=c.kp, kd=c.kd, ki=c.ki, feedforward_stiffness=c.feedforward_stiffness) if c else {}
     ref = c.theta_ref if c else 0.0
     rho = float(closed_loop.spectral_radius(p.inertia, p.damping, p.stiffness, scenario.dt,
@@ -64,15 +58,13 @@ def model_final_value(scenario):
     g_ref, g_d = (float(g) for g in closed_loop.dc_gain(p.inertia, p.damping, p.stiffness, **gains))
     if math.isnan(g_d):
         return None, "the loop has no unique equilibrium (k + Kp = 0 without integral action)"
-    g_ref, g_d = (0.0 if abs(g) < 1e-12 else g for g in (g_ref, g_d))
     value = g_ref * ref + g_d * d
+    shown = [f"{g:.6g}" if abs(g) > 1e-12 else "0" for g in (g_ref, g_d)]  # rounding noise of the solve
     if c is None:
-        note = f"open-loop equilibrium {g_d:.6g}·d (DC gain 1/k), d = {d:g} N·m; sampled plant ρ = {rho:.6f}"
-    else:
-        note = (f"{'PD' if c.ki == 0 else 'PID'} loop equilibrium (DC gain) {g_ref:.6g}·θ_ref + {g_d:.6g}·d, "
-                f"θ_ref = {ref:g} rad, d = {d:g} N·m; sampled loop ρ = {rho:.6f}")
-    if c is None:
-        return FinalValue(value, "model", 0.0, note), ""
+        return FinalValue(value, "model", 0.0, f"open-loop equilibrium {shown[1]}·d (DC gain 1/k), d = {d:g} N·m; "
+                                                f"sampled plant ρ = {rho:.6f}"), ""
+    note = (f"{'PD' if c.ki == 0 else 'PID'} loop equilibrium (DC gain) {shown[0]}·θ_ref + {shown[1]}·d, "
+            f"θ_ref = {ref:g} rad, d = {d:g} N·m; sampled loop ρ = {rho:.6f}")
     u_eq = p.stiffness * value - d
     if c.ki != 0.0 and abs(u_eq - c.feedforward_stiffness * ref) > c.integral_limit:
         s = math.copysign(1.0, u_eq - c.feedforward_stiffness * ref)
@@ -90,7 +82,8 @@ def model_final_value(scenario):
     if c.ki != 0.0:
         return None, (f"the equilibrium needs |u| = {abs(u_eq):.6g} > moment_limit = {c.moment_limit:g} N·m and "
                       "with integral action the saturated state depends on the anti-windup history")
-    if p.stiffness <= 0.0 or not _plant_stable(p, scenario.dt, period):
+    if p.stiffness <= 0.0 or not closed_loop.is_stable(p.inertia, p.damping, p.stiffness, scenario.dt,
+                                                        control_period=period):
         return None, (f"the equilibrium needs |u| = {abs(u_eq):.6g} > moment_limit = {c.moment_limit:g} N·m "
                       "and the plant alone is not stable")
     s = math.copysign(1.0, u_eq)

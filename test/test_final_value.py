@@ -1,12 +1,13 @@
 """The final value rule (model → estimated → last sample) and what the metrics do with it, offline."""
 
 import json
-import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 import yaml
+
+from test_nodes import SaturatingLaw  # u = −6·tanh(3θ) − 2q, a law pitch_sim does not know
 
 from pitch_sim.cli import main
 from pitch_sim.control import PDController
@@ -20,16 +21,6 @@ from pitch_sim.scenario import Scenario
 from pitch_sim.tables import metrics_table
 
 PD = Scenario.from_yaml(config_path("pd"))
-
-
-class TanhLaw:
-    """A nonlinear law pitch_sim does not know: u = −6·tanh(3θ) − 2q."""
-
-    def reset(self):
-        pass
-
-    def moment(self, theta, q, dt):
-        return -6.0 * math.tanh(3.0 * theta) - 2.0 * q
 
 
 def external_scenario(tmp_path, duration=4.0):
@@ -133,8 +124,8 @@ def test_sine_input_reports_the_last_sample_with_a_note():
 def test_external_controller_scenario_is_estimated_within_one_percent(tmp_path):
     sc = Scenario.from_yaml(external_scenario(tmp_path))
     assert sc.external_controller and sc.controller is None
-    run = simulate(sc.plant, sc.inputs, TanhLaw(), sc.theta0, sc.q0, sc.dt, sc.duration)
-    truth = long_run_value(sc, TanhLaw())
+    run = simulate(sc.plant, sc.inputs, SaturatingLaw(), sc.theta0, sc.q0, sc.dt, sc.duration)
+    truth = long_run_value(sc, SaturatingLaw())
     m = evaluate(sc, run)
     assert m.final_value_source == "estimated" and "external controller" in m.final_value_note
     assert m.y_final == pytest.approx(truth, rel=0.01)
@@ -146,6 +137,14 @@ def test_external_controller_scenario_is_estimated_within_one_percent(tmp_path):
     assert checked.y_final == m.y_final
     # and the PD's own run passes the check: model
     assert evaluate(PD, simulate_scenario(PD), recorded=True).final_value_source == "model"
+
+
+def test_law_check_follows_the_control_period():
+    sc = replace(PD, control_period=5)
+    run = simulate_scenario(sc)
+    assert evaluate(sc, run, recorded=True).final_value_source == "model"
+    # judged as if the law ran every step, 4 of 5 post-step commands are "wrong"
+    assert "differ from the scenario's PD law" in evaluate(PD, run, recorded=True).final_value_note
 
 
 def test_estimate_of_a_linear_tail_equals_the_model():

@@ -4,7 +4,6 @@ analyze`` of the recorded log and ``pitch-sim study`` report the same θ_final, 
 time and settling; an external nonlinear controller's recorded run gets an estimated θ_final."""
 
 import json
-import math
 import subprocess
 import sys
 
@@ -12,6 +11,7 @@ import pytest
 import yaml
 
 from conftest import ros_environment, wait_for
+from test_nodes import EXTERNAL_CONTROLLER, SaturatingLaw
 
 from pitch_sim.cli import main
 from pitch_sim.resources import config_path, shipped_scenarios
@@ -95,38 +95,6 @@ def test_run_and_analyze_of_a_response_without_a_step(args, tmp_path):
         assert m["step"] is False and m["overshoot"] is None and m["y_final"] == 0.0, cmd
 
 
-EXTERNAL_CONTROLLER = '''
-"""A controller pitch_sim does not know: u = -6 tanh(3 θ) - 2 q, on the loop's topics."""
-import math
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
-
-rclpy.init()
-node = rclpy.create_node("tanh_controller")
-qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-pub = node.create_publisher(Float64, "pitch/moment", qos)
-node.create_subscription(JointState, "pitch/state",
-    lambda m: pub.publish(Float64(data=-6.0 * math.tanh(3.0 * m.position[0]) - 2.0 * m.velocity[0])), qos)
-executor = SingleThreadedExecutor()
-executor.add_node(node)
-try:
-    executor.spin()
-except (KeyboardInterrupt, ExternalShutdownException):
-    pass
-'''
-
-
-class TanhLaw:
-    def reset(self):
-        pass
-
-    def moment(self, theta, q, dt):
-        return -6.0 * math.tanh(3.0 * theta) - 2.0 * q
-
-
 def test_external_nonlinear_controller_log_gets_an_estimated_final_value(processes, tmp_path):
     from pitch_sim.engine import simulate
     from pitch_sim.launcher import recorder_processes
@@ -136,19 +104,19 @@ def test_external_nonlinear_controller_log_gets_an_estimated_final_value(process
     data["plant"]["ros__parameters"]["duration"] = 4.0
     params = tmp_path / "external.yaml"
     params.write_text(yaml.safe_dump(data))
-    script = tmp_path / "tanh_controller.py"
+    script = tmp_path / "saturating_controller.py"  # u = −6·tanh(3θ) − 2q
     script.write_text(EXTERNAL_CONTROLLER)
     log = tmp_path / "external.mcap"
 
     plant = processes.node("plant", params_file=params, params={"state_subscribers": 2, "qos_depth": 5000})
-    processes.start([sys.executable, str(script)], name="tanh_controller")
+    processes.start([sys.executable, str(script)], name="external")
     (_, argv, _), = recorder_processes(log, params, closed_loop=True)
     recorder = processes.start(argv, name="recorder")
     assert wait_for(lambda: "finished at t=4" in plant.log_path.read_text(), timeout=120), plant.log_path.read_text()
     assert processes.stop(recorder) == 0, recorder.log_path.read_text()
 
     sc = Scenario.from_yaml(params)
-    truth = float(simulate(sc.plant, sc.inputs, TanhLaw(), 0.0, 0.0, sc.dt, 120.0).theta[-1])
+    truth = float(simulate(sc.plant, sc.inputs, SaturatingLaw(), 0.0, 0.0, sc.dt, 120.0).theta[-1])
     assert main(["analyze", str(log), "--no-plots", "--out", str(tmp_path / "a")]) == 0
     summary = json.loads((tmp_path / "a" / "metrics.json").read_text())
     m = summary["metrics"]
