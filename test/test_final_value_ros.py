@@ -97,7 +97,7 @@ def test_run_and_analyze_of_a_response_without_a_step(args, tmp_path):
 
 def test_external_nonlinear_controller_log_gets_an_estimated_final_value(processes, tmp_path):
     from pitch_sim.engine import simulate
-    from pitch_sim.launcher import recorder_processes
+    from pitch_sim.launcher import node_command, recorder_params
 
     data = yaml.safe_load(config_path("pd").read_text())
     del data["pd_controller"]  # the plant waits for command_publishers = 1 (default): an external loop
@@ -110,8 +110,7 @@ def test_external_nonlinear_controller_log_gets_an_estimated_final_value(process
 
     plant = processes.node("plant", params_file=params, params={"state_subscribers": 2, "qos_depth": 5000})
     processes.start([sys.executable, str(script)], name="external")
-    (_, argv, _), = recorder_processes(log, params, closed_loop=True)
-    recorder = processes.start(argv, name="recorder")
+    recorder = processes.start(node_command("recorder", params, recorder_params(log, params)), name="recorder")
     assert wait_for(lambda: "finished at t=4" in plant.log_path.read_text(), timeout=120), plant.log_path.read_text()
     assert processes.stop(recorder) == 0, recorder.log_path.read_text()
 
