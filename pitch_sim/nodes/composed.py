@@ -124,6 +124,9 @@ def run_in_process(plan, record=None):
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=plan.domain)
+    for name in ("plant", "pd_controller", "recorder", "pitch_sim_collector"):
+        # as with separate processes, whose output pitch-sim shows only on failure: warnings and errors
+        rclpy.logging.set_logger_level(name, rclpy.logging.LoggingSeverity.WARN)
     names = ["plant"] + (["pd_controller"] if plan.closed_loop else []) + (["recorder"] if record else [])
     composition = None
     try:
