@@ -63,7 +63,9 @@ PLANT = (
     Param("command_publishers", 1, "", "Command publishers to wait for before stepping (0 = open loop)", 0, 100, live=False),
     Param("state_subscribers", 1, "", "pitch/state (and pitch/sample) subscribers to wait for before stepping", 0, 100, live=False),
     Param("start_timeout", 10.0, "s", "Wall time to wait for those before starting anyway", 0.0, 1e6, live=False),
-    Param("allowed_controllers", [""], "", "Node names whose commands are accepted; [''] = any"),
+    Param("command_inputs", ["pitch/moment"], "", "Command input topics, highest priority first; "
+          "TOPIC:TIMEOUT_S gives one its own timeout (else command_timeout)", live=False),
+    Param("allowed_controllers", [""], "", "Node names whose commands are accepted on every input; [''] = any"),
     Param("publish_clock", True, "", "Publish /clock (the plant owns simulation time)", live=False),
     Param("qos_depth", 10, "", "Keep-last depth of the reliable topics", 1, 1000000, live=False),
 )

@@ -354,9 +354,9 @@ def test_two_command_publishers_are_reported_and_allowed_controllers_enforced(pr
                                                     "state_subscribers": 2, "qos_depth": 100000})
     processes.node("pd_controller", params_file=PD)
     assert probe.spin_until(lambda: probe.status is not None and "2 publishers" in probe.status.message, timeout=30)
-    assert probe.diagnostics["blocked_publishers"] == "test_controller"
+    assert probe.diagnostics["blocked_publishers"] == "pitch/moment: test_controller"
     probe.send(1.0)
-    assert probe.spin_until(lambda: int(probe.diagnostics.get("commands_rejected", 0)) > 0, timeout=10)
+    assert probe.spin_until(lambda: int(probe.diagnostics.get("commands_blocked", 0)) > 0, timeout=10)
     probe.node.destroy_publisher(probe.command)
     assert probe.spin_until(lambda: probe.diagnostics.get("blocked_publishers") == ""
                             and probe.diagnostics.get("command_publishers") == "1", timeout=30)

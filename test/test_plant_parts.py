@@ -64,35 +64,17 @@ def gate(**changes):
 
 def test_gate_refuses_non_finite_and_over_limit_with_the_policy_moment():
     g = gate(moment_limit=2.0)
-    assert g.admit(1.5, 10, 0.0) == (1.5, None)
-    moment, problem = g.admit(math.nan, 11, 0.0)
-    assert moment == 1.5 and "not finite" in problem  # hold: last accepted command
-    moment, problem = g.admit(-3.0, 12, 0.0)
-    assert moment == 1.5 and "moment_limit 2.0" in problem
+    assert g.check(1.5) == (1.5, True, None)
+    g.use(1.5)
+    moment, valid, problem = g.check(math.nan)
+    assert (moment, valid) == (1.5, False) and "not finite" in problem  # hold: last command used
+    moment, valid, problem = g.check(-3.0)
+    assert (moment, valid) == (1.5, False) and "moment_limit 2.0" in problem
+    g.use(moment, valid)
     assert (g.counts["rejected"], g.counts["over_limit"], g.last_command) == (2, 1, 1.5)
     g = gate(moment_limit=2.0, limit_policy="clamp", timeout_policy="zero")
-    assert g.admit(-3.0, 1, 0.0) == (-2.0, None) and g.last_command == -2.0
-    assert g.admit(math.inf, 2, 0.0)[0] == 0.0  # zero policy
-
-
-def test_gate_stale_answers_after_a_timeout_and_blocked_publishers():
-    g = gate()
-    g.published_ns = 100
+    assert g.check(-3.0) == (-2.0, True, None)
+    g.use(-2.0)
+    assert g.last_command == -2.0
+    assert g.check(math.inf)[0] == 0.0  # zero policy
     assert g.timeout() == 0.0 and g.counts["timeouts"] == 1
-    g.published_ns = 200  # the next state went out
-    assert g.admit(1.0, 150, 0.0) == (None, None)  # the late answer to the old state
-    assert g.counts["stale"] == 1
-    assert g.admit(2.0, 250, 0.0) == (2.0, None)
-    assert g.admit(3.0, 10, 0.0) == (3.0, None)  # stale check ends with a fresh command
-    g.blocked = "intruder"
-    assert g.admit(4.0, 300, 0.0) == (None, None) and g.counts["rejected"] == 1
-
-
-def test_gate_zero_order_hold_timeout():
-    g = gate(timeout_policy="zero")
-    g.admit(1.0, 1, 10.0)
-    assert not g.check_timeout(10.5, 1.0) and g.held_moment() == 1.0
-    assert g.check_timeout(11.5, 1.0) and g.held_moment() == 0.0
-    assert not g.check_timeout(12.5, 1.0) and g.counts["timeouts"] == 1  # counted once
-    g.admit(2.0, 2, 13.0)
-    assert g.held_moment() == 2.0

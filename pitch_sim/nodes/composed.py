@@ -29,7 +29,7 @@ from .plant import Plant
 from .recorder import Recorder, RecorderError, StopRequest
 from . import topics
 from .topics import SAMPLE, STATE
-from .timing import Lockstep
+from .lockstep import Lockstep
 
 #: Longest wait [s] for outside subscribers to acknowledge the last messages before exiting.
 ACK_TIMEOUT = 10.0

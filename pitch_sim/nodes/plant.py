@@ -4,15 +4,17 @@ The named parts, each in its own module:
 
 * ``simulation.PlantSimulation`` (ROS-free): x_n = [θ_n, q_n], t_n, input(t_n), the step
   function ``Stepper.step`` (the offline engine's), duration, control period;
-* ``command_gate.CommandGate`` (ROS-free): validation, limits, timeout policy, stale
-  detection and their counters;
-* ``timing.Lockstep`` / ``timing.RealTime``: when a step happens and with which command;
+* ``command_gate.CommandGate`` (ROS-free): validation, limits, timeout policy, counters;
+* ``command_mux.CommandMux`` (ROS-free): the command inputs (``command_inputs``: topics by
+  priority, with timeouts; blocked by ``allowed_controllers``) and which state a lockstep
+  answer belongs to; ``command_inputs.CommandInputs`` wires them to subscriptions;
+* ``lockstep.Lockstep`` / ``realtime.RealTime``: when a step happens and with which command;
 * ``plant_diagnostics``: latency statistics and the /diagnostics message.
 
 This node declares the parameters, owns the publishers, subscription and services, waits
 for the loop to be wired (start gate) and watches the graph (several command publishers,
 ``allowed_controllers``). State n carries effort = u_{n−1} (0 for n = 0). Stepping starts
-once ``command_publishers`` publishers on ``pitch/moment`` and ``state_subscribers``
+once ``command_publishers`` publishers on the inputs and ``state_subscribers``
 subscribers on ``pitch/state`` (or ``pitch/sample``) are matched and stayed so for ``start_settle`` s, or after
 ``start_timeout``. With ``control_period`` m > 1 the state of every control instant is also
 published on ``pitch/sample``: the controller's input (remap ``pitch/state:=pitch/sample``).
@@ -24,17 +26,19 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 
 from .. import parameters
 from ..command_gate import CommandGate
+from ..command_mux import CommandMux
 from ..simulation import PlantSimulation
 from . import topics
+from .command_inputs import CommandInputs
+from .lockstep import Lockstep
 from .plant_diagnostics import LatencyStats, diagnostic_array
+from .realtime import RealTime
 from .ros_params import ParameterSet
 from .spin import spin_node
-from .timing import Lockstep, RealTime
 
 #: Time [s] the start condition must hold before the first state goes out. The plant sees only
 #: its own side of each match; the subscriber's side (its reader matching our writer) may lag,
@@ -52,7 +56,9 @@ class Plant(Node):
         super().__init__("plant", **kwargs)
         self.sim = None
         self.gate = None
+        self.mux = None
         self.timing = None
+        self.published_ns = 0  # system-clock publish time of the newest state
         self.params = ParameterSet(self, parameters.PLANT, self._apply)
         self.gate = CommandGate(self.params.values)
         self.latency = LatencyStats()
@@ -62,7 +68,6 @@ class Plant(Node):
         self._ready_since = None
         self._run_wall = None
         self._clock_subscribers = 0
-        self._publishers_seen = 0
         self._housekeeping_n = 0
 
         qos = topics.qos(self.params["qos_depth"])
@@ -76,24 +81,25 @@ class Plant(Node):
         self.create_service(Trigger, topics.RESET, self._on_reset)
         self.create_service(SetBool, topics.PAUSE, self._on_pause)
         self.timing = (RealTime if self.params["mode"] == "realtime" else Lockstep)(self)
-        self.command_sub = self.create_subscription(Float64, topics.MOMENT, self.timing.on_command, qos)
-        self.fast = topics.FastWait(self, [self.command_sub])
+        self.inputs = CommandInputs(self, self.mux, self.timing.on_command, qos, self.gate.counts)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(HOUSEKEEPING, self._housekeeping, clock=steady)
         self._start_timer = self.create_timer(0.01, self._try_start, clock=steady)
         self.get_logger().info(
             f"plant ready: mode={self.params['mode']}, dt={self.params['dt']} s, "
-            f"control_period={self.sim.control_period}, waiting for {self.params['command_publishers']} "
-            f"command publisher(s) and {self.params['state_subscribers']} state subscriber(s)")
+            f"control_period={self.sim.control_period}, inputs {', '.join(i.topic for i in self.mux)}, "
+            f"waiting for {self.params['command_publishers']} command publisher(s) and {self.params['state_subscribers']} state subscriber(s)")
 
     # parameters ------------------------------------------------------------------------------
     def _apply(self, values, changed):
         """Validate a full candidate set of values, then switch to it (all or nothing)."""
         if self.sim is None:
             self.sim = PlantSimulation(values)
+            self.mux = CommandMux(values["command_inputs"], values["command_timeout"], values["qos_depth"])
             return
         self.sim.configure(values, changed)
         self.gate.configure(values)
+        self.mux.configure(values["command_timeout"])
         self.timing.configure(changed)
 
     # stepping --------------------------------------------------------------------------------
@@ -105,7 +111,7 @@ class Plant(Node):
             topics.set_stamp(self._clock_msg.clock, t_ns)
             self.clock_pub.publish(self._clock_msg)
         topics.fill_state(self._state, t_ns, sim.theta, sim.q, sim.last_moment)
-        self.gate.published_ns = time.time_ns()
+        self.published_ns = time.time_ns()
         self.state_pub.publish(self._state)
         if self.sample_pub is not None and sim.control_instant():
             self.sample_pub.publish(self._state)
@@ -137,7 +143,7 @@ class Plant(Node):
             self.sample_pub.get_subscription_count() if self.sample_pub is not None else 0)
 
     def _try_start(self):
-        pubs = self.command_sub.get_publisher_count()
+        pubs = self.inputs.publisher_count()
         subs = self.state_subscriptions()
         ready = pubs >= self.params["command_publishers"] and subs >= self.params["state_subscribers"]
         now = time.monotonic()
@@ -190,29 +196,10 @@ class Plant(Node):
         if self._housekeeping_n % DIAGNOSTICS_EVERY == 0:
             self._publish_diagnostics()
 
-    def _publisher_names(self):
-        return [i.node_name for i in self.get_publishers_info_by_topic(self.command_sub.topic_name)]
-
     def _check_graph(self):
-        """Clock subscribers, several command publishers, publishers not in allowed_controllers."""
+        """Clock subscribers; per input: several publishers, publishers not in allowed_controllers."""
         self._clock_subscribers = self.clock_pub.get_subscription_count() if self.clock_pub else 0
-        count = self.command_sub.get_publisher_count()
-        allowed = [a for a in self.params.values["allowed_controllers"] if a]
-        if count > 1 and count != self._publishers_seen:
-            self.get_logger().warning(f"{count} publishers on {self.command_sub.topic_name}: "
-                                      f"{', '.join(self._publisher_names())}")
-        self._publishers_seen = count
-        blocked = ""
-        if allowed and count:
-            blocked = ", ".join(sorted(set(self._publisher_names()) - set(allowed)))
-        if blocked != self.gate.blocked:
-            if blocked:
-                self.get_logger().error(
-                    f"publisher(s) not in allowed_controllers on {self.command_sub.topic_name}: "
-                    f"{blocked}; refusing all commands while they are present")
-            else:
-                self.get_logger().info("only allowed controllers publish commands again")
-        self.gate.blocked = blocked
+        self.inputs.check_graph([a for a in self.params.values["allowed_controllers"] if a])
 
     def latency_percentiles(self):
         """(p50, p99) of state→command latency [s] so far, NaN without samples."""
@@ -229,16 +216,20 @@ class Plant(Node):
             mode = "paused"
         else:
             mode = self.timing.mode
-        c = self.gate.counts
+        c, m = self.gate.counts, self.mux.counts
         return {
             "mode": mode, "t": self.sim.t, "steps": self.sim.steps,
             "overruns": c["overruns"], "late_steps": c["late_steps"],
             "commands_rejected": c["rejected"], "commands_over_limit": c["over_limit"],
             "commands_stale": c["stale"], "commands_unexpected": c["unexpected"],
+            "commands_blocked": m["blocked"], "commands_overridden": m["overridden"],
+            "commands_lost": c["commands_lost"], "commands_late": c["commands_late"],
+            "steps_without_command": c["steps_without_command"],
             "command_timeouts": c["timeouts"],
-            "command_publishers": self.command_sub.get_publisher_count(),
+            "command_publishers": self.inputs.publisher_count(),
+            "command_input": self.timing.input_topic(),
             "state_subscribers": self.state_subscriptions(),
-            "blocked_publishers": self.gate.blocked, "resets": c["resets"],
+            "blocked_publishers": self.mux.blocked(), "resets": c["resets"],
             "control_period": self.sim.control_period,
             "wall_time": self._run_wall if self._run_wall is not None else time.monotonic() - self._run_mono,
             "sim_minus_wall": self.timing.diagnostics().get("sim_minus_wall", 0.0),
@@ -247,11 +238,9 @@ class Plant(Node):
 
     def _publish_diagnostics(self):
         values = self.diagnostics()
-        problems = []
-        if values["command_publishers"] > 1:
-            problems.append(f"{values['command_publishers']} publishers on {topics.MOMENT}")
-        if self.gate.blocked:
-            problems.append(f"not allowed: {self.gate.blocked}")
+        problems = [f"{n} publishers on {topic}" for topic, n in self.inputs.several()]
+        if values["blocked_publishers"]:
+            problems.append(f"not allowed: {values['blocked_publishers']}")
         self.diag_pub.publish(diagnostic_array(f"{self.get_name()}: pitch plant", values, problems,
                                                self.get_clock().now().to_msg()))
 
