@@ -7,8 +7,11 @@ wait, then SIGKILL) and returns a ``LoopResult`` with the trajectory in the engi
 convention. ``run_loop(..., composed=True)`` composes the same nodes in this process instead
 (``nodes.composed``).
 
-Isolation: discovery is always localhost-only; the domain is ``domain_id``, else
-ROS_DOMAIN_ID from the environment, else one picked from the process id (never 0).
+Isolation: discovery is localhost-only unless ``discovery="subnet"`` (other hosts; their
+nodes, named in ``external``, are waited for but not started here); the domain is
+``domain_id``, else ROS_DOMAIN_ID from the environment, else one picked from the process id
+(never 0). Every process loads the Fast DDS profile ``dds_profile()`` picks (by default the
+shipped config/fastdds.xml: lost samples repaired within milliseconds).
 """
 
 import math
@@ -21,8 +24,17 @@ import time
 from dataclasses import dataclass, field
 
 from .engine import Trajectory
+from .resources import share_dirs
 from .scenario import load_params
 from .validation import ParameterError
+
+#: pitch-sim run --discovery: ROS_AUTOMATIC_DISCOVERY_RANGE of the run's processes.
+DISCOVERY = {"localhost": "LOCALHOST", "subnet": "SUBNET"}
+#: Nodes of a run that may run on another host (``external``).
+EXTERNAL_NODES = ("pd_controller", "recorder")
+#: The environment variable Fast DDS 2.x (ROS 2 Jazzy) reads its XML profiles from.
+PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+PROFILE_NAME = "fastdds.xml"
 
 
 @dataclass
@@ -54,12 +66,46 @@ def pick_domain_id(domain_id=None):
     return int(domain_id)
 
 
-def ros_environment(domain_id):
-    """Environment of the child processes: the domain and localhost-only discovery."""
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+def shipped_profile():
+    """Path of the shipped Fast DDS profile (config/fastdds.xml), None if not found."""
+    for d in share_dirs():
+        candidate = d / "config" / PROFILE_NAME
+        if candidate.exists():
+            return candidate
+    return None
+
+
+def dds_profile(choice=None):
+    """The Fast DDS profile a run's processes load: ``choice`` (a path; '' or 'none' = Fast
+    DDS's own defaults), else FASTRTPS_DEFAULT_PROFILES_FILE from the environment, else the
+    shipped config/fastdds.xml. Returns a path, or '' for Fast DDS's defaults; a missing file
+    is a ParameterError."""
+    if choice is None:
+        choice = os.environ.get(PROFILE_ENV) or shipped_profile() or ""
+    if str(choice).strip().lower() in ("", "none"):
+        return ""
+    if not os.path.isfile(choice):
+        raise ParameterError("dds_profile", str(choice), "must be an existing Fast DDS XML file (or 'none')")
+    return os.path.abspath(choice)
+
+
+def set_network(env, discovery="localhost", profile=None):
+    """Put the discovery range (a key of ``DISCOVERY``) and the Fast DDS profile (a path; ''
+    for Fast DDS's defaults; None leaves it as it is) into the environment mapping ``env``."""
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = DISCOVERY[discovery]
     env.pop("ROS_LOCALHOST_ONLY", None)
+    if profile:
+        env[PROFILE_ENV] = str(profile)
+    elif profile is not None:
+        env.pop(PROFILE_ENV, None)
+    return env
+
+
+def ros_environment(domain_id, discovery="localhost", profile=None):
+    """Environment of the child processes: the domain, the discovery range and the Fast DDS
+    profile (``set_network``)."""
+    env = set_network(dict(os.environ), discovery, profile)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     env["PYTHONUNBUFFERED"] = "1"
     return env
@@ -118,10 +164,22 @@ class RunPlan:
     controller_remaps: dict  # pitch/state -> pitch/sample when control_period > 1
     depth: int  # keep-last depth of pitch/state for the collector (the run length)
     timeout: float  # wall seconds before giving up
+    discovery: str = "localhost"  # a key of DISCOVERY
+    profile: str = ""  # Fast DDS XML profile path ('': Fast DDS defaults)
+    external: tuple = ()  # nodes of EXTERNAL_NODES started elsewhere (waited for, not started)
 
 
-def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=None, controller=True):
-    """The RunPlan of ``run_loop``'s arguments; isolates this process (localhost discovery)."""
+def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=None, controller=True,
+             discovery="localhost", profile=None, external=()):
+    """The RunPlan of ``run_loop``'s arguments; this process gets the same discovery range and
+    Fast DDS profile (for the in-process collector)."""
+    if discovery not in DISCOVERY:
+        raise ParameterError("discovery", discovery, f"must be one of {', '.join(DISCOVERY)}")
+    external = tuple(external)
+    for name in external:
+        if name not in EXTERNAL_NODES:
+            raise ParameterError("external", name, f"must be one of {', '.join(EXTERNAL_NODES)}")
+    profile = dds_profile(profile)
     plant_values, controller_values = load_params(scenario_path)
     plant_values = {**plant_values, **(extra_plant_params or {})}
     dt = float(plant_values.get("dt", 0.001))
@@ -132,9 +190,8 @@ def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=Non
     closed_loop = controller and controller_values is not None
     domain = pick_domain_id(domain_id)
     if domain_id is None and not os.environ.get("ROS_DOMAIN_ID", "").strip():
-        print(f"pitch_sim: ROS_DOMAIN_ID={domain} (picked; localhost discovery)", file=sys.stderr)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        print(f"pitch_sim: ROS_DOMAIN_ID={domain} (picked; {discovery} discovery)", file=sys.stderr)
+    set_network(os.environ, discovery, profile)
     plant_params = dict(extra_plant_params or {})
     if not closed_loop:
         plant_params["command_publishers"] = 0
@@ -148,20 +205,25 @@ def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=Non
             timeout = 30.0 + duration / (rtf if rtf > 0 else 1.0)
         else:
             timeout = 30.0 + n_steps * 2e-3 + (duration / rtf if rtf > 0 else 0.0)
-    return RunPlan(scenario_path, dt, n_steps, closed_loop, domain, plant_params, remaps, depth, timeout)
+    return RunPlan(scenario_path, dt, n_steps, closed_loop, domain, plant_params, remaps, depth, timeout,
+                   discovery, profile, external)
 
 
 def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=None, record=None,
-             controller=True, verbose=False, composed=False):
+             controller=True, verbose=False, composed=False, discovery="localhost", profile=None,
+             external=()):
     """Run ``scenario_path`` (a ROS params file) through the plant and controller nodes.
 
     Separate processes (default) or, with ``composed``, the nodes composed in this process.
     extra_plant_params: {name: value} passed to the plant with ``-p``. timeout: wall seconds
     before giving up (default: generous for the scenario's mode). controller: False runs
     open loop even if the file has a pd_controller section. record: MCAP path of a recorder.
+    discovery: 'localhost' or 'subnet'; profile: Fast DDS XML (``dds_profile``); external:
+    nodes started on other hosts (``EXTERNAL_NODES``), waited for by the plant.
     Returns a LoopResult.
     """
-    plan = plan_run(scenario_path, domain_id, extra_plant_params, timeout, controller)
+    plan = plan_run(scenario_path, domain_id, extra_plant_params, timeout, controller, discovery, profile,
+                    external)
     if composed:
         from .nodes.composed import run_in_process
         return run_in_process(plan, record)
@@ -175,15 +237,16 @@ def _run_processes(plan, record, verbose):
     from .nodes.collector import Collector
 
     processes = []
-    if plan.closed_loop:
+    if plan.closed_loop and "pd_controller" not in plan.external:
         processes.append(("pd_controller", node_command("pd_controller", plan.scenario_path,
                                                         remaps=plan.controller_remaps)))
-    if record is not None:
+    if record is not None and "recorder" not in plan.external:
         processes.append(("recorder", node_command(
             "recorder", plan.scenario_path, recorder_params(record, plan.scenario_path, plan.closed_loop))))
-    plant_params = {**plan.plant_params, "state_subscribers": 1 + len(processes)}
+    outside = sum(1 for name in plan.external if name == "recorder" or plan.closed_loop)
+    plant_params = {**plan.plant_params, "state_subscribers": 1 + len(processes) + outside}
     processes.insert(0, ("plant", node_command("plant", plan.scenario_path, plant_params)))
-    env = ros_environment(plan.domain)
+    env = ros_environment(plan.domain, plan.discovery, plan.profile)
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=plan.domain)

@@ -3,6 +3,10 @@
 Prints the same metrics table as ``pitch-sim simulate`` and max |θ_ros − θ_offline|, the
 self-check that a lockstep run reproduces the offline engine. Isolated by default:
 localhost-only discovery, domain from --domain, else ROS_DOMAIN_ID, else one picked and printed.
+``--discovery subnet --external pd_controller`` runs across hosts: the controller (or the
+recorder) is started on another machine and the plant waits for it. Every process loads the
+Fast DDS profile config/fastdds.xml unless FASTRTPS_DEFAULT_PROFILES_FILE names another ('none':
+Fast DDS's defaults).
 """
 
 import math
@@ -32,6 +36,13 @@ def add_arguments(parser):
     parser.add_argument("--composed", action="store_true",
                         help="compose plant, controller and recorder in this process (same nodes and "
                              "topics, no process hop: several times faster in lockstep)")
+    network = parser.add_argument_group("across hosts (doc/nodes.md, 'Over a network')")
+    network.add_argument("--discovery", choices=("localhost", "subnet"), default="localhost",
+                         help="localhost: this machine only (default); subnet: also nodes on other hosts "
+                              "of the local network (multicast; ROS_STATIC_PEERS for unicast peers)")
+    network.add_argument("--external", default="", metavar="NODE[,NODE]",
+                         help="nodes started on another host (pd_controller, recorder): waited for, "
+                              "not started here")
 
 
 def _nest(values):
@@ -82,7 +93,8 @@ def main(args):
     if args.real_time_factor is not None:
         extra["real_time_factor"] = args.real_time_factor
     domain = pick_domain_id(args.domain)
-    record = None if args.no_record else Path(args.record or time.strftime(
+    external = tuple(name for name in args.external.split(",") if name.strip())
+    record = None if args.no_record or "recorder" in external else Path(args.record or time.strftime(
         f"logs/{scenario.name}_%Y%m%d_%H%M%S.mcap", time.gmtime()))
     if record is not None and record.exists():
         raise ParameterError("record", str(record), "exists; the recorder never overwrites a log")
@@ -91,9 +103,10 @@ def main(args):
         write_params_file(args, path)
         print(f"scenario {scenario.name}: {'PD Kp=%g Kd=%g' % (c.kp, c.kd) if c else 'open loop'}, "
               f"dt={scenario.dt:g} s, T={scenario.duration:g} s, mode={extra.get('mode', 'lockstep')}; "
-              f"ROS_DOMAIN_ID={domain}, localhost discovery", flush=True)
+              f"ROS_DOMAIN_ID={domain}, {args.discovery} discovery"
+              + (f", waiting for {', '.join(external)} on other hosts" if external else ""), flush=True)
         result = run_loop(path, domain_id=domain, extra_plant_params=extra, timeout=args.timeout, record=record,
-                          composed=args.composed)
+                          composed=args.composed, discovery=args.discovery, external=external)
     if record is not None:
         print(f"recorded {record} (pitch-sim analyze {record})")
     traj = result.trajectory

@@ -29,6 +29,7 @@ class RealTime(Policy):
         self._tick = None
         self.sim_minus_wall = 0.0
         self.outage = False
+        self.last_source = None  # the input the newest step used
         self._sent = collections.deque(maxlen=64)  # publish times [ns] of recent states
 
     def _arm_inputs(self):
@@ -97,6 +98,7 @@ class RealTime(Policy):
                 self.warn_timeout(None, self.params["command_timeout"])
             return self.gate.policy_moment()
         self.outage = False
+        self.last_source = source
         if source is None or source.last_value is None:
             return self.gate.last_command
         if closed:
@@ -155,7 +157,7 @@ class RealTime(Policy):
                 return
 
     def current_input(self):
-        return self.mux.selected(time.monotonic())
+        return self.last_source
 
     def diagnostics(self):
         return {"sim_minus_wall": self.sim_minus_wall}

@@ -1,0 +1,194 @@
+"""The loop across hosts: plant, controller and recorder in separate network namespaces joined
+by a bridge (``pitch_sim.netlab``), the plant's link delayed, lossy or cut by the user-space
+relay. Each host runs what a user types on that machine (``pitch-sim run --discovery subnet
+--external ...``, ``python -m pitch_sim.nodes.<node>``). Needs root and ``ip netns``; skipped
+with the reason elsewhere. A few seconds of simulated time each."""
+
+import json
+import os
+import re
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import DOMAIN_ID, wait_for
+
+from pitch_sim import launcher
+from pitch_sim.engine import simulate_scenario
+from pitch_sim.log_reader import read_log
+from pitch_sim.netlab import hosts
+from pitch_sim.scenario import Scenario
+
+REASON = hosts.unavailable()
+pytestmark = pytest.mark.skipif(REASON is not None, reason=f"needs network namespaces: {REASON}")
+
+KP, KD = 4.0, 1.0
+STEP_TIME = 0.05
+
+
+def scenario_file(tmp_path, duration, mode="lockstep", **plant):
+    """PD from θ0 = 0.2 rad with a 1 N·m step at STEP_TIME: moves from the first step."""
+    values = {"inertia": 1.0, "damping": 0.5, "stiffness": 2.0, "dt": 0.001, "duration": duration,
+              "theta0": 0.2, "mode": mode, "input": {"type": "step", "time": STEP_TIME, "magnitude": 1.0},
+              **plant}
+    path = tmp_path / "net.yaml"
+    path.write_text(yaml.safe_dump({"plant": {"ros__parameters": values},
+                                    "pd_controller": {"ros__parameters": {"kp": KP, "kd": KD, "theta_ref": 0.0}}}))
+    return path
+
+
+@pytest.fixture
+def lab():
+    lab = hosts.Lab(prefix=f"pt{DOMAIN_ID}x{os.getpid() % 1000}")
+    yield lab
+    lab.close()
+
+
+def environment():
+    """What every host's processes get: the test domain, subnet discovery, the shipped profile."""
+    return launcher.ros_environment(DOMAIN_ID, "subnet", launcher.shipped_profile())
+
+
+def start_node(processes, host, module, scenario, params=None, name=None):
+    return processes.start(host.command(launcher.node_command(module, scenario, params)),
+                           name=name or module, env=environment())
+
+
+def start_run(processes, host, scenario, *options):
+    argv = [sys.executable, "-m", "pitch_sim.cli", "run", str(scenario), "--domain", str(DOMAIN_ID),
+            "--discovery", "subnet", "--timeout", "120", *options]
+    return processes.start(host.command(argv), name="run", env=environment())
+
+
+def finished_run(proc, timeout=150):
+    """pitch-sim run's output once it exited 0."""
+    proc.wait(timeout)
+    text = proc.log_path.read_text()
+    assert proc.returncode == 0, text
+    return text
+
+
+def counters(text):
+    """The self-check line's numbers: max |θ_ros − θ_offline| and the timeouts."""
+    match = re.search(r"max \|θ_ros − θ_offline\| = (\S+) rad .* timeouts (\d+)", text)
+    assert match, text
+    return float(match.group(1)), int(match.group(2))
+
+
+def recorded(path):
+    """(θ, q, effort, t) of pitch/state and the last /diagnostics values of a recorder log."""
+    log = read_log(path)
+    c = log.columns("pitch/state")
+    t = (c["sec"].astype(np.int64) * 1_000_000_000 + c["nanosec"]) / 1e9
+    diagnostics = {}
+    for _, _, msg in log.decoded("/diagnostics"):
+        for status in msg.status:
+            if status.hardware_id == "pitch_sim":
+                diagnostics = {kv.key: kv.value for kv in status.values}
+    return c["position"], c["velocity"], c["effort"], t, diagnostics
+
+
+def wait_for_traffic(link, frames, timeout=60):
+    """Block until the plant has sent ``frames`` frames through its link (the run is under way)."""
+    assert wait_for(lambda: link.stats()["a>b"]["forwarded"] >= frames, timeout=timeout, period=0.05), link.stats()
+
+
+def test_three_hosts_over_a_lossy_link_match_the_engine(lab, processes, tmp_path):
+    """5 % loss each way and 2 ms delay on the plant's link: no timeout, the exact trajectory
+    in pitch-sim run's self-check and in the log of a recorder on a third host."""
+    plant = lab.add_host("plant", delay=0.002, loss=0.05, seed=9)
+    control, logger = lab.add_host("control"), lab.add_host("logger")
+    scenario = scenario_file(tmp_path, 0.5)
+    out = tmp_path / "remote.mcap"
+    start_node(processes, control, "pd_controller", scenario)
+    recorder = start_node(processes, logger, "recorder", scenario, launcher.recorder_params(out, scenario))
+    run = start_run(processes, plant, scenario, "--external", "pd_controller,recorder")
+    deviation, timeouts = counters(finished_run(run))
+    assert deviation == 0.0 and timeouts == 0
+    processes.stop(recorder)
+    offline = simulate_scenario(Scenario.from_yaml(scenario))
+    theta, q, effort, t, diagnostics = recorded(out)
+    np.testing.assert_array_equal(theta, offline.theta)
+    np.testing.assert_array_equal(q, offline.q)
+    np.testing.assert_array_equal(effort[1:], offline.moment[:-1])
+    assert diagnostics["command_timeouts"] == "0" and diagnostics["commands_stale"] == "0"
+    stats = plant.link.stats()
+    for direction in ("a>b", "b>a"):  # the loop crossed the link and lost frames both ways
+        assert stats[direction]["forwarded"] > 500 and stats[direction]["dropped"] > 5, stats
+
+
+def test_link_cut_lockstep_waits_and_stays_exact(lab, processes, tmp_path):
+    """A 2 s cut mid-run with command_timeout 5 s: lockstep waits it out; every step, exact."""
+    plant = lab.add_host("plant", delay=0.002)
+    control = lab.add_host("control")
+    scenario = scenario_file(tmp_path, 0.6, command_timeout=5.0)
+    out = tmp_path / "cut.mcap"
+    start_node(processes, control, "pd_controller", scenario)
+    run = start_run(processes, plant, scenario, "--external", "pd_controller", "--record", str(out))
+    wait_for_traffic(plant.link, 400)
+    plant.link.cut()
+    time.sleep(2.0)
+    cut = plant.link.restore()
+    deviation, timeouts = counters(finished_run(run))
+    assert deviation == 0.0 and timeouts == 0
+    assert cut["a>b"]["cut"] > 0  # the cut dropped the plant's repair attempts
+    theta, _, _, _, diagnostics = recorded(out)
+    assert theta.size == 601 and diagnostics["commands_stale"] == "0"
+    assert float(diagnostics["wall_time"]) > 2.0
+
+
+def test_link_cut_lockstep_timeout_policy_keeps_the_loop_in_phase(lab, processes, tmp_path):
+    """A 2 s cut with command_timeout 0.5 s: the hold policy answers the timed-out steps; the
+    late answers to those states arrive after the cut and are discarded as stale, so every
+    later step uses the answer to its own state (u_n − input = PD(θ_n, q_n)), not an older one."""
+    plant = lab.add_host("plant", delay=0.002)
+    control = lab.add_host("control")
+    scenario = scenario_file(tmp_path, 0.6, command_timeout=0.5)
+    out = tmp_path / "cut.mcap"
+    start_node(processes, control, "pd_controller", scenario)
+    run = start_run(processes, plant, scenario, "--external", "pd_controller", "--record", str(out))
+    wait_for_traffic(plant.link, 400)
+    plant.link.cut()
+    time.sleep(2.0)
+    plant.link.restore()
+    _, timeouts = counters(finished_run(run))
+    theta, q, effort, t, diagnostics = recorded(out)
+    assert theta.size == 601  # no step lost
+    assert timeouts >= 3 and int(diagnostics["commands_stale"]) == timeouts
+    u = effort[1:]  # u_n, applied from state n
+    command = u - np.where(t[:-1] >= STEP_TIME, 1.0, 0.0)
+    answered = command == KP * (0.0 - theta[:-1]) - KD * q[:-1]
+    held = np.concatenate([[False], command[1:] == command[:-1]]) & ~answered
+    assert np.all(answered | held)
+    assert held.sum() == timeouts
+    first_held = int(np.argmax(held))
+    assert answered[first_held + timeouts:].all()  # back in phase after the cut
+
+
+def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processes, tmp_path):
+    """Real time at 1 kHz across the link, cut for 2 s: the schedule keeps going (every step),
+    the hold policy applies once the input timed out, commands are used again after the cut."""
+    plant = lab.add_host("plant", delay=0.002, loss=0.01, seed=3)
+    control = lab.add_host("control")
+    scenario = scenario_file(tmp_path, 4.0, mode="realtime", command_timeout=0.5)
+    out = tmp_path / "rt.mcap"
+    start_node(processes, control, "pd_controller", scenario)
+    run = start_run(processes, plant, scenario, "--external", "pd_controller", "--record", str(out))
+    wait_for_traffic(plant.link, 1500)
+    plant.link.cut()
+    time.sleep(2.0)
+    plant.link.restore()
+    _, timeouts = counters(finished_run(run))
+    theta, q, effort, t, diagnostics = recorded(out)
+    assert theta.size == 4001 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(4000))
+    assert timeouts >= 1
+    assert int(diagnostics["steps_without_command"]) > 1000  # the cut's steps held the last command
+    command = effort[1:] - np.where(t[:-1] >= STEP_TIME, 1.0, 0.0)
+    changes = np.flatnonzero(np.diff(command) != 0)
+    assert np.diff(changes).max() >= 1500  # held through the cut: the last command, then the policy's
+    assert np.unique(command[-300:]).size > 20  # the controller's commands are used again
+    assert abs(float(diagnostics["sim_minus_wall"])) < 0.05
