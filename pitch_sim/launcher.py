@@ -10,7 +10,7 @@ convention. ``run_loop(..., composed=True)`` composes the same nodes in this pro
 Isolation: discovery is localhost-only unless ``discovery="subnet"`` (other hosts; their
 nodes, named in ``external``, are waited for but not started here); the domain is
 ``domain_id``, else ROS_DOMAIN_ID from the environment, else one picked from the process id
-(never 0). Every process loads the Fast DDS profile ``dds_profile()`` picks (by default the
+(never 0). Every process loads the Fast DDS profile ``dds.resolve`` picks (by default the
 shipped config/fastdds.xml: lost samples repaired within milliseconds).
 """
 
@@ -23,8 +23,8 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 
+from . import dds
 from .engine import Trajectory
-from .resources import share_dirs
 from .scenario import load_params
 from .validation import ParameterError
 
@@ -32,9 +32,6 @@ from .validation import ParameterError
 DISCOVERY = {"localhost": "LOCALHOST", "subnet": "SUBNET"}
 #: Nodes of a run that may run on another host (``external``).
 EXTERNAL_NODES = ("pd_controller", "recorder")
-#: The environment variable Fast DDS 2.x (ROS 2 Jazzy) reads its XML profiles from.
-PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
-PROFILE_NAME = "fastdds.xml"
 
 
 @dataclass
@@ -66,38 +63,13 @@ def pick_domain_id(domain_id=None):
     return int(domain_id)
 
 
-def shipped_profile():
-    """Path of the shipped Fast DDS profile (config/fastdds.xml), None if not found."""
-    for d in share_dirs():
-        candidate = d / "config" / PROFILE_NAME
-        if candidate.exists():
-            return candidate
-    return None
-
-
-def dds_profile(choice=None):
-    """The Fast DDS profile a run's processes load: ``choice`` (a path; '' or 'none' = Fast
-    DDS's own defaults), else FASTRTPS_DEFAULT_PROFILES_FILE from the environment, else the
-    shipped config/fastdds.xml. Returns a path, or '' for Fast DDS's defaults; a missing file
-    is a ParameterError."""
-    if choice is None:
-        choice = os.environ.get(PROFILE_ENV) or shipped_profile() or ""
-    if str(choice).strip().lower() in ("", "none"):
-        return ""
-    if not os.path.isfile(choice):
-        raise ParameterError("dds_profile", str(choice), "must be an existing Fast DDS XML file (or 'none')")
-    return os.path.abspath(choice)
-
-
 def set_network(env, discovery="localhost", profile=None):
     """Put the discovery range (a key of ``DISCOVERY``) and the Fast DDS profile (a path; ''
     for Fast DDS's defaults; None leaves it as it is) into the environment mapping ``env``."""
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = DISCOVERY[discovery]
     env.pop("ROS_LOCALHOST_ONLY", None)
-    if profile:
-        env[PROFILE_ENV] = str(profile)
-    elif profile is not None:
-        env.pop(PROFILE_ENV, None)
+    if profile is not None:
+        dds.apply(env, profile)
     return env
 
 
@@ -179,7 +151,7 @@ def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=Non
     for name in external:
         if name not in EXTERNAL_NODES:
             raise ParameterError("external", name, f"must be one of {', '.join(EXTERNAL_NODES)}")
-    profile = dds_profile(profile)
+    profile = dds.resolve(profile)
     plant_values, controller_values = load_params(scenario_path)
     plant_values = {**plant_values, **(extra_plant_params or {})}
     dt = float(plant_values.get("dt", 0.001))
@@ -218,7 +190,7 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
     extra_plant_params: {name: value} passed to the plant with ``-p``. timeout: wall seconds
     before giving up (default: generous for the scenario's mode). controller: False runs
     open loop even if the file has a pd_controller section. record: MCAP path of a recorder.
-    discovery: 'localhost' or 'subnet'; profile: Fast DDS XML (``dds_profile``); external:
+    discovery: 'localhost' or 'subnet'; profile: Fast DDS XML (``dds.resolve``); external:
     nodes started on other hosts (``EXTERNAL_NODES``), waited for by the plant.
     Returns a LoopResult.
     """

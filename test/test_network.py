@@ -16,10 +16,10 @@ import pytest
 import yaml
 
 from conftest import DOMAIN_ID, wait_for
+from loop_checks import assert_in_phase, recorded
 
-from pitch_sim import launcher
+from pitch_sim import dds, launcher
 from pitch_sim.engine import simulate_scenario
-from pitch_sim.log_reader import read_log
 from pitch_sim.netlab import hosts
 from pitch_sim.scenario import Scenario
 
@@ -50,7 +50,7 @@ def lab():
 
 def environment():
     """What every host's processes get: the test domain, subnet discovery, the shipped profile."""
-    return launcher.ros_environment(DOMAIN_ID, "subnet", launcher.shipped_profile())
+    return launcher.ros_environment(DOMAIN_ID, "subnet", dds.shipped_profile())
 
 
 def start_node(processes, host, module, scenario, params=None, name=None):
@@ -79,19 +79,6 @@ def counters(text):
     return float(match.group(1)), int(match.group(2))
 
 
-def recorded(path):
-    """(θ, q, effort, t) of pitch/state and the last /diagnostics values of a recorder log."""
-    log = read_log(path)
-    c = log.columns("pitch/state")
-    t = (c["sec"].astype(np.int64) * 1_000_000_000 + c["nanosec"]) / 1e9
-    diagnostics = {}
-    for _, _, msg in log.decoded("/diagnostics"):
-        for status in msg.status:
-            if status.hardware_id == "pitch_sim":
-                diagnostics = {kv.key: kv.value for kv in status.values}
-    return c["position"], c["velocity"], c["effort"], t, diagnostics
-
-
 def wait_for_traffic(link, frames, timeout=60):
     """Block until the plant has sent ``frames`` frames through its link (the run is under way)."""
     assert wait_for(lambda: link.stats()["a>b"]["forwarded"] >= frames, timeout=timeout, period=0.05), link.stats()
@@ -111,7 +98,7 @@ def test_three_hosts_over_a_lossy_link_match_the_engine(lab, processes, tmp_path
     assert deviation == 0.0 and timeouts == 0
     processes.stop(recorder)
     offline = simulate_scenario(Scenario.from_yaml(scenario))
-    theta, q, effort, t, diagnostics = recorded(out)
+    t, theta, q, effort, diagnostics = recorded(out)
     np.testing.assert_array_equal(theta, offline.theta)
     np.testing.assert_array_equal(q, offline.q)
     np.testing.assert_array_equal(effort[1:], offline.moment[:-1])
@@ -136,7 +123,7 @@ def test_link_cut_lockstep_waits_and_stays_exact(lab, processes, tmp_path):
     deviation, timeouts = counters(finished_run(run))
     assert deviation == 0.0 and timeouts == 0
     assert cut["a>b"]["cut"] > 0  # the cut dropped the plant's repair attempts
-    theta, _, _, _, diagnostics = recorded(out)
+    _, theta, _, _, diagnostics = recorded(out)
     assert theta.size == 601 and diagnostics["commands_stale"] == "0"
     assert float(diagnostics["wall_time"]) > 2.0
 
@@ -156,17 +143,10 @@ def test_link_cut_lockstep_timeout_policy_keeps_the_loop_in_phase(lab, processes
     time.sleep(2.0)
     plant.link.restore()
     _, timeouts = counters(finished_run(run))
-    theta, q, effort, t, diagnostics = recorded(out)
+    t, theta, q, effort, diagnostics = recorded(out)
     assert theta.size == 601  # no step lost
     assert timeouts >= 3 and int(diagnostics["commands_stale"]) == timeouts
-    u = effort[1:]  # u_n, applied from state n
-    command = u - np.where(t[:-1] >= STEP_TIME, 1.0, 0.0)
-    answered = command == KP * (0.0 - theta[:-1]) - KD * q[:-1]
-    held = np.concatenate([[False], command[1:] == command[:-1]]) & ~answered
-    assert np.all(answered | held)
-    assert held.sum() == timeouts
-    first_held = int(np.argmax(held))
-    assert answered[first_held + timeouts:].all()  # back in phase after the cut
+    assert assert_in_phase(t, theta, q, effort, KP, KD, STEP_TIME) == timeouts
 
 
 def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processes, tmp_path):
@@ -183,7 +163,7 @@ def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processe
     time.sleep(2.0)
     plant.link.restore()
     _, timeouts = counters(finished_run(run))
-    theta, q, effort, t, diagnostics = recorded(out)
+    t, theta, q, effort, diagnostics = recorded(out)
     assert theta.size == 4001 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(4000))
     assert timeouts >= 1
     assert int(diagnostics["steps_without_command"]) > 1000  # the cut's steps held the last command

@@ -23,6 +23,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from .. import dds
 from ..validation import ParameterError
 from .pd_controller import PDController
 from .plant import Plant
@@ -167,6 +168,11 @@ def main(args=None):
     """``ros2 run pitch_sim composed [--record LOG.mcap] [--no-controller] [--ros-args ...]``."""
     argv = sys.argv if args is None else args
     options = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    try:
+        dds.apply()
+    except ParameterError as exc:
+        print(f"composed: error: {exc}", file=sys.stderr)
+        return 2
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     composition = None

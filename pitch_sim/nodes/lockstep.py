@@ -221,7 +221,8 @@ class Lockstep(Policy):
             return None
         if source is not self.source:
             if not (self.awaiting and self.node.inputs.refresh() and self.mux.awaited() is source):
-                self.mux.counts["overridden"] += 1
+                below = self.source is not None and source.priority > self.source.priority
+                (self.mux.counts if below else self.gate.counts)["overridden" if below else "unexpected"] += 1
                 return None
             self.source = source  # a higher-priority input appeared during the wait
             source.adopt()

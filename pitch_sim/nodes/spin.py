@@ -3,12 +3,20 @@
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+from .. import dds
 from ..validation import ParameterError
 
 
 def spin_node(node_class, name, args=None):
     """Init rclpy, build ``node_class()``, spin it on a SingleThreadedExecutor until Ctrl-C or
-    shutdown, clean up; returns the exit code (2 when a parameter is invalid at start)."""
+    shutdown, clean up; returns the exit code (2 when a parameter is invalid at start).
+    The Fast DDS profile is config/fastdds.xml unless FASTRTPS_DEFAULT_PROFILES_FILE names
+    another (``dds.apply``)."""
+    try:
+        dds.apply()
+    except ParameterError as exc:
+        rclpy.logging.get_logger(name).error(str(exc))
+        return 2
     rclpy.init(args=args)
     try:
         node = node_class()

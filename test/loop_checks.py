@@ -1,0 +1,30 @@
+"""Checks on a recorded PD loop shared by the fault and network tests (not a test module)."""
+
+import numpy as np
+
+from pitch_sim.log_reader import read_log
+
+
+def recorded(path):
+    """(t, θ, q, effort) of pitch/state and the plant's last /diagnostics values in a log."""
+    log = read_log(path)
+    c = log.columns("pitch/state")
+    t = (c["sec"].astype(np.int64) * 1_000_000_000 + c["nanosec"]) / 1e9
+    diagnostics = {}
+    for _, _, msg in log.decoded("/diagnostics"):
+        for status in msg.status:
+            if status.hardware_id == "pitch_sim":
+                diagnostics = {kv.key: kv.value for kv in status.values}
+    return t, c["position"], c["velocity"], c["effort"], diagnostics
+
+
+def assert_in_phase(t, theta, q, effort, kp, kd, step_time, step=1.0):
+    """Every lockstep step of a PD run (θ_ref = 0, a step input of ``step`` N·m at
+    ``step_time``) used the answer to its own state, u_n − input(t_n) = Kp(0 − θ_n) − Kd·q_n,
+    or held the previous command (the hold policy after a timeout). Returns the held steps."""
+    command = effort[1:] - np.where(t[:-1] >= step_time, step, 0.0)
+    answered = command == kp * (0.0 - theta[:-1]) - kd * q[:-1]
+    before = np.concatenate([[0.0], command[:-1]])  # a new plant's hold policy holds 0
+    held = (command == before) & ~answered
+    assert np.all(answered | held), np.flatnonzero(~(answered | held))[:10]
+    return int(held.sum())
