@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from pitch_sim import parameters
@@ -78,3 +79,18 @@ def test_gate_refuses_non_finite_and_over_limit_with_the_policy_moment():
     assert g.last_command == -2.0
     assert g.check(math.inf)[0] == 0.0  # zero policy
     assert g.timeout() == 0.0 and g.counts["timeouts"] == 1
+
+
+def test_latency_percentiles_within_one_percent_in_constant_memory():
+    from pitch_sim.nodes.plant_diagnostics import LatencyStats
+
+    rng = np.random.default_rng(1)
+    samples = rng.lognormal(np.log(4e-4), 0.6, 200_000)
+    stats = LatencyStats()
+    size = len(stats._counts)
+    for x in samples:
+        stats.record(float(x))
+    p50, p99 = stats.percentiles()
+    assert p50 == pytest.approx(np.percentile(samples, 50), rel=0.01)
+    assert p99 == pytest.approx(np.percentile(samples, 99), rel=0.01)
+    assert len(stats._counts) == size and stats.count == samples.size

@@ -15,23 +15,35 @@ HARDWARE_ID = "pitch_sim"
 
 
 class LatencyStats:
-    """The first ``capacity`` latency samples [s] and their percentiles."""
+    """Latency samples [s] counted in log-spaced bins 1 % wide from 1 µs to 100 s (below and
+    above: the end bins): constant memory however long a run lasts, percentiles within 1 %."""
 
-    def __init__(self, capacity=1 << 20):
-        self._values = np.empty(capacity)
+    LOW, HIGH, RATIO = 1e-6, 100.0, 1.01
+
+    def __init__(self):
+        self._log_ratio = math.log(self.RATIO)
+        self._last = int(math.log(self.HIGH / self.LOW) / self._log_ratio) + 1
+        self._counts = [0] * (self._last + 1)
         self.count = 0
 
     def record(self, seconds):
-        if self.count < self._values.size:
-            self._values[self.count] = seconds
-            self.count += 1
+        if seconds <= self.LOW:
+            i = 0
+        elif seconds >= self.HIGH:
+            i = self._last
+        else:
+            i = min(self._last, 1 + int(math.log(seconds / self.LOW) / self._log_ratio))
+        self._counts[i] += 1
+        self.count += 1
 
     def percentiles(self):
-        """(p50, p99) [s], NaN without samples."""
+        """(p50, p99) [s] (the geometric middle of the bin holding each), NaN without samples."""
         if not self.count:
             return math.nan, math.nan
-        p50, p99 = np.percentile(self._values[:self.count], (50, 99))
-        return float(p50), float(p99)
+        cumulative = np.cumsum(self._counts)
+        bins = np.searchsorted(cumulative, (0.5 * self.count, 0.99 * self.count))
+        middle = self.LOW * self.RATIO ** (np.clip(bins, 1, self._last - 1) - 0.5)
+        return float(middle[0]), float(middle[1])
 
 
 def diagnostic_array(name, values, problems, stamp):
