@@ -1,7 +1,7 @@
 """Soak: real time at 1 kHz for an hour across two hosts with a lossy link, recorded.
 
     sudo .venv/bin/python bench/soak.py [--duration 3600] [--loss 1%] [--delay 1ms]
-        [--warmup 300] [--domain 67] [--out out/soak] [--write bench/results/soak.md]
+        [--warmup 300] [--domain 65] [--out out/soak] [--write bench/results/soak.md]
 
 Hosts are network namespaces on one bridge (pitch_sim.netlab): the plant on one, the
 pd_controller and the recorder on the other, the plant's link through the user-space relay
@@ -84,7 +84,7 @@ def main():
     parser.add_argument("--delay", type=parse_seconds, default=0.001)
     parser.add_argument("--warmup", type=float, default=300.0, help="seconds before the RSS reference")
     parser.add_argument("--sample", type=float, default=10.0, help="seconds between /proc samples")
-    parser.add_argument("--domain", type=int, default=67)
+    parser.add_argument("--domain", type=int, default=65)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", default="out/soak", help="folder for the log and process outputs")
     parser.add_argument("--write", default=None, help="write the result (markdown) to this file")

@@ -22,8 +22,11 @@ arrives while more than one is owed is the late answer to an older state (e.g. a
 cut outlasted the timeout): it is *stale*, counted, and not used. A new writer (the
 publication sequence number goes back: a restarted controller) owes at most the current state,
 and for that wait an answer sent before the current state was published (source timestamp;
-same clock) is stale too. If the count is wrong (a controller that skips states), answers are
-discarded and the wait times out; after two such timeouts in a row the count restarts.
+same clock) is stale too. A jump in the publication sequence number means answers DDS lost for
+good (overwritten in the writer's history, or written before the writer matched us): they are
+no longer owed, nor is a run's first answer after its (long) wait timed out. If the count is
+still wrong (a controller that skips states), answers are discarded and the wait times out;
+after two such timeouts in a row the count restarts.
 ROS-free: the node passes sequence numbers, timestamps and wall times.
 """
 
@@ -104,6 +107,8 @@ class CommandInput:
             if self.last_seq is not None and seq <= self.last_seq:  # a new writer
                 self.owed = min(self.owed, 1)
                 self.check_source = True
+            elif self.last_seq is not None and seq > self.last_seq + 1:  # answers DDS lost for good
+                self.owed = max(min(self.owed, 1), self.owed - (seq - self.last_seq - 1))
             self.last_seq = seq
         if self.owed == 0:
             return "unexpected"
@@ -116,10 +121,13 @@ class CommandInput:
         self._suspect_timeouts = 0
         return "answer"
 
-    def timed_out(self):
-        """The awaited answer did not come: the late one stays owed; a count that made the
-        plant discard answers for two timeouts in a row restarts (module doc)."""
+    def timed_out(self, first=False):
+        """The awaited answer did not come: the late one stays owed — except for a run's first
+        answer (``first``: awaited until start_timeout, so it is not coming); a count that made
+        the plant discard answers for two timeouts in a row restarts (module doc)."""
         self.check_source = False
+        if first:
+            self.owed = 0
         self._suspect_timeouts = self._suspect_timeouts + 1 if self._discarded else 0
         if self._suspect_timeouts >= 2:
             self.owed = 0

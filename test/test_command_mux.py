@@ -102,3 +102,24 @@ def test_a_wrong_count_restarts_after_two_suspect_timeouts():
         source.timed_out()
         source.expect()
     assert answer(source, 3) == "answer"
+
+
+def test_answers_dds_lost_for_good_are_no_longer_owed():
+    """A jump in the writer's sequence numbers: those answers will never come."""
+    source = CommandMux(["pitch/moment"]).inputs[0]
+    source.adopt()
+    source.expect()
+    assert answer(source, 10) == "answer"
+    source.expect()
+    source.timed_out()
+    source.expect()  # owed 2: the timed-out state's answer and the newest's
+    assert answer(source, 12) == "answer"  # seq 11 was lost: only the newest was still owed
+
+
+def test_the_first_answer_of_a_run_is_forgotten_when_its_wait_timed_out():
+    source = CommandMux(["pitch/moment"]).inputs[0]
+    source.adopt()
+    source.expect()
+    source.timed_out(first=True)  # e.g. written before the controller's writer matched the plant
+    source.expect()
+    assert answer(source, 7) == "answer"

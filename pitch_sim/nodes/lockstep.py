@@ -3,7 +3,9 @@ then step with it held until the next control instant (``control_period`` steps)
 
 The plant waits on the awaited input (``command_mux``: the highest-priority one with an
 allowed publisher) for at most its timeout (wall time), then steps with the timeout policy's
-moment. Which state a command answers follows the mux's answer count, so late answers to
+moment. The first answer of a run may take until ``start_timeout`` after the plant was created:
+until it comes the loop is not known to be wired (DDS discovery over a lossy link can take a
+second or more to match the controller's side; the state is delivered once it does). Which state a command answers follows the mux's answer count, so late answers to
 older states (after a timeout, a link cut, a reset) are stale and never shift the loop out
 of phase. Open loop (``command_publishers: 0``) it steps without waiting, holding the newest
 valid command. Paced by ``real_time_factor`` > 0 (step k not before k·Δt/factor of wall time),
@@ -40,12 +42,14 @@ class Lockstep(Policy):
         self._unobserved = 0
         self._published_mono = 0.0
         self._wait = self.params["command_timeout"]
+        self._first = False  # the run's first answer is awaited (start_timeout applies)
         self._pace = None
         self._watchdog = None
         self._burst = node.create_guard_condition(self._continue)
 
     # life cycle -----------------------------------------------------------------------------
     def start(self):
+        self._first = True
         self.rebase()
         self._set_pacing(self.params["real_time_factor"] > 0)
         self.begin()
@@ -75,6 +79,9 @@ class Lockstep(Policy):
             if source is not None:
                 source.expect()
             self._wait = source.timeout if source is not None else self.params.values["command_timeout"]
+            if self._first:
+                start_deadline = self.node.start_mono + self.params["start_timeout"]
+                self._wait = max(self._wait, start_deadline - self._published_mono)
 
     def _arm_watchdog(self):
         if self._watchdog is not None and self._watchdog.timer_period_ns == int(self._wait * 1e9):
@@ -240,6 +247,7 @@ class Lockstep(Policy):
         self.log_problem(problem)
         self.gate.use(moment, valid)
         self.awaiting = False
+        self._first = False
         self.node.latency.record(now - self._published_mono)
         return moment
 
@@ -254,7 +262,8 @@ class Lockstep(Policy):
     def _timed_out(self):
         self.awaiting = False
         if self.source is not None:
-            self.source.timed_out()
+            self.source.timed_out(first=self._first)
+        self._first = False
         self.warn_timeout(self.source, self._wait)
         return self.gate.timeout()
 

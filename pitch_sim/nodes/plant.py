@@ -64,7 +64,7 @@ class Plant(Node):
         self.latency = LatencyStats()
         self.started = self.finished = False
         self.start_settle = start_settle
-        self._start_mono = self._run_mono = time.monotonic()
+        self.start_mono = self._run_mono = time.monotonic()
         self._ready_since = None
         self._run_wall = None
         self._clock_subscribers = 0
@@ -149,7 +149,7 @@ class Plant(Node):
         now = time.monotonic()
         self._ready_since = (self._ready_since or now) if ready else None
         settled = ready and now - self._ready_since >= self.start_settle
-        if not settled and now - self._start_mono < self.params["start_timeout"]:
+        if not settled and now - self.start_mono < self.params["start_timeout"]:
             return
         self.destroy_timer(self._start_timer)
         if not ready:
