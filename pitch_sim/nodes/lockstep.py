@@ -3,9 +3,10 @@ then step with it held until the next control instant (``control_period`` steps)
 
 The plant waits on the awaited input (``command_mux``: the highest-priority one with an
 allowed publisher) for at most its timeout (wall time), then steps with the timeout policy's
-moment. The first answer of a run may take until ``start_timeout`` after the plant was created:
-until it comes the loop is not known to be wired (DDS discovery over a lossy link can take a
-second or more to match the controller's side; the state is delivered once it does). Which state a command answers follows the mux's answer count, so late answers to
+moment. For a run's first answer the timeout counts only once every subscriber acknowledged
+the state (at most until ``start_timeout`` after the plant started): until then the loop is
+still being wired (DDS discovery over a lossy link may match the controller's side late; the
+state is delivered once it does). Which state a command answers follows the mux's answer count, so late answers to
 older states (after a timeout, a link cut, a reset) are stale and never shift the loop out
 of phase. Open loop (``command_publishers: 0``) it steps without waiting, holding the newest
 valid command. Paced by ``real_time_factor`` > 0 (step k not before k·Δt/factor of wall time),
@@ -79,9 +80,6 @@ class Lockstep(Policy):
             if source is not None:
                 source.expect()
             self._wait = source.timeout if source is not None else self.params.values["command_timeout"]
-            if self._first:
-                start_deadline = self.node.start_mono + self.params["start_timeout"]
-                self._wait = max(self._wait, start_deadline - self._published_mono)
 
     def _arm_watchdog(self):
         if self._watchdog is not None and self._watchdog.timer_period_ns == int(self._wait * 1e9):
@@ -193,9 +191,12 @@ class Lockstep(Policy):
             self.serve_observers()
         inputs = self.node.inputs
         while True:
+            now = time.monotonic()
             expires = self._published_mono + self._wait
-            if time.monotonic() >= expires:
-                return self._timed_out()
+            if now >= expires:
+                if self._expired(now):
+                    return self._timed_out()
+                expires = now + FAST_TURN
             taken = inputs.take_now() if self.peers else None
             if taken is None:
                 taken = inputs.take(min(turn_end, expires))
@@ -259,6 +260,14 @@ class Lockstep(Policy):
             self.command = moment
             self.run()
 
+    def _expired(self, now):
+        """The wait for the awaited command is over: its timeout passed, and for a run's first
+        answer every subscriber acknowledged the state or start_timeout passed (module doc)."""
+        if now < self._published_mono + self._wait:
+            return False
+        return not (self._first and now < self.node.start_mono + self.params["start_timeout"]
+                    and not self.node.state_delivered())
+
     def _timed_out(self):
         self.awaiting = False
         if self.source is not None:
@@ -273,6 +282,9 @@ class Lockstep(Policy):
     def on_timeout(self):
         self._cancel_watchdog()
         if not self.awaiting or self.paused:
+            return
+        if not self._expired(time.monotonic()):
+            self._watchdog.reset()  # the loop is still being wired: look again after a timeout
             return
         self.command = self._timed_out()
         self.run()

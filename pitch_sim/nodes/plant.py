@@ -24,6 +24,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
@@ -115,6 +116,12 @@ class Plant(Node):
         self.state_pub.publish(self._state)
         if self.sample_pub is not None and sim.control_instant():
             self.sample_pub.publish(self._state)
+
+    def state_delivered(self):
+        """True when every subscriber of the controller's input (pitch/sample at control_period
+        > 1, else pitch/state) acknowledged what was published (no wait)."""
+        pub = self.sample_pub if self.sample_pub is not None else self.state_pub
+        return pub.wait_for_all_acked(Duration(nanoseconds=0))
 
     def step(self, moment):
         """Integrate one step with ``moment`` (+ input) held and publish the new state.
