@@ -29,16 +29,20 @@ class Collector(Node):
 
     def __init__(self, depth, **kwargs):
         super().__init__("pitch_sim_collector", start_parameter_services=False, **kwargs)
-        self.states = []  # CDR bytes of every pitch/state received
+        self.states = []  # CDR bytes of every pitch/state received (a re-sent state once)
+        self.resent = 0  # states received again with the previous one's stamp (lockstep re-send)
         self.diagnostics = {}
         self.state_sub = self.create_subscription(JointState, topics.STATE, self._on_state,
                                                   topics.qos(depth), raw=True)
         self.diagnostics_sub = self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                                         self._on_diagnostics, 10)
-        self._take_state = lambda data, info: self.states.append(data)
+        self._take_state = lambda data, info: self._on_state(data)
         self._decoded = None
 
     def _on_state(self, data):
+        if self.states and data[4:12] == self.states[-1][4:12]:  # the same header.stamp
+            self.resent += 1
+            return
         self.states.append(data)
 
     def received(self):

@@ -6,7 +6,11 @@ allowed publisher) for at most its timeout (wall time), then steps with the time
 moment. For a run's first answer the timeout counts only once every subscriber acknowledged
 the state (at most until ``start_timeout`` after the plant started): until then the loop is
 still being wired (DDS discovery over a lossy link may match the controller's side late; the
-state is delivered once it does). Which state a command answers follows the mux's answer count, so late answers to
+state is delivered once it does). If every subscriber has it and the answer is still overdue,
+the controller most likely answered before its writer had matched the plant (that answer is
+lost for good, and discovery may take seconds more over a lossy link): the first state is
+published again every timeout until answered or ``start_timeout`` passed (counted as
+``states_resent``; subscribers see it again with the same stamp), then the timeout policy. Which state a command answers follows the mux's answer count, so late answers to
 older states (after a timeout, a link cut, a reset) are stale and never shift the loop out
 of phase. Open loop (``command_publishers: 0``) it steps without waiting, holding the newest
 valid command. Paced by ``real_time_factor`` > 0 (step k not before k·Δt/factor of wall time),
@@ -44,6 +48,7 @@ class Lockstep(Policy):
         self._published_mono = 0.0
         self._wait = self.params["command_timeout"]
         self._first = False  # the run's first answer is awaited (start_timeout applies)
+        self._resends = 0
         self._pace = None
         self._watchdog = None
         self._burst = node.create_guard_condition(self._continue)
@@ -51,6 +56,7 @@ class Lockstep(Policy):
     # life cycle -----------------------------------------------------------------------------
     def start(self):
         self._first = True
+        self._resends = 0
         self.rebase()
         self._set_pacing(self.params["real_time_factor"] > 0)
         self.begin()
@@ -194,9 +200,10 @@ class Lockstep(Policy):
             now = time.monotonic()
             expires = self._published_mono + self._wait
             if now >= expires:
-                if self._expired(now):
+                verdict = self._verdict(now)
+                if verdict == "timeout":
                     return self._timed_out()
-                expires = now + FAST_TURN
+                expires = self._resend() if verdict == "resend" else now + FAST_TURN
             taken = inputs.take_now() if self.peers else None
             if taken is None:
                 taken = inputs.take(min(turn_end, expires))
@@ -260,13 +267,30 @@ class Lockstep(Policy):
             self.command = moment
             self.run()
 
-    def _expired(self, now):
-        """The wait for the awaited command is over: its timeout passed, and for a run's first
-        answer every subscriber acknowledged the state or start_timeout passed (module doc)."""
+    def _verdict(self, now):
+        """What the wait for the awaited command needs now: 'wait', 'resend' (the run's first
+        state) or 'timeout' (module doc)."""
         if now < self._published_mono + self._wait:
-            return False
-        return not (self._first and now < self.node.start_mono + self.params["start_timeout"]
-                    and not self.node.state_delivered())
+            return "wait"
+        if not self._first or now >= self.node.start_mono + self.params["start_timeout"]:
+            return "timeout"
+        if not self.node.state_delivered():
+            return "wait"
+        return "resend"
+
+    def _resend(self):
+        """Publish the run's first state again; the wait starts over. Returns its new end."""
+        self._resends += 1
+        self.gate.counts["resent"] += 1
+        self.node.get_logger().warning(
+            f"no answer to the first state within {self._wait} s though every subscriber has it; "
+            f"publishing it again ({self._resends})")
+        self.node.publish_state()
+        self._published_mono = time.monotonic()
+        if self.source is not None:
+            self.source.adopt()
+            self.source.expect()
+        return self._published_mono + self._wait
 
     def _timed_out(self):
         self.awaiting = False
@@ -283,8 +307,11 @@ class Lockstep(Policy):
         self._cancel_watchdog()
         if not self.awaiting or self.paused:
             return
-        if not self._expired(time.monotonic()):
-            self._watchdog.reset()  # the loop is still being wired: look again after a timeout
+        verdict = self._verdict(time.monotonic())
+        if verdict != "timeout":
+            if verdict == "resend":
+                self._resend()
+            self._arm_watchdog()  # still being wired, or re-sent: look again after a timeout
             return
         self.command = self._timed_out()
         self.run()

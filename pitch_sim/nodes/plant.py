@@ -232,7 +232,7 @@ class Plant(Node):
             "commands_blocked": m["blocked"], "commands_overridden": m["overridden"],
             "commands_lost": c["commands_lost"], "commands_late": c["commands_late"],
             "steps_without_command": c["steps_without_command"],
-            "command_timeouts": c["timeouts"],
+            "command_timeouts": c["timeouts"], "states_resent": c["resent"],
             "command_publishers": self.inputs.publisher_count(),
             "command_input": self.timing.input_topic(),
             "state_subscribers": self.state_subscriptions(),
