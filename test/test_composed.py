@@ -80,7 +80,7 @@ def test_control_period_through_the_nodes_equals_the_engine(layout, tmp_path):
     assert result.complete, result.logs
     assert np.max(np.abs(result.trajectory.theta - ref.theta)) == 0.0
     assert np.array_equal(result.trajectory.moment[:-1], ref.moment[:-1])
-    assert result.diagnostics["commands_unexpected"] == "0"
+    assert result.diagnostics["commands_unexpected"] == "0", result.diagnostics
     assert result.diagnostics["control_period"] == "10"
 
 

@@ -229,6 +229,8 @@ class Lockstep(Policy):
         if source.blocked:
             self.mux.counts["blocked"] += 1
             return None
+        if self.node.finished:  # the answer to the run's last state: nothing to step
+            return None
         if self.open_loop:
             moment, valid, problem = self.gate.check(value)
             self.log_problem(problem)
