@@ -120,7 +120,8 @@ def main():
         try:
             deadline = t0 + args.duration + 180
             while time.monotonic() < deadline:
-                samples.append((time.monotonic() - t0, {n: process_sample(pid) for n, pid in pids.items()}))
+                samples.append((time.monotonic() - t0, {**{n: process_sample(pid) for n, pid in pids.items()},
+                                                        "load": (os.getloadavg()[0], 0.0)}))
                 if "finished at" in (out / "plant.log").read_text(errors="replace"):
                     break
                 if any(p.poll() is not None for p in procs.values()):
@@ -183,9 +184,12 @@ def result_text(args, record, f, samples, link, codes, load_start, load_end, sta
         lines.append(f"| relay {label}: frames forwarded / dropped | {counts['forwarded']} / {counts['dropped']} "
                      f"({100 * counts['dropped'] / max(1, counts['received']):.2f} %) | — |")
     final = samples[-1][1] if samples else {}
-    cpu = {n: v[1] for n, v in final.items() if v}
+    cpu = {n: v[1] for n, v in final.items() if v and n != "load"}
     lines.append(f"| CPU time (s) | " + ", ".join(f"{n} {v:.0f}" for n, v in cpu.items()) + " | — |")
     lines.append(f"| exit codes | " + ", ".join(f"{n}={c}" for n, c in codes.items()) + " | 0 |")
+    loads = [s["load"][0] for _, s in samples]
+    lines.append(f"| machine load (1-min average) during the run: mean / max | "
+                 f"{sum(loads) / len(loads):.2f} / {max(loads):.2f} (2 cores) | — |")
     lines += ["", "RSS every 5 minutes [MiB]:", "",
               "| t [s] | " + " | ".join(("plant", "pd_controller", "recorder", "relay")) + " |",
               "|---:|---:|---:|---:|---:|"]
