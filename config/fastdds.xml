@@ -8,11 +8,9 @@
   it should have, the reader answers with a NACK and the writer resends. Fast DDS's default
   heartbeat period is 3 s (longer than the plant's command_timeout); here it is 10 ms, and the
   writer resends at once on a NACK (default: after 5 ms). A writer sends periodic heartbeats
-  only while a reader has not acknowledged everything, so an idle topic costs nothing.
-  Readers keep Fast DDS's 5 ms heartbeat response delay: answering at once (0 or 1 ms) made
-  readers and writers ping-pong ACKNACKs and heartbeats while a sample was missing (measured:
-  10x the frames, bench/results/network.md). The period should exceed the link's round trip
-  (a 2 ms period over a 4.4 ms round trip multiplied the traffic 14x).
+  only while a reader has not acknowledged everything, so an idle topic costs nothing. Readers
+  keep Fast DDS's 5 ms heartbeat response delay (answering at once measured no better). Measured
+  against 2 ms and 40 ms periods and Fast DDS's defaults in bench/results/network.md.
 
   Applies to every data writer of the process (the default profile), whatever its topic or
   namespace. Why, and what it costs: doc/nodes.md "Over a network"; bench/results/network.md.
