@@ -251,7 +251,7 @@ class Lockstep(_Policy):
         if moment is None:
             return None
         if not self.awaiting:
-            if not self.open_loop:
+            if not (self.open_loop or self.node.finished):  # the answer to the last state is expected
                 self.gate.counts["unexpected"] += 1
             return None
         self.awaiting = False
