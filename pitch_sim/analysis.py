@@ -23,7 +23,6 @@ the moment; the reference is the last θ_ref received (if any).
 
 import json
 import math
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -53,6 +52,7 @@ class Run:
     messages: int
     counts: dict = field(default_factory=dict)
     step_override: bool = False  # t_step given although the scenario defines one
+    problems: list = field(default_factory=list)  # what the reader skipped and where, state gaps
 
     def trajectory(self):
         """The series as an engine Trajectory."""
@@ -137,17 +137,28 @@ def csv_rows(columns):
     return mat.tobytes() if mat.all() else mat[mat != 0].tobytes()
 
 
-def scenario_from_text(text, name="recorded"):
-    """Scenario from the text of a ROS 2 params file."""
+def recorded_scenario(log):
+    """The scenario in the log's ``pitch_sim`` metadata record (None without one), checked
+    like a scenario file; a bad one is a LogError naming the log and the record."""
     from .scenario import Scenario
-    with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as fh:
-        fh.write(text)
+    from .validation import ParameterError
+    record = log.metadata.get("pitch_sim", {})
+    text = record.get("scenario_yaml")
+    if not text:
+        return None
+    source = f"{log.path} (its pitch_sim metadata record)"
     try:
-        scenario = Scenario.from_yaml(fh.name)
-    finally:
-        Path(fh.name).unlink()
-    scenario.name = name
-    return scenario
+        return Scenario.from_text(text, Path(record.get("scenario_file", "recorded")).stem, source)
+    except ParameterError as exc:
+        raise LogError(f"{log.path}: the scenario recorded in the log is invalid ({exc}); "
+                       "give one with --scenario") from None
+
+
+def _state(log):
+    """' (file incomplete: …)' / ' (file damaged: …)' for error messages, '' for a sound log."""
+    if not log.problems:
+        return ""
+    return f" (file {'damaged' if log.complete else 'incomplete'}: {log.note()})"
 
 
 def _require(log, topic, type_name):
@@ -155,14 +166,25 @@ def _require(log, topic, type_name):
     present = ", ".join(f"{k} [{v[0]}]" for k, v in sorted(log.topics().items())) or "none"
     if info is None:
         raise LogError(f"{log.path}: no {topic} ({type_name}) channel in the log; topics present: {present}"
-                       + ("" if log.complete else f" (file incomplete: {log.problem})"))
-    if info.schema_name != type_name:
-        raise LogError(f"{log.path}: {topic} has type {info.schema_name}, expected {type_name}")
+                       + _state(log))
+    if info.schema_name != type_name or info.message_encoding != "cdr":
+        raise LogError(f"{log.path}: {topic} has type {info.schema_name} ({info.message_encoding}), "
+                       f"expected {type_name} (cdr)")
     cols = log.columns(topic)
     if not cols or len(cols.get("log_time", ())) == 0:
-        raise LogError(f"{log.path}: {topic} has no readable {type_name} messages"
-                       + ("" if log.complete else f" (file incomplete: {log.problem})"))
+        raise LogError(f"{log.path}: {topic} has no readable {type_name} messages" + _state(log))
     return cols
+
+
+def _gaps(t, dt):
+    """'… states missing …' text for the holes in a state series on a Δt grid, or None."""
+    steps = np.rint(np.diff(t) / dt).astype(np.int64)
+    holes = np.flatnonzero(steps > 1)
+    if not holes.size:
+        return None
+    spans = ", ".join(f"{t[i] + dt:g} … {t[i + 1] - dt:g} s" for i in holes[:3].tolist())
+    return (f"{int(np.sum(steps[holes] - 1))} states missing in {holes.size} gap(s) (t = {spans}"
+            + (", …" if holes.size > 3 else "") + ")")
 
 
 def load_run(path, scenario=None, t_step=None, name=None):
@@ -182,11 +204,14 @@ def load_run(path, scenario=None, t_step=None, name=None):
     q = states["velocity"][idx]
     effort = states["effort"][idx]
     state_log_time = states["log_time"][idx]
+    for label, values in (("position θ", theta), ("velocity q", q), ("effort u", effort)):
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise LogError(f"{log.path}: {STATE} state {int(bad[0])} (t = {stamp[bad[0]] / 1e9:g} s) has "
+                           f"{label} = {values[bad[0]]!r}; the metrics need finite values")
 
     if scenario is None:
-        text = log.metadata.get("pitch_sim", {}).get("scenario_yaml")
-        if text:
-            scenario = scenario_from_text(text, Path(log.metadata["pitch_sim"].get("scenario_file", "recorded")).stem)
+        scenario = recorded_scenario(log)
     t = stamp / 1e9
     if scenario is not None:
         n = np.rint(stamp / (scenario.dt * 1e9)).astype(np.int64)
@@ -242,11 +267,13 @@ def load_run(path, scenario=None, t_step=None, name=None):
         override = False
     if not t[0] <= step < t[-1]:
         raise LogError(f"{log.path}: the states span t = {t[0]:g} … {t[-1]:g} s, which does not contain "
-                       f"the step at {step:g} s" + ("" if log.complete else f" (file incomplete: {log.problem})"))
+                       f"the step at {step:g} s" + _state(log))
     counts = {topic: n for topic, (_, n) in log.topics().items()}
+    gaps = _gaps(t, scenario.dt if scenario is not None else float(np.median(np.diff(t))))
+    problems = ([f"{STATE}: {gaps}"] if gaps else []) + log.problems
     return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
-               float(step), reference, log.complete, log.problem, log.message_count(), counts,
-               step_override=override)
+               float(step), reference, log.complete, "; ".join(problems) or None, log.message_count(), counts,
+               step_override=override, problems=problems)
 
 
 def run_metrics(run, **options):

@@ -8,7 +8,7 @@ import argparse
 import importlib
 import sys
 
-from .validation import ParameterError
+from .validation import LogError, ParameterError
 
 COMMANDS = {
     "simulate": "Run a scenario offline (no ROS): metrics table, CSV, JSON, figures",
@@ -32,11 +32,11 @@ def build_parser():
 
 
 def main(argv=None):
-    """Entry point; returns the process exit code (2 for bad input)."""
+    """Entry point; returns the process exit code (2 for bad input: a parameter or a log)."""
     args = build_parser().parse_args(argv)
     try:
         return int(args._main(args) or 0)
-    except ParameterError as exc:
+    except (ParameterError, LogError) as exc:
         print(f"pitch-sim {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -1,44 +1,45 @@
-"""Fast, ROS-free reading of MCAP logs, with salvage of truncated files.
+"""Fast, ROS-free reading of MCAP logs that salvages what a damaged file still holds.
 
-The file is memory-mapped and its top-level records (opcode, length, content; MCAP spec)
-are walked here, MessageIndex records read with numpy (mcap's StreamReader parses them one
-entry at a time in Python, which dominates on large logs); schema, channel, header and
-metadata records are parsed with mcap's record classes. Each chunk is decompressed once
-(zstd / lz4 / none) and the message records of a channel are located with the
-MessageIndex records that follow the chunk; when a chunk's
-indexes are missing (the last chunk of a truncated file, an unindexed writer) its records
-are walked instead. Message records are gathered with numpy and decoded by fixed layouts:
+The file is memory-mapped and its top-level records are walked here, every read bounds-
+checked by ``mcap_records``. Each chunk is decompressed once (bounded, CRC checked) and the
+message records of a channel are located with the MessageIndex records that follow it —
+after checking that they describe the chunk exactly — or, when they are missing or wrong, by
+walking the chunk's records. Messages are decoded by ``cdr_layouts`` (numpy fixed layouts,
+mcap_ros2 for the rest).
 
-* ``sensor_msgs/msg/JointState`` with one position, velocity and effort value: the byte
-  layout depends on frame_id and the joint names, so it is detected from the channel's first
-  message; a message of another size, or whose non-numeric bytes differ from the first
-  message's, is decoded by mcap_ros2's generic decoder instead.
-* ``std_msgs/msg/Float64`` and ``rosgraph_msgs/msg/Clock``: 12-byte little-endian CDR.
-* Other types are kept as raw CDR bytes and decoded on demand with mcap_ros2.
+What cannot be used is skipped, and ``Log.problems`` says what and where (one line each,
+with byte offsets):
 
-A file that ends before its footer (recorder killed) is read up to the last complete
-record: ``Log.complete`` is False and ``Log.problem`` says where reading stopped.
+* a file that ends early (recorder killed) is read up to its last complete chunk;
+* a chunk whose decompression, size or CRC check fails is skipped and counted;
+* bytes that do not frame as records (a damaged length or opcode, zeroed or foreign bytes)
+  are skipped up to the next intact chunk, metadata record, data end or footer;
+* a record whose fields do not fit its length is skipped; a repeated chunk is used once;
+* a metadata record with a ``crc32`` entry (the recorder's ``pitch_sim`` record) that does
+  not match it is not used; the summary (schemas, channels, statistics) is used only when
+  the footer's CRC matches, and then the statistics' message counts are checked;
+* bytes after the closing magic are ignored.
+
+A file that cannot be a log (missing, a directory, unreadable, empty, no MCAP magic) raises
+``LogError`` naming the file and what is wrong.
 """
 
+import mmap
+import stat
 import struct
-from dataclasses import dataclass, field
+import zlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-MAGIC = b"\x89MCAP0\r\n"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-FLOAT64 = "std_msgs/msg/Float64"
-CLOCK = "rosgraph_msgs/msg/Clock"
-_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
-_OP_CHUNK, _OP_MESSAGE_INDEX, _OP_METADATA = 0x06, 0x07, 0x0C
-#: Message record content before the payload: opcode u8, length u64, channel u16, sequence
-#: u32, log_time u64, publish_time u64.
-_PREFIX = 1 + 8 + 2 + 4 + 8 + 8
+from . import mcap_records as rec
+from .cdr_layouts import CLOCK, FIXED_TYPES, FLOAT64, JOINT_STATE, FixedDecoder, GenericDecoder, Series, \
+    fields_of, keep_raw
+from .mcap_records import MAGIC, Malformed
+from .validation import LogError
 
-
-class LogError(ValueError):
-    """A log that cannot be read or lacks what is needed; the text names what is wrong."""
+__all__ = ["CLOCK", "FLOAT64", "JOINT_STATE", "ChannelInfo", "Log", "LogError", "Series", "read_log"]
 
 
 @dataclass
@@ -53,336 +54,303 @@ class ChannelInfo:
     schema: object = None
 
 
-@dataclass
-class Series:
-    """Decoded messages of one channel: column arrays (log_time, publish_time, fields...)."""
+def map_file(path):
+    """Read-only memoryview of the whole file after checking it can be an MCAP log.
 
-    columns: dict = field(default_factory=dict)
-    raw: list = field(default_factory=list)  # (log_time, publish_time, bytes) kept undecoded
-    fallback: int = 0  # messages decoded by the generic decoder
-
-    def __len__(self):
-        lt = self.columns.get("log_time")
-        return (0 if lt is None else len(lt)) + len(self.raw)
-
-
-def _cdr_le(data):
-    return len(data) >= 4 and data[0] == 0 and data[1] == 1
-
-
-def joint_state_layout(data):
-    """(offsets {sec, nanosec, position, velocity, effort}, padding [(start, end)]) of a
-    one-joint JointState CDR payload (little endian), or None when the message is not of that
-    shape. Padding bytes are whatever the serializer left in memory: never compare them."""
-    if not _cdr_le(data):
-        return None
-    padding = []
-
-    def align(pos, n):
-        aligned = 4 + -(-(pos - 4) // n) * n
-        if aligned > pos:
-            padding.append((pos, aligned))
-        return aligned
-
+    The mmap is not closed explicitly: it is released with the last view of it, so no
+    'exported pointers' error can come from a view that is still alive."""
     try:
-        pos = 12
-        (flen,) = struct.unpack_from("<I", data, pos)
-        pos = align(pos + 4 + flen, 4)
-        (names,) = struct.unpack_from("<I", data, pos)
-        pos += 4
-        for _ in range(names):
-            (slen,) = struct.unpack_from("<I", data, pos)
-            pos = align(pos + 4 + slen, 4)
-        offsets = {"sec": 4, "nanosec": 8}
-        for name in ("position", "velocity", "effort"):
-            pos = align(pos, 4)
-            (count,) = struct.unpack_from("<I", data, pos)
-            if count != 1:
-                return None
-            pos = align(pos + 4, 8)
-            offsets[name] = pos
-            pos += 8
-    except struct.error:
-        return None
-    return (offsets, padding) if pos == len(data) else None
-
-
-class _FixedDecoder:
-    """Decode a channel's message records by a fixed payload layout (see module doc)."""
-
-    def __init__(self, schema_name):
-        self.schema_name = schema_name
-        self.size = None
-        self.fields = None  # {name: (offset, dtype)}
-        self.mask = None
-        self.reference = None
-
-    def _detect(self, payload):
-        padding = []
-        if self.schema_name == JOINT_STATE:
-            layout = joint_state_layout(payload)
-            if layout is None:
-                return False
-            off, padding = layout
-            self.fields = {"sec": (off["sec"], "<i4"), "nanosec": (off["nanosec"], "<u4"),
-                           "position": (off["position"], "<f8"), "velocity": (off["velocity"], "<f8"),
-                           "effort": (off["effort"], "<f8")}
-        elif self.schema_name == FLOAT64:
-            if len(payload) != 12 or not _cdr_le(payload):
-                return False
-            self.fields = {"data": (4, "<f8")}
-        elif self.schema_name == CLOCK:
-            if len(payload) != 12 or not _cdr_le(payload):
-                return False
-            self.fields = {"sec": (4, "<i4"), "nanosec": (8, "<u4")}
-        else:
-            return False
-        self.size = len(payload)
-        mask = np.ones(self.size, bool)
-        for off, dt in self.fields.values():
-            mask[off:off + np.dtype(dt).itemsize] = False
-        for start, end in padding:
-            mask[start:end] = False
-        self.mask = mask
-        self.reference = np.frombuffer(payload, np.uint8)[mask]
-        return True
-
-    def decode(self, buf, offsets, series):
-        """Append the records at ``offsets`` of ``buf`` to ``series``; odd ones go to raw."""
-        if offsets.size == 0:
-            return
-        lengths = buf[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
-        payload_sizes = lengths - (_PREFIX - 9)
-        if self.size is None:
-            start = int(offsets[0]) + _PREFIX
-            first = bytes(buf[start:start + int(payload_sizes[0])])
-            if not self._detect(first):
-                self.size = -1
-        if self.size is None or self.size < 0:
-            self._keep_raw(buf, offsets, payload_sizes, series)
-            return
-        same = payload_sizes == self.size
-        width = _PREFIX + self.size
-        good = offsets[same]
-        rec = buf[good[:, None] + np.arange(width)]
-        payload = rec[:, _PREFIX:]
-        ok = np.all(payload[:, self.mask] == self.reference, axis=1)
-        if not ok.all():
-            rec, payload = rec[ok], payload[ok]
-        flat = np.ascontiguousarray(rec)
-        times = flat[:, 15:31].copy().view("<u8")
-        cols = {"log_time": times[:, 0].astype(np.int64), "publish_time": times[:, 1].astype(np.int64)}
-        for name, (off, dt) in self.fields.items():
-            size = np.dtype(dt).itemsize
-            cols[name] = np.ascontiguousarray(payload[:, off:off + size]).view(dt).ravel()
-        for name, values in cols.items():
-            series.columns.setdefault(name, []).append(values)
-        odd = np.concatenate([offsets[~same], good[~ok]])
-        if odd.size:
-            self._keep_raw(buf, odd, lengths_of(buf, odd) - (_PREFIX - 9), series)
-
-    @staticmethod
-    def _keep_raw(buf, offsets, payload_sizes, series):
-        for off, size in zip(offsets.tolist(), payload_sizes.tolist()):
-            log_time, publish_time = struct.unpack_from("<QQ", buf, off + 15)
-            series.raw.append((log_time, publish_time, bytes(buf[off + _PREFIX:off + _PREFIX + size])))
-
-
-def lengths_of(buf, offsets):
-    """Record lengths (u64 after the opcode) at ``offsets``."""
-    return buf[offsets[:, None] + np.arange(1, 9)].copy().view("<u8").ravel()
-
-
-def _chunk_fields(content):
-    """(compression, compressed bytes, uncompressed size) of a Chunk record's content."""
-    _, _, uncompressed_size, _, clen = struct.unpack_from("<QQQII", content, 0)
-    compression = bytes(content[32:32 + clen]).decode()
-    (nbytes,) = struct.unpack_from("<Q", content, 32 + clen)
-    start = 40 + clen
-    return compression, content[start:start + nbytes], uncompressed_size
-
-
-def _decompress(compression, data, uncompressed_size):
-    if compression == "zstd":
-        import zstandard
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
-    if compression == "lz4":
-        import lz4.frame
-        return lz4.frame.decompress(data)
-    if compression == "":
-        return bytes(data)
-    raise LogError(f"chunk compression {compression!r} is not supported (zstd, lz4, none)")
-
-
-def _walk(data):
-    """{channel_id: record offsets} of the message records in a chunk's records, plus the
-    schema and channel records found there (walked one record at a time)."""
-    from mcap.data_stream import ReadDataStream
-    from mcap.records import Channel, Schema
-    import io
-
-    offsets, found = {}, []
-    pos, end = 0, len(data)
-    while pos + 9 <= end:
-        opcode = data[pos]
-        (length,) = struct.unpack_from("<Q", data, pos + 1)
-        if pos + 9 + length > end:
-            break
-        if opcode == _OP_MESSAGE:
-            (channel_id,) = struct.unpack_from("<H", data, pos + 9)
-            offsets.setdefault(channel_id, []).append(pos)
-        elif opcode in (_OP_SCHEMA, _OP_CHANNEL):
-            stream = ReadDataStream(io.BytesIO(bytes(data[pos + 9:pos + 9 + length])))
-            found.append((Schema if opcode == _OP_SCHEMA else Channel).read(stream))
-        pos += 9 + length
-    return {k: np.array(v, np.int64) for k, v in offsets.items()}, found
+        info = path.stat()
+    except FileNotFoundError:
+        raise LogError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise LogError(f"{path}: cannot be read ({exc.strerror})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise LogError(f"{path}: is a directory, not an MCAP log")
+    if not stat.S_ISREG(info.st_mode):
+        raise LogError(f"{path}: is not a regular file, not an MCAP log")
+    if info.st_size == 0:
+        raise LogError(f"{path}: file is empty (0 bytes), not an MCAP log")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(len(MAGIC))
+            if head != MAGIC:
+                raise LogError(f"{path}: not an MCAP file (the first 8 bytes are not the MCAP magic)")
+            return memoryview(mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ))
+    except OSError as exc:
+        raise LogError(f"{path}: cannot be read ({exc.strerror})") from None
 
 
 class Log:
-    """Everything read from one MCAP file (see module doc)."""
+    """Everything read from one MCAP file (see module doc). ``raw=True`` keeps every
+    message's CDR bytes undecoded (for republishing)."""
 
-    def __init__(self, path):
+    def __init__(self, path, raw=False):
         self.path = Path(path)
+        self.raw = raw
         self.profile = None
         self.library = None
         self.schemas = {}
         self.channels = {}
         self.metadata = {}
         self.series = {}
-        self.complete = False
-        self.problem = None
+        self.complete = False  # footer and closing magic reached
+        self.problems = []
         self.chunks = 0
+        self.dropped_chunks = 0
         self._decoders = {}
         self._generic = None
+        self._seen = {}  # chunk key -> offset
+        self._loose = []  # top-level Message records (channel, log_time, publish_time, bytes)
+        self._statistics = None
+
+    @property
+    def problem(self):
+        """All problems joined ('; '), or None."""
+        return "; ".join(self.problems) if self.problems else None
+
+    def note(self, limit=3):
+        """One line: the first ``limit`` problems and how many more there are."""
+        shown = "; ".join(self.problems[:limit])
+        more = len(self.problems) - limit
+        return shown + (f" (and {more} more)" if more > 0 else "")
 
     # reading -------------------------------------------------------------------------
-    def _register(self, record):
-        from mcap.records import Channel, Schema
-        if isinstance(record, Schema):
-            self.schemas.setdefault(record.id, record)
-        elif isinstance(record, Channel) and record.id not in self.channels:
-            schema = self.schemas.get(record.schema_id)
-            self.channels[record.id] = ChannelInfo(record.id, record.topic, schema.name if schema else "",
-                                                   record.message_encoding, dict(record.metadata), schema)
+    def read(self):
+        """Read the file (see module doc); raises LogError when it cannot be a log."""
+        self._walk(map_file(self.path))
+        self._finish()
+        return self
+
+    def _walk(self, mv):
+        """The top-level records, from the magic to the footer or the end of the file."""
+        size, pos = len(mv), len(MAGIC)
+        pending = None  # (Chunk, {channel: offsets}) until its MessageIndex records are read
+        in_summary = False
+        while pos < size:
+            try:
+                opcode, start, stop = rec.frame(mv, pos, size)
+            except Malformed as exc:
+                resume = rec.next_record(mv, pos + 1, lambda p: self._resumable(mv, p))
+                if pending is not None:
+                    self._chunk(*pending, indexes_complete=False)
+                    pending = None
+                if resume is None:
+                    self.problems.append(self._end_note(mv, pos, exc))
+                    return
+                self.problems.append(f"bytes {pos}–{resume} skipped ({exc.what})")
+                pos, in_summary = resume, False
+                continue
+            if pending is not None and opcode != rec.MESSAGE_INDEX:
+                self._chunk(*pending, indexes_complete=True)
+                pending = None
+            f = rec.fields(mv, opcode, start, stop)
+            try:
+                if opcode == rec.FOOTER:
+                    self._footer(mv, pos, f)
+                    return
+                if opcode == rec.DATA_END:
+                    in_summary = True
+                elif in_summary:
+                    pass  # read from the footer's summary_start once its CRC checks
+                elif opcode == rec.CHUNK:
+                    pending = (rec.Chunk(f, pos), {})
+                elif opcode == rec.MESSAGE_INDEX:
+                    channel_id, offsets = rec.message_index(f)
+                    if pending is not None:
+                        pending[1][channel_id] = offsets
+                else:
+                    self._record(opcode, f, pos)
+            except Malformed as exc:
+                self.dropped_chunks += opcode == rec.CHUNK
+                self.problems.append(f"{exc.what}; record skipped")
+            pos = stop
+        if pending is not None:
+            self._chunk(*pending, indexes_complete=False)
+        self.problems.append(f"file ends at byte {size} after a complete record (no footer)")
+
+    @staticmethod
+    def _end_note(mv, pos, exc):
+        """What is wrong at ``pos`` when no intact record follows it: a cut or damage."""
+        size = len(mv)
+        if size - pos < 9:
+            return f"file ends at byte {size} inside the record header at byte {pos} (no footer)"
+        if mv[pos] in rec.KNOWN_OPCODES:
+            (length,) = struct.unpack_from("<Q", mv, pos + 1)
+            return (f"file ends at byte {size} inside a record of {length} bytes (opcode 0x{mv[pos]:02x}) "
+                    f"that starts at byte {pos} (no footer)")
+        return f"bytes {pos}–{size} skipped ({exc.what}; nothing intact follows, no footer)"
+
+    def _resumable(self, mv, pos):
+        """Whether a record that ``rec.next_record`` may resume at starts at ``pos``."""
+        try:
+            opcode, start, stop = rec.frame(mv, pos, len(mv))
+            f = rec.fields(mv, opcode, start, stop)
+            if opcode == rec.CHUNK:
+                rec.Chunk(f, pos, exact=True)
+            elif opcode == rec.METADATA:
+                rec.metadata(f)
+                return f.rest() == 0
+            elif opcode == rec.DATA_END:
+                return stop - start == 4
+            elif opcode == rec.FOOTER:
+                return stop - start == 20 and bytes(mv[stop:stop + len(MAGIC)]) == MAGIC
+            return True
+        except Malformed:
+            return False
+
+    def _record(self, opcode, f, pos):
+        """A top-level or in-chunk record other than chunks and message indexes."""
+        if opcode == rec.HEADER:
+            if self.profile is None:
+                self.profile, self.library = rec.header(f)
+        elif opcode == rec.SCHEMA:
+            self._register(rec.schema(f), f.what)
+        elif opcode == rec.CHANNEL:
+            self._register(rec.channel(f), f.what)
+        elif opcode == rec.METADATA:
+            name, values = rec.metadata(f)
+            if "crc32" in values and rec.metadata_crc(values) != values["crc32"]:
+                self.problems.append(f"metadata record {name!r} at byte {pos} fails its CRC (damaged); not used")
+            elif name in self.metadata and self.metadata[name] != values:
+                self.problems.append(f"metadata record {name!r} at byte {pos} differs from the first one; ignored")
+            else:
+                self.metadata.setdefault(name, values)
+        elif opcode == rec.MESSAGE:
+            channel_id, _, log_time, publish_time = rec.message_header(f)
+            self._loose.append((channel_id, log_time, publish_time, bytes(f.buf[f.pos:f.end])))
+        elif opcode >= 0x80:
+            self.problems.append(f"record with opcode 0x{opcode:02x} at byte {pos} (a user extension) skipped")
+
+    def _register(self, record, where):
+        """Schema (mcap Schema) or channel tuple; a differing redefinition is refused."""
+        if not isinstance(record, tuple):
+            known = self.schemas.setdefault(record.id, record)
+            if (known.name, known.encoding, known.data) != (record.name, record.encoding, record.data):
+                self.problems.append(f"{where}: schema {record.id} redefined differently; ignored")
+            return
+        cid, schema_id, topic, encoding, meta = record
+        schema = self.schemas.get(schema_id)
+        info = ChannelInfo(cid, topic, schema.name if schema else "", encoding, meta, schema)
+        known = self.channels.setdefault(cid, info)
+        if (known.topic, known.schema_name, known.message_encoding) != (topic, info.schema_name, encoding):
+            self.problems.append(f"{where}: channel {cid} redefined as {topic!r}; ignored")
+
+    def _chunk(self, chunk, indexes, indexes_complete):
+        """Decode one chunk (see module doc)."""
+        where = f"chunk at byte {chunk.offset}"
+        if chunk.key() in self._seen:
+            self.problems.append(f"{where} repeats the chunk at byte {self._seen[chunk.key()]}; skipped")
+            return
+        try:
+            data = chunk.records()
+        except Malformed as exc:
+            self.dropped_chunks += 1
+            listed = sum(o.size for o in indexes.values())
+            self.problems.append(f"{exc.what}; chunk skipped" + (f" ({listed} messages by its index)" if listed else ""))
+            return
+        self._seen[chunk.key()] = chunk.offset
+        others = rec.indexed(data, indexes) if indexes else None
+        if others is not None:
+            by_channel = {cid: np.sort(off) for cid, off in indexes.items() if off.size}
+        else:
+            if indexes_complete and indexes:
+                self.problems.append(f"{where}: its message index does not match its records; the chunk was walked")
+            by_channel, others, error = rec.walk(data)
+            if error is not None:
+                self.problems.append(f"{where}: {error.what} (offset {error.offset} of its {len(data)} bytes of "
+                                     "records); the rest of the chunk skipped")
+        for opcode, f in others:
+            try:
+                self._record(opcode, f, None)
+            except Malformed as exc:
+                self.problems.append(f"{where}: {exc.what}; record skipped")
+        buf = np.frombuffer(data, np.uint8)
+        for channel_id, offsets in by_channel.items():
+            series = self.series.setdefault(channel_id, Series())
+            if self.raw:
+                keep_raw(buf, offsets, series)
+            else:
+                self._decoder(channel_id).decode(buf, offsets, series)
+        self.chunks += 1
 
     def _decoder(self, channel_id):
         dec = self._decoders.get(channel_id)
         if dec is None:
             info = self.channels.get(channel_id)
-            dec = _FixedDecoder(info.schema_name if info else "")
-            self._decoders[channel_id] = dec
+            ok = info is not None and info.message_encoding == "cdr"
+            dec = self._decoders[channel_id] = FixedDecoder(info.schema_name if ok else "")
         return dec
 
-    def _chunk(self, chunk, indexes):
-        """Decode one chunk; ``indexes`` {channel_id: record offsets} or None to walk it."""
-        data = _decompress(*chunk)
-        buf = np.frombuffer(data, np.uint8)
-        if indexes is None:
-            by_channel, found = _walk(data)
-            for record in found:
-                self._register(record)
+    def _footer(self, mv, pos, f):
+        """The footer: closing magic, trailing bytes, summary CRC, then the summary."""
+        summary_start, _, crc = rec.footer(f)
+        end = f.end + len(MAGIC)
+        if bytes(mv[f.end:end]) != MAGIC:
+            self.problems.append(f"the footer at byte {pos} is not followed by the MCAP magic")
         else:
-            by_channel = {cid: np.sort(off) for cid, off in indexes.items() if off.size}
-            if any(cid not in self.channels for cid in by_channel):
-                for record in _walk(data)[1]:
-                    self._register(record)
-        for channel_id, offsets in by_channel.items():
-            self._decoder(channel_id).decode(buf, offsets, self.series.setdefault(channel_id, Series()))
-        self.chunks += 1
-
-    def read(self):
-        """Read the file; raises LogError for an empty or non-MCAP file."""
-        import mmap
-
-        size = self.path.stat().st_size if self.path.exists() else None
-        if size is None:
-            raise LogError(f"{self.path}: no such file")
-        if size == 0:
-            raise LogError(f"{self.path}: file is empty (0 bytes), not an MCAP log")
-        with open(self.path, "rb") as fh:
-            if fh.read(8) != MAGIC:
-                raise LogError(f"{self.path}: not an MCAP file (the first 8 bytes are not the MCAP magic)")
-            with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-                self._read_records(memoryview(mm), size)
-        self._finish()
-        return self
-
-    def _read_records(self, mv, size):
-        """Top-level records of the file (see module doc); stops at the footer or the cut."""
-        pending, indexes = None, {}
-        pos = 8
-        try:
-            while True:
-                if pos + 9 > size:
-                    self.problem = f"file ends at byte {size} inside the record header at byte {pos} (no footer)"
-                    break
-                opcode = mv[pos]
-                (length,) = struct.unpack_from("<Q", mv, pos + 1)
-                body = pos + 9
-                if body + length > size:
-                    self.problem = (f"file ends at byte {size} inside a record of {length} bytes "
-                                    f"(opcode 0x{opcode:02x}) that starts at byte {pos}")
-                    break
-                content = mv[body:body + length]
-                if opcode == _OP_MESSAGE_INDEX:
-                    (channel_id,) = struct.unpack_from("<H", content, 0)
-                    (nbytes,) = struct.unpack_from("<I", content, 2)
-                    pairs = np.frombuffer(content, "<u8", count=nbytes // 8, offset=6)
-                    indexes[channel_id] = pairs[1::2].astype(np.int64)
-                else:
-                    if pending is not None:
-                        self._chunk(pending, indexes)
-                        pending, indexes = None, {}
-                    if opcode == _OP_CHUNK:
-                        pending = _chunk_fields(content)
-                    elif opcode == _OP_FOOTER:
-                        self.complete = True
-                        break
-                    else:
-                        self._top_level(opcode, content)
-                pos = body + length
-        finally:
-            if pending is not None:
-                # Its MessageIndex records may be cut short: walk the chunk itself.
-                self._chunk(pending, indexes if self.complete else None)
-
-    def _top_level(self, opcode, content):
-        from mcap.data_stream import ReadDataStream
-        from mcap.records import Channel, Header, Metadata, Schema
-        import io
-
-        if opcode not in (_OP_HEADER, _OP_SCHEMA, _OP_CHANNEL, _OP_METADATA, _OP_MESSAGE):
+            self.complete = True
+            if end < len(mv):
+                self.problems.append(f"{len(mv) - end} bytes after the end of the log (byte {end}) ignored")
+        if not summary_start:
             return
-        if opcode == _OP_MESSAGE:
-            channel_id, _, log_time, publish_time = struct.unpack_from("<HIQQ", content, 0)
-            self.series.setdefault(channel_id, Series()).raw.append((log_time, publish_time, bytes(content[22:])))
+        if not len(MAGIC) <= summary_start <= pos:
+            self.problems.append(f"the footer at byte {pos} points to a summary at byte {summary_start}, "
+                                 "outside the file's data; summary not used")
             return
-        stream = ReadDataStream(io.BytesIO(bytes(content)))
-        if opcode == _OP_HEADER:
-            header = Header.read(stream)
-            self.profile, self.library = header.profile, header.library
-        elif opcode == _OP_METADATA:
-            meta = Metadata.read(stream)
-            self.metadata[meta.name] = dict(meta.metadata)
-        else:
-            self._register((Schema if opcode == _OP_SCHEMA else Channel).read(stream))
+        if crc and zlib.crc32(mv[summary_start:pos + 9 + 16]) != crc:
+            self.problems.append(f"the summary (bytes {summary_start}–{pos}) fails its CRC; not used")
+            return
+        at = summary_start
+        while at < pos:
+            try:
+                opcode, start, stop = rec.frame(mv, at, pos)
+                g = rec.fields(mv, opcode, start, stop)
+                if opcode == rec.STATISTICS:
+                    self._statistics = rec.statistics(g)
+                elif opcode in (rec.SCHEMA, rec.CHANNEL):
+                    self._record(opcode, g, at)
+            except Malformed as exc:
+                self.problems.append(f"summary: {exc.what}; the rest of the summary not used")
+                return
+            at = stop
 
     def _finish(self):
+        if self._loose:
+            if self.chunks or self.dropped_chunks:
+                self.problems.append(f"{len(self._loose)} message record(s) outside the chunks of a chunked "
+                                     "file ignored (damaged records)")
+            else:
+                for channel_id, log_time, publish_time, data in self._loose:
+                    self.series.setdefault(channel_id, Series()).raw.append((log_time, publish_time, data))
+        orphans = sum(len(s) for cid, s in self.series.items() if cid not in self.channels)
+        if orphans:
+            self.problems.append(f"{orphans} message(s) on channels without a channel record ignored")
         for channel_id, series in self.series.items():
-            cols = {k: np.concatenate(v) if isinstance(v, list) else v for k, v in series.columns.items()}
-            series.columns = cols
+            series.columns = {k: np.concatenate(v) for k, v in series.columns.items()}
             info = self.channels.get(channel_id)
-            if series.raw and info is not None and info.schema_name in (JOINT_STATE, FLOAT64, CLOCK):
+            if series.raw and info is not None and info.schema_name in FIXED_TYPES and not self.raw:
                 self._decode_raw(info, series)
+        missing = {}
+        for channel_id, expected in (self._statistics or {}).items():
+            info, series = self.channels.get(channel_id), self.series.get(channel_id, Series())
+            got = len(series) + series.undecodable
+            if info is not None and got < expected:
+                missing[info.topic] = expected - got
+        if missing:
+            self.problems.append(f"{sum(missing.values())} of the {sum(self._statistics.values())} messages the "
+                                 "summary's statistics list are missing ("
+                                 + ", ".join(f"{k}: {v}" for k, v in sorted(missing.items())) + ")")
 
     def _decode_raw(self, info, series):
         """Decode raw messages of a fixed-layout type with the generic decoder, merge, sort."""
         decode = self.generic_decoder(info)
         extra = {k: [] for k in ("log_time", "publish_time")}
         for log_time, publish_time, data in series.raw:
-            msg = decode(data)
-            values = _fields_of(info.schema_name, msg)
+            msg = decode(data) if decode else None
+            values = None if msg is None else fields_of(info.schema_name, msg)
             if values is None:
+                series.undecodable += 1
                 continue
             extra["log_time"].append(log_time)
             extra["publish_time"].append(publish_time)
@@ -390,6 +358,10 @@ class Log:
                 extra.setdefault(k, []).append(v)
         series.fallback = len(extra["log_time"])
         series.raw = []
+        if series.undecodable:
+            reason = self._generic.failed.get(info.schema.id if info.schema else None, "bytes not of its type")
+            self.problems.append(f"{info.topic}: {series.undecodable} message(s) could not be decoded ({reason}); "
+                                 "dropped")
         if not series.fallback:
             return
         cols = series.columns
@@ -402,11 +374,11 @@ class Log:
 
     # access ----------------------------------------------------------------------------
     def generic_decoder(self, info):
-        """mcap_ros2's decoder (bytes -> message object) for a channel."""
-        from mcap_ros2.decoder import DecoderFactory
+        """bytes -> message (None when undecodable) for a channel, or None when its schema
+        cannot be used (mcap_ros2; see cdr_layouts.GenericDecoder)."""
         if self._generic is None:
-            self._generic = DecoderFactory()
-        return self._generic.decoder_for(info.message_encoding, info.schema)
+            self._generic = GenericDecoder()
+        return self._generic.decoder_for(info)
 
     def channel(self, topic):
         """ChannelInfo of ``topic`` (with or without the leading '/'), or None."""
@@ -433,27 +405,18 @@ class Log:
         return self.series[info.id].columns
 
     def decoded(self, topic):
-        """[(log_time, publish_time, message)] of any topic, decoded with mcap_ros2."""
+        """[(log_time, publish_time, message)] of any topic, decoded with mcap_ros2
+        (messages it cannot decode are left out)."""
         info = self.channel(topic)
         if info is None or info.id not in self.series:
             return []
         decode = self.generic_decoder(info)
-        return [(lt, pt, decode(data)) for lt, pt, data in self.series[info.id].raw]
+        if decode is None:
+            return []
+        out = ((lt, pt, decode(data)) for lt, pt, data in self.series[info.id].raw)
+        return [m for m in out if m[2] is not None]
 
 
-def _fields_of(schema_name, msg):
-    if schema_name == JOINT_STATE:
-        if not (len(msg.position) and len(msg.velocity) and len(msg.effort)):
-            return None
-        return {"sec": msg.header.stamp.sec, "nanosec": msg.header.stamp.nanosec,
-                "position": msg.position[0], "velocity": msg.velocity[0], "effort": msg.effort[0]}
-    if schema_name == FLOAT64:
-        return {"data": msg.data}
-    if schema_name == CLOCK:
-        return {"sec": msg.clock.sec, "nanosec": msg.clock.nanosec}
-    return None
-
-
-def read_log(path):
+def read_log(path, raw=False):
     """Read an MCAP log (see ``Log``)."""
-    return Log(path).read()
+    return Log(path, raw).read()

@@ -13,6 +13,7 @@ Nested mappings flatten to dotted names (``input.type``), as ROS does; a ``/**``
 applies to every node.
 """
 
+import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,15 +30,21 @@ PLANT_NODE = "plant"
 CONTROLLER_NODE = "pd_controller"
 
 
-def flatten(mapping, prefix=""):
+#: Most parameters a scenario may name (bounds the work on hostile or aliased YAML).
+MAX_PARAMS = 1000
+
+
+def flatten(mapping, prefix="", out=None):
     """{'input': {'type': 'step'}} -> {'input.type': 'step'} (ROS params-file semantics)."""
-    out = {}
+    out = {} if out is None else out
     for key, value in (mapping or {}).items():
         name = f"{prefix}{key}"
         if isinstance(value, dict):
-            out.update(flatten(value, name + "."))
+            flatten(value, name + ".", out)
         else:
             out[name] = value
+        if len(out) > MAX_PARAMS:
+            raise ParameterError("scenario", name, f"more than {MAX_PARAMS} parameters")
     return out
 
 
@@ -47,6 +54,39 @@ def _check_names(node, values, table):
         if name not in known:
             raise ParameterError(f"{node}.{name}", values[name],
                                  f"is not a parameter of the {node} node (known: {', '.join(sorted(known))})")
+
+
+def _check_values(node, values, table):
+    """Each value of the type its table entry states (the ranges are checked where the
+    value is used, with the rule that applies there, e.g. the stable Δt)."""
+    for p in table:
+        if p.name not in values:
+            continue
+        value, name = values[p.name], f"{node}.{p.name}"
+        if isinstance(p.default, bool):
+            if not isinstance(value, bool):
+                raise ParameterError(name, value, "must be true or false")
+        elif p.choices:
+            if value not in p.choices:
+                raise ParameterError(name, value, f"must be one of {', '.join(p.choices)}")
+        elif isinstance(p.default, list):
+            if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+                raise ParameterError(name, value, "must be a list of strings")
+        else:
+            if _number(value) is None:
+                raise ParameterError(name, value, f"must be a number ({p.unit or 'no unit'})")
+
+
+def _number(value):
+    """float of a number or numeric text (PyYAML reads 1e-3 as text, ROS as a double); None
+    for anything else and NaN."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        return None
+    try:
+        number = float(value)
+    except (ValueError, OverflowError):
+        return None
+    return None if math.isnan(number) else number
 
 
 def input_from_params(values):
@@ -78,26 +118,64 @@ def load_params(path):
     """(plant values, controller values or None) as flat dicts from a ROS 2 params file."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        text = path.read_text()
     except FileNotFoundError:
         raise ParameterError("scenario", str(path), "file does not exist") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError("scenario", str(path), f"is not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise ParameterError("scenario", str(path), f"cannot be read ({exc.strerror})") from None
+    return params_from_text(text, str(path))
+
+
+def params_from_text(text, source):
+    """``load_params`` of a params file's text; ``source`` names it in the errors."""
+    try:
+        data = yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:
-        raise ParameterError("scenario", str(path), f"is not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise ParameterError("scenario", str(path), "must be a mapping of node names")
-    common = flatten((data.get("/**") or {}).get("ros__parameters"))
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ParameterError("scenario", source, f"is not valid YAML{where}: {what}") from None
+    except RecursionError:
+        raise ParameterError("scenario", source, "is not valid YAML: nested too deeply") from None
+
+    def mapping(value, where):
+        if value is None:
+            return {}
+        if not isinstance(value, dict):
+            raise ParameterError("scenario", source, f"{where} must be a mapping, not {type(value).__name__}")
+        return value
+
+    data = mapping(data, "the file")
+    nodes = (PLANT_NODE, CONTROLLER_NODE)
+    for key in data:
+        near = difflib.get_close_matches(str(key).lstrip("/"), nodes + ("**",), n=1, cutoff=0.75)
+        if near and str(key).lstrip("/") not in nodes + ("**",):
+            raise ParameterError("scenario", source, f"section {key!r} is not a node of the scenario; "
+                                                     f"did you mean {near[0]!r}? (nodes: {', '.join(nodes)}, /**)")
+
+    def parameters_of(key):
+        section = mapping(data[key], repr(key))
+        for name in section:
+            if name != "ros__parameters":
+                raise ParameterError("scenario", source, f"{key}.{name} is not allowed: a node section holds "
+                                                         "only 'ros__parameters'")
+        return flatten(mapping(section.get("ros__parameters"), f"{key}.ros__parameters"))
+
+    common = parameters_of("/**") if "/**" in data else {}
 
     def section(node):
         for key in (node, f"/{node}"):
             if key in data:
-                values = {**common, **flatten((data[key] or {}).get("ros__parameters"))}
+                values = {**common, **parameters_of(key)}
                 values.pop("use_sim_time", None)
                 return values
         return None
 
     plant_values = section(PLANT_NODE)
     if plant_values is None:
-        raise ParameterError("scenario", str(path), f"has no '{PLANT_NODE}: ros__parameters:' section")
+        raise ParameterError("scenario", source, f"has no '{PLANT_NODE}: ros__parameters:' section")
     return plant_values, section(CONTROLLER_NODE)
 
 
@@ -119,11 +197,13 @@ class Scenario:
         """Build from flat parameter mappings (plant node, controller node or None)."""
         table = parameters.defaults(parameters.PLANT)
         _check_names(PLANT_NODE, plant_values, parameters.PLANT)
+        _check_values(PLANT_NODE, plant_values, parameters.PLANT)
         v = {**table, **plant_values}
         plant = PitchPlant(v["inertia"], v["damping"], v["stiffness"], bool(v["allow_unstable"]))
         controller = None
         if controller_values is not None:
             _check_names(CONTROLLER_NODE, controller_values, parameters.CONTROLLER)
+            _check_values(CONTROLLER_NODE, controller_values, parameters.CONTROLLER)
             cv = {**parameters.defaults(parameters.CONTROLLER), **controller_values}
             cv.pop("qos_depth")
             controller = PDController(**cv)
@@ -137,6 +217,13 @@ class Scenario:
         """Load a scenario from a ROS 2 params file (see module doc)."""
         plant_values, controller_values = load_params(path)
         return cls.from_params(plant_values, controller_values, name=Path(path).stem)
+
+    @classmethod
+    def from_text(cls, text, name, source):
+        """A scenario from a params file's text (e.g. the one recorded in a log); ``source``
+        names it in errors."""
+        plant_values, controller_values = params_from_text(text, source)
+        return cls.from_params(plant_values, controller_values, name=name)
 
     @property
     def steps(self):

@@ -1,6 +1,12 @@
-"""Parameter validation with errors that name the parameter, the value and the rule."""
+"""Parameter validation with errors that name the parameter, the value and the rule, and
+the error of an input file (a log) that cannot be used."""
 
 import math
+
+
+class LogError(ValueError):
+    """A log that cannot be read or lacks what is needed; the text names the file, what is
+    wrong and where."""
 
 
 class ParameterError(ValueError):

@@ -234,7 +234,7 @@ def test_t_step_option_overrides_the_scenario_step(recorded):
 
 def test_fast_decoder_ignores_cdr_padding_bytes(tmp_path):
     """Serializers leave alignment padding uninitialised: it must not send messages to the slow path."""
-    from pitch_sim.log_reader import joint_state_layout
+    from pitch_sim.cdr_layouts import joint_state_layout
     payloads = []
     for k in range(500):
         data = bytearray(joint_cdr(k, frame_id="base_link"))

@@ -1,7 +1,6 @@
 """``pitch-sim analyze``: metrics, series CSV and figures from recorded MCAP logs (no ROS needed)."""
 
 import json
-import sys
 from pathlib import Path
 
 
@@ -18,19 +17,28 @@ def add_arguments(parser):
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
 
 
+def salvage_note(run, limit=3):
+    """'file incomplete (…)' / 'file damaged (…)' with the first ``limit`` problems, or None."""
+    if not run.problems:
+        return None
+    more = len(run.problems) - limit
+    shown = "; ".join(run.problems[:limit]) + (f" (and {more} more, listed in metrics.json)" if more > 0 else "")
+    return f"file {'damaged' if run.complete else 'incomplete'} ({shown})"
+
+
 def _report(run):
-    if not run.complete:
-        print(f"{run.path}: file incomplete ({run.problem}); recovered {run.messages} messages from the "
-              f"complete chunks ({', '.join(f'{k}: {v}' for k, v in sorted(run.counts.items()))})")
+    counts = ", ".join(f"{k}: {v}" for k, v in sorted(run.counts.items()))
+    note = salvage_note(run)
+    if note:
+        print(f"{run.path}: {note}; recovered {run.messages} messages ({counts})")
     else:
-        print(f"{run.path}: {run.messages} messages ({', '.join(f'{k}: {v}' for k, v in sorted(run.counts.items()))})")
+        print(f"{run.path}: {run.messages} messages ({counts})")
     source = f"scenario {run.scenario.name}" if run.scenario is not None else "no scenario (step found from the data)"
     print(f"  {run.t.size} states, t = {run.t[0]:g} … {run.t[-1]:g} s, step at {run.t_step:g} s, {source}")
 
 
 def main(args):
     from .. import analysis
-    from ..log_reader import LogError
     from ..tables import metrics_table
     from ..validation import ParameterError
 
@@ -42,11 +50,7 @@ def main(args):
     paths = list(args.compare) if args.compare else args.logs
     if not paths:
         raise ParameterError("LOG.mcap", "", "give at least one log (or --compare A.mcap B.mcap)")
-    try:
-        runs = [analysis.load_run(p, scenario=scenario, t_step=args.t_step) for p in paths]
-    except LogError as exc:
-        print(f"pitch-sim analyze: error: {exc}", file=sys.stderr)
-        return 2
+    runs = [analysis.load_run(p, scenario=scenario, t_step=args.t_step) for p in paths]
     labels = []
     for run in runs:
         label = run.name

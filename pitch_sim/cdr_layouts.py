@@ -1,0 +1,219 @@
+"""Decoding of recorded CDR messages: fixed byte layouts with numpy, mcap_ros2 for the rest.
+
+* ``sensor_msgs/msg/JointState`` with one position, velocity and effort value: the byte
+  layout depends on frame_id and the joint names, so it is detected from the channel's first
+  message; a message of another size, or whose non-numeric bytes differ from the first
+  message's, is decoded by mcap_ros2's generic decoder instead.
+* ``std_msgs/msg/Float64`` and ``rosgraph_msgs/msg/Clock``: 12-byte little-endian CDR.
+* Other types are kept as raw CDR bytes and decoded on demand with mcap_ros2.
+
+The record offsets handed to ``FixedDecoder.decode`` have been checked by ``mcap_records``
+(each starts a Message record that fits in the buffer), so the numpy gathers stay in bounds.
+"""
+
+import contextlib
+import io
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .mcap_records import MESSAGE_PREFIX, gather_u64
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+FLOAT64 = "std_msgs/msg/Float64"
+CLOCK = "rosgraph_msgs/msg/Clock"
+FIXED_TYPES = (JOINT_STATE, FLOAT64, CLOCK)
+
+
+@dataclass
+class Series:
+    """Decoded messages of one channel: column arrays (log_time, publish_time, fields...)."""
+
+    columns: dict = field(default_factory=dict)
+    raw: list = field(default_factory=list)  # (log_time, publish_time, bytes) kept undecoded
+    fallback: int = 0  # messages decoded by the generic decoder
+    undecodable: int = 0  # messages neither decoder could read (dropped)
+
+    def __len__(self):
+        lt = self.columns.get("log_time")
+        return (0 if lt is None else len(lt)) + len(self.raw)
+
+
+def _cdr_le(data):
+    return len(data) >= 4 and data[0] == 0 and data[1] == 1
+
+
+def joint_state_layout(data):
+    """(offsets {sec, nanosec, position, velocity, effort}, padding [(start, end)]) of a
+    one-joint JointState CDR payload (little endian), or None when the message is not of that
+    shape. Padding bytes are whatever the serializer left in memory: never compare them."""
+    if not _cdr_le(data):
+        return None
+    padding = []
+
+    def align(pos, n):
+        aligned = 4 + -(-(pos - 4) // n) * n
+        if aligned > pos:
+            padding.append((pos, aligned))
+        return aligned
+
+    def u32(pos):
+        return struct.unpack_from("<I", data, pos)[0] if pos + 4 <= len(data) else None
+
+    pos = 12
+    flen = u32(pos)
+    if flen is None:
+        return None
+    pos = align(pos + 4 + flen, 4)
+    names = u32(pos)
+    if names is None or names > len(data):
+        return None
+    pos += 4
+    for _ in range(names):
+        slen = u32(pos)
+        if slen is None:
+            return None
+        pos = align(pos + 4 + slen, 4)
+    offsets = {"sec": 4, "nanosec": 8}
+    for name in ("position", "velocity", "effort"):
+        pos = align(pos, 4)
+        if u32(pos) != 1:
+            return None
+        pos = align(pos + 4, 8)
+        offsets[name] = pos
+        pos += 8
+    return (offsets, padding) if pos == len(data) else None
+
+
+def keep_raw(buf, offsets, series):
+    """Append the records at ``offsets`` of ``buf`` to ``series.raw`` undecoded."""
+    if offsets.size == 0:
+        return
+    sizes = gather_u64(buf, offsets + 1).astype(np.int64) - (MESSAGE_PREFIX - 9)
+    for off, size in zip(offsets.tolist(), sizes.tolist()):
+        log_time, publish_time = struct.unpack_from("<QQ", buf, off + 15)
+        series.raw.append((log_time, publish_time, bytes(buf[off + MESSAGE_PREFIX:off + MESSAGE_PREFIX + size])))
+
+
+class FixedDecoder:
+    """Decode a channel's message records by a fixed payload layout (see module doc)."""
+
+    def __init__(self, schema_name):
+        self.schema_name = schema_name
+        self.size = None
+        self.fields = None  # {name: (offset, dtype)}
+        self.mask = None
+        self.reference = None
+
+    def _detect(self, payload):
+        padding = []
+        if self.schema_name == JOINT_STATE:
+            layout = joint_state_layout(payload)
+            if layout is None:
+                return False
+            off, padding = layout
+            self.fields = {"sec": (off["sec"], "<i4"), "nanosec": (off["nanosec"], "<u4"),
+                           "position": (off["position"], "<f8"), "velocity": (off["velocity"], "<f8"),
+                           "effort": (off["effort"], "<f8")}
+        elif self.schema_name == FLOAT64:
+            if len(payload) != 12 or not _cdr_le(payload):
+                return False
+            self.fields = {"data": (4, "<f8")}
+        elif self.schema_name == CLOCK:
+            if len(payload) != 12 or not _cdr_le(payload):
+                return False
+            self.fields = {"sec": (4, "<i4"), "nanosec": (8, "<u4")}
+        else:
+            return False
+        self.size = len(payload)
+        mask = np.ones(self.size, bool)
+        for off, dt in self.fields.values():
+            mask[off:off + np.dtype(dt).itemsize] = False
+        for start, end in padding:
+            mask[start:end] = False
+        self.mask = mask
+        self.reference = np.frombuffer(payload, np.uint8)[mask]
+        return True
+
+    def decode(self, buf, offsets, series):
+        """Append the records at ``offsets`` of ``buf`` (uint8) to ``series``; odd ones go to raw."""
+        if offsets.size == 0:
+            return
+        payload_sizes = gather_u64(buf, offsets + 1).astype(np.int64) - (MESSAGE_PREFIX - 9)
+        if self.size is None:
+            start = int(offsets[0]) + MESSAGE_PREFIX
+            if not self._detect(bytes(buf[start:start + int(payload_sizes[0])])):
+                self.size = -1
+        if self.size < 0:
+            keep_raw(buf, offsets, series)
+            return
+        same = payload_sizes == self.size
+        width = MESSAGE_PREFIX + self.size
+        good = offsets[same]
+        rec = buf[good[:, None] + np.arange(width)]
+        payload = rec[:, MESSAGE_PREFIX:]
+        ok = np.all(payload[:, self.mask] == self.reference, axis=1)
+        if not ok.all():
+            rec, payload = rec[ok], payload[ok]
+        flat = np.ascontiguousarray(rec)
+        times = flat[:, 15:31].copy().view("<u8")
+        cols = {"log_time": times[:, 0].astype(np.int64), "publish_time": times[:, 1].astype(np.int64)}
+        for name, (off, dt) in self.fields.items():
+            size = np.dtype(dt).itemsize
+            cols[name] = np.ascontiguousarray(payload[:, off:off + size]).view(dt).ravel()
+        for name, values in cols.items():
+            series.columns.setdefault(name, []).append(values)
+        keep_raw(buf, np.sort(np.concatenate([offsets[~same], good[~ok]])), series)
+
+
+def fields_of(schema_name, msg):
+    """The fixed-layout columns of a generically decoded message, or None if it lacks them."""
+    if schema_name == JOINT_STATE:
+        if not (len(msg.position) and len(msg.velocity) and len(msg.effort)):
+            return None
+        return {"sec": msg.header.stamp.sec, "nanosec": msg.header.stamp.nanosec,
+                "position": msg.position[0], "velocity": msg.velocity[0], "effort": msg.effort[0]}
+    if schema_name == FLOAT64:
+        return {"data": msg.data}
+    if schema_name == CLOCK:
+        return {"sec": msg.clock.sec, "nanosec": msg.clock.nanosec}
+    return None
+
+
+class GenericDecoder:
+    """mcap_ros2's decoder as a boundary: a schema it cannot parse gives no decoder (with the
+    reason), a message it cannot decode gives None. mcap_ros2 and its vendored .msg parser
+    raise many exception types on hostile bytes (NameError, struct.error, RuntimeError,
+    InvalidSpecification, ...) and print to stderr, so both calls catch Exception and keep
+    the parser's stderr."""
+
+    def __init__(self):
+        from mcap_ros2.decoder import DecoderFactory
+        self.factory = DecoderFactory()
+        self.failed = {}  # schema id -> reason
+
+    def decoder_for(self, info):
+        """bytes -> message function for a channel (ChannelInfo), or None (see ``failed``)."""
+        if info.schema is None:
+            self.failed[None] = "the channel has no schema"
+            return None
+        if info.schema.id in self.failed:
+            return None
+        try:
+            with contextlib.redirect_stderr(io.StringIO()):
+                decode = self.factory.decoder_for(info.message_encoding, info.schema)
+        except Exception as exc:  # third-party parser over untrusted text, see class doc
+            self.failed[info.schema.id] = f"schema {info.schema.name!r} cannot be parsed ({type(exc).__name__}: {exc})"
+            return None
+        if decode is None:
+            self.failed[info.schema.id] = (f"no decoder for encoding {info.message_encoding!r} / "
+                                           f"schema encoding {info.schema.encoding!r}")
+            return None
+
+        def safe(data):
+            try:
+                return decode(data)
+            except Exception:  # third-party decoder over untrusted bytes, see class doc
+                return None
+        return safe
