@@ -9,7 +9,8 @@ Series of a run (``Run``), rebuilt from ``pitch/state`` (sensor_msgs/JointState)
   recorded ``pitch/moment`` command plus the input profile at t_N (the engine's convention)
   when the scenario is known and a command answered every state (open loop: the input
   profile at t_N), else it repeats moment[N-1]. It is never applied, so θ and q do not
-  depend on it.
+  depend on it. Before a gap (states missing from a damaged log) moment[n] repeats
+  moment[n-1]: the state that carried it is lost.
 * θ_ref(t_n) [rad]: the last ``pitch/reference`` value received before state n (by receive
   time), or the scenario's θ_ref.
 
@@ -19,6 +20,11 @@ The scenario (plant, input, controller) comes from the log's ``pitch_sim`` metad
 same states) and t_n = n·Δt exactly when the stamps are on the Δt grid. Without it the step
 is at ``t_step`` if given, else at the first reference change, else at the first change of
 the moment; the reference is the last θ_ref received (if any).
+
+A damaged or incomplete log gives the states the reader could recover; ``Run.problems``
+lists what it skipped (``log_reader``) and the gaps in the states. A log that cannot give a
+run (no states, non-finite values, an invalid recorded scenario, the step outside the
+states) is a LogError naming the file.
 """
 
 import json
@@ -177,14 +183,15 @@ def _require(log, topic, type_name):
 
 
 def _gaps(t, dt):
-    """'… states missing …' text for the holes in a state series on a Δt grid, or None."""
+    """(indices n after which states are missing, '… states missing …' text or None) of a
+    state series on a Δt grid."""
     steps = np.rint(np.diff(t) / dt).astype(np.int64)
     holes = np.flatnonzero(steps > 1)
     if not holes.size:
-        return None
+        return holes, None
     spans = ", ".join(f"{t[i] + dt:g} … {t[i + 1] - dt:g} s" for i in holes[:3].tolist())
-    return (f"{int(np.sum(steps[holes] - 1))} states missing in {holes.size} gap(s) (t = {spans}"
-            + (", …" if holes.size > 3 else "") + ")")
+    return holes, (f"{int(np.sum(steps[holes] - 1))} states missing in {holes.size} gap(s) (t = {spans}"
+                   + (", …" if holes.size > 3 else "") + ")")
 
 
 def load_run(path, scenario=None, t_step=None, name=None):
@@ -221,6 +228,9 @@ def load_run(path, scenario=None, t_step=None, name=None):
     moments = log.columns(MOMENT) if (log.channel(MOMENT) and log.channel(MOMENT).schema_name == FLOAT64) else {}
     moment = np.empty_like(theta)
     moment[:-1] = effort[1:]
+    holes, gaps = _gaps(t, scenario.dt if scenario is not None else float(np.median(np.diff(t))))
+    before = holes[holes > 0]
+    moment[before] = moment[before - 1]  # the state that carried it is missing: hold the last one
     # The command answering the last state exists only if the controller sent it before it stopped.
     last_command = float(moments["data"][-1]) if moments and len(moments["data"]) >= theta.size else None
     if scenario is not None:
@@ -269,11 +279,20 @@ def load_run(path, scenario=None, t_step=None, name=None):
         raise LogError(f"{log.path}: the states span t = {t[0]:g} … {t[-1]:g} s, which does not contain "
                        f"the step at {step:g} s" + _state(log))
     counts = {topic: n for topic, (_, n) in log.topics().items()}
-    gaps = _gaps(t, scenario.dt if scenario is not None else float(np.median(np.diff(t))))
     problems = ([f"{STATE}: {gaps}"] if gaps else []) + log.problems
     return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
                float(step), reference, log.complete, "; ".join(problems) or None, log.message_count(), counts,
                step_override=override, problems=problems)
+
+
+def salvage_note(run, limit=3):
+    """'file incomplete (…)' / 'file damaged (…)' with the first ``limit`` problems of a run
+    read from a damaged or incomplete log, or None for a sound one."""
+    if not run.problems:
+        return None
+    more = len(run.problems) - limit
+    shown = "; ".join(run.problems[:limit]) + (f" (and {more} more, listed in metrics.json)" if more > 0 else "")
+    return f"file {'damaged' if run.complete else 'incomplete'} ({shown})"
 
 
 def run_metrics(run, **options):

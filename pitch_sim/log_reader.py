@@ -54,11 +54,8 @@ class ChannelInfo:
     schema: object = None
 
 
-def map_file(path):
-    """Read-only memoryview of the whole file after checking it can be an MCAP log.
-
-    The mmap is not closed explicitly: it is released with the last view of it, so no
-    'exported pointers' error can come from a view that is still alive."""
+def regular_file(path):
+    """Check that ``path`` names a regular file that is not empty (LogError otherwise)."""
     try:
         info = path.stat()
     except FileNotFoundError:
@@ -66,16 +63,33 @@ def map_file(path):
     except OSError as exc:
         raise LogError(f"{path}: cannot be read ({exc.strerror})") from None
     if stat.S_ISDIR(info.st_mode):
-        raise LogError(f"{path}: is a directory, not an MCAP log")
+        raise LogError(f"{path}: is a directory, not a log")
     if not stat.S_ISREG(info.st_mode):
-        raise LogError(f"{path}: is not a regular file, not an MCAP log")
+        raise LogError(f"{path}: is not a regular file, not a log")
     if info.st_size == 0:
-        raise LogError(f"{path}: file is empty (0 bytes), not an MCAP log")
+        raise LogError(f"{path}: file is empty (0 bytes), not a log")
+
+
+def is_mcap(path):
+    """Whether ``path`` is a regular file starting with the MCAP magic (LogError when it is
+    not a readable regular file)."""
+    regular_file(path)
     try:
         with open(path, "rb") as fh:
-            head = fh.read(len(MAGIC))
-            if head != MAGIC:
-                raise LogError(f"{path}: not an MCAP file (the first 8 bytes are not the MCAP magic)")
+            return fh.read(len(MAGIC)) == MAGIC
+    except OSError as exc:
+        raise LogError(f"{path}: cannot be read ({exc.strerror})") from None
+
+
+def map_file(path):
+    """Read-only memoryview of the whole file after checking it can be an MCAP log.
+
+    The mmap is not closed explicitly: it is released with the last view of it, so no
+    'exported pointers' error can come from a view that is still alive."""
+    if not is_mcap(path):
+        raise LogError(f"{path}: not an MCAP file (the first 8 bytes are not the MCAP magic)")
+    try:
+        with open(path, "rb") as fh:
             return memoryview(mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ))
     except OSError as exc:
         raise LogError(f"{path}: cannot be read ({exc.strerror})") from None

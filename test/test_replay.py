@@ -122,7 +122,7 @@ def test_replay_selected_topic_remapped_from_an_offset(processes, log):
 def test_replay_unknown_topic_is_a_named_error(processes, log):
     path, _ = log
     proc = processes.node("replay", params={"path": str(path), "topics": "[/nope]"}, name="replay_bad")
-    assert proc.wait(30) == 1
+    assert proc.wait(30) == 2
     text = proc.log_path.read_text()
     assert "topics=['/nope']" in text and "not in the log" in text and "/pitch/state" in text
 

@@ -17,18 +17,11 @@ def add_arguments(parser):
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
 
 
-def salvage_note(run, limit=3):
-    """'file incomplete (…)' / 'file damaged (…)' with the first ``limit`` problems, or None."""
-    if not run.problems:
-        return None
-    more = len(run.problems) - limit
-    shown = "; ".join(run.problems[:limit]) + (f" (and {more} more, listed in metrics.json)" if more > 0 else "")
-    return f"file {'damaged' if run.complete else 'incomplete'} ({shown})"
-
-
 def _report(run):
+    from .. import analysis
+
     counts = ", ".join(f"{k}: {v}" for k, v in sorted(run.counts.items()))
-    note = salvage_note(run)
+    note = analysis.salvage_note(run)
     if note:
         print(f"{run.path}: {note}; recovered {run.messages} messages ({counts})")
     else:

@@ -33,6 +33,8 @@ def main(args):
     result = identify(series, fit_bias=not args.no_bias, t_start=args.t_start, t_end=args.t_end)
     print(f"log {args.log}: {result.samples} samples, Δt = {result.dt:g} s, "
           f"noise σ_θ = {result.noise['theta']:.3g} rad, σ_q = {result.noise['q']:.3g} rad/s")
+    if series.note:
+        print(f"  {series.note}")
     if result.fit["segments"] > 1 or result.fit["missing_samples"]:
         print(f"  the log misses {result.fit['missing_samples']} samples: fitted on {result.fit['segments']} runs "
               f"of consecutive samples, each from its own initial state ({result.fit['unused_samples']} "

@@ -8,7 +8,10 @@ unchanged: log_time = receive time [ns], publish_time = source timestamp [ns]. T
 profile ``ros2``, one ``ros2msg`` schema per type (full definition, rosbag2 layout, see
 ``pitch_sim.rosbag_schema``), ``cdr`` channels with ``offered_qos_profiles`` and
 ``topic_type_hash`` metadata, chunks, message indexes, a summary and statistics, and a
-``pitch_sim`` metadata record (the scenario parameters file, when given).
+``pitch_sim`` metadata record right after the header, written and fsync'ed before any
+message: the scenario parameters file (when given), the start time, the topics and a
+``crc32`` of the record's other entries (``mcap_records.metadata_crc``), so a file cut short
+still says what was run and a damaged record is recognised.
 
 Durability: the open chunk is written and the file flushed every ``flush_interval`` s, so a
 SIGKILL loses at most that much; SIGINT/SIGTERM first drain the subscription queues (until
@@ -33,6 +36,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .. import rosbag_schema
+from ..mcap_records import MAX_CHUNK_BYTES, metadata_crc
 from ..validation import ParameterError
 
 DEFAULT_TOPICS = ["pitch/state", "pitch/moment", "pitch/reference", "/clock", "/diagnostics"]
@@ -111,7 +115,7 @@ class Recorder(Node):
             description="Chunk compression: zstd, lz4 or none", read_only=True))
         self.declare_parameter("chunk_size", 1 << 20, d(
             description="Uncompressed chunk size that closes a chunk [bytes]",
-            integer_range=[IntegerRange(from_value=1024, to_value=1 << 30)], read_only=True))
+            integer_range=[IntegerRange(from_value=1024, to_value=MAX_CHUNK_BYTES // 4)], read_only=True))
         self.declare_parameter("qos_depth", 100000, d(
             description="Keep-last depth of the reliable subscriptions: the backlog the recorder may "
                         "fall behind a fast (lockstep) loop without losing messages",
@@ -203,6 +207,7 @@ class Recorder(Node):
             if scenario_text:
                 meta["scenario_file"] = str(p["scenario"])
                 meta["scenario_yaml"] = scenario_text
+            meta["crc32"] = metadata_crc(meta)
             self.writer.add_metadata("pitch_sim", meta)
             self.file.flush()
             os.fsync(self.file.fileno())

@@ -5,6 +5,10 @@ in log-time order. Parameters select topics (default: all), remap them, skip the
 ``start_offset`` seconds of the log, loop, and include or drop the recorded ``/clock``.
 Replaying only ``pitch/moment`` drives a plant open loop with a recorded command stream, so
 a recorded run can be re-simulated with other plant parameters.
+
+A damaged or incomplete log is replayed as far as it can be read, with a warning saying
+what it lost; a file that is no log, a bad parameter or a topic not in the log is one line
+``replay: error: …`` and exit status 2 (no traceback).
 """
 
 import time
@@ -15,7 +19,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..validation import ParameterError
+from ..validation import LogError, ParameterError
 from .recorder import message_class
 
 CLOCK = "/clock"
@@ -37,42 +41,40 @@ def parse_remaps(entries):
 
 
 def load_messages(path, topics=(), publish_clock=True, start_offset=0.0):
-    """(channels {topic: type}, [(log_time_ns, topic, bytes)] in log-time order) of a log."""
-    from mcap.reader import make_reader
+    """(channels {topic: type}, [(log_time_ns, topic, bytes)] in log-time order, salvage note
+    or None) of a log, read by ``log_reader`` (a damaged or incomplete log gives what it
+    still holds, and the note says what it lost; LogError when nothing can be read).
+    Channels whose type is not installed here are left out unless asked for by name."""
+    from ..log_reader import Series, read_log
 
     wanted = {"/" + t.lstrip("/") for t in topics if t}
-    try:
-        fh = open(path, "rb")
-    except OSError as exc:
-        raise ParameterError("path", str(path), f"cannot be opened ({exc.strerror})") from None
-    with fh:
-        reader = make_reader(fh)
+    log = read_log(path, raw=True)
+    present = sorted(info.topic for info in log.channels.values())
+    channels, skipped = {}, {}
+    for info in log.channels.values():
+        if (wanted and info.topic not in wanted) or (info.topic == CLOCK and not publish_clock):
+            continue
         try:
-            summary = reader.get_summary()
-        except Exception as exc:
-            raise ParameterError("path", str(path), f"is not a readable MCAP log ({exc})") from None
-        if summary is None:
-            raise ParameterError("path", str(path), "has no summary (incomplete log); salvage it with "
-                                                    "pitch-sim analyze first")
-        channels = {}
-        for ch in summary.channels.values():
-            schema = summary.schemas.get(ch.schema_id)
-            if ch.message_encoding != "cdr" or schema is None:
-                continue
-            if wanted and ch.topic not in wanted:
-                continue
-            if ch.topic == CLOCK and not publish_clock:
-                continue
-            channels[ch.topic] = schema.name
-        missing = wanted - set(channels) - ({CLOCK} if not publish_clock else set())
-        if missing:
-            raise ParameterError("topics", sorted(missing), f"not in the log (it has: "
-                                 f"{', '.join(sorted(c.topic for c in summary.channels.values()))})")
-        start = summary.statistics.message_start_time + int(round(start_offset * 1e9))
-        messages = [(m.log_time, ch.topic, bytes(m.data))
-                    for _, ch, m in reader.iter_messages(topics=list(channels), start_time=start,
-                                                         log_time_order=True)]
-    return channels, messages
+            message_class(info.schema_name)
+        except (ImportError, AttributeError, ValueError):
+            skipped[info.topic] = info.schema_name
+            continue
+        if info.message_encoding == "cdr":
+            channels[info.topic] = info.schema_name
+    missing = wanted - set(channels) - ({CLOCK} if not publish_clock else set())
+    if missing:
+        raise ParameterError("topics", sorted(missing), "not in the log or not of an installed cdr type "
+                             f"(it has: {', '.join(present) or 'no channels'})")
+    by_id = {cid: info.topic for cid, info in log.channels.items() if info.topic in channels}
+    first = min((lt for s in log.series.values() for lt, _, _ in s.raw), default=0)
+    start = first + int(round(start_offset * 1e9))
+    messages = sorted(((lt, by_id[cid], data) for cid in by_id for lt, _, data in log.series.get(cid, Series()).raw
+                       if lt >= start), key=lambda m: m[0])
+    notes = [f"not replayed (type not installed): {', '.join(f'{k} [{v}]' for k, v in sorted(skipped.items()))}"] \
+        if skipped else []
+    if log.problems:
+        notes.insert(0, f"file {'damaged' if log.complete else 'incomplete'} ({log.note()})")
+    return channels, messages, "; ".join(notes) or None
 
 
 class Replay(Node):
@@ -106,7 +108,9 @@ class Replay(Node):
             raise ParameterError("path", p["path"], "must name an MCAP log")
         self.rate, self.loop = p["rate"], p["loop"]
         self.remaps = parse_remaps(p["remap"])
-        channels, self.messages = load_messages(p["path"], p["topics"], p["publish_clock"], p["start_offset"])
+        channels, self.messages, note = load_messages(p["path"], p["topics"], p["publish_clock"], p["start_offset"])
+        if note:
+            self.get_logger().warning(f"{p['path']}: {note}")
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         self.publishers_by_topic = {}
@@ -158,9 +162,9 @@ def main(args=None):
         time.sleep(0.5)  # let reliable transport deliver the tail
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ParameterError as exc:
+    except (ParameterError, LogError) as exc:
         print(f"replay: error: {exc}", flush=True)
-        code = 1
+        code = 2
     finally:
         if node is not None:
             node.destroy_node()
