@@ -175,14 +175,14 @@ def check_series(series, t_start=None, t_end=None):
         bad = ~np.isfinite(values)
         if bad.any():
             raise ParameterError(name, float(values[np.argmax(bad)]),
-                                 f"must be finite (first bad sample {int(np.argmax(bad))})")
+                                 f"must be finite (first bad sample {int(np.argmax(bad))} of {series.source})")
     steps = np.diff(t)
     dt = float(np.median(steps))
     ratio = steps / dt if dt > 0 else steps
     off_grid = np.abs(ratio - np.rint(ratio)) > UNIFORM_RTOL * np.maximum(1.0, ratio) + 1e-9
     if dt <= 0 or (np.rint(ratio) < 1).any() or off_grid.any():
         worst = int(np.argmax(off_grid | (np.rint(ratio) < 1)))
-        raise ParameterError("t", f"step {steps[worst]!r} at sample {worst}",
+        raise ParameterError("t", f"step {steps[worst]!r} at sample {worst} of {series.source}",
                              f"must be a whole multiple of the median Δt = {dt!r} s (uniform sampling)")
     return Series(t, theta, q, moment, series.source)
 
@@ -288,7 +288,7 @@ def identify(series, fit_bias=True, t_start=None, t_end=None):
     u = np.concatenate([p.moment[:-1] for p in parts])
     if np.ptp(u) <= 1e-12 * max(1.0, float(np.max(np.abs(u)))):
         raise ParameterError("moment", f"constant {float(u[0])!r} N·m",
-                             "must vary over the log: with a constant moment I, c, k and the bias "
+                             f"must vary over the log {s.source}: with a constant moment I, c, k and the bias "
                              "are not identifiable (use a step, doublet, chirp or closed-loop log)")
     theta_all = np.concatenate([p.theta for p in parts])
     q_all = np.concatenate([p.q for p in parts])

@@ -75,3 +75,18 @@ def wait_for(predicate, timeout=20.0, period=0.02):
         time.sleep(period)
         value = predicate()
     return value
+
+
+@pytest.fixture(scope="session")
+def recorded(tmp_path_factory):
+    """{scenario name: log path} of the ``pd`` and ``step_c0.5`` lockstep runs recorded
+    through real plant, controller and recorder processes (as ``pitch-sim run`` does), once
+    per session."""
+    from pitch_sim.resources import config_path
+    folder = tmp_path_factory.mktemp("runs")
+    logs = {}
+    for name in ("pd", "step_c0.5"):
+        logs[name] = folder / f"{name}.mcap"
+        result = launcher.run_loop(config_path(name), record=logs[name], domain_id=DOMAIN_ID)
+        assert result.complete and all(code == 0 for code in result.returncodes.values()), result.logs
+    return logs

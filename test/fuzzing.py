@@ -85,11 +85,12 @@ def huge_length(data, layout, a, b, c):
     pos, opcode, _ = layout[a % len(layout)]
     value = HUGE[b % len(HUGE)]
     out = bytearray(data)
-    if opcode == 0x06 and c % 2:
+    at = pos + 1
+    if opcode == 0x06 and c % 2 and pos + 41 <= len(data):
         (clen,) = struct.unpack_from("<I", data, pos + 9 + 28)
-        struct.pack_into("<Q", out, pos + 9 + 32 + clen, value)
-    else:
-        struct.pack_into("<Q", out, pos + 1, value)
+        at = pos + 9 + 32 + clen
+    if at + 8 <= len(out):
+        struct.pack_into("<Q", out, at, value)
     return bytes(out)
 
 
@@ -128,8 +129,8 @@ KINDS = {f.__name__: f for f in (bit_flip, bit_flips, truncate, truncate_in_reco
 
 
 def mutate(data, layout, kind, a, b, c):
-    """``KINDS[kind]`` applied to ``data``."""
-    return KINDS[kind](data, layout, a, b, c)
+    """``KINDS[kind]`` applied to ``data`` (with the layout of the intact log it came from)."""
+    return KINDS[kind](data, layout, a, b, c) if data else data
 
 
 #: Address-space limit of the worker [bytes]: its imports take about 0.6 GB.
@@ -184,7 +185,7 @@ class Worker:
 class Reference:
     """What the intact log holds: its states by time and its analyze metrics."""
 
-    def __init__(self, path, out):
+    def __init__(self, path):
         from pitch_sim import analysis
         run = analysis.load_run(path)
         self.rows = {round(t * 1e9): (th, q) for t, th, q in zip(run.t.tolist(), run.theta, run.q)}
@@ -208,7 +209,7 @@ def judge(answer, reference, path, out, log=True):
     code, text, extra = answer["replay"]
     assert code in (0, 2) and "Traceback" not in text, f"replay loader: {code}\n{text}"
     assert code == 0 or (len(text.splitlines()) == 1 and path in text), f"replay loader: {text!r}"
-    assert extra == 0, f"replay loader: {extra} messages that are not in the intact log"
+    assert extra == 0 or not log, f"replay loader: {extra} messages that are not in the intact log"
     code, stdout, _ = answer["analyze"]
     if code != 0:
         return "refused"

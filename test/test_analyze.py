@@ -9,27 +9,12 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import DOMAIN_ID
-
 from pitch_sim import rosbag_schema
 from pitch_sim.engine import simulate_scenario
 from pitch_sim.evaluation import evaluate
 from pitch_sim.log_reader import read_log
 from pitch_sim.resources import config_path
 from pitch_sim.scenario import Scenario
-
-
-@pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
-    """{scenario name: log path} of lockstep runs recorded through real processes."""
-    from pitch_sim.launcher import run_loop
-    folder = tmp_path_factory.mktemp("runs")
-    logs = {}
-    for name in ("pd", "step_c0.5"):
-        logs[name] = folder / f"{name}.mcap"
-        result = run_loop(config_path(name), record=logs[name], domain_id=DOMAIN_ID)
-        assert result.complete and all(code == 0 for code in result.returncodes.values())
-    return logs
 
 
 def analyze(*args):

@@ -126,18 +126,12 @@ def test_cli_identify_bad_file(tmp_path, capsys):
     assert "columns t, theta, q, moment" in capsys.readouterr().err
 
 
-def test_recorded_mcap_log_with_noise(tmp_path):
+def test_recorded_mcap_log_with_noise(recorded):
     """A PD run through plant + controller + recorder processes, read back from its MCAP log,
     with sensor noise added: the estimates are within 1 % of the scenario's plant."""
-    pytest.importorskip("rclpy")
-    from conftest import DOMAIN_ID
     from pitch_sim.identification import read_mcap
-    from pitch_sim.launcher import run_loop
-    from pitch_sim.resources import config_path
 
-    log = tmp_path / "pd.mcap"
-    run_loop(config_path("pd"), domain_id=DOMAIN_ID, record=log)
-    series = read_mcap(log)
+    series = read_mcap(recorded["pd"])
     assert series.t.size > 5000
     rng = np.random.default_rng(7)
     noisy = Series(series.t, series.theta + rng.normal(0, NOISE_THETA, series.t.size),

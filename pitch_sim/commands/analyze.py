@@ -33,7 +33,7 @@ def _report(run):
 def main(args):
     from .. import analysis
     from ..tables import metrics_table
-    from ..validation import ParameterError
+    from ..validation import LogError, ParameterError
 
     scenario = None
     if args.scenario:
@@ -53,7 +53,12 @@ def main(args):
     results = {}
     for label, run in zip(labels, runs):
         _report(run)
-        results[label] = analysis.run_metrics(run)
+        try:
+            results[label] = analysis.run_metrics(run)
+        except ParameterError as exc:  # e.g. a salvaged log that holds no step
+            note = analysis.salvage_note(run)
+            raise LogError(f"{run.path}: no step metrics from its states ({exc})"
+                           + (f"; {note}" if note else "")) from None
     rows = {label: m.as_dict() for label, m in results.items()}
     if args.compare:
         a, b = labels
