@@ -6,6 +6,7 @@ heavy or ROS dependencies inside ``main`` only, so ``pitch-sim --help`` works an
 
 import argparse
 import importlib
+import os
 import sys
 
 from .validation import LogError, ParameterError
@@ -39,6 +40,9 @@ def main(argv=None):
     except (ParameterError, LogError) as exc:
         print(f"pitch-sim {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into e.g. head, which stopped reading
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":

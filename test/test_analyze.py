@@ -65,9 +65,10 @@ def test_compare_tabulates_differences(recorded, tmp_path):
     assert (tmp_path / "pd" / "metrics.json").exists() and (tmp_path / "step_c0.5" / "series.csv").exists()
 
 
-def engine_log(path, scenario, chunk_size=16384):
+def engine_log(path, scenario, chunk_size=16384, record=None):
     """A log of the offline engine's trajectory as the plant publishes it (state n carries
-    effort u_{n-1}; command n on pitch/moment), with the scenario in the 'pitch_sim' record."""
+    effort u_{n-1}; command n on pitch/moment), with the scenario in the 'pitch_sim' record
+    (or the mapping ``record`` there)."""
     from mcap.writer import CompressionType, Writer
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
@@ -77,7 +78,7 @@ def engine_log(path, scenario, chunk_size=16384):
     with open(path, "wb") as fh:
         w = Writer(fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         w.start(profile="ros2", library="test")
-        w.add_metadata("pitch_sim", {"scenario_yaml": scenario.to_yaml(), "scenario_file": "pd.yaml"})
+        w.add_metadata("pitch_sim", record or {"scenario_yaml": scenario.to_yaml(), "scenario_file": "pd.yaml"})
         ids = {}
         for topic, type_name in (("/pitch/state", "sensor_msgs/msg/JointState"), ("/pitch/moment", "std_msgs/msg/Float64")):
             sid = w.register_schema(type_name, "ros2msg", rosbag_schema.full_definition(type_name).encode())
@@ -232,3 +233,27 @@ def test_fast_decoder_ignores_cdr_padding_bytes(tmp_path):
     log = read_log(path)
     assert log.series[log.channel("/pitch/state").id].fallback == 0
     np.testing.assert_array_equal(log.columns("/pitch/state")["position"], np.arange(500) * 0.5)
+
+
+def test_scenario_recorded_in_a_log_is_checked_like_a_scenario_file(tmp_path):
+    """A typo in the recorded scenario is refused with the known keys listed (exit 2, the log
+    and its record named; --scenario replaces it); a recorded scenario whose record fails
+    its crc32 is not used, and the note says so."""
+    from pitch_sim.mcap_records import metadata_crc
+    scenario = Scenario.from_yaml(config_path("pd"))
+    typo = {"scenario_yaml": scenario.to_yaml().replace("damping:", "dampnig:"), "scenario_file": "pd.yaml"}
+    typo["crc32"] = metadata_crc(typo)
+    path = tmp_path / "typo.mcap"
+    engine_log(path, scenario, record=typo)
+    done = analyze(path, "--no-plots", "--out", tmp_path / "typo")
+    assert done.returncode == 2 and len(done.stderr.splitlines()) == 1
+    assert f"{path}: the scenario recorded in the log is invalid (plant.dampnig=0.5 is invalid: is not a " \
+           "parameter of the plant node (known: allow_unstable," in done.stderr and "--scenario" in done.stderr
+    done = analyze(path, "--no-plots", "--out", tmp_path / "given", "--scenario", "pd")
+    assert done.returncode == 0, done.stderr
+    damaged = dict(typo, scenario_yaml=scenario.to_yaml().replace("damping: 0.5", "damping: 0.7"))
+    engine_log(tmp_path / "crc.mcap", scenario, record=damaged)
+    done = analyze(tmp_path / "crc.mcap", "--no-plots", "--out", tmp_path / "crc")
+    assert done.returncode == 0, done.stderr
+    assert "file damaged (metadata record 'pitch_sim' at byte 33 fails its CRC (damaged); not used)" in done.stdout
+    assert "no scenario" in done.stdout

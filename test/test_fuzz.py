@@ -9,6 +9,7 @@ The longer campaign is bench/fuzz.py (bench/results/fuzz.md).
 """
 
 import os
+import struct
 import types
 
 import pytest
@@ -106,6 +107,23 @@ def foreign_log(path, topics, profile="ros2", encoding="cdr"):
     return path
 
 
+def chunk_log(size, data, compression=b"zstd"):
+    """Header, one chunk declaring ``size`` uncompressed bytes of ``data``, footer."""
+    def record(opcode, content):
+        return bytes([opcode]) + struct.pack("<Q", len(content)) + content
+    chunk = struct.pack("<QQQII", 0, 0, size, 0, len(compression)) + compression + struct.pack("<Q", len(data)) + data
+    magic = b"\x89MCAP0\r\n"
+    return magic + record(1, struct.pack("<I", 4) + b"ros2" + struct.pack("<I", 0)) + record(6, chunk) \
+        + record(2, bytes(20)) + magic
+
+
+def zstd_bomb(path):
+    """A chunk of 200 MiB of zeros in 6 kB of zstd (within the reader's chunk limit)."""
+    import zstandard
+    size = 200 << 20
+    path.write_bytes(chunk_log(size, zstandard.ZstdCompressor(level=19).compress(bytes(size))))
+
+
 FOREIGN = {
     # name: (how to make it, what analyze's error says)
     "text file": (lambda p: p.write_text("not a log\n" * 50), "not an MCAP file"),
@@ -123,6 +141,9 @@ FOREIGN = {
                               "/pitch/state has type std_msgs/msg/String"),
     "json encoding": (lambda p: foreign_log(p, [("/pitch/state", "sensor_msgs/msg/JointState", "{}", [b"{}"] * 5)],
                                             profile="", encoding="json"), "(json), expected"),
+    "chunk declaring 2^40 bytes": (lambda p: p.write_bytes(chunk_log(1 << 40, b"\x28\xb5\x2f\xfd" + bytes(64))),
+                                   "more than the 268435456 this reader accepts"),
+    "zstd bomb": (zstd_bomb, "the rest of the chunk skipped"),
     "garbage schema and payloads": (lambda p: foreign_log(p, [("/pitch/state", "sensor_msgs/msg/JointState",
                                                                "float64[ x\n\0", [b"\0\1\0\0" + bytes(7)] * 5)]),
                                     "could not be decoded"),

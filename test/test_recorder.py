@@ -230,3 +230,63 @@ def test_sigkill_mid_run_salvages_all_but_the_last_flush_interval(processes, tmp
     # Everything published more than the flush interval (plus generous slack for a loaded
     # box) before the kill is in the file.
     assert stamp[-1] >= killed_at - int((0.5 + 2.0) * 1e9)
+
+
+def test_sigkill_mid_run_leaves_a_log_analysed_like_a_complete_one(processes, tmp_path):
+    """Plant, controller and recorder started as ``pitch-sim run`` starts them (lockstep, the
+    scenario file given to the recorder); the recorder is SIGKILLed mid-run, after the step and
+    the peak. The scenario, its parameters and the start time are read from the start of the
+    cut file, and analyze's metrics equal the offline engine's for the states the file holds."""
+    import json
+    import subprocess
+    from datetime import datetime
+
+    from pitch_sim import launcher, mcap_records
+    from pitch_sim.engine import Trajectory, simulate_scenario
+    from pitch_sim.evaluation import evaluate
+    from pitch_sim.resources import config_path
+    from pitch_sim.scenario import Scenario
+
+    text = config_path("pd").read_text().replace("duration: 6.0", "duration: 30.0")
+    assert "duration: 30.0" in text
+    scenario_file = tmp_path / "pd_long.yaml"
+    scenario_file.write_text(text)
+    out = tmp_path / "killed.mcap"
+    [(_, recorder_argv, _)] = launcher.recorder_processes(out, scenario_file)
+    recorder_argv += ["-p", "flush_interval:=0.2"]
+    before = time.time()
+    processes.start(launcher.node_command("pd_controller", scenario_file), name="pd_controller")
+    rec = processes.start(recorder_argv, name="recorder")
+    plant = processes.start(launcher.node_command("plant", scenario_file,
+                                                  {"state_subscribers": 2, "qos_depth": 30001}), name="plant")
+    def states_in_file():
+        return read_log(out).columns("pitch/state").get("position", ()).__len__() if out.exists() else 0
+    assert wait_for(lambda: states_in_file() >= 5000 or plant.poll() is not None, timeout=90, period=0.2)
+    killed = time.time()
+    assert processes.stop(rec, signal.SIGKILL) == -signal.SIGKILL
+    log = read_log(out)
+    n = len(log.columns("pitch/state")["position"])
+    assert not log.complete and 5000 <= n < 30001, (n, log.problems)
+    record = log.metadata["pitch_sim"]  # right after the header, fsync'ed before any message
+    assert record["crc32"] == mcap_records.metadata_crc(record)
+    assert record["scenario_yaml"] == text and record["scenario_file"] == str(scenario_file)
+    assert before < datetime.fromisoformat(record["started_utc"]).timestamp() < killed
+
+    code = ("import sys; sys.modules['rclpy'] = None\nfrom pitch_sim.cli import main\n"
+            f"sys.exit(main(['analyze', {str(out)!r}, '--no-plots', '--out', {str(tmp_path / 'out')!r}]))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "file incomplete (" in done.stdout and "scenario pd_long" in done.stdout
+    summary = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    scenario = Scenario.from_yaml(scenario_file)
+    assert summary["scenario"]["plant"] == scenario.plant_params() and summary["t_step"] == 2.0
+    assert summary["samples"] == n and summary["t_end"] == (n - 1) * scenario.dt
+    offline = simulate_scenario(scenario)
+    head = Trajectory(offline.t[:n], offline.theta[:n], offline.q[:n], offline.moment[:n])
+    series = np.loadtxt(tmp_path / "out" / "series.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(series[:, 1], head.theta)  # lockstep: the engine's states exactly
+    for key, value in evaluate(scenario, head).as_dict().items():
+        if isinstance(value, float):
+            assert summary["metrics"][key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
+        else:
+            assert summary["metrics"][key] == value, key

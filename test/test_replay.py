@@ -179,3 +179,26 @@ def deserialize(data):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     return deserialize_message(data, JointState)
+
+
+def test_replay_salvages_a_cut_log_and_refuses_a_non_log_in_one_line(processes, log, tmp_path):
+    """A log cut in the middle is replayed as far as it can be read, with a warning saying
+    so (exit 0); a file that is no log is one line ``replay: error: …`` and exit status 2."""
+    from sensor_msgs.msg import JointState
+    path, payloads = log
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:path.stat().st_size // 2])
+    probe = Probe({"/pitch/state": JointState})
+    try:
+        got = replay(processes, probe, cut, "replay_cut", N, "/pitch/state", rate=20.0)
+    finally:
+        probe.close()
+    text = (tmp_path / "replay_cut.log").read_text()
+    assert "file incomplete (file ends at byte" in text and "Traceback" not in text
+    assert 0 < len(got) < N and [d for _, d in got] == payloads["state"][:len(got)]
+    bad = tmp_path / "notes.mcap"
+    bad.write_text("not a log\n")
+    proc = processes.node("replay", params={"path": str(bad)}, name="replay_text")
+    assert proc.wait(30) == 2
+    lines = [line for line in proc.log_path.read_text().splitlines() if line.strip()]
+    assert lines == [f"replay: error: {bad}: not an MCAP file (the first 8 bytes are not the MCAP magic)"]
