@@ -1,57 +1,24 @@
 """Fast, ROS-free reading of MCAP logs that salvages what a damaged file still holds.
 
-The file is memory-mapped and its top-level records are walked here, every read bounds-
-checked by ``mcap_records``. Each chunk is decompressed once (bounded, CRC checked) and the
-message records of a channel are located with the MessageIndex records that follow it —
-after checking that they describe the chunk exactly — or, when they are missing or wrong, by
-walking the chunk's records. Messages are decoded by ``cdr_layouts`` (numpy fixed layouts,
-mcap_ros2 for the rest).
-
-What cannot be used is skipped, and ``Log.problems`` says what and where (one line each,
-with byte offsets):
-
-* a file that ends early (recorder killed) is read up to its last complete chunk;
-* a chunk whose decompression, size or CRC check fails is skipped and counted;
-* bytes that do not frame as records (a damaged length or opcode, zeroed or foreign bytes)
-  are skipped up to the next intact chunk, metadata record, data end or footer;
-* a record whose fields do not fit its length is skipped; a repeated chunk is used once;
-* a metadata record with a ``crc32`` entry (the recorder's ``pitch_sim`` record) that does
-  not match it is not used; the summary (schemas, channels, statistics) is used only when
-  the footer's CRC matches, and then the statistics' message counts are checked;
-* bytes after the closing magic are ignored.
-
-A file that cannot be a log (missing, a directory, unreadable, empty, no MCAP magic) raises
-``LogError`` naming the file and what is wrong.
+``read_log(path)`` maps the file, checks it can be a log (a file that cannot — missing, a
+directory, not a regular file, unreadable, empty, no MCAP magic — is a ``LogError`` naming
+it and what is wrong) and reads it with ``log_salvage`` (the salvage rules, every read
+bounds-checked by ``mcap_records``). The ``Log`` holds the channels, each channel's decoded
+``Series`` (numpy columns of the fixed-layout types, raw CDR of the others, see
+``cdr_layouts``), the metadata records, and ``problems``: one line per thing that was
+skipped, with its byte offset.
 """
 
 import mmap
 import stat
-import struct
-import zlib
-from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from . import mcap_records as rec
-from .cdr_layouts import CLOCK, FIXED_TYPES, FLOAT64, JOINT_STATE, FixedDecoder, GenericDecoder, Series, \
-    fields_of, keep_raw
-from .mcap_records import MAGIC, Malformed
+from .cdr_layouts import CLOCK, FLOAT64, JOINT_STATE, GenericDecoder, Series
+from .log_salvage import ChannelInfo, Salvage
+from .mcap_records import MAGIC
 from .validation import LogError
 
 __all__ = ["CLOCK", "FLOAT64", "JOINT_STATE", "ChannelInfo", "Log", "LogError", "Series", "read_log"]
-
-
-@dataclass
-class ChannelInfo:
-    """One channel: topic, schema (type) name, message encoding, channel metadata."""
-
-    id: int
-    topic: str
-    schema_name: str
-    message_encoding: str
-    metadata: dict
-    schema: object = None
 
 
 def regular_file(path):
@@ -112,11 +79,7 @@ class Log:
         self.problems = []
         self.chunks = 0
         self.dropped_chunks = 0
-        self._decoders = {}
         self._generic = None
-        self._seen = {}  # chunk key -> offset
-        self._loose = []  # top-level Message records (channel, log_time, publish_time, bytes)
-        self._statistics = None
 
     @property
     def problem(self):
@@ -132,259 +95,8 @@ class Log:
     # reading -------------------------------------------------------------------------
     def read(self):
         """Read the file (see module doc); raises LogError when it cannot be a log."""
-        self._walk(map_file(self.path))
-        self._finish()
+        Salvage(self).read(map_file(self.path))
         return self
-
-    def _walk(self, mv):
-        """The top-level records, from the magic to the footer or the end of the file."""
-        size, pos = len(mv), len(MAGIC)
-        pending = None  # (Chunk, {channel: offsets}) until its MessageIndex records are read
-        in_summary = False
-        while pos < size:
-            try:
-                opcode, start, stop = rec.frame(mv, pos, size)
-            except Malformed as exc:
-                resume = rec.next_record(mv, pos + 1, lambda p: self._resumable(mv, p))
-                if pending is not None:
-                    self._chunk(*pending, indexes_complete=False)
-                    pending = None
-                if resume is None:
-                    self.problems.append(self._end_note(mv, pos, exc))
-                    return
-                self.problems.append(f"bytes {pos}–{resume} skipped ({exc.what})")
-                pos, in_summary = resume, False
-                continue
-            if pending is not None and opcode != rec.MESSAGE_INDEX:
-                self._chunk(*pending, indexes_complete=True)
-                pending = None
-            f = rec.fields(mv, opcode, start, stop)
-            try:
-                if opcode == rec.FOOTER:
-                    self._footer(mv, pos, f)
-                    return
-                if opcode == rec.DATA_END:
-                    in_summary = True
-                elif in_summary:
-                    pass  # read from the footer's summary_start once its CRC checks
-                elif opcode == rec.CHUNK:
-                    pending = (rec.Chunk(f, pos), {})
-                elif opcode == rec.MESSAGE_INDEX:
-                    channel_id, offsets = rec.message_index(f)
-                    if pending is not None:
-                        pending[1][channel_id] = offsets
-                else:
-                    self._record(opcode, f, pos)
-            except Malformed as exc:
-                self.dropped_chunks += opcode == rec.CHUNK
-                self.problems.append(f"{exc.what}; record skipped")
-            pos = stop
-        if pending is not None:
-            self._chunk(*pending, indexes_complete=False)
-        self.problems.append(f"file ends at byte {size} after a complete record (no footer)")
-
-    @staticmethod
-    def _end_note(mv, pos, exc):
-        """What is wrong at ``pos`` when no intact record follows it: a cut or damage."""
-        size = len(mv)
-        if size - pos < 9:
-            return f"file ends at byte {size} inside the record header at byte {pos} (no footer)"
-        if mv[pos] in rec.KNOWN_OPCODES:
-            (length,) = struct.unpack_from("<Q", mv, pos + 1)
-            return (f"file ends at byte {size} inside a record of {length} bytes (opcode 0x{mv[pos]:02x}) "
-                    f"that starts at byte {pos} (no footer)")
-        return f"bytes {pos}–{size} skipped ({exc.what}; nothing intact follows, no footer)"
-
-    def _resumable(self, mv, pos):
-        """Whether a record that ``rec.next_record`` may resume at starts at ``pos``."""
-        try:
-            opcode, start, stop = rec.frame(mv, pos, len(mv))
-            f = rec.fields(mv, opcode, start, stop)
-            if opcode == rec.CHUNK:
-                rec.Chunk(f, pos, exact=True)
-            elif opcode == rec.METADATA:
-                rec.metadata(f)
-                return f.rest() == 0
-            elif opcode == rec.DATA_END:
-                return stop - start == 4
-            elif opcode == rec.FOOTER:
-                return stop - start == 20 and bytes(mv[stop:stop + len(MAGIC)]) == MAGIC
-            return True
-        except Malformed:
-            return False
-
-    def _record(self, opcode, f, pos):
-        """A top-level or in-chunk record other than chunks and message indexes."""
-        if opcode == rec.HEADER:
-            if self.profile is None:
-                self.profile, self.library = rec.header(f)
-        elif opcode == rec.SCHEMA:
-            self._register(rec.schema(f), f.what)
-        elif opcode == rec.CHANNEL:
-            self._register(rec.channel(f), f.what)
-        elif opcode == rec.METADATA:
-            name, values = rec.metadata(f)
-            if "crc32" in values and rec.metadata_crc(values) != values["crc32"]:
-                self.problems.append(f"metadata record {name!r} at byte {pos} fails its CRC (damaged); not used")
-            elif name in self.metadata and self.metadata[name] != values:
-                self.problems.append(f"metadata record {name!r} at byte {pos} differs from the first one; ignored")
-            else:
-                self.metadata.setdefault(name, values)
-        elif opcode == rec.MESSAGE:
-            channel_id, _, log_time, publish_time = rec.message_header(f)
-            self._loose.append((channel_id, log_time, publish_time, bytes(f.buf[f.pos:f.end])))
-        elif opcode >= 0x80:
-            self.problems.append(f"record with opcode 0x{opcode:02x} at byte {pos} (a user extension) skipped")
-
-    def _register(self, record, where):
-        """Schema (mcap Schema) or channel tuple; a differing redefinition is refused."""
-        if not isinstance(record, tuple):
-            known = self.schemas.setdefault(record.id, record)
-            if (known.name, known.encoding, known.data) != (record.name, record.encoding, record.data):
-                self.problems.append(f"{where}: schema {record.id} redefined differently; ignored")
-            return
-        cid, schema_id, topic, encoding, meta = record
-        schema = self.schemas.get(schema_id)
-        info = ChannelInfo(cid, topic, schema.name if schema else "", encoding, meta, schema)
-        known = self.channels.setdefault(cid, info)
-        if (known.topic, known.schema_name, known.message_encoding) != (topic, info.schema_name, encoding):
-            self.problems.append(f"{where}: channel {cid} redefined as {topic!r}; ignored")
-
-    def _chunk(self, chunk, indexes, indexes_complete):
-        """Decode one chunk (see module doc)."""
-        where = f"chunk at byte {chunk.offset}"
-        if chunk.key() in self._seen:
-            self.problems.append(f"{where} repeats the chunk at byte {self._seen[chunk.key()]}; skipped")
-            return
-        try:
-            data = chunk.records()
-        except Malformed as exc:
-            self.dropped_chunks += 1
-            listed = sum(o.size for o in indexes.values())
-            self.problems.append(f"{exc.what}; chunk skipped" + (f" ({listed} messages by its index)" if listed else ""))
-            return
-        self._seen[chunk.key()] = chunk.offset
-        others = rec.indexed(data, indexes) if indexes else None
-        if others is not None:
-            by_channel = {cid: np.sort(off) for cid, off in indexes.items() if off.size}
-        else:
-            if indexes_complete and indexes:
-                self.problems.append(f"{where}: its message index does not match its records; the chunk was walked")
-            by_channel, others, error = rec.walk(data)
-            if error is not None:
-                self.problems.append(f"{where}: {error.what} (offset {error.offset} of its {len(data)} bytes of "
-                                     "records); the rest of the chunk skipped")
-        for opcode, f in others:
-            try:
-                self._record(opcode, f, None)
-            except Malformed as exc:
-                self.problems.append(f"{where}: {exc.what}; record skipped")
-        buf = np.frombuffer(data, np.uint8)
-        for channel_id, offsets in by_channel.items():
-            series = self.series.setdefault(channel_id, Series())
-            if self.raw:
-                keep_raw(buf, offsets, series)
-            else:
-                self._decoder(channel_id).decode(buf, offsets, series)
-        self.chunks += 1
-
-    def _decoder(self, channel_id):
-        dec = self._decoders.get(channel_id)
-        if dec is None:
-            info = self.channels.get(channel_id)
-            ok = info is not None and info.message_encoding == "cdr"
-            dec = self._decoders[channel_id] = FixedDecoder(info.schema_name if ok else "")
-        return dec
-
-    def _footer(self, mv, pos, f):
-        """The footer: closing magic, trailing bytes, summary CRC, then the summary."""
-        summary_start, _, crc = rec.footer(f)
-        end = f.end + len(MAGIC)
-        if bytes(mv[f.end:end]) != MAGIC:
-            self.problems.append(f"the footer at byte {pos} is not followed by the MCAP magic")
-        else:
-            self.complete = True
-            if end < len(mv):
-                self.problems.append(f"{len(mv) - end} bytes after the end of the log (byte {end}) ignored")
-        if not summary_start:
-            return
-        if not len(MAGIC) <= summary_start <= pos:
-            self.problems.append(f"the footer at byte {pos} points to a summary at byte {summary_start}, "
-                                 "outside the file's data; summary not used")
-            return
-        if crc and zlib.crc32(mv[summary_start:pos + 9 + 16]) != crc:
-            self.problems.append(f"the summary (bytes {summary_start}–{pos}) fails its CRC; not used")
-            return
-        at = summary_start
-        while at < pos:
-            try:
-                opcode, start, stop = rec.frame(mv, at, pos)
-                g = rec.fields(mv, opcode, start, stop)
-                if opcode == rec.STATISTICS:
-                    self._statistics = rec.statistics(g)
-                elif opcode in (rec.SCHEMA, rec.CHANNEL):
-                    self._record(opcode, g, at)
-            except Malformed as exc:
-                self.problems.append(f"summary: {exc.what}; the rest of the summary not used")
-                return
-            at = stop
-
-    def _finish(self):
-        if self._loose:
-            if self.chunks or self.dropped_chunks:
-                self.problems.append(f"{len(self._loose)} message record(s) outside the chunks of a chunked "
-                                     "file ignored (damaged records)")
-            else:
-                for channel_id, log_time, publish_time, data in self._loose:
-                    self.series.setdefault(channel_id, Series()).raw.append((log_time, publish_time, data))
-        orphans = sum(len(s) for cid, s in self.series.items() if cid not in self.channels)
-        if orphans:
-            self.problems.append(f"{orphans} message(s) on channels without a channel record ignored")
-        for channel_id, series in self.series.items():
-            series.columns = {k: np.concatenate(v) for k, v in series.columns.items()}
-            info = self.channels.get(channel_id)
-            if series.raw and info is not None and info.schema_name in FIXED_TYPES and not self.raw:
-                self._decode_raw(info, series)
-        missing = {}
-        for channel_id, expected in (self._statistics or {}).items():
-            info, series = self.channels.get(channel_id), self.series.get(channel_id, Series())
-            got = len(series) + series.undecodable
-            if info is not None and got < expected:
-                missing[info.topic] = expected - got
-        if missing:
-            self.problems.append(f"{sum(missing.values())} of the {sum(self._statistics.values())} messages the "
-                                 "summary's statistics list are missing ("
-                                 + ", ".join(f"{k}: {v}" for k, v in sorted(missing.items())) + ")")
-
-    def _decode_raw(self, info, series):
-        """Decode raw messages of a fixed-layout type with the generic decoder, merge, sort."""
-        decode = self.generic_decoder(info)
-        extra = {k: [] for k in ("log_time", "publish_time")}
-        for log_time, publish_time, data in series.raw:
-            msg = decode(data) if decode else None
-            values = None if msg is None else fields_of(info.schema_name, msg)
-            if values is None:
-                series.undecodable += 1
-                continue
-            extra["log_time"].append(log_time)
-            extra["publish_time"].append(publish_time)
-            for k, v in values.items():
-                extra.setdefault(k, []).append(v)
-        series.fallback = len(extra["log_time"])
-        series.raw = []
-        if series.undecodable:
-            reason = self._generic.failed.get(info.schema.id if info.schema else None, "bytes not of its type")
-            self.problems.append(f"{info.topic}: {series.undecodable} message(s) could not be decoded ({reason}); "
-                                 "dropped")
-        if not series.fallback:
-            return
-        cols = series.columns
-        merged = {}
-        for k, v in extra.items():
-            dt = np.int64 if k.endswith("time") else (cols[k].dtype if k in cols else float)
-            merged[k] = np.concatenate([cols.get(k, np.empty(0, dt)), np.asarray(v, dt)])
-        order = np.argsort(merged["log_time"], kind="stable")
-        series.columns = {k: v[order] for k, v in merged.items()}
 
     # access ----------------------------------------------------------------------------
     def generic_decoder(self, info):
@@ -393,6 +105,11 @@ class Log:
         if self._generic is None:
             self._generic = GenericDecoder()
         return self._generic.decoder_for(info)
+
+    def decoder_failure(self, info):
+        """Why ``generic_decoder(info)`` gave no decoder, or None."""
+        failed = self._generic.failed if self._generic else {}
+        return failed.get(info.schema.id if info.schema else None)
 
     def channel(self, topic):
         """ChannelInfo of ``topic`` (with or without the leading '/'), or None."""

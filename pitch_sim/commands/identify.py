@@ -17,7 +17,8 @@ def add_arguments(parser):
 
 
 def main(args):
-    from ..identification import UNITS, fit_figure, identify, read_series
+    from ..identification import UNITS, fit_figure, identify
+    from ..recorded_series import read_series
     from ..validation import ParameterError
 
     truth = None

@@ -147,7 +147,8 @@ NOISE_THETA, NOISE_Q, NOISE_SEED = 1e-3, 2e-3, 5
 def identify_recorded(path, scenario):
     """Identification on the recorded MCAP of the PD run, as recorded (the node loop has no
     sensor noise) and with seeded white noise (σ_θ = 1 mrad, σ_q = 2 mrad/s) added."""
-    from ..identification import Series, identify, read_mcap
+    from ..identification import Series, identify
+    from ..recorded_series import read_mcap
 
     truth = {"inertia": scenario.plant.inertia, "damping": scenario.plant.damping,
              "stiffness": scenario.plant.stiffness}

@@ -1,0 +1,310 @@
+"""Reading a (possibly damaged) MCAP file into a ``log_reader.Log``: the salvage rules.
+
+The top-level records are walked from the magic to the footer, every read bounds-checked by
+``mcap_records``. Each chunk is decompressed once (bounded, CRC checked) and the message
+records of a channel are located with the MessageIndex records that follow it — after
+checking that they describe the chunk exactly — or, when they are missing or wrong, by
+walking the chunk's records; messages are decoded by ``cdr_layouts``.
+
+What cannot be used is skipped, and ``Log.problems`` says what and where (one line each,
+with byte offsets):
+
+* a file that ends early (recorder killed) is read up to its last complete chunk;
+* a chunk whose decompression, size or CRC check fails is skipped and counted;
+* bytes that do not frame as records (a damaged length or opcode, zeroed or foreign bytes)
+  are skipped up to the next intact chunk, metadata record, data end or footer;
+* a record whose fields do not fit its length is skipped; a repeated chunk is used once;
+  message records outside the chunks of a chunked file are ignored;
+* a metadata record with a ``crc32`` entry (the recorder's ``pitch_sim`` record) that does
+  not match it is not used; the summary (schemas, channels, statistics) is used only when
+  the footer's CRC matches, and then the statistics' message counts are checked;
+* bytes after the closing magic are ignored.
+"""
+
+import struct
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import mcap_records as rec
+from .cdr_layouts import FIXED_TYPES, FixedDecoder, Series, fields_of, keep_raw
+from .mcap_records import MAGIC, Malformed
+
+
+@dataclass
+class ChannelInfo:
+    """One channel: topic, schema (type) name, message encoding, channel metadata."""
+
+    id: int
+    topic: str
+    schema_name: str
+    message_encoding: str
+    metadata: dict
+    schema: object = None
+
+
+class Salvage:
+    """Fills ``log`` (channels, series, metadata, problems, ...) from the file's bytes."""
+
+    def __init__(self, log):
+        self.log = log
+        self._decoders = {}
+        self._seen = {}  # chunk key -> offset
+        self._loose = []  # top-level Message records (channel, log_time, publish_time, bytes)
+        self._statistics = None
+
+    def read(self, mv):
+        """Walk the mapped file ``mv`` and finish the series."""
+        self._walk(mv)
+        self._finish()
+
+    def _walk(self, mv):
+        """The top-level records, from the magic to the footer or the end of the file."""
+        size, pos = len(mv), len(MAGIC)
+        pending = None  # (Chunk, {channel: offsets}) until its MessageIndex records are read
+        in_summary = False
+        while pos < size:
+            try:
+                opcode, start, stop = rec.frame(mv, pos, size)
+            except Malformed as exc:
+                resume = rec.next_record(mv, pos + 1, lambda p: self._resumable(mv, p))
+                if pending is not None:
+                    self._chunk(*pending, indexes_complete=False)
+                    pending = None
+                if resume is None:
+                    self.log.problems.append(self._end_note(mv, pos, exc))
+                    return
+                self.log.problems.append(f"bytes {pos}–{resume} skipped ({exc.what})")
+                pos, in_summary = resume, False
+                continue
+            if pending is not None and opcode != rec.MESSAGE_INDEX:
+                self._chunk(*pending, indexes_complete=True)
+                pending = None
+            f = rec.fields(mv, opcode, start, stop)
+            try:
+                if opcode == rec.FOOTER:
+                    self._footer(mv, pos, f)
+                    return
+                if opcode == rec.DATA_END:
+                    in_summary = True
+                elif in_summary:
+                    pass  # read from the footer's summary_start once its CRC checks
+                elif opcode == rec.CHUNK:
+                    pending = (rec.Chunk(f, pos), {})
+                elif opcode == rec.MESSAGE_INDEX:
+                    channel_id, offsets = rec.message_index(f)
+                    if pending is not None:
+                        pending[1][channel_id] = offsets
+                else:
+                    self._record(opcode, f, pos)
+            except Malformed as exc:
+                self.log.dropped_chunks += opcode == rec.CHUNK
+                self.log.problems.append(f"{exc.what}; record skipped")
+            pos = stop
+        if pending is not None:
+            self._chunk(*pending, indexes_complete=False)
+        self.log.problems.append(f"file ends at byte {size} after a complete record (no footer)")
+
+    @staticmethod
+    def _end_note(mv, pos, exc):
+        """What is wrong at ``pos`` when no intact record follows it: a cut or damage."""
+        size = len(mv)
+        if size - pos < 9:
+            return f"file ends at byte {size} inside the record header at byte {pos} (no footer)"
+        if mv[pos] in rec.KNOWN_OPCODES:
+            (length,) = struct.unpack_from("<Q", mv, pos + 1)
+            return (f"file ends at byte {size} inside a record of {length} bytes (opcode 0x{mv[pos]:02x}) "
+                    f"that starts at byte {pos} (no footer)")
+        return f"bytes {pos}–{size} skipped ({exc.what}; nothing intact follows, no footer)"
+
+    def _resumable(self, mv, pos):
+        """Whether a record that ``rec.next_record`` may resume at starts at ``pos``."""
+        try:
+            opcode, start, stop = rec.frame(mv, pos, len(mv))
+            f = rec.fields(mv, opcode, start, stop)
+            if opcode == rec.CHUNK:
+                rec.Chunk(f, pos, exact=True)
+            elif opcode == rec.METADATA:
+                rec.metadata(f)
+                return f.rest() == 0
+            elif opcode == rec.DATA_END:
+                return stop - start == 4
+            elif opcode == rec.FOOTER:
+                return stop - start == 20 and bytes(mv[stop:stop + len(MAGIC)]) == MAGIC
+            return True
+        except Malformed:
+            return False
+
+    def _record(self, opcode, f, pos):
+        """A top-level or in-chunk record other than chunks and message indexes."""
+        if opcode == rec.HEADER:
+            if self.log.profile is None:
+                self.log.profile, self.log.library = rec.header(f)
+        elif opcode == rec.SCHEMA:
+            self._register(rec.schema(f), f.what)
+        elif opcode == rec.CHANNEL:
+            self._register(rec.channel(f), f.what)
+        elif opcode == rec.METADATA:
+            name, values = rec.metadata(f)
+            if "crc32" in values and rec.metadata_crc(values) != values["crc32"]:
+                self.log.problems.append(f"metadata record {name!r} at byte {pos} fails its CRC (damaged); not used")
+            elif name in self.log.metadata and self.log.metadata[name] != values:
+                self.log.problems.append(f"metadata record {name!r} at byte {pos} differs from the first one; ignored")
+            else:
+                self.log.metadata.setdefault(name, values)
+        elif opcode == rec.MESSAGE:
+            channel_id, _, log_time, publish_time = rec.message_header(f)
+            self._loose.append((channel_id, log_time, publish_time, bytes(f.buf[f.pos:f.end])))
+        elif opcode >= 0x80:
+            self.log.problems.append(f"record with opcode 0x{opcode:02x} at byte {pos} (a user extension) skipped")
+
+    def _register(self, record, where):
+        """Schema (mcap Schema) or channel tuple; a differing redefinition is refused."""
+        if not isinstance(record, tuple):
+            known = self.log.schemas.setdefault(record.id, record)
+            if (known.name, known.encoding, known.data) != (record.name, record.encoding, record.data):
+                self.log.problems.append(f"{where}: schema {record.id} redefined differently; ignored")
+            return
+        cid, schema_id, topic, encoding, meta = record
+        schema = self.log.schemas.get(schema_id)
+        info = ChannelInfo(cid, topic, schema.name if schema else "", encoding, meta, schema)
+        known = self.log.channels.setdefault(cid, info)
+        if (known.topic, known.schema_name, known.message_encoding) != (topic, info.schema_name, encoding):
+            self.log.problems.append(f"{where}: channel {cid} redefined as {topic!r}; ignored")
+
+    def _chunk(self, chunk, indexes, indexes_complete):
+        """Decode one chunk (see module doc)."""
+        where = f"chunk at byte {chunk.offset}"
+        if chunk.key() in self._seen:
+            self.log.problems.append(f"{where} repeats the chunk at byte {self._seen[chunk.key()]}; skipped")
+            return
+        try:
+            data = chunk.records()
+        except Malformed as exc:
+            self.log.dropped_chunks += 1
+            listed = sum(o.size for o in indexes.values())
+            self.log.problems.append(f"{exc.what}; chunk skipped" + (f" ({listed} messages by its index)" if listed else ""))
+            return
+        self._seen[chunk.key()] = chunk.offset
+        others = rec.indexed(data, indexes) if indexes else None
+        if others is not None:
+            by_channel = {cid: np.sort(off) for cid, off in indexes.items() if off.size}
+        else:
+            if indexes_complete and indexes:
+                self.log.problems.append(f"{where}: its message index does not match its records; the chunk was walked")
+            by_channel, others, error = rec.walk(data)
+            if error is not None:
+                self.log.problems.append(f"{where}: {error.what} (offset {error.offset} of its {len(data)} bytes of "
+                                     "records); the rest of the chunk skipped")
+        for opcode, f in others:
+            try:
+                self._record(opcode, f, None)
+            except Malformed as exc:
+                self.log.problems.append(f"{where}: {exc.what}; record skipped")
+        buf = np.frombuffer(data, np.uint8)
+        for channel_id, offsets in by_channel.items():
+            series = self.log.series.setdefault(channel_id, Series())
+            if self.log.raw:
+                keep_raw(buf, offsets, series)
+            else:
+                self._decoder(channel_id).decode(buf, offsets, series)
+        self.log.chunks += 1
+
+    def _decoder(self, channel_id):
+        dec = self._decoders.get(channel_id)
+        if dec is None:
+            info = self.log.channels.get(channel_id)
+            ok = info is not None and info.message_encoding == "cdr"
+            dec = self._decoders[channel_id] = FixedDecoder(info.schema_name if ok else "")
+        return dec
+
+    def _footer(self, mv, pos, f):
+        """The footer: closing magic, trailing bytes, summary CRC, then the summary."""
+        summary_start, _, crc = rec.footer(f)
+        end = f.end + len(MAGIC)
+        if bytes(mv[f.end:end]) != MAGIC:
+            self.log.problems.append(f"the footer at byte {pos} is not followed by the MCAP magic")
+        else:
+            self.log.complete = True
+            if end < len(mv):
+                self.log.problems.append(f"{len(mv) - end} bytes after the end of the log (byte {end}) ignored")
+        if not summary_start:
+            return
+        if not len(MAGIC) <= summary_start <= pos:
+            self.log.problems.append(f"the footer at byte {pos} points to a summary at byte {summary_start}, "
+                                 "outside the file's data; summary not used")
+            return
+        if crc and zlib.crc32(mv[summary_start:pos + 9 + 16]) != crc:
+            self.log.problems.append(f"the summary (bytes {summary_start}–{pos}) fails its CRC; not used")
+            return
+        at = summary_start
+        while at < pos:
+            try:
+                opcode, start, stop = rec.frame(mv, at, pos)
+                g = rec.fields(mv, opcode, start, stop)
+                if opcode == rec.STATISTICS:
+                    self._statistics = rec.statistics(g)
+                elif opcode in (rec.SCHEMA, rec.CHANNEL):
+                    self._record(opcode, g, at)
+            except Malformed as exc:
+                self.log.problems.append(f"summary: {exc.what}; the rest of the summary not used")
+                return
+            at = stop
+
+    def _finish(self):
+        if self._loose:
+            if self.log.chunks or self.log.dropped_chunks:
+                self.log.problems.append(f"{len(self._loose)} message record(s) outside the chunks of a chunked "
+                                     "file ignored (damaged records)")
+            else:
+                for channel_id, log_time, publish_time, data in self._loose:
+                    self.log.series.setdefault(channel_id, Series()).raw.append((log_time, publish_time, data))
+        orphans = sum(len(s) for cid, s in self.log.series.items() if cid not in self.log.channels)
+        if orphans:
+            self.log.problems.append(f"{orphans} message(s) on channels without a channel record ignored")
+        for channel_id, series in self.log.series.items():
+            series.columns = {k: np.concatenate(v) for k, v in series.columns.items()}
+            info = self.log.channels.get(channel_id)
+            if series.raw and info is not None and info.schema_name in FIXED_TYPES and not self.log.raw:
+                self._decode_raw(info, series)
+        missing = {}
+        for channel_id, expected in (self._statistics or {}).items():
+            info, series = self.log.channels.get(channel_id), self.log.series.get(channel_id, Series())
+            got = len(series) + series.undecodable
+            if info is not None and got < expected:
+                missing[info.topic] = expected - got
+        if missing:
+            self.log.problems.append(f"{sum(missing.values())} of the {sum(self._statistics.values())} messages the "
+                                 "summary's statistics list are missing ("
+                                 + ", ".join(f"{k}: {v}" for k, v in sorted(missing.items())) + ")")
+
+    def _decode_raw(self, info, series):
+        """Decode raw messages of a fixed-layout type with the generic decoder, merge, sort."""
+        decode = self.log.generic_decoder(info)
+        extra = {k: [] for k in ("log_time", "publish_time")}
+        for log_time, publish_time, data in series.raw:
+            msg = decode(data) if decode else None
+            values = None if msg is None else fields_of(info.schema_name, msg)
+            if values is None:
+                series.undecodable += 1
+                continue
+            extra["log_time"].append(log_time)
+            extra["publish_time"].append(publish_time)
+            for k, v in values.items():
+                extra.setdefault(k, []).append(v)
+        series.fallback = len(extra["log_time"])
+        series.raw = []
+        if series.undecodable:
+            reason = self.log.decoder_failure(info) or "bytes not of its type"
+            self.log.problems.append(f"{info.topic}: {series.undecodable} message(s) could not be decoded ({reason}); "
+                                 "dropped")
+        if not series.fallback:
+            return
+        cols = series.columns
+        merged = {}
+        for k, v in extra.items():
+            dt = np.int64 if k.endswith("time") else (cols[k].dtype if k in cols else float)
+            merged[k] = np.concatenate([cols.get(k, np.empty(0, dt)), np.asarray(v, dt)])
+        order = np.argsort(merged["log_time"], kind="stable")
+        series.columns = {k: v[order] for k, v in merged.items()}

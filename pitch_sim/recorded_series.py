@@ -1,0 +1,83 @@
+"""A recorded θ, q, u series for identification, from an MCAP log or a CSV file.
+
+The file's kind is told by its first bytes (the MCAP magic), not its name. A log is read
+by ``analysis.load_run`` (so a damaged one is salvaged and ``Series.note`` says what it
+lost); a CSV must have the header ``CSV_COLUMNS`` (optionally ``CSV_OPTIONAL``) like the
+engine's trajectory.csv and analyze's series.csv, and anything else is a LogError naming
+the file, the line and the column.
+"""
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from .identification import Series
+from .log_reader import is_mcap, regular_file
+from .validation import LogError
+
+
+#: Columns of a series CSV: the engine's trajectory.csv has the first four, analyze's
+#: series.csv adds theta_ref (not used here).
+CSV_COLUMNS = ("t", "theta", "q", "moment")
+CSV_OPTIONAL = ("theta_ref",)
+
+
+def read_csv(path):
+    """Series from a CSV with columns t, theta, q, moment (see ``CSV_COLUMNS``); a header
+    with an unknown, missing or repeated column, a row of another length or a value that is
+    not a number is a LogError naming the file, the line and the column."""
+    path = Path(path)
+    regular_file(path)
+    known = CSV_COLUMNS + CSV_OPTIONAL
+    rule = f"a series CSV has columns {', '.join(CSV_COLUMNS)}, optionally {', '.join(CSV_OPTIONAL)}"
+    values = {c: [] for c in CSV_COLUMNS}
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            header = [h.strip() for h in next(reader, [])]
+            if not header:
+                raise LogError(f"{path}: empty, no CSV header line ({rule})")
+            for name in header:
+                if name not in known:
+                    raise LogError(f"{path}: line 1: column {name!r} is not known ({rule})")
+                if header.count(name) > 1:
+                    raise LogError(f"{path}: line 1: column {name!r} appears twice ({rule})")
+            missing = [c for c in CSV_COLUMNS if c not in header]
+            if missing:
+                raise LogError(f"{path}: line 1: no column {missing[0]!r} ({rule})")
+            at = [(c, header.index(c)) for c in CSV_COLUMNS]
+            for row in reader:
+                if not row:
+                    continue
+                if len(row) != len(header):
+                    raise LogError(f"{path}: line {reader.line_num}: {len(row)} values, the header has {len(header)}")
+                for name, i in at:
+                    try:
+                        values[name].append(float(row[i]))
+                    except ValueError:
+                        raise LogError(f"{path}: line {reader.line_num}, column {name}: {row[i][:40]!r} is not "
+                                       "a number") from None
+    except UnicodeDecodeError:
+        raise LogError(f"{path}: neither an MCAP log nor a CSV (not UTF-8 text)") from None
+    except csv.Error as exc:
+        raise LogError(f"{path}: line {reader.line_num}: not CSV ({exc})") from None
+    except OSError as exc:
+        raise LogError(f"{path}: cannot be read ({exc.strerror})") from None
+    cols = {c: np.array(v, float) for c, v in values.items()}
+    return Series(cols["t"], cols["theta"], cols["q"], cols["moment"], str(path))
+
+
+def read_mcap(path):
+    """Series from a recorded MCAP log (via ``analysis.load_run``), with the salvage note of
+    a damaged or incomplete log."""
+    from .analysis import load_run, salvage_note
+
+    run = load_run(path)
+    return Series(np.asarray(run.t, float), np.asarray(run.theta, float), np.asarray(run.q, float),
+                  np.asarray(run.moment, float), str(path), salvage_note(run))
+
+
+def read_series(path):
+    """Series from ``path``: an MCAP log (by its magic bytes) via the log reader, else a CSV."""
+    return read_mcap(path) if is_mcap(Path(path)) else read_csv(path)
