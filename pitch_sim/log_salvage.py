@@ -18,7 +18,10 @@ with byte offsets):
 * a metadata record with a ``crc32`` entry (the recorder's ``pitch_sim`` record) that does
   not match it is not used; the summary (schemas, channels, statistics) is used only when
   the footer's CRC matches, and then the statistics' message counts are checked;
-* bytes after the closing magic are ignored.
+* bytes after the closing magic are ignored;
+* the chunks may decompress to at most ``INFLATE_BUDGET + INFLATE_RATIO`` × the file's size
+  in total (each chunk at most ``mcap_records.MAX_CHUNK_BYTES``), so memory stays
+  proportional to the file whatever its length fields say.
 """
 
 import struct
@@ -30,6 +33,11 @@ import numpy as np
 from . import mcap_records as rec
 from .cdr_layouts import FIXED_TYPES, FixedDecoder, Series, fields_of, keep_raw
 from .mcap_records import MAGIC, Malformed
+
+#: The chunks of a file decompress to at most INFLATE_BUDGET + INFLATE_RATIO × its size
+#: [bytes]; recorded logs take 2–3× (bench/results/fuzz.md), so more is a hostile file.
+INFLATE_BUDGET = 1 << 28
+INFLATE_RATIO = 16
 
 
 @dataclass
@@ -52,10 +60,23 @@ class Salvage:
         self._decoders = {}
         self._seen = {}  # chunk key -> offset
         self._loose = []  # top-level Message records (channel, log_time, publish_time, bytes)
+        self._orphans = 0  # messages on channels without a channel record
         self._statistics = None
+        self._summary_of = None  # footer offset whose summary was read
+        self._inflated, self._budget = 0, 0
 
     def read(self, mv):
-        """Walk the mapped file ``mv`` and finish the series."""
+        """Read the summary when the file ends with a footer (its channels then name the
+        messages of every chunk), walk the file, finish the series."""
+        self._budget = INFLATE_BUDGET + INFLATE_RATIO * len(mv)
+        at = len(mv) - len(MAGIC) - 29
+        if at >= len(MAGIC) and bytes(mv[-len(MAGIC):]) == MAGIC and mv[at] == rec.FOOTER:
+            try:
+                opcode, start, stop = rec.frame(mv, at, len(mv) - len(MAGIC))
+                if stop - start == 20:
+                    self._summary(mv, at, rec.fields(mv, opcode, start, stop))
+            except Malformed:
+                pass  # the walk reaches the footer (or not) and says what is wrong
         self._walk(mv)
         self._finish()
 
@@ -179,8 +200,15 @@ class Salvage:
         if chunk.key() in self._seen:
             self.log.problems.append(f"{where} repeats the chunk at byte {self._seen[chunk.key()]}; skipped")
             return
+        if self._inflated + chunk.size > self._budget:
+            self.log.dropped_chunks += 1
+            self.log.problems.append(f"{where} would take the decompressed total past {self._budget} bytes "
+                                     f"({INFLATE_RATIO}× the file's size + {INFLATE_BUDGET >> 20} MiB), which no "
+                                     "log needs; chunk skipped")
+            return
         try:
             data = chunk.records()
+            self._inflated += len(data)
         except Malformed as exc:
             self.log.dropped_chunks += 1
             listed = sum(o.size for o in indexes.values())
@@ -204,6 +232,9 @@ class Salvage:
                 self.log.problems.append(f"{where}: {exc.what}; record skipped")
         buf = np.frombuffer(data, np.uint8)
         for channel_id, offsets in by_channel.items():
+            if channel_id not in self.log.channels:
+                self._orphans += offsets.size
+                continue
             series = self.log.series.setdefault(channel_id, Series())
             if self.log.raw:
                 keep_raw(buf, offsets, series)
@@ -220,8 +251,7 @@ class Salvage:
         return dec
 
     def _footer(self, mv, pos, f):
-        """The footer: closing magic, trailing bytes, summary CRC, then the summary."""
-        summary_start, _, crc = rec.footer(f)
+        """The footer: closing magic, trailing bytes, then the summary (unless read first)."""
         end = f.end + len(MAGIC)
         if bytes(mv[f.end:end]) != MAGIC:
             self.log.problems.append(f"the footer at byte {pos} is not followed by the MCAP magic")
@@ -229,6 +259,14 @@ class Salvage:
             self.log.complete = True
             if end < len(mv):
                 self.log.problems.append(f"{len(mv) - end} bytes after the end of the log (byte {end}) ignored")
+        if self._summary_of != pos:
+            self._summary(mv, pos, f)
+
+    def _summary(self, mv, pos, f):
+        """Schemas, channels and statistics of the summary the footer at ``pos`` points to,
+        when its CRC matches."""
+        self._summary_of = pos
+        summary_start, _, crc = rec.footer(f)
         if not summary_start:
             return
         if not len(MAGIC) <= summary_start <= pos:
@@ -260,7 +298,8 @@ class Salvage:
             else:
                 for channel_id, log_time, publish_time, data in self._loose:
                     self.log.series.setdefault(channel_id, Series()).raw.append((log_time, publish_time, data))
-        orphans = sum(len(s) for cid, s in self.log.series.items() if cid not in self.log.channels)
+        orphans = self._orphans + sum(len(s) for cid, s in self.log.series.items() if cid not in self.log.channels)
+        self.log.series = {cid: s for cid, s in self.log.series.items() if cid in self.log.channels}
         if orphans:
             self.log.problems.append(f"{orphans} message(s) on channels without a channel record ignored")
         for channel_id, series in self.log.series.items():

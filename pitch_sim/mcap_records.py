@@ -255,8 +255,11 @@ def walk(data, pos=0, end=None):
                 if channel_id is None:
                     raise Malformed(pos, f"message record at offset {pos} has {stop - start} bytes, fewer than 22")
                 offsets.setdefault(channel_id, []).append(pos)
-            else:
+            elif opcode in (SCHEMA, CHANNEL):
                 others.append((opcode, fields(data, opcode, start, stop, "chunk offset")))
+            else:
+                raise Malformed(pos, f"record 0x{opcode:02x} at offset {pos} is not allowed in a chunk "
+                                     "(only schemas, channels and messages)")
             pos = stop
         error = None
     except Malformed as exc:

@@ -107,21 +107,23 @@ def foreign_log(path, topics, profile="ros2", encoding="cdr"):
     return path
 
 
-def chunk_log(size, data, compression=b"zstd"):
-    """Header, one chunk declaring ``size`` uncompressed bytes of ``data``, footer."""
+def chunk_log(size, data, compression=b"zstd", chunks=1):
+    """Header, ``chunks`` chunks declaring ``size`` uncompressed bytes of ``data``, footer."""
     def record(opcode, content):
         return bytes([opcode]) + struct.pack("<Q", len(content)) + content
-    chunk = struct.pack("<QQQII", 0, 0, size, 0, len(compression)) + compression + struct.pack("<Q", len(data)) + data
     magic = b"\x89MCAP0\r\n"
-    return magic + record(1, struct.pack("<I", 4) + b"ros2" + struct.pack("<I", 0)) + record(6, chunk) \
-        + record(2, bytes(20)) + magic
+    out = magic + record(1, struct.pack("<I", 4) + b"ros2" + struct.pack("<I", 0))
+    for k in range(chunks):  # message times differ: not repeats of one chunk
+        out += record(6, struct.pack("<QQQII", k, k, size, 0, len(compression)) + compression
+                      + struct.pack("<Q", len(data)) + data)
+    return out + record(2, bytes(20)) + magic
 
 
-def zstd_bomb(path):
-    """A chunk of 200 MiB of zeros in 6 kB of zstd (within the reader's chunk limit)."""
+def zstd_bomb(path, chunks=1):
+    """Chunks of 200 MiB of zeros in 6 kB of zstd each (within the reader's chunk limit)."""
     import zstandard
     size = 200 << 20
-    path.write_bytes(chunk_log(size, zstandard.ZstdCompressor(level=19).compress(bytes(size))))
+    path.write_bytes(chunk_log(size, zstandard.ZstdCompressor(level=19).compress(bytes(size)), chunks=chunks))
 
 
 FOREIGN = {
@@ -144,6 +146,7 @@ FOREIGN = {
     "chunk declaring 2^40 bytes": (lambda p: p.write_bytes(chunk_log(1 << 40, b"\x28\xb5\x2f\xfd" + bytes(64))),
                                    "more than the 268435456 this reader accepts"),
     "zstd bomb": (zstd_bomb, "the rest of the chunk skipped"),
+    "zstd bombs past the file's budget": (lambda p: zstd_bomb(p, chunks=3), "which no log needs; chunk skipped"),
     "garbage schema and payloads": (lambda p: foreign_log(p, [("/pitch/state", "sensor_msgs/msg/JointState",
                                                                "float64[ x\n\0", [b"\0\1\0\0" + bytes(7)] * 5)]),
                                     "could not be decoded"),
