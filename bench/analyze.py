@@ -1,5 +1,6 @@
 """pitch-sim analyze on a synthetic one-hour 1 kHz log (3.6 M pitch/state + 3.6 M
-pitch/moment = 7.2 M messages, zstd chunks of 1 MiB, the PD scenario's trajectory), timed
+pitch/moment = 7.2 M messages, zstd chunks of 1 MiB with CRCs and a data-section CRC as the
+recorder writes them, the PD scenario's trajectory), timed
 end to end (read + decode + metrics + metrics.json + series.csv, figures optional), next to
 decoding the same file's messages with mcap_ros2's DecoderFactory in the same run.
 
@@ -62,7 +63,7 @@ def generate(path, hours):
     moments[:, 1] = 1
     moments[:, 4:] = command.astype("<f8").view(np.uint8).reshape(-1, 8)
     with open(path, "wb") as fh:
-        w = Writer(fh, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+        w = Writer(fh, chunk_size=1 << 20, compression=CompressionType.ZSTD, enable_data_crcs=True)  # as the recorder
         w.start(profile="ros2", library="bench")
         w.add_metadata("pitch_sim", {"scenario_yaml": scenario.to_yaml(), "scenario_file": "pd_1h.yaml"})
         ids = []

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .mcap_records import MESSAGE_PREFIX, gather_u64
+from .mcap_records import MESSAGE_PREFIX, gather_u64, rows
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64 = "std_msgs/msg/Float64"
@@ -136,11 +136,14 @@ class FixedDecoder:
         self.reference = np.frombuffer(payload, np.uint8)[mask]
         return True
 
-    def decode(self, buf, offsets, series):
-        """Append the records at ``offsets`` of ``buf`` (uint8) to ``series``; odd ones go to raw."""
+    def decode(self, buf, offsets, series, lengths=None):
+        """Append the records at ``offsets`` of ``buf`` (uint8; record ``lengths`` if known)
+        to ``series``; odd ones go to raw."""
         if offsets.size == 0:
             return
-        payload_sizes = gather_u64(buf, offsets + 1).astype(np.int64) - (MESSAGE_PREFIX - 9)
+        if lengths is None:
+            lengths = gather_u64(buf, offsets + 1)
+        payload_sizes = lengths.astype(np.int64) - (MESSAGE_PREFIX - 9)
         if self.size is None:
             start = int(offsets[0]) + MESSAGE_PREFIX
             if not self._detect(bytes(buf[start:start + int(payload_sizes[0])])):
@@ -151,7 +154,7 @@ class FixedDecoder:
         same = payload_sizes == self.size
         width = MESSAGE_PREFIX + self.size
         good = offsets[same]
-        rec = buf[good[:, None] + np.arange(width)]
+        rec = rows(buf, good, width)
         payload = rec[:, MESSAGE_PREFIX:]
         ok = np.all(payload[:, self.mask] == self.reference, axis=1)
         if not ok.all():

@@ -18,6 +18,8 @@ with byte offsets):
 * a metadata record with a ``crc32`` entry (the recorder's ``pitch_sim`` record) that does
   not match it is not used; the summary (schemas, channels, statistics) is used only when
   the footer's CRC matches, and then the statistics' message counts are checked;
+* when nothing else was found, the data section's CRC (in its DataEnd record) is checked,
+  so damage to bytes that no chunk CRC covers is reported too;
 * bytes after the closing magic are ignored;
 * the chunks may decompress to at most ``INFLATE_BUDGET + INFLATE_RATIO`` × the file's size
   in total (each chunk at most ``mcap_records.MAX_CHUNK_BYTES``), so memory stays
@@ -109,6 +111,11 @@ class Salvage:
                     return
                 if opcode == rec.DATA_END:
                     in_summary = True
+                    crc = f.u32("data_section_crc")
+                    if crc and not self.log.problems and zlib.crc32(mv[:pos]) != crc:
+                        self.log.problems.append(
+                            f"the data section (bytes 0–{pos}) fails its CRC: bytes that no chunk CRC covers "
+                            "(record headers, indexes, metadata) are damaged; what was read checked out")
                 elif in_summary:
                     pass  # read from the footer's summary_start once its CRC checks
                 elif opcode == rec.CHUNK:
@@ -215,13 +222,14 @@ class Salvage:
             self.log.problems.append(f"{exc.what}; chunk skipped" + (f" ({listed} messages by its index)" if listed else ""))
             return
         self._seen[chunk.key()] = chunk.offset
-        others = rec.indexed(data, indexes) if indexes else None
-        if others is not None:
-            by_channel = {cid: np.sort(off) for cid, off in indexes.items() if off.size}
+        checked = rec.indexed(data, indexes) if indexes else None
+        if checked is not None:
+            by_channel, others = checked
         else:
             if indexes_complete and indexes:
                 self.log.problems.append(f"{where}: its message index does not match its records; the chunk was walked")
-            by_channel, others, error = rec.walk(data)
+            walked, others, error = rec.walk(data)
+            by_channel = {cid: (off, None) for cid, off in walked.items()}
             if error is not None:
                 self.log.problems.append(f"{where}: {error.what} (offset {error.offset} of its {len(data)} bytes of "
                                      "records); the rest of the chunk skipped")
@@ -231,7 +239,7 @@ class Salvage:
             except Malformed as exc:
                 self.log.problems.append(f"{where}: {exc.what}; record skipped")
         buf = np.frombuffer(data, np.uint8)
-        for channel_id, offsets in by_channel.items():
+        for channel_id, (offsets, lengths) in by_channel.items():
             if channel_id not in self.log.channels:
                 self._orphans += offsets.size
                 continue
@@ -239,7 +247,7 @@ class Salvage:
             if self.log.raw:
                 keep_raw(buf, offsets, series)
             else:
-                self._decoder(channel_id).decode(buf, offsets, series)
+                self._decoder(channel_id).decode(buf, offsets, series, lengths)
         self.log.chunks += 1
 
     def _decoder(self, channel_id):

@@ -267,35 +267,45 @@ def walk(data, pos=0, end=None):
     return {k: np.array(v, np.int64) for k, v in offsets.items()}, others, error
 
 
+def rows(buf, at, width):
+    """(len(at), width) uint8 copy of buf[a:a + width] for each offset a (all in bounds):
+    rows of a strided window view, without an index array per byte."""
+    if not at.size:
+        return np.empty((0, width), np.uint8)
+    return np.lib.stride_tricks.sliding_window_view(buf, width)[at]
+
+
 def gather_u64(buf, at):
     """u64 little endian at each offset ``at`` (int64 array) of the uint8 array ``buf``."""
-    return buf[at[:, None] + np.arange(8)].copy().view("<u8").ravel()
+    return rows(buf, at, 8).view("<u8").ravel()
 
 
 def indexed(data, indexes):
-    """Check a chunk's MessageIndex offsets against its records ``data``: every
-    offset starts a Message record of its channel that fits, records do not overlap, and
-    the bytes between them hold no message the index misses. Returns the (opcode, Fields)
-    of the other records between them, or None when the index does not describe the chunk."""
+    """Check a chunk's MessageIndex offsets against its records ``data``: every offset
+    starts a Message record of its channel that fits, records do not overlap, and the bytes
+    between them hold no message the index misses. Returns ({channel: (sorted offsets,
+    record lengths)}, the (opcode, Fields) of the other records between them), or None when
+    the index does not describe the chunk."""
     parts = [(cid, off) for cid, off in indexes.items() if off.size]
     if not parts:
         return None
     buf = np.frombuffer(data, np.uint8)
-    off = np.concatenate([o for _, o in parts])
-    cid = np.concatenate([np.full(o.size, c, np.int64) for c, o in parts])
     n = buf.size
+    off = np.concatenate([o for _, o in parts])
     if off.min() < 0 or off.max() > n - MESSAGE_PREFIX:
         return None
-    order = np.argsort(off, kind="stable")
-    off, cid = off[order], cid[order]
+    # One sort of offset·2^16 + channel (offsets < 2^28) orders both; repeats are refused below.
+    key = np.sort(np.concatenate([o * 65536 + c for c, o in parts]))
+    off, cid = key >> 16, key & 0xFFFF
     if np.any(buf[off] != MESSAGE):
         return None
     length = gather_u64(buf, off + 1)
-    stop = off + 9 + length.astype(np.int64)
-    if np.any(length < MESSAGE_PREFIX - 9) or np.any(length > n) or np.any(stop > n) or np.any(stop[:-1] > off[1:]):
+    if np.any(length < MESSAGE_PREFIX - 9) or np.any(length > n):
         return None
-    channels = buf[off[:, None] + np.array([9, 10])].astype(np.int64)
-    if np.any(channels[:, 0] + 256 * channels[:, 1] != cid):
+    stop = off + 9 + length.astype(np.int64)
+    if stop[-1] > n or np.any(stop[:-1] > off[1:]):
+        return None
+    if np.any((buf[off + 9] | (buf[off + 10].astype(np.int64) << 8)) != cid):
         return None
     gaps = np.flatnonzero(np.concatenate([[off[0] > 0], off[1:] != stop[:-1], [stop[-1] < n]]))
     starts = np.concatenate([[0], stop])[gaps]
@@ -306,7 +316,11 @@ def indexed(data, indexes):
         if found or error is not None:
             return None
         others += rest
-    return others
+    by_channel = {}
+    for c, _ in parts:
+        mine = cid == c
+        by_channel[c] = (off[mine], length[mine])
+    return by_channel, others
 
 
 def next_record(buf, start, plausible, window=1 << 22):

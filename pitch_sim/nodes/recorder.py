@@ -200,7 +200,10 @@ class Recorder(Node):
         compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                        "none": CompressionType.NONE}[p["compression"]]
         try:
-            self.writer = Writer(self.file, chunk_size=p["chunk_size"], compression=compression)
+            # Data-section CRC on (mcap's default is off): readers then also see damage to the
+            # bytes no chunk CRC covers (record headers, indexes, metadata).
+            self.writer = Writer(self.file, chunk_size=p["chunk_size"], compression=compression,
+                                 enable_data_crcs=True)
             self.writer.start(profile="ros2", library=LIBRARY)
             meta = {"recorder": LIBRARY, "started_utc": datetime.now(timezone.utc).isoformat(),
                     "topics": ",".join(self.wanted)}
