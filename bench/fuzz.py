@@ -16,6 +16,7 @@ Peak memory is the worker's maximum resident set size (it runs under a 2 GiB RLI
 
 import argparse
 import random
+import struct
 import sys
 import tempfile
 import time
@@ -84,9 +85,11 @@ def main():
     worker.stop()
     elapsed = time.perf_counter() - start
 
+    inflated = sum(struct.unpack_from("<Q", data, pos + 9 + 16)[0] for pos, opcode, _ in layout if opcode == 0x06)
     lines = [f"    .venv/bin/python bench/fuzz.py --cases {args.cases} --seed {args.seed}"
-             + (f" --log {args.log}" if args.log else ""), "",
-             f"log: {log} ({len(data)} bytes, {len(layout)} top-level records, {reference.samples} states)", "",
+             + (f" --log {args.log}" if args.log else "") + (f" --domain {args.domain}" if args.domain else ""), "",
+             f"log: {log} ({len(data)} bytes, {len(layout)} top-level records, {reference.samples} states; its "
+             f"chunks decompress to {inflated / len(data):.2f}× its size)", "",
              "| verdict | cases |", "| --- | --- |"]
     for verdict in ("intact", "salvaged", "refused", "traceback", "hang", "broken rule"):
         lines.append(f"| {verdict} | {verdicts[verdict]} |")

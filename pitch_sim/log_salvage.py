@@ -37,7 +37,7 @@ from .cdr_layouts import FIXED_TYPES, FixedDecoder, Series, fields_of, keep_raw
 from .mcap_records import MAGIC, Malformed
 
 #: The chunks of a file decompress to at most INFLATE_BUDGET + INFLATE_RATIO × its size
-#: [bytes]; recorded logs take 2–3× (bench/results/fuzz.md), so more is a hostile file.
+#: [bytes]; a recorded pd log takes 1.9× (bench/results/fuzz.md), so more is a hostile file.
 INFLATE_BUDGET = 1 << 28
 INFLATE_RATIO = 16
 

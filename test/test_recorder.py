@@ -13,6 +13,7 @@ from conftest import DOMAIN_ID, wait_for
 
 from pitch_sim import rosbag_schema
 from pitch_sim.log_reader import read_log
+from pitch_sim.validation import LogError
 
 #: A test publisher process: JointState on pitch/state and Float64 on pitch/moment, message k
 #: carries position k, velocity -k, effort k/2, stamp = its wall publish time; optionally a
@@ -260,7 +261,10 @@ def test_sigkill_mid_run_leaves_a_log_analysed_like_a_complete_one(processes, tm
     plant = processes.start(launcher.node_command("plant", scenario_file,
                                                   {"state_subscribers": 2, "qos_depth": 30001}), name="plant")
     def states_in_file():
-        return read_log(out).columns("pitch/state").get("position", ()).__len__() if out.exists() else 0
+        try:
+            return len(read_log(out).columns("pitch/state").get("position", ()))
+        except LogError:  # not created or still empty
+            return 0
     assert wait_for(lambda: states_in_file() >= 5000 or plant.poll() is not None, timeout=90, period=0.2)
     killed = time.time()
     assert processes.stop(rec, signal.SIGKILL) == -signal.SIGKILL
