@@ -19,7 +19,9 @@ The scenario (plant, input, controller) comes from the log's ``pitch_sim`` metad
 ``evaluation.evaluate(scenario, trajectory)`` (identical to the offline engine's for the
 same states) and t_n = n·Δt exactly when the stamps are on the Δt grid. Without it the step
 is at ``t_step`` if given, else at the first reference change, else at the first change of
-the moment; the reference is the last θ_ref received (if any).
+the moment; the reference is the last θ_ref received (if any). θ_final follows the rule of
+``pitch_sim.final_value``: the scenario's model when its law is the one that ran (the recorded
+commands are checked against it), else estimated from the recorded tail, else the last sample.
 
 A damaged or incomplete log gives the states the reader could recover; ``Run.problems``
 lists what it skipped (``log_reader``) and the gaps in the states. A log that cannot give a
@@ -57,7 +59,6 @@ class Run:
     problem: str | None
     messages: int
     counts: dict = field(default_factory=dict)
-    step_override: bool = False  # t_step given although the scenario defines one
     problems: list = field(default_factory=list)  # what the reader skipped and where, state gaps
 
     def trajectory(self):
@@ -272,9 +273,6 @@ def load_run(path, scenario=None, t_step=None, name=None):
             step = float(t[max(change[0] - 1, 0)] if change.size and change[0] > 0 else t[0])
     if t_step is not None:
         step = t_step
-        override = scenario is not None
-    else:
-        override = False
     if not t[0] <= step < t[-1]:
         raise LogError(f"{log.path}: the states span t = {t[0]:g} … {t[-1]:g} s, which does not contain "
                        f"the step at {step:g} s" + _state(log))
@@ -282,7 +280,7 @@ def load_run(path, scenario=None, t_step=None, name=None):
     problems = ([f"{STATE}: {gaps}"] if gaps else []) + log.problems
     return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
                float(step), reference, log.complete, "; ".join(problems) or None, log.message_count(), counts,
-               step_override=override, problems=problems)
+               problems=problems)
 
 
 def salvage_note(run, limit=3):
@@ -296,15 +294,16 @@ def salvage_note(run, limit=3):
 
 
 def run_metrics(run, **options):
-    """StepMetrics of a run: ``evaluate`` with its scenario, else step_metrics on the series."""
-    from .metrics import step_metrics
-    if run.scenario is not None and not run.step_override:
-        from .evaluation import evaluate
-        return evaluate(run.scenario, run.trajectory(), **options)
-    effort = run.moment
-    if run.scenario is not None and run.scenario.controller is not None:
-        effort = effort - np.asarray(run.scenario.inputs(run.t), float)  # as evaluate: the command
-    return step_metrics(run.t, run.theta, run.t_step, u=effort, reference=run.reference, **options)
+    """StepMetrics of a run, judged against its final value (``evaluation`` module doc): with its
+    scenario ``evaluate`` (the recorded commands checked against the scenario's law), else
+    ``judge`` with θ_final estimated from the series."""
+    from .evaluation import evaluate, judge
+    if run.scenario is not None:
+        return evaluate(run.scenario, run.trajectory(), t_step=run.t_step, theta_ref=run.theta_ref,
+                        recorded=True, **options)
+    from .final_value import final_value
+    final = final_value(None, run.t, run.theta, run.q, run.t_step)
+    return judge(run.t, run.theta, run.t_step, final, u=run.moment, reference=run.reference, **options)
 
 
 def summary(run, metrics):

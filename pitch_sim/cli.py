@@ -6,7 +6,7 @@ heavy or ROS dependencies inside ``main`` only, so ``pitch-sim --help`` works an
 
 import argparse
 import importlib
-import os
+import signal
 import sys
 
 from .validation import LogError, ParameterError
@@ -34,15 +34,14 @@ def build_parser():
 
 def main(argv=None):
     """Entry point; returns the process exit code (2 for bad input: a parameter or a log)."""
+    if hasattr(signal, "SIGPIPE"):  # `pitch-sim ... | head` ends quietly, as other Unix tools do
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     args = build_parser().parse_args(argv)
     try:
         return int(args._main(args) or 0)
     except (ParameterError, LogError) as exc:
         print(f"pitch-sim {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except BrokenPipeError:  # output piped into e.g. head, which stopped reading
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 1
 
 
 if __name__ == "__main__":

@@ -50,6 +50,8 @@ PLANT = (
     Param("input.frequency", 1.0, "Hz", "Sine frequency / chirp start frequency", 0.0, 1e6),
     Param("input.frequency_end", 2.0, "Hz", "Chirp end frequency", 0.0, 1e6),
     Param("input.duration", 10.0, "s", "Chirp duration", 1e-9, 1e9),
+    Param("control_period", 1, "", "Plant steps per controller update; the command is held in between "
+          "(at m > 1 the control instants' states also go to pitch/sample)", 1, 1000000, live=False),
     Param("duration", 0.0, "s", "Simulated time to run, 0 = until stopped", 0.0, 1e9),
     Param("mode", "lockstep", "", "lockstep: wait for each command; realtime: fixed wall-clock schedule",
           choices=("lockstep", "realtime"), live=False),
@@ -59,7 +61,7 @@ PLANT = (
     Param("moment_limit", math.inf, "N·m", "Largest accepted |command|", 1e-12, math.inf),
     Param("limit_policy", "refuse", "", "What to do with a command over moment_limit", choices=("refuse", "clamp")),
     Param("command_publishers", 1, "", "Command publishers to wait for before stepping (0 = open loop)", 0, 100, live=False),
-    Param("state_subscribers", 1, "", "pitch/state subscribers to wait for before stepping", 0, 100, live=False),
+    Param("state_subscribers", 1, "", "pitch/state (and pitch/sample) subscribers to wait for before stepping", 0, 100, live=False),
     Param("start_timeout", 10.0, "s", "Wall time to wait for those before starting anyway", 0.0, 1e6, live=False),
     Param("allowed_controllers", [""], "", "Node names whose commands are accepted; [''] = any"),
     Param("publish_clock", True, "", "Publish /clock (the plant owns simulation time)", live=False),

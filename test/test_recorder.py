@@ -253,11 +253,10 @@ def test_sigkill_mid_run_leaves_a_log_analysed_like_a_complete_one(processes, tm
     scenario_file = tmp_path / "pd_long.yaml"
     scenario_file.write_text(text)
     out = tmp_path / "killed.mcap"
-    [(_, recorder_argv, _)] = launcher.recorder_processes(out, scenario_file)
-    recorder_argv += ["-p", "flush_interval:=0.2"]
+    recorder = {**launcher.recorder_params(out, scenario_file), "flush_interval": 0.2}
     before = time.time()
     processes.start(launcher.node_command("pd_controller", scenario_file), name="pd_controller")
-    rec = processes.start(recorder_argv, name="recorder")
+    rec = processes.start(launcher.node_command("recorder", scenario_file, recorder), name="recorder")
     plant = processes.start(launcher.node_command("plant", scenario_file,
                                                   {"state_subscribers": 2, "qos_depth": 30001}), name="plant")
     def states_in_file():

@@ -4,6 +4,8 @@ Relative names, so ``--ros-args -r __ns:=/uav1`` or remaps move the whole loop:
 
 - ``pitch/state``     sensor_msgs/JointState, joint ``pitch``: position [θ rad], velocity [q rad/s],
   effort [u N·m applied over the step that produced the state]; header.stamp = simulation time.
+- ``pitch/sample``    the same JointState at the control instants only, when the plant's
+  control_period m > 1 (every m-th state); a controller then subscribes to it.
 - ``pitch/moment``    std_msgs/Float64, control moment [N·m], positive increases θ.
 - ``pitch/reference`` std_msgs/Float64, θ_ref [rad] for the controller.
 - ``/clock``          rosgraph_msgs/Clock, the plant's simulation time.
@@ -22,6 +24,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 STATE = "pitch/state"
+#: The states of the control instants when control_period > 1 (the controller's input then).
+SAMPLE = "pitch/sample"
 MOMENT = "pitch/moment"
 REFERENCE = "pitch/reference"
 CLOCK = "/clock"
@@ -79,6 +83,34 @@ def from_state(msg):
     return stamp_nanoseconds(msg.header.stamp) / 1e9, msg.position[i], msg.velocity[i], effort
 
 
+def wait_acknowledged(publishers, timeout):
+    """Wait until every reliable reader acknowledged what ``publishers`` sent, for at most
+    ``timeout`` s in all; returns the topic names still not acknowledged (empty: all delivered)."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    pending = []
+    for pub in publishers:
+        remaining = max(0.0, deadline - time.monotonic())
+        if not pub.wait_for_all_acked(Duration(nanoseconds=int(remaining * 1e9))):
+            pending.append(pub.topic_name)
+    return pending
+
+
+def serve(subscription, callback, limit=None):
+    """Take the messages already delivered to ``subscription`` (at most ``limit``) and hand
+    each to ``callback(message, info)``; no executor turn, no wait. Returns the count taken."""
+    handle, msg_type, raw = subscription.handle, subscription.msg_type, subscription.raw
+    count = 0
+    while limit is None or count < limit:
+        taken = handle.take_message(msg_type, raw)
+        if taken is None:
+            break
+        callback(*taken)
+        count += 1
+    return count
+
+
 class FastWait:
     """Take the next message of a few subscriptions directly from a private wait set.
 
@@ -91,6 +123,14 @@ class FastWait:
         self.context = node.context
         self.subscriptions = tuple(subscriptions)
         self.wait_set = _rclpy.WaitSet(len(self.subscriptions), 0, 0, 0, 0, 0, self.context.handle)
+
+    def take_now(self):
+        """(subscription, message, info) of a message already delivered, or None (no wait)."""
+        for sub in self.subscriptions:
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is not None:
+                return sub, taken[0], taken[1]
+        return None
 
     def take(self, deadline):
         """(subscription, message, info) of the next message before ``deadline`` (time.monotonic), or None."""

@@ -15,6 +15,8 @@ STUDIES = {
     "step-vs-pd": "step_vs_pd",
     "gains": "gains",
     "regimes": "regimes",
+    "control-rate": "control_rate",
+    "scenarios": "scenarios",
 }
 
 

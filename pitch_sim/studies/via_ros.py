@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..engine import Trajectory, simulate_scenario
+from ..evaluation import evaluate
 from ..resources import config_path
 from ..scenario import Scenario
 from . import step_vs_pd
@@ -23,6 +24,8 @@ from .common import critical_damping
 
 #: Metrics whose offline and node-loop values must agree to this (absolute, same units).
 TOLERANCE = 1e-9
+#: The multi-rate case: PD updated every this many plant steps (pitch/sample).
+MULTIRATE_PERIOD = 10
 
 
 def cases(tmp):
@@ -43,6 +46,11 @@ def cases(tmp):
         else:
             path = config_path(sc.name)
         out.append((label, path, sc))
+    pd = Scenario.from_yaml(config_path("pd"))
+    multirate = replace(pd, control_period=MULTIRATE_PERIOD, name=f"pd_m{MULTIRATE_PERIOD}")
+    path = Path(tmp) / f"{multirate.name}.yaml"
+    path.write_text(multirate.to_yaml())
+    out.append((f"PD rejecting step, control_period {MULTIRATE_PERIOD}", path, multirate))
     return out
 
 
@@ -56,8 +64,8 @@ def _metric_differences(m_off, m_other):
     diffs = {}
     for key, a in m_off.items():
         b = m_other[key]
-        if a is None or b is None:
-            diffs[key] = 0.0 if a is b else math.inf
+        if a is None or b is None or isinstance(a, str):
+            diffs[key] = 0.0 if a == b else math.inf
         else:
             diffs[key] = abs(float(a) - float(b))
     return diffs
@@ -74,18 +82,18 @@ def compare_log(path, scenario, offline, m_off):
     row = {"path": Path(path).name, "samples": int(run.t.size), "complete": bool(run.complete)}
     if run.t.size != offline.t.size:
         return {**row, "equal": False, "max_theta_difference": math.inf, "max_metric_difference": math.inf}
-    m_log = step_vs_pd.scenario_metrics(scenario, _held_last(run.trajectory()))
+    m_log = evaluate(scenario, _held_last(run.trajectory()), theta_ref=run.theta_ref, recorded=True).as_dict()
     worst = max(_metric_differences(m_off, m_log).values())
     return {**row, "max_theta_difference": float(np.max(np.abs(run.theta - offline.theta))),
             "max_metric_difference": worst, "equal": bool(worst <= TOLERANCE)}
 
 
-def compare_one(label, path, scenario, domain_id=None, record=None):
+def compare_one(label, path, scenario, domain_id=None, record=None, composed=False):
     """Offline vs node-loop comparison of one scenario (and of its log when ``record``)."""
     from ..launcher import run_loop
 
     offline = simulate_scenario(scenario)
-    result = run_loop(path, domain_id=domain_id, record=record)
+    result = run_loop(path, domain_id=domain_id, record=record, composed=composed)
     ros = result.trajectory
     row = {"scenario": str(path), "samples": int(ros.t.size), "expected_samples": int(offline.t.size),
            "complete": bool(result.complete), "returncodes": result.returncodes}
@@ -95,8 +103,8 @@ def compare_one(label, path, scenario, domain_id=None, record=None):
         return row
     stamp_error = float(np.max(np.abs(ros.t - offline.t)))
     ros_traj = _held_last(Trajectory(offline.t, ros.theta, ros.q, ros.moment))
-    m_off = step_vs_pd.scenario_metrics(scenario, _held_last(offline))
-    m_ros = step_vs_pd.scenario_metrics(scenario, ros_traj)
+    m_off = evaluate(scenario, _held_last(offline)).as_dict()
+    m_ros = evaluate(scenario, ros_traj).as_dict()
     diffs = _metric_differences(m_off, m_ros)
     worst = max(diffs.values())
     row.update(stamp_error=stamp_error,
@@ -110,8 +118,9 @@ def compare_one(label, path, scenario, domain_id=None, record=None):
     return row
 
 
-def compare(out_dir, domain_id=None, progress=print):
-    """Run every case through the node loop; {"cases": {label: row}, "all_equal", ...}."""
+def compare(out_dir, domain_id=None, progress=print, composed=False):
+    """Run every case through the node loop (separate processes, or ``composed`` in one
+    process); {"cases": {label: row}, "all_equal", "layout", ...}."""
     try:
         from .. import launcher  # noqa: F401
     except ImportError as exc:
@@ -125,7 +134,7 @@ def compare(out_dir, domain_id=None, progress=print):
             record = log_dir / f"{scenario.name}.mcap"
             if record.exists():
                 record.unlink()
-            row = compare_one(label, path, scenario, domain_id=domain_id, record=record)
+            row = compare_one(label, path, scenario, domain_id=domain_id, record=record, composed=composed)
             rows[label] = row
             log = row.get("log", {})
             if progress:
@@ -136,6 +145,7 @@ def compare(out_dir, domain_id=None, progress=print):
             if scenario.name == "pd" and record.exists():
                 identification = identify_recorded(record, scenario)
     return {"cases": rows, "all_equal": all(r["equal"] for r in rows.values()),
+            "layout": "composed (one process)" if composed else "separate processes",
             "logs_equal": all(r.get("log", {}).get("equal", False) for r in rows.values()),
             "tolerance": TOLERANCE, "identification": identification}
 
