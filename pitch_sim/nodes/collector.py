@@ -3,7 +3,7 @@
 layout (``serve`` takes what was delivered without an executor turn).
 
 States are taken as serialized CDR (no per-message conversion) and decoded at the end:
-by the fixed one-joint layout (``log_reader.joint_state_layout``) with numpy when every
+by the fixed one-joint layout (``cdr_layouts.joint_state_layout``) with numpy when every
 message has it, else one by one with rclpy.serialization. ``trajectory()`` gives the run in
 the engine's convention: t from header.stamp [s], θ [rad], q [rad/s], moment[n] = effort of
 state n+1 [N·m] (the moment applied from t_n; NaN for the last).
@@ -19,7 +19,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ..engine import Trajectory
-from ..log_reader import joint_state_layout
+from ..cdr_layouts import joint_state_layout
 from . import topics
 from .plant_diagnostics import HARDWARE_ID
 
