@@ -86,7 +86,12 @@ def main():
     elapsed = time.perf_counter() - start
 
     inflated = sum(struct.unpack_from("<Q", data, pos + 9 + 16)[0] for pos, opcode, _ in layout if opcode == 0x06)
-    lines = [f"    .venv/bin/python bench/fuzz.py --cases {args.cases} --seed {args.seed}"
+    lines = ["# Fuzz campaign: damaged copies of a real log through analyze, identify and the replay loader", "",
+             "Each case: one or two mutations of the log (test/fuzzing.py KINDS), then `pitch-sim analyze`, "
+             "`pitch-sim identify` and the replay node's loader in a worker under RLIMIT_AS. intact = exit 0, "
+             "nothing lost; salvaged = exit 0 with a note of what was lost and no recovered state different "
+             "from the intact log; refused = exit 2 with one line naming the file.", "",
+             f"    .venv/bin/python bench/fuzz.py --cases {args.cases} --seed {args.seed}"
              + (f" --log {args.log}" if args.log else "") + (f" --domain {args.domain}" if args.domain else ""), "",
              f"log: {log} ({len(data)} bytes, {len(layout)} top-level records, {reference.samples} states; its "
              f"chunks decompress to {inflated / len(data):.2f}× its size)", "",
