@@ -8,7 +8,8 @@ allocate without bound fails here as a MemoryError instead of swapping the machi
 Requests are JSON lines ``{"path": ..., "out": ...}`` on stdin; each answer is one JSON
 line ``{"analyze": [code, stdout, stderr], "identify": [...], "replay": [code, text, extra],
 "seconds": s, "max_rss_kb": kb}``; ``extra`` counts the messages the replay loader returned
-that are not in INTACT_LOG. An exception escaping a command (what a user would see as a
+that are not in INTACT_LOG. identify fits t = 1.9 … 2.4 s only (``--t-start/--t-end``): the
+whole file is still read and checked, and a case stays short. An exception escaping a command (what a user would see as a
 traceback) is answered as code "traceback" with the formatted traceback.
 """
 
