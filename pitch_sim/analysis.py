@@ -9,7 +9,8 @@ Series of a run (``Run``), rebuilt from ``pitch/state`` (sensor_msgs/JointState)
   recorded ``pitch/moment`` command plus the input profile at t_N (the engine's convention)
   when the scenario is known and a command answered every state (open loop: the input
   profile at t_N), else it repeats moment[N-1]. It is never applied, so θ and q do not
-  depend on it.
+  depend on it. Before a gap (states missing from a damaged log) moment[n] repeats
+  moment[n-1]: the state that carried it is lost.
 * θ_ref(t_n) [rad]: the last ``pitch/reference`` value received before state n (by receive
   time), or the scenario's θ_ref.
 
@@ -21,11 +22,15 @@ is at ``t_step`` if given, else at the first reference change, else at the first
 the moment; the reference is the last θ_ref received (if any). θ_final follows the rule of
 ``pitch_sim.final_value``: the scenario's model when its law is the one that ran (the recorded
 commands are checked against it), else estimated from the recorded tail, else the last sample.
+
+A damaged or incomplete log gives the states the reader could recover; ``Run.problems``
+lists what it skipped (``log_reader``) and the gaps in the states. A log that cannot give a
+run (no states, non-finite values, an invalid recorded scenario, the step outside the
+states) is a LogError naming the file.
 """
 
 import json
 import math
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -54,6 +59,7 @@ class Run:
     problem: str | None
     messages: int
     counts: dict = field(default_factory=dict)
+    problems: list = field(default_factory=list)  # what the reader skipped and where, state gaps
 
     def trajectory(self):
         """The series as an engine Trajectory."""
@@ -138,17 +144,28 @@ def csv_rows(columns):
     return mat.tobytes() if mat.all() else mat[mat != 0].tobytes()
 
 
-def scenario_from_text(text, name="recorded"):
-    """Scenario from the text of a ROS 2 params file."""
+def recorded_scenario(log):
+    """The scenario in the log's ``pitch_sim`` metadata record (None without one), checked
+    like a scenario file; a bad one is a LogError naming the log and the record."""
     from .scenario import Scenario
-    with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as fh:
-        fh.write(text)
+    from .validation import ParameterError
+    record = log.metadata.get("pitch_sim", {})
+    text = record.get("scenario_yaml")
+    if not text:
+        return None
+    source = f"{log.path} (its pitch_sim metadata record)"
     try:
-        scenario = Scenario.from_yaml(fh.name)
-    finally:
-        Path(fh.name).unlink()
-    scenario.name = name
-    return scenario
+        return Scenario.from_text(text, Path(record.get("scenario_file", "recorded")).stem, source)
+    except ParameterError as exc:
+        raise LogError(f"{log.path}: the scenario recorded in the log is invalid ({exc}); "
+                       "give one with --scenario") from None
+
+
+def _state(log):
+    """' (file incomplete: …)' / ' (file damaged: …)' for error messages, '' for a sound log."""
+    if not log.problems:
+        return ""
+    return f" (file {'damaged' if log.complete else 'incomplete'}: {log.note()})"
 
 
 def _require(log, topic, type_name):
@@ -156,14 +173,26 @@ def _require(log, topic, type_name):
     present = ", ".join(f"{k} [{v[0]}]" for k, v in sorted(log.topics().items())) or "none"
     if info is None:
         raise LogError(f"{log.path}: no {topic} ({type_name}) channel in the log; topics present: {present}"
-                       + ("" if log.complete else f" (file incomplete: {log.problem})"))
-    if info.schema_name != type_name:
-        raise LogError(f"{log.path}: {topic} has type {info.schema_name}, expected {type_name}")
+                       + _state(log))
+    if info.schema_name != type_name or info.message_encoding != "cdr":
+        raise LogError(f"{log.path}: {topic} has type {info.schema_name} ({info.message_encoding}), "
+                       f"expected {type_name} (cdr)")
     cols = log.columns(topic)
     if not cols or len(cols.get("log_time", ())) == 0:
-        raise LogError(f"{log.path}: {topic} has no readable {type_name} messages"
-                       + ("" if log.complete else f" (file incomplete: {log.problem})"))
+        raise LogError(f"{log.path}: {topic} has no readable {type_name} messages" + _state(log))
     return cols
+
+
+def _gaps(t, dt):
+    """(indices n after which states are missing, '… states missing …' text or None) of a
+    state series on a Δt grid."""
+    steps = np.rint(np.diff(t) / dt).astype(np.int64)
+    holes = np.flatnonzero(steps > 1)
+    if not holes.size:
+        return holes, None
+    spans = ", ".join(f"{t[i] + dt:g} … {t[i + 1] - dt:g} s" for i in holes[:3].tolist())
+    return holes, (f"{int(np.sum(steps[holes] - 1))} states missing in {holes.size} gap(s) (t = {spans}"
+                   + (", …" if holes.size > 3 else "") + ")")
 
 
 def load_run(path, scenario=None, t_step=None, name=None):
@@ -183,11 +212,14 @@ def load_run(path, scenario=None, t_step=None, name=None):
     q = states["velocity"][idx]
     effort = states["effort"][idx]
     state_log_time = states["log_time"][idx]
+    for label, values in (("position θ", theta), ("velocity q", q), ("effort u", effort)):
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise LogError(f"{log.path}: {STATE} state {int(bad[0])} (t = {stamp[bad[0]] / 1e9:g} s) has "
+                           f"{label} = {values[bad[0]]!r}; the metrics need finite values")
 
     if scenario is None:
-        text = log.metadata.get("pitch_sim", {}).get("scenario_yaml")
-        if text:
-            scenario = scenario_from_text(text, Path(log.metadata["pitch_sim"].get("scenario_file", "recorded")).stem)
+        scenario = recorded_scenario(log)
     t = stamp / 1e9
     if scenario is not None:
         n = np.rint(stamp / (scenario.dt * 1e9)).astype(np.int64)
@@ -197,6 +229,9 @@ def load_run(path, scenario=None, t_step=None, name=None):
     moments = log.columns(MOMENT) if (log.channel(MOMENT) and log.channel(MOMENT).schema_name == FLOAT64) else {}
     moment = np.empty_like(theta)
     moment[:-1] = effort[1:]
+    holes, gaps = _gaps(t, scenario.dt if scenario is not None else float(np.median(np.diff(t))))
+    before = holes[holes > 0]
+    moment[before] = moment[before - 1]  # the state that carried it is missing: hold the last one
     # The command answering the last state exists only if the controller sent it before it stopped.
     last_command = float(moments["data"][-1]) if moments and len(moments["data"]) >= theta.size else None
     if scenario is not None:
@@ -240,10 +275,22 @@ def load_run(path, scenario=None, t_step=None, name=None):
         step = t_step
     if not t[0] <= step < t[-1]:
         raise LogError(f"{log.path}: the states span t = {t[0]:g} … {t[-1]:g} s, which does not contain "
-                       f"the step at {step:g} s" + ("" if log.complete else f" (file incomplete: {log.problem})"))
+                       f"the step at {step:g} s" + _state(log))
     counts = {topic: n for topic, (_, n) in log.topics().items()}
+    problems = ([f"{STATE}: {gaps}"] if gaps else []) + log.problems
     return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
-               float(step), reference, log.complete, log.problem, log.message_count(), counts)
+               float(step), reference, log.complete, "; ".join(problems) or None, log.message_count(), counts,
+               problems=problems)
+
+
+def salvage_note(run, limit=3):
+    """'file incomplete (…)' / 'file damaged (…)' with the first ``limit`` problems of a run
+    read from a damaged or incomplete log, or None for a sound one."""
+    if not run.problems:
+        return None
+    more = len(run.problems) - limit
+    shown = "; ".join(run.problems[:limit]) + (f" (and {more} more, listed in metrics.json)" if more > 0 else "")
+    return f"file {'damaged' if run.complete else 'incomplete'} ({shown})"
 
 
 def run_metrics(run, **options):

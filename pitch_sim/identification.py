@@ -19,10 +19,8 @@ identifiable when u excites the dynamics (step, doublet, chirp, closed-loop comm
 log with constant u cannot separate I, c, k from b and raises a ParameterError.
 """
 
-import csv
 import math
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -47,6 +45,7 @@ class Series:
     q: np.ndarray
     moment: np.ndarray
     source: str = ""
+    note: str | None = None  # what a salvaged log lost (see analysis.salvage_note)
 
     @property
     def dt(self):
@@ -83,38 +82,6 @@ class Identification:
         return {"damping_ratio": zeta, "natural_frequency": wn}
 
 
-def read_csv(path):
-    """Series from a CSV with columns t, theta, q, moment (the engine's trajectory.csv)."""
-    path = Path(path)
-    try:
-        with open(path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except FileNotFoundError:
-        raise ParameterError("log", str(path), "file does not exist") from None
-    need = ("t", "theta", "q", "moment")
-    if not rows or any(c not in rows[0] for c in need):
-        raise ParameterError("log", str(path), f"must be a CSV with columns {', '.join(need)}")
-    try:
-        cols = {c: np.array([float(r[c]) for r in rows]) for c in need}
-    except ValueError as exc:
-        raise ParameterError("log", str(path), f"has a non-numeric value ({exc})") from None
-    return Series(cols["t"], cols["theta"], cols["q"], cols["moment"], str(path))
-
-
-def read_mcap(path):
-    """Series from a recorded MCAP log (via ``analysis.load_run``)."""
-    from .analysis import load_run
-
-    run = load_run(path)
-    return Series(np.asarray(run.t, float), np.asarray(run.theta, float), np.asarray(run.q, float),
-                  np.asarray(run.moment, float), str(path))
-
-
-def read_series(path):
-    """Series from ``path``: .mcap via the log reader, else CSV."""
-    return read_mcap(path) if str(path).endswith(".mcap") else read_csv(path)
-
-
 def check_series(series, t_start=None, t_end=None):
     """Validated (optionally windowed) copy: finite, ≥ 20 samples, on a uniform Δt grid.
 
@@ -136,14 +103,14 @@ def check_series(series, t_start=None, t_end=None):
         bad = ~np.isfinite(values)
         if bad.any():
             raise ParameterError(name, float(values[np.argmax(bad)]),
-                                 f"must be finite (first bad sample {int(np.argmax(bad))})")
+                                 f"must be finite (first bad sample {int(np.argmax(bad))} of {series.source})")
     steps = np.diff(t)
     dt = float(np.median(steps))
     ratio = steps / dt if dt > 0 else steps
     off_grid = np.abs(ratio - np.rint(ratio)) > UNIFORM_RTOL * np.maximum(1.0, ratio) + 1e-9
     if dt <= 0 or (np.rint(ratio) < 1).any() or off_grid.any():
         worst = int(np.argmax(off_grid | (np.rint(ratio) < 1)))
-        raise ParameterError("t", f"step {steps[worst]!r} at sample {worst}",
+        raise ParameterError("t", f"step {steps[worst]!r} at sample {worst} of {series.source}",
                              f"must be a whole multiple of the median Δt = {dt!r} s (uniform sampling)")
     return Series(t, theta, q, moment, series.source)
 
@@ -249,7 +216,7 @@ def identify(series, fit_bias=True, t_start=None, t_end=None):
     u = np.concatenate([p.moment[:-1] for p in parts])
     if np.ptp(u) <= 1e-12 * max(1.0, float(np.max(np.abs(u)))):
         raise ParameterError("moment", f"constant {float(u[0])!r} N·m",
-                             "must vary over the log: with a constant moment I, c, k and the bias "
+                             f"must vary over the log {s.source}: with a constant moment I, c, k and the bias "
                              "are not identifiable (use a step, doublet, chirp or closed-loop log)")
     theta_all = np.concatenate([p.theta for p in parts])
     q_all = np.concatenate([p.q for p in parts])

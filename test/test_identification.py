@@ -8,7 +8,8 @@ import pytest
 from pitch_sim import cli
 from pitch_sim.control import PDController
 from pitch_sim.engine import Trajectory, simulate
-from pitch_sim.identification import Series, check_series, identify, read_csv
+from pitch_sim.identification import Series, check_series, identify
+from pitch_sim.recorded_series import read_csv
 from pitch_sim.inputs import Doublet, Step
 from pitch_sim.model import PitchPlant
 from pitch_sim.validation import ParameterError
@@ -126,18 +127,12 @@ def test_cli_identify_bad_file(tmp_path, capsys):
     assert "columns t, theta, q, moment" in capsys.readouterr().err
 
 
-def test_recorded_mcap_log_with_noise(tmp_path):
+def test_recorded_mcap_log_with_noise(recorded):
     """A PD run through plant + controller + recorder processes, read back from its MCAP log,
     with sensor noise added: the estimates are within 1 % of the scenario's plant."""
-    pytest.importorskip("rclpy")
-    from conftest import DOMAIN_ID
-    from pitch_sim.identification import read_mcap
-    from pitch_sim.launcher import run_loop
-    from pitch_sim.resources import config_path
+    from pitch_sim.recorded_series import read_mcap
 
-    log = tmp_path / "pd.mcap"
-    run_loop(config_path("pd"), domain_id=DOMAIN_ID, record=log)
-    series = read_mcap(log)
+    series = read_mcap(recorded["pd"])
     assert series.t.size > 5000
     rng = np.random.default_rng(7)
     noisy = Series(series.t, series.theta + rng.normal(0, NOISE_THETA, series.t.size),

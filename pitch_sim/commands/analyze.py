@@ -1,7 +1,6 @@
 """``pitch-sim analyze``: metrics, series CSV and figures from recorded MCAP logs (no ROS needed)."""
 
 import json
-import sys
 from pathlib import Path
 
 
@@ -19,20 +18,22 @@ def add_arguments(parser):
 
 
 def _report(run):
-    if not run.complete:
-        print(f"{run.path}: file incomplete ({run.problem}); recovered {run.messages} messages from the "
-              f"complete chunks ({', '.join(f'{k}: {v}' for k, v in sorted(run.counts.items()))})")
+    from .. import analysis
+
+    counts = ", ".join(f"{k}: {v}" for k, v in sorted(run.counts.items()))
+    note = analysis.salvage_note(run)
+    if note:
+        print(f"{run.path}: {note}; recovered {run.messages} messages ({counts})")
     else:
-        print(f"{run.path}: {run.messages} messages ({', '.join(f'{k}: {v}' for k, v in sorted(run.counts.items()))})")
+        print(f"{run.path}: {run.messages} messages ({counts})")
     source = f"scenario {run.scenario.name}" if run.scenario is not None else "no scenario (step found from the data)"
     print(f"  {run.t.size} states, t = {run.t[0]:g} … {run.t[-1]:g} s, step at {run.t_step:g} s, {source}")
 
 
 def main(args):
     from .. import analysis
-    from ..log_reader import LogError
     from ..tables import metrics_table
-    from ..validation import ParameterError
+    from ..validation import LogError, ParameterError
 
     scenario = None
     if args.scenario:
@@ -42,11 +43,7 @@ def main(args):
     paths = list(args.compare) if args.compare else args.logs
     if not paths:
         raise ParameterError("LOG.mcap", "", "give at least one log (or --compare A.mcap B.mcap)")
-    try:
-        runs = [analysis.load_run(p, scenario=scenario, t_step=args.t_step) for p in paths]
-    except LogError as exc:
-        print(f"pitch-sim analyze: error: {exc}", file=sys.stderr)
-        return 2
+    runs = [analysis.load_run(p, scenario=scenario, t_step=args.t_step) for p in paths]
     labels = []
     for run in runs:
         label = run.name
@@ -56,7 +53,12 @@ def main(args):
     results = {}
     for label, run in zip(labels, runs):
         _report(run)
-        results[label] = analysis.run_metrics(run)
+        try:
+            results[label] = analysis.run_metrics(run)
+        except ParameterError as exc:  # e.g. a salvaged log that holds no step
+            note = analysis.salvage_note(run)
+            raise LogError(f"{run.path}: no step metrics from its states ({exc})"
+                           + (f"; {note}" if note else "")) from None
     rows = {label: m.as_dict() for label, m in results.items()}
     if args.compare:
         a, b = labels
