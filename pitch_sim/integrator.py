@@ -105,14 +105,12 @@ def check_dt(plant, dt, kp=0.0, kd=0.0):
 class Stepper:
     """The one RK4 step of the plant with the moment held: ``step(θ, q, u) -> (θ, q)``."""
 
-    __slots__ = ("plant", "dt", "phi", "gamma", "_c")
+    __slots__ = ("plant", "dt", "_c")
 
     def __init__(self, plant, dt):
         self.plant = plant
         self.dt = positive("dt", dt)
-        a, b = plant.state_matrices()
-        self.phi, self.gamma = rk4_map(a, b, self.dt)
-        self._c = tuple(float(v) for v in (*self.phi.ravel(), *self.gamma))
+        self._c = tuple(float(v) for v in rk4_coefficients(plant.inertia, plant.damping, plant.stiffness, self.dt))
 
     def step(self, theta, q, moment):
         """Advance (θ [rad], q [rad/s]) by Δt with moment u [N·m] held."""
@@ -121,38 +119,49 @@ class Stepper:
                 p10 * theta + p11 * q + g1 * moment)
 
 
+def rk4_coefficients(inertia, damping, stiffness, dt):
+    """(Φ00, Φ01, Φ10, Φ11, Γ0, Γ1) of one RK4 step, elementwise over broadcast arrays.
+
+    The entries of ``rk4_map`` for A = [[0, 1], [−k/I, −c/I]], B = [0, 1/I], computed entry
+    by entry, so a member's coefficients are the same bits whatever batch it is in (the
+    scalar Stepper, BatchStepper and the sweep kernel all use this function). ``dt`` [s]
+    may be an array too.
+    """
+    inertia, damping, stiffness, h = np.broadcast_arrays(
+        np.asarray(inertia, float), np.asarray(damping, float), np.asarray(stiffness, float),
+        np.asarray(dt, float))
+    if not np.all(np.isfinite(inertia) & (inertia > 0)):
+        raise ParameterError("inertia", inertia[~(np.isfinite(inertia) & (inertia > 0))][0],
+                             "must be finite and > 0")
+    for name, v in (("damping", damping), ("stiffness", stiffness)):
+        if not np.all(np.isfinite(v)):
+            raise ParameterError(name, v[~np.isfinite(v)][0], "must be finite")
+    if not np.all(np.isfinite(h) & (h > 0)):
+        raise ParameterError("dt", h[~(np.isfinite(h) & (h > 0))][0], "must be > 0")
+    a10 = -stiffness / inertia
+    a11 = -damping / inertia
+    b1 = 1.0 / inertia
+    # Powers of hA for A = [[0, 1], [a10, a11]], entry by entry.
+    m = [np.zeros_like(a10), np.ones_like(a10) * h, h * a10, h * a11]
+    p = [np.ones_like(a10), np.zeros_like(a10), np.zeros_like(a10), np.ones_like(a10)]
+    s = [np.ones_like(a10), np.zeros_like(a10), np.zeros_like(a10), np.ones_like(a10)]
+    power = p
+    for cp, cs in ((1.0, 1 / 2), (1 / 2, 1 / 6), (1 / 6, 1 / 24), (1 / 24, 0.0)):
+        power = [power[0] * m[0] + power[1] * m[2], power[0] * m[1] + power[1] * m[3],
+                 power[2] * m[0] + power[3] * m[2], power[2] * m[1] + power[3] * m[3]]
+        p = [pi + cp * wi for pi, wi in zip(p, power)]
+        s = [si + cs * wi for si, wi in zip(s, power)]
+    return tuple(np.asarray(v, order="C") for v in (*p, h * s[1] * b1, h * s[3] * b1))
+
+
 class BatchStepper:
     """RK4 map over arrays of plants (same Δt): in-place ``step(θ, q, u)`` on float arrays."""
 
     def __init__(self, inertia, damping, stiffness, dt):
-        dt = positive("dt", dt)
-        inertia, damping, stiffness = np.broadcast_arrays(
-            np.asarray(inertia, float), np.asarray(damping, float), np.asarray(stiffness, float))
-        if not np.all(np.isfinite(inertia) & (inertia > 0)):
-            raise ParameterError("inertia", inertia[~(np.isfinite(inertia) & (inertia > 0))][0],
-                                 "must be finite and > 0")
-        for name, v in (("damping", damping), ("stiffness", stiffness)):
-            if not np.all(np.isfinite(v)):
-                raise ParameterError(name, v[~np.isfinite(v)][0], "must be finite")
-        h = dt
-        a10 = -stiffness / inertia
-        a11 = -damping / inertia
-        b1 = 1.0 / inertia
-        # Powers of hA for A = [[0, 1], [a10, a11]], entry by entry.
-        m = [np.zeros_like(a10), np.ones_like(a10) * h, h * a10, h * a11]
-        p = [np.ones_like(a10), np.zeros_like(a10), np.zeros_like(a10), np.ones_like(a10)]
-        s = [np.ones_like(a10), np.zeros_like(a10), np.zeros_like(a10), np.ones_like(a10)]
-        power = p
-        for n, (cp, cs) in enumerate(((1.0, 1 / 2), (1 / 2, 1 / 6), (1 / 6, 1 / 24), (1 / 24, 0.0))):
-            power = [power[0] * m[0] + power[1] * m[2], power[0] * m[1] + power[1] * m[3],
-                     power[2] * m[0] + power[3] * m[2], power[2] * m[1] + power[3] * m[3]]
-            p = [pi + cp * wi for pi, wi in zip(p, power)]
-            s = [si + cs * wi for si, wi in zip(s, power)]
-        self.dt = dt
-        self.shape = a10.shape
-        self.p00, self.p01, self.p10, self.p11 = (np.ascontiguousarray(v) for v in p)
-        self.g0 = np.ascontiguousarray(h * s[1] * b1)
-        self.g1 = np.ascontiguousarray(h * s[3] * b1)
+        self.dt = positive("dt", dt)
+        self.p00, self.p01, self.p10, self.p11, self.g0, self.g1 = rk4_coefficients(
+            inertia, damping, stiffness, self.dt)
+        self.shape = self.p00.shape
         self._tmp = np.empty(self.shape)
         self._tmp2 = np.empty(self.shape)
 
