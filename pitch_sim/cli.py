@@ -17,6 +17,7 @@ COMMANDS = {
     "study": "Reproduce the study: every figure, table, report.md and metrics.json",
     "identify": "Estimate I, c, k and a moment bias from a recorded log (MCAP or CSV)",
     "analyze": "Analyze recorded MCAP logs (no ROS): metrics, series CSV, figures, --compare",
+    "sweep": "Sweep a scenario over grids and distributions of its parameters: table, summary, best member, maps",
 }
 
 

@@ -23,7 +23,8 @@ from numba import njit
 
 #: Rows of the parameter array, one column per member.
 PARAMS = ("p00", "p01", "p10", "p11", "g0", "g1", "kp", "kd", "theta_ref", "feedforward_moment",
-          "ki", "moment_limit", "integral_bound", "magnitude", "theta0", "q0", "y_final", "target")
+          "ki", "moment_limit", "integral_bound", "magnitude", "theta0", "q0", "y_final", "target",
+          "effort_input")
 #: Rows of the result array.
 RESULTS = ("y_initial", "y_final", "step_size", "overshoot", "undershoot", "peak", "peak_time",
            "rise_time", "settling_time", "settled", "iae", "ise", "itae", "effort_abs", "effort_sq",
@@ -92,6 +93,7 @@ def _step_members(par, th, q, integ, u_shape, gap, theta_out, command_out):
     """
     p00, p01, p10, p11, g0, g1 = par[0], par[1], par[2], par[3], par[4], par[5]
     kp, kd, ref, ffm, ki, lim, ibound, mag = par[6], par[7], par[8], par[9], par[10], par[11], par[12], par[13]
+    effort_input = par[18]
     for r in range(th.size):
         y = th[r]
         v = q[r]
@@ -110,7 +112,7 @@ def _step_members(par, th, q, integ, u_shape, gap, theta_out, command_out):
         u = lim[r] if u > lim[r] else (-lim[r] if u < -lim[r] else u)
         total = u + mag[r] * u_shape
         theta_out[r] = y
-        command_out[r] = u
+        command_out[r] = u + effort_input[r] * u_shape
         th[r] = p00[r] * y + p01[r] * v + g0[r] * total
         q[r] = p10[r] * y + p11[r] * v + g1[r] * total
 

@@ -1,0 +1,112 @@
+"""``pitch-sim sweep``: a scenario over grids and distributions of its parameters, on Dask."""
+
+import time
+from pathlib import Path
+
+
+def add_arguments(parser):
+    from ..sweep import space
+    from ..sweep.spec import DEFAULT_OBJECTIVE, DEFAULT_SPEC
+
+    parser.add_argument("scenario", nargs="?", default="pd",
+                        help="scenario YAML (a path, or a name in config/); default: pd")
+    for name, (flag, node, _) in space.PARAMETERS.items():
+        p = space.param(name)
+        parser.add_argument(f"--{flag}", dest=name, default=None, metavar="SWEEP",
+                            help=f"{node} {p.name} [{p.unit or '-'}]: {space.FORMS}")
+    parser.add_argument("--duration", type=float, default=None, help="override the run length [s]")
+    parser.add_argument("--samples", type=int, default=1000, help="Monte Carlo draws (with a distribution); default 1000")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the draws; default 0")
+    parser.add_argument("--spec", default=DEFAULT_SPEC,
+                        help=f"conditions a member must meet, e.g. 'overshoot<=5,settling<=2' (default '{DEFAULT_SPEC}'; "
+                             "stable and settled are always required)")
+    parser.add_argument("--objective", default=DEFAULT_OBJECTIVE,
+                        help=f"metric the best member minimises among those meeting the spec (default {DEFAULT_OBJECTIVE})")
+    parser.add_argument("--scheduler", default="threads",
+                        help="Dask scheduler: threads (default), sync (one thread), or tcp://host:port of a dask.distributed scheduler")
+    parser.add_argument("--workers", type=int, default=None, help="threads for the threaded scheduler (default: all cores)")
+    parser.add_argument("--out", default=None, help="output folder (default: out/sweep_<scenario>)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the figures")
+
+
+def main(args):
+    from ..resources import config_path
+    from ..scenario import Scenario
+    from ..sweep import report, space
+    from ..sweep.run import recheck, run_sweep
+    from ..sweep.spec import best, meets, metric_name, parse_spec, summary
+
+    scenario = Scenario.from_yaml(config_path(args.scenario))
+    if args.duration is not None:
+        scenario.duration = args.duration
+    axes = [space.parse_axis(name, getattr(args, name)) for name in space.PARAMETERS if getattr(args, name) is not None]
+    conditions = parse_spec(args.spec)
+    objective = metric_name(args.objective, "--objective")
+    start = time.perf_counter()
+    sweep = run_sweep(scenario, axes, samples=args.samples, seed=args.seed, scheduler=args.scheduler,
+                      workers=args.workers, progress=True)
+    ok = meets(sweep.results, conditions)
+    winner = best(sweep.results, ok, objective)
+    info = summary(sweep.results, ok)
+    shape = " × ".join(f"{a.name} {len(a.values)}" for a in sweep.grid)
+    if sweep.random:
+        shape = (shape + " × " if shape else "") + f"{sweep.samples} draws of " + ", ".join(
+            f"{a.name}~{a.describe()}" for a in sweep.random)
+    steps = ", ".join(f"{n} steps at dt = {dt:g} s" for dt, n in sweep.steps.items())
+    print(f"sweep {scenario.name}: {sweep.size} members ({shape or 'one member'}), {steps}; "
+          f"spec: {args.spec or 'none'} (and stable, settled)")
+    print(f"{sweep.traj_steps / 1e6:.1f} M traj-steps with metrics in {sweep.seconds:.2f} s = "
+          f"{sweep.traj_steps / sweep.seconds / 1e6:.0f} M traj-steps/s ({args.scheduler})")
+    print(_percentile_table(info))
+    print(f"stable {info['stable']}/{info['members']}, settled {info['settled']}, meet the spec "
+          f"{info['meet_spec']} ({100 * info['fraction_meeting_spec']:.1f} %)")
+    if winner is None:
+        print("best: no member meets the spec")
+    else:
+        print(_describe_best(sweep, winner, objective))
+        check = recheck(sweep, winner)
+        print(f"best member re-run with engine.simulate: max |Δ metric| = {check:.1e}")
+    out = Path(args.out) if args.out else Path("out") / f"sweep_{scenario.name}"
+    out.mkdir(parents=True, exist_ok=True)
+    written = report.write_tables(sweep, ok, out)
+    info.update(scenario=scenario.name, spec=args.spec, objective=objective, seconds=sweep.seconds,
+                traj_steps=sweep.traj_steps, scheduler=str(args.scheduler), shape=list(sweep.shape),
+                axes={a.name: a.describe() for a in axes}, samples=sweep.samples, seed=sweep.seed,
+                best=None if winner is None else _member_record(sweep, winner))
+    written.append(report.write_summary(out / "summary.json", info))
+    if not args.no_plots:
+        written += report.figures(sweep, ok, winner, out, conditions)
+    for path in written:
+        print(f"wrote {path}")
+    print(f"total {time.perf_counter() - start:.2f} s")
+    return 0
+
+
+def _percentile_table(info):
+    from ..sweep.spec import PERCENTILES, SUMMARY_METRICS
+
+    rows = [["metric"] + [f"p{p}" for p in PERCENTILES] + ["members with a value"]]
+    for name, label in SUMMARY_METRICS:
+        stats = info["percentiles"][name]
+        rows.append([label] + [f"{stats[f'p{p}']:.4g}" if stats["n"] else "n/a" for p in PERCENTILES] + [str(stats["n"])])
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))
+                     for r in rows)
+
+
+def _member_record(sweep, index):
+    from ..sweep.report import METRIC_COLUMNS
+
+    record = {"member": index, "parameters": {k: float(v[index]) for k, v in sweep.members.items()},
+              "final_value_source": str(sweep.results["final_value_source"][index])}
+    record["metrics"] = {k: sweep.results[k][index].item() for k in METRIC_COLUMNS}
+    return record
+
+
+def _describe_best(sweep, index, objective):
+    swept = [a.name for a in sweep.grid + sweep.random]
+    params = " ".join(f"{name}={sweep.members[name][index]:.6g}" for name in swept)
+    r = sweep.results
+    return (f"best (min {objective}): {params}: overshoot {r['overshoot'][index]:.3f} %, settling "
+            f"{r['settling_time'][index]:.4f} s, peak moment {r['effort_max'][index]:.4g} N·m, "
+            f"final value {r['y_final'][index]:.6g} rad ({r['final_value_source'][index]})")

@@ -1,0 +1,145 @@
+"""A sweep's outputs: the per-member table (CSV, Parquet), summary.json, heat maps, histograms.
+
+Table columns: ``member`` (flat index, C order over the grid shape), the value of every
+swept parameter (SI units, names as in ``space.PARAMETERS``), ``stable``,
+``final_value_source``, ``meets_spec`` and the metric fields of ``StepMetrics`` (NaN where a
+metric does not exist: not settled, unstable or zero step).
+"""
+
+import json
+
+import numpy as np
+
+from .spec import SUMMARY_METRICS
+
+METRIC_COLUMNS = ("y_initial", "y_final", "step_size", "steady_state_error", "overshoot", "undershoot",
+                  "peak", "peak_time", "rise_time", "settling_time", "settled", "iae", "ise", "itae",
+                  "effort_abs", "effort_sq", "effort_max", "zero_step")
+
+
+def table(sweep, ok):
+    """pyarrow Table of the members (see module doc)."""
+    import pyarrow as pa
+
+    swept = [a.name for a in sweep.grid + sweep.random]
+    columns = {"member": np.arange(sweep.size)}
+    columns.update({name: sweep.members[name] for name in swept})
+    columns.update(stable=sweep.results["stable"], final_value_source=sweep.results["final_value_source"].astype(str),
+                   meets_spec=ok)
+    columns.update({name: sweep.results[name] for name in METRIC_COLUMNS})
+    return pa.table(columns)
+
+
+def write_tables(sweep, ok, out):
+    """members.csv and members.parquet in ``out``; returns the paths."""
+    import pyarrow.csv as pcsv
+    import pyarrow.parquet as pq
+
+    data = table(sweep, ok)
+    pcsv.write_csv(data, out / "members.csv")
+    pq.write_table(data, out / "members.parquet")
+    return [out / "members.csv", out / "members.parquet"]
+
+
+def write_summary(path, info):
+    path.write_text(json.dumps(info, indent=2, default=_json))
+    return path
+
+
+def _json(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
+
+
+def figures(sweep, ok, best, out, conditions=()):
+    """Heat maps of a 2-D grid, metric curves of a 1-D grid, histograms otherwise (Monte Carlo)."""
+    from .. import plots  # noqa: F401  (selects the Agg backend)
+    import matplotlib.pyplot as plt
+
+    if len(sweep.grid) == 2 and not sweep.random:
+        fig = _heat_maps(plt, sweep, ok, best)
+        name = "map"
+    elif len(sweep.grid) == 1 and not sweep.random:
+        fig = _curves(plt, sweep, ok, best)
+        name = "curves"
+    else:
+        fig = _histograms(plt, sweep, ok, conditions)
+        name = "histograms"
+    path = out / f"{name}.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return [path]
+
+
+def _label(name):
+    from .space import param
+
+    p = param(name)
+    return f"{name} [{p.unit}]" if p.unit else name
+
+
+def _heat_maps(plt, sweep, ok, best):
+    ax_x, ax_y = sweep.grid
+    x, y = np.asarray(ax_x.values), np.asarray(ax_y.values)
+    fig, axes = plt.subplots(1, len(SUMMARY_METRICS), figsize=(5.5 * len(SUMMARY_METRICS), 4.6))
+    extent = [x[0], x[-1], y[0], y[-1]]
+    feasible = ok.reshape(sweep.shape).astype(float)
+    for ax, (name, label) in zip(axes, SUMMARY_METRICS):
+        values = sweep.results[name].reshape(sweep.shape)
+        img = ax.imshow(values.T, origin="lower", extent=extent, aspect="auto", interpolation="nearest",
+                        cmap="magma_r" if name == "settling_time" else "viridis")
+        fig.colorbar(img, ax=ax, label=label)
+        if 0 < feasible.sum() < feasible.size and min(x.size, y.size) > 1:
+            ax.contour(x, y, feasible.T, levels=[0.5], colors="tab:red", linewidths=1)
+        if best is not None:
+            i, j = np.unravel_index(best, sweep.shape)
+            ax.plot(x[i], y[j], "r*", ms=14, mec="k", label=f"best: {ax_x.name} = {x[i]:g}, {ax_y.name} = {y[j]:g}")
+        ax.set_xlabel(_label(ax_x.name))
+        ax.set_ylabel(_label(ax_y.name))
+        ax.set_title(label + (" (blank: not settled)" if name == "settling_time" else ""))
+    axes[0].legend(fontsize=7, loc="upper left")
+    fig.suptitle(f"{sweep.scenario.name}: red contour = edge of the members meeting the spec")
+    fig.tight_layout()
+    return fig
+
+
+def _curves(plt, sweep, ok, best):
+    (axis,) = sweep.grid
+    x = np.asarray(axis.values)
+    fig, axes = plt.subplots(len(SUMMARY_METRICS), 1, sharex=True, figsize=(7, 8))
+    for ax, (name, label) in zip(axes, SUMMARY_METRICS):
+        values = sweep.results[name]
+        ax.plot(x, values, "-", lw=1.2)
+        ax.plot(x[ok], values[ok], "o", ms=3, color="tab:green", label="meets spec")
+        if best is not None:
+            ax.plot(x[best], values[best], "r*", ms=12, mec="k", label="best")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel(_label(axis.name))
+    fig.tight_layout()
+    return fig
+
+
+def _histograms(plt, sweep, ok, conditions):
+    fig, axes = plt.subplots(1, len(SUMMARY_METRICS), figsize=(5.5 * len(SUMMARY_METRICS), 4.2))
+    limits = {name: value for name, _, value in conditions}
+    for ax, (name, label) in zip(axes, SUMMARY_METRICS):
+        values = sweep.results[name]
+        finite = values[np.isfinite(values)]
+        if finite.size:
+            ax.hist(finite, bins=min(60, max(10, finite.size // 50)), color="tab:blue", alpha=0.8)
+        if name in limits:
+            ax.axvline(limits[name], color="tab:red", lw=1.2, label=f"spec {limits[name]:g}")
+            ax.legend(fontsize=8)
+        missing = values.size - finite.size
+        ax.set_xlabel(label)
+        ax.set_ylabel("members")
+        ax.set_title(f"{label}" + (f" ({missing} without a value)" if missing else ""))
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{sweep.scenario.name}: {sweep.size} members, {100 * ok.mean():.1f} % meet the spec")
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,265 @@
+"""Run a sweep: members from a scenario and its axes, blocks of members on Dask, results.
+
+The members are split into independent blocks (``block_members`` each, per time grid); each
+block is one call of the compiled kernel (``kernel.run_block``, which releases the GIL), so
+blocks run in parallel on Dask: its threaded scheduler by default (``scheduler="threads"``,
+``workers`` threads), ``"sync"`` for one thread, or a ``dask.distributed`` scheduler address
+``tcp://host:port`` (or a ``distributed.Client``). Results do not depend on the scheduler or
+the block size: each member's numbers come from its own loop.
+"""
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from ..evaluation import scenario_step
+from ..inputs import Doublet, Pulse, Step, Zero
+from ..integrator import rk4_coefficients
+from ..metrics import WINDOW_EPS, ZERO_STEP_RTOL
+from ..validation import ParameterError
+from . import kernel, space
+from .equilibrium import SOURCES, final_value
+
+#: Input profiles a sweep accepts: they end constant, so the model has a final value.
+SETTLING_INPUTS = (Zero, Step, Pulse, Doublet)
+METRIC_OPTIONS = {"settling_band": 0.02, "rise_limits": (0.1, 0.9), "settle_hold": 0.1}
+
+
+@dataclasses.dataclass
+class SweepResult:
+    """Members {name: (M,)} and results {field: (M,)}; ``shape`` is the members' grid shape."""
+
+    scenario: object
+    members: dict
+    results: dict
+    shape: tuple
+    grid: list
+    random: list
+    samples: int
+    seed: int
+    steps: dict
+    seconds: float
+
+    @property
+    def size(self):
+        return self.results["overshoot"].size
+
+    @property
+    def traj_steps(self):
+        """Σ over members of their RK4 steps."""
+        return int(sum(self.steps[dt] * int(np.count_nonzero(self.members["dt"] == dt)) for dt in self.steps))
+
+
+def base_values(scenario):
+    """{name: value} of every sweepable parameter in a scenario (open loop: zero gains)."""
+    p, c = scenario.plant, scenario.controller
+    values = {"inertia": p.inertia, "damping": p.damping, "stiffness": p.stiffness, "dt": scenario.dt,
+              "theta0": scenario.theta0, "q0": scenario.q0,
+              "magnitude": getattr(scenario.inputs, "magnitude", 0.0)}
+    names = ("kp", "kd", "ki", "theta_ref", "feedforward_stiffness", "moment_limit", "integral_limit")
+    if c is None:
+        values.update(dict.fromkeys(names, 0.0), moment_limit=math.inf, integral_limit=math.inf)
+    else:
+        values.update({n: getattr(c, n) for n in names})
+    return values
+
+
+def _check(scenario, axes, members):
+    if not isinstance(scenario.inputs, SETTLING_INPUTS):
+        raise ParameterError("input.type", type(scenario.inputs).__name__.lower(),
+                             "a sweep needs an input that ends constant (none, step, pulse, doublet), "
+                             "so that each member has a model final value")
+    names = {a.name for a in axes}
+    if scenario.controller is None:
+        gains = sorted(n for n in names if space.PARAMETERS[n][1] == "controller")
+        if gains:
+            raise ParameterError("--" + space.PARAMETERS[gains[0]][0], "given",
+                                 f"scenario {scenario.name} is open loop (no pd_controller section)")
+    if "magnitude" in names and isinstance(scenario.inputs, Zero):
+        raise ParameterError("--input-magnitude", "given", f"scenario {scenario.name} has no input profile")
+    if not scenario.plant.allow_unstable:
+        for name in ("damping", "stiffness"):
+            if (members[name] < 0).any():
+                raise ParameterError("--" + name, float(members[name][np.argmax(members[name] < 0)]),
+                                     "must be >= 0 (the scenario does not set allow_unstable)")
+
+
+def steps_for(dt, duration):
+    """RK4 steps of a run: duration/dt, a whole number (to 1e-9) as ``Scenario.steps``."""
+    n = duration / dt
+    if abs(n - round(n)) > 1e-9 * max(1.0, n):
+        raise ParameterError("dt", dt, f"must divide the duration {duration:g} s into whole steps")
+    return int(round(n))
+
+
+def pack(members, index, controlled, y_final, target):
+    """The kernel's parameter array (kernel.PARAMS rows) for the members at ``index``."""
+    m = {k: v[index] for k, v in members.items()}
+    par = np.empty((len(kernel.PARAMS), index.size))
+    coefficients = rk4_coefficients(m["inertia"], m["damping"], m["stiffness"], m["dt"])
+    for row, values in zip(kernel.PARAMS[:6], coefficients):
+        par[kernel.P[row]] = values
+    for row in ("kp", "kd", "theta_ref", "ki", "moment_limit", "magnitude", "theta0", "q0"):
+        par[kernel.P[row]] = m[row]
+    par[kernel.P["feedforward_moment"]] = m["feedforward_stiffness"] * m["theta_ref"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        par[kernel.P["integral_bound"]] = np.where(m["ki"] != 0.0, m["integral_limit"] / m["ki"], np.inf)
+    par[kernel.P["effort_input"]] = 0.0 if controlled else m["magnitude"]
+    par[kernel.P["y_final"]] = y_final[index]
+    par[kernel.P["target"]] = target[index]
+    return par
+
+
+def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers=None,
+              block_members=2048, progress=False):
+    """Every member's metrics (``SweepResult``); see the module doc for the scheduler."""
+    members, shape, grid, random = space.build(axes, base_values(scenario), samples, seed)
+    _check(scenario, axes, members)
+    controlled = scenario.controller is not None
+    unit = Zero() if isinstance(scenario.inputs, Zero) else dataclasses.replace(scenario.inputs, magnitude=1.0)
+    t_step, _ = scenario_step(scenario)
+    dts = np.unique(members["dt"])
+    grids = {}
+    input_final = np.zeros(members["dt"].size)
+    for dt in dts:
+        n = steps_for(float(dt), scenario.duration)
+        t = np.arange(n + 1) * float(dt)
+        if not t[0] <= t_step < t[-1]:
+            raise ParameterError("input.time", t_step, f"must lie in the run [0, {t[-1]:g}) s")
+        shape_in = np.asarray(unit(t), dtype=float)
+        grids[float(dt)] = (n, t, shape_in)
+        input_final[members["dt"] == dt] = shape_in[-1]
+    input_final *= members["magnitude"]
+    y_final, source, stable = final_value(
+        members["inertia"], members["damping"], members["stiffness"], members["dt"], members["kp"],
+        members["kd"], members["ki"], members["theta_ref"], members["feedforward_stiffness"],
+        members["moment_limit"], members["integral_limit"], input_final)
+    target = members["theta_ref"] if controlled else y_final
+    blocks = []
+    for dt, (n, t, shape_in) in grids.items():
+        index = np.flatnonzero(members["dt"] == dt)
+        first = int(np.searchsorted(t, t_step - WINDOW_EPS, side="left"))
+        if t.size - first < 3:
+            raise ParameterError("input.time", t_step, "leaves fewer than 3 samples after the step")
+        j = int(np.searchsorted(t, t_step, side="right")) - 1
+        w_j = (t_step - t[j]) / (t[j + 1] - t[j])
+        grid_args = (t, shape_in, dt, first, j, w_j, t_step, METRIC_OPTIONS["settling_band"],
+                     *METRIC_OPTIONS["rise_limits"], METRIC_OPTIONS["settle_hold"], ZERO_STEP_RTOL)
+        for lo in range(0, index.size, block_members):
+            sub = index[lo:lo + block_members]
+            blocks.append((sub, pack(members, sub, controlled, y_final, target), grid_args))
+    start = time.perf_counter()
+    outputs = compute_blocks(blocks, scheduler, workers, progress)
+    seconds = time.perf_counter() - start
+    results = {name: np.empty(members["dt"].size) for name in kernel.RESULTS}
+    for (sub, _, _), out in zip(blocks, outputs):
+        for name, row in kernel.R.items():
+            results[name][sub] = out[row]
+    results["settled"] = results["settled"] == 1.0
+    results["zero_step"] = results["zero_step"] == 1.0
+    results["steady_state_error"] = (members["theta_ref"] - y_final) if controlled else np.full_like(y_final, np.nan)
+    results["stable"] = stable
+    results["final_value_source"] = np.asarray(SOURCES, dtype=object)[source]
+    return SweepResult(scenario, members, results, shape, grid, random, samples if random else 1, seed,
+                       {dt: g[0] for dt, g in grids.items()}, seconds)
+
+
+def _block(par, grid_args):
+    return kernel.run_block(par, *grid_args)
+
+
+def compute_blocks(blocks, scheduler="threads", workers=None, progress=False):
+    """Kernel outputs of ``blocks`` [(index, par, grid args)] in order, on Dask."""
+    import dask
+
+    tasks = [dask.delayed(_block, pure=False)(par, args) for _, par, args in blocks]
+    bar = _progress_bar(len(tasks), progress)
+    try:
+        if _is_distributed(scheduler):
+            return _on_cluster(tasks, scheduler, bar)
+        from dask.callbacks import Callback
+
+        class Ticks(Callback):
+            def _posttask(self, key, result, dsk, state, worker_id):
+                if bar is not None and str(key).startswith("_block"):
+                    bar.update(1)
+
+        with Ticks():
+            return list(dask.compute(*tasks, scheduler=scheduler, num_workers=workers))
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _is_distributed(scheduler):
+    return not isinstance(scheduler, str) or scheduler.startswith(("tcp://", "tls://", "inproc://"))
+
+
+def _on_cluster(tasks, scheduler, bar):
+    from distributed import Client, as_completed
+
+    client = scheduler if not isinstance(scheduler, str) else Client(scheduler, timeout="10s")
+    try:
+        futures = client.compute(tasks)
+        if bar is not None:
+            for _ in as_completed(futures):
+                bar.update(1)
+        return client.gather(futures)
+    finally:
+        if client is not scheduler:
+            client.close()
+
+
+def _progress_bar(total, progress):
+    """A tqdm bar that appears only when the sweep takes longer than a second."""
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="block", delay=1.0, leave=False)
+
+
+def member_scenario(sweep, index):
+    """The Scenario of one member (for ``engine.simulate``)."""
+    from ..control import PDController
+    from ..model import PitchPlant
+
+    m = {k: float(v[index]) for k, v in sweep.members.items()}
+    base = sweep.scenario
+    controller = None
+    if base.controller is not None:
+        controller = PDController(kp=m["kp"], kd=m["kd"], theta_ref=m["theta_ref"], moment_limit=m["moment_limit"],
+                                  feedforward_stiffness=m["feedforward_stiffness"], ki=m["ki"],
+                                  integral_limit=m["integral_limit"])
+    inputs = base.inputs if isinstance(base.inputs, Zero) else dataclasses.replace(base.inputs, magnitude=m["magnitude"])
+    return dataclasses.replace(base, plant=PitchPlant(m["inertia"], m["damping"], m["stiffness"], base.plant.allow_unstable),
+                               inputs=inputs, controller=controller, theta0=m["theta0"], q0=m["q0"], dt=m["dt"])
+
+
+def simulate_member(sweep, index):
+    """One member through ``engine.simulate`` and ``step_metrics`` (the node's code path), as a dict."""
+    from ..engine import simulate_scenario
+    from ..metrics import step_metrics
+
+    scenario = member_scenario(sweep, index)
+    trajectory = simulate_scenario(scenario)
+    t_step, reference = scenario_step(scenario)
+    effort = trajectory.moment - (scenario.inputs(trajectory.t) if scenario.controller is not None else 0.0)
+    return step_metrics(trajectory.t, trajectory.theta, t_step, u=effort, final_value=sweep.results["y_final"][index],
+                        reference=reference, **METRIC_OPTIONS).as_dict()
+
+
+def recheck(sweep, index):
+    """max |sweep − simulate| over the metrics of one member (relative above 1)."""
+    single = simulate_member(sweep, index)
+    worst = 0.0
+    for key, value in single.items():
+        if value is None or isinstance(value, bool):
+            continue
+        mine = float(sweep.results[key][index])
+        if np.isnan(mine) and np.isnan(value):
+            continue
+        worst = max(worst, abs(mine - value) / max(1.0, abs(value)))
+    return worst

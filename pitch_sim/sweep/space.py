@@ -1,0 +1,141 @@
+"""What a sweep varies: values, ranges (grid axes) and distributions (Monte Carlo) per parameter.
+
+Each sweepable parameter takes one of
+
+    VALUE                    a constant (replaces the scenario's value)
+    A,B,C                    a grid axis with these values
+    START:STOP:COUNT         a grid axis of COUNT evenly spaced values (numpy.linspace)
+    normal:MEAN:STD          a Monte Carlo draw per member (Gaussian)
+    uniform:LOW:HIGH         a Monte Carlo draw per member (uniform on [LOW, HIGH))
+
+The members are the Cartesian product of the grid axes (in ``PARAMETERS`` order) times
+``samples`` Monte Carlo draws when any parameter has a distribution (numpy's default_rng
+seeded with ``seed``, one stream per parameter in ``PARAMETERS`` order). Units are those of
+the scenario parameters (``parameters.PLANT``/``CONTROLLER``); every member is checked
+against the same ranges.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import parameters
+from ..validation import ParameterError
+
+#: name -> (flag, node table, parameter name in that table).
+PARAMETERS = {
+    "inertia": ("inertia", "plant", "inertia"), "damping": ("damping", "plant", "damping"),
+    "stiffness": ("stiffness", "plant", "stiffness"), "dt": ("dt", "plant", "dt"),
+    "theta0": ("theta0", "plant", "theta0"), "q0": ("q0", "plant", "q0"),
+    "magnitude": ("input-magnitude", "plant", "input.magnitude"),
+    "kp": ("kp", "controller", "kp"), "kd": ("kd", "controller", "kd"), "ki": ("ki", "controller", "ki"),
+    "theta_ref": ("theta-ref", "controller", "theta_ref"),
+    "feedforward_stiffness": ("feedforward-stiffness", "controller", "feedforward_stiffness"),
+    "moment_limit": ("moment-limit", "controller", "moment_limit"),
+    "integral_limit": ("integral-limit", "controller", "integral_limit"),
+}
+FORMS = "VALUE, A,B,..., START:STOP:COUNT, normal:MEAN:STD or uniform:LOW:HIGH"
+DISTRIBUTIONS = ("normal", "uniform")
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One parameter's sweep: ``values`` (grid or constant) or a distribution (kind, a, b)."""
+
+    name: str
+    values: tuple = ()
+    distribution: str = ""
+    a: float = math.nan
+    b: float = math.nan
+
+    @property
+    def is_grid(self):
+        return not self.distribution and len(self.values) > 1
+
+    def describe(self):
+        if self.distribution:
+            return f"{self.distribution}:{self.a:g}:{self.b:g}"
+        return ",".join(f"{v:g}" for v in self.values)
+
+
+def param(name):
+    """The parameters.Param of a sweepable name."""
+    _, node, key = PARAMETERS[name]
+    table = parameters.PLANT if node == "plant" else parameters.CONTROLLER
+    return next(p for p in table if p.name == key)
+
+
+def parse_axis(name, text):
+    """Axis from one flag's text (module doc); ParameterError naming the flag otherwise."""
+    flag = "--" + PARAMETERS[name][0]
+    text = str(text).strip()
+    parts = text.split(":")
+    try:
+        if parts[0].lower() in DISTRIBUTIONS:
+            if len(parts) != 3:
+                raise ValueError
+            a, b = float(parts[1]), float(parts[2])
+            if not (math.isfinite(a) and math.isfinite(b)):
+                raise ValueError
+            kind = parts[0].lower()
+            if kind == "normal" and b < 0 or kind == "uniform" and b < a:
+                raise ParameterError(flag, text, "needs STD >= 0 (normal) or HIGH >= LOW (uniform)")
+            if name == "dt":
+                raise ParameterError(flag, text, "dt takes values or a range, not a distribution "
+                                     "(each distinct dt is its own time grid)")
+            return Axis(name, distribution=kind, a=a, b=b)
+        if len(parts) == 3:
+            start, stop, count = float(parts[0]), float(parts[1]), parts[2]
+            if not count.isdigit() or int(count) < 1:
+                raise ParameterError(flag, text, "START:STOP:COUNT needs a whole COUNT >= 1")
+            values = tuple(float(v) for v in np.linspace(start, stop, int(count)))
+        elif len(parts) == 1:
+            values = tuple(float(v) for v in text.split(","))
+        else:
+            raise ValueError
+    except ValueError:
+        raise ParameterError(flag, text, f"must be {FORMS}") from None
+    return Axis(name, values=values)
+
+
+def build(axes, base, samples=1, seed=0):
+    """(members {name: flat array}, grid shape, grid axes, random axes) for ``axes`` over ``base``.
+
+    ``base`` gives every name's value where no axis is set; the members' shape is the grid
+    shape, plus (samples,) when there is a distribution.
+    """
+    grid = [a for a in axes if a.is_grid]
+    random = [a for a in axes if a.distribution]
+    shape = tuple(len(a.values) for a in grid)
+    if random:
+        if not (isinstance(samples, int) and samples >= 1):
+            raise ParameterError("--samples", samples, "must be a whole number >= 1")
+        shape += (samples,)
+    size = int(np.prod(shape)) if shape else 1
+    members = {name: np.full(size, float(base[name])) for name in PARAMETERS}
+    for a in axes:
+        if not a.is_grid and not a.distribution:
+            members[a.name][:] = a.values[0]
+    mesh = np.meshgrid(*(np.asarray(a.values) for a in grid), indexing="ij") if grid else []
+    for a, values in zip(grid, mesh):
+        members[a.name] = np.broadcast_to(values[..., None] if random else values, shape).reshape(-1).copy()
+    streams = np.random.SeedSequence(seed).spawn(len(PARAMETERS))
+    for a in random:
+        rng = np.random.default_rng(streams[list(PARAMETERS).index(a.name)])
+        draw = rng.normal(a.a, a.b, size) if a.distribution == "normal" else rng.uniform(a.a, a.b, size)
+        members[a.name] = draw
+    for a in axes:
+        _check_range(a, members[a.name])
+    return members, shape, grid, random
+
+
+def _check_range(axis, values):
+    p = param(axis.name)
+    flag = "--" + PARAMETERS[axis.name][0]
+    bad = ~np.isfinite(values) & ~np.isposinf(values) if p.high == math.inf else ~np.isfinite(values)
+    bad |= (values < p.low) | (values > p.high)
+    if bad.any():
+        raise ParameterError(flag, axis.describe(),
+                             f"{int(bad.sum())} of {values.size} members fall outside "
+                             f"[{p.low:g}, {p.high:g}] {p.unit} (first: {values[np.argmax(bad)]!r})")

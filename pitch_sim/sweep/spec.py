@@ -1,0 +1,84 @@
+"""A sweep's acceptance spec, its summary statistics and the best member.
+
+A spec is a comma-separated list of conditions ``METRIC OP VALUE`` (OP one of <=, <, >=, >),
+e.g. ``overshoot<=5,settling<=2``; metrics by their ``StepMetrics`` names or the aliases in
+``ALIASES`` (``settling`` = settling_time [s], ``peak_moment`` = effort_max [N·m], …).
+A member meets a spec only when its loop is stable, its step is not zero, it settles
+within the run and every condition holds. The best member minimises the objective
+(default: the settling time) among the members that meet the spec.
+"""
+
+import operator
+import re
+
+import numpy as np
+
+from ..validation import ParameterError
+
+#: The default spec: at most 5 % overshoot (and, as for every spec, stable and settled).
+DEFAULT_SPEC = "overshoot<=5"
+DEFAULT_OBJECTIVE = "settling_time"
+ALIASES = {"settling": "settling_time", "rise": "rise_time", "peak_moment": "effort_max",
+           "os": "overshoot", "sse": "steady_state_error"}
+METRICS = ("overshoot", "undershoot", "peak", "peak_time", "rise_time", "settling_time", "iae", "ise",
+           "itae", "effort_abs", "effort_sq", "effort_max", "steady_state_error", "y_final")
+OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt}
+#: Percentiles in the summary, and the metrics they are taken of.
+PERCENTILES = (5, 50, 95)
+SUMMARY_METRICS = (("overshoot", "overshoot [%]"), ("settling_time", "settling time [s]"),
+                   ("effort_max", "peak moment [N·m]"))
+
+
+def metric_name(text, what="--spec"):
+    """Canonical metric name of ``text`` (an alias or a StepMetrics name)."""
+    name = ALIASES.get(text.strip().lower(), text.strip().lower())
+    if name not in METRICS:
+        raise ParameterError(what, text, f"is not a metric ({', '.join(sorted(set(METRICS) | set(ALIASES)))})")
+    return name
+
+
+def parse_spec(text):
+    """[(metric, op text, value)] from ``overshoot<=5,settling<=2`` (empty text: no condition)."""
+    conditions = []
+    for part in filter(None, (p.strip() for p in str(text).split(","))):
+        match = re.fullmatch(r"([A-Za-z_]+)\s*(<=|>=|<|>)\s*([-+0-9.eE]+)", part)
+        if not match:
+            raise ParameterError("--spec", part, "must be METRIC OP VALUE with OP one of <=, <, >=, > "
+                                 "(e.g. overshoot<=5,settling<=2)")
+        try:
+            value = float(match.group(3))
+        except ValueError:
+            raise ParameterError("--spec", part, "VALUE must be a number") from None
+        conditions.append((metric_name(match.group(1)), match.group(2), value))
+    return conditions
+
+
+def meets(results, conditions):
+    """Bool per member: stable, non-zero step, settled, and every condition (NaN fails)."""
+    ok = results["stable"] & ~results["zero_step"] & results["settled"]
+    for name, op, value in conditions:
+        values = results[name]
+        with np.errstate(invalid="ignore"):
+            ok &= OPS[op](values, value) & np.isfinite(values)
+    return ok
+
+
+def best(results, ok, objective=DEFAULT_OBJECTIVE):
+    """Index of the member minimising ``objective`` among ``ok`` (first on ties), or None."""
+    score = np.where(ok & np.isfinite(results[objective]), results[objective], np.inf)
+    if not np.isfinite(score).any():
+        return None
+    return int(np.argmin(score))
+
+
+def summary(results, ok):
+    """Counts, fraction meeting the spec and percentiles (of the members where a value exists)."""
+    size = ok.size
+    out = {"members": int(size), "stable": int(np.count_nonzero(results["stable"])),
+           "settled": int(np.count_nonzero(results["settled"])), "meet_spec": int(np.count_nonzero(ok)),
+           "fraction_meeting_spec": float(np.count_nonzero(ok) / size) if size else 0.0, "percentiles": {}}
+    for name, _ in SUMMARY_METRICS:
+        values = results[name][np.isfinite(results[name])]
+        out["percentiles"][name] = ({f"p{p}": float(v) for p, v in zip(PERCENTILES, np.percentile(values, PERCENTILES))}
+                                    | {"n": int(values.size)}) if values.size else {"n": 0}
+    return out
