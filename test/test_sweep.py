@@ -1,0 +1,169 @@
+"""pitch-sim sweep: members equal engine.simulate + step_metrics, final values, Dask, CLI."""
+
+import math
+
+import numpy as np
+import pytest
+
+from pitch_sim.cli import main
+from pitch_sim.resources import config_path
+from pitch_sim.scenario import Scenario
+from pitch_sim.sweep import space
+from pitch_sim.sweep.equilibrium import final_value
+from pitch_sim.sweep.run import run_sweep, simulate_member
+from pitch_sim.sweep.spec import best, meets, parse_spec
+from pitch_sim.validation import ParameterError
+
+FIELDS = ("y_initial", "y_final", "step_size", "overshoot", "undershoot", "peak", "peak_time", "rise_time",
+          "settling_time", "iae", "ise", "itae", "effort_abs", "effort_sq", "effort_max", "steady_state_error")
+
+
+def scenario(name, duration):
+    s = Scenario.from_yaml(config_path(name))
+    s.duration = duration
+    return s
+
+
+def axes(**texts):
+    return [space.parse_axis(name, text) for name, text in texts.items()]
+
+
+def assert_members_equal_simulate(sweep, members):
+    for index in members:
+        single = simulate_member(sweep, index)
+        for key in FIELDS:
+            mine, ref = float(sweep.results[key][index]), single[key]
+            ref = math.nan if ref is None else float(ref)
+            if math.isnan(ref):
+                assert math.isnan(mine), (index, key, mine)
+            else:
+                assert abs(mine - ref) <= 1e-12 * max(1.0, abs(ref)), (index, key, mine, ref)
+        assert bool(sweep.results["settled"][index]) == single["settled"], index
+
+
+def test_random_members_with_saturation_and_integral_equal_simulate():
+    sweep = run_sweep(scenario("pd_track", 4.0), axes(
+        inertia="normal:1.0:0.1", damping="uniform:0.2:1.5", stiffness="uniform:1:4", kp="uniform:0:20",
+        kd="uniform:0.5:6", ki="uniform:0:4", moment_limit="uniform:0.3:3", integral_limit="0.4",
+        theta_ref="uniform:-0.4:0.4", feedforward_stiffness="1.5", theta0="uniform:-0.1:0.1",
+        dt="0.001,0.002"), samples=60, seed=3, block_members=50)
+    r = sweep.results
+    assert sweep.size == 120 and r["stable"].all()
+    saturated = np.isclose(r["effort_max"], sweep.members["moment_limit"], rtol=0, atol=1e-15)
+    assert 10 < saturated.sum() < sweep.size          # the limit binds for part of the members
+    assert (r["final_value_source"] == "model_saturated").any()
+    picks = np.random.default_rng(7).choice(sweep.size, 12, replace=False)
+    assert_members_equal_simulate(sweep, list(picks) + [int(np.argmax(saturated))])
+
+
+def test_disturbance_and_open_loop_members_equal_simulate():
+    sweep = run_sweep(scenario("pd", 5.0), axes(kp="0:20:6", kd="0.5:8:4", moment_limit="1.2",
+                                               magnitude="uniform:0.5:2"), samples=2, seed=1)
+    assert sweep.shape == (6, 4, 2)
+    assert_members_equal_simulate(sweep, [0, 7, 20, 33, 47])
+    open_loop = run_sweep(scenario("step_c0.5", 6.0), axes(damping="0.2:4:5", stiffness="1,3"))
+    assert_members_equal_simulate(open_loop, range(open_loop.size))
+    assert np.allclose(open_loop.results["y_final"], 1.0 / open_loop.members["stiffness"], rtol=1e-14)
+
+
+def test_final_value_rule():
+    # PD rejecting U0 = 1: θ = U0/(k + Kp) while |u_eq| = Kp θ ≤ limit, else the saturated balance.
+    theta, source, stable = final_value(1.0, 0.5, 2.0, 0.001, kp=[4.0, 4.0], kd=1.0, moment_limit=[1.0, 0.5],
+                                        input_final=1.0)
+    assert theta[0] == pytest.approx(1 / 6, rel=1e-14) and source[0] == 0
+    assert theta[1] == pytest.approx((-0.5 + 1.0) / 2.0, rel=1e-14) and source[1] == 1
+    # PI tracks the reference; an integral limit below the needed moment leaves PD with ±limit
+    theta, _, _ = final_value(1.0, 0.5, 2.0, 0.001, kp=4.0, kd=1.0, ki=[2.0, 2.0], theta_ref=0.2,
+                              integral_limit=[np.inf, 0.1])
+    assert theta[0] == pytest.approx(0.2, rel=1e-12)
+    assert theta[1] == pytest.approx((4.0 * 0.2 + 0.1) / 6.0, rel=1e-12)
+    theta, source, stable = final_value(1.0, 0.5, 2.0, 0.001, kp=4.0, kd=-3.0)
+    assert not stable and np.isnan(theta) and source == 2
+
+
+def test_saturated_final_value_is_where_the_loop_ends():
+    sweep = run_sweep(scenario("pd", 40.0), axes(moment_limit="0.6", kp="4", kd="3"))
+    long = simulate_member(sweep, 0)
+    assert sweep.results["final_value_source"][0] == "model_saturated"
+    assert sweep.results["y_final"][0] == pytest.approx((1.0 - 0.6) / 2.0, rel=1e-14)
+    assert long["settled"] and sweep.results["settled"][0]
+
+
+def test_unstable_members_are_flagged_not_scored():
+    sweep = run_sweep(scenario("pd", 12.0), axes(kd="-3,1"))
+    r = sweep.results
+    assert list(r["stable"]) == [False, True]
+    assert r["final_value_source"][0] == "unstable" and np.isnan(r["overshoot"][0])
+    ok = meets(r, parse_spec("overshoot<=100"))
+    assert list(ok) == [False, True] and best(r, ok) == 1
+
+
+def test_blocks_and_threads_do_not_change_results():
+    s = scenario("pd", 4.0)
+    ax = axes(kp="0:20:9", kd="0:6:7", moment_limit="1.5")
+    a = run_sweep(s, ax, scheduler="sync", block_members=2048)
+    b = run_sweep(s, ax, scheduler="threads", workers=2, block_members=5)
+    for key in a.results:
+        np.testing.assert_array_equal(a.results[key], b.results[key])
+
+
+def test_local_dask_distributed_cluster_gives_identical_results():
+    from distributed import LocalCluster
+
+    s = scenario("pd", 4.0)
+    ax = axes(inertia="normal:1:0.1", kp="uniform:2:12", kd="uniform:0.5:4", moment_limit="1.2")
+    local = run_sweep(s, ax, samples=300, seed=5, scheduler="sync")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        remote = run_sweep(s, ax, samples=300, seed=5, scheduler=cluster.scheduler_address, block_members=64)
+    for key in local.results:
+        np.testing.assert_array_equal(local.results[key], remote.results[key])
+
+
+def test_axis_forms_and_errors():
+    assert space.parse_axis("kp", "0:20:5").values == (0.0, 5.0, 10.0, 15.0, 20.0)
+    assert space.parse_axis("kd", "1,2.5").values == (1.0, 2.5)
+    assert space.parse_axis("inertia", "normal:1:0.1").distribution == "normal"
+    for name, text in (("kp", "0:20"), ("kp", "a,b"), ("kp", "0:1:0"), ("dt", "uniform:0.001:0.002"),
+                       ("inertia", "normal:1:-1")):
+        with pytest.raises(ParameterError):
+            space.parse_axis(name, text)
+    with pytest.raises(ParameterError, match="members fall outside"):
+        run_sweep(scenario("pd", 2.0), axes(inertia="normal:0:1"), samples=50)
+    with pytest.raises(ParameterError, match="whole steps"):
+        run_sweep(scenario("pd", 2.0), axes(dt="0.0007"))
+    assert parse_spec("overshoot<=5, settling<2") == [("overshoot", "<=", 5.0), ("settling_time", "<", 2.0)]
+
+
+def test_cli_grid_writes_map_and_best(tmp_path, capsys):
+    out = tmp_path / "map"
+    assert main(["sweep", "pd", "--kp", "0:20:11", "--kd", "0:10:11", "--moment-limit", "2",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "best (min settling_time): kp=" in text and "re-run with engine.simulate" in text
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(out / "members.parquet")
+    assert table.num_rows == 121 and {"kp", "kd", "overshoot", "meets_spec"} <= set(table.column_names)
+    assert (out / "map.png").stat().st_size > 10_000 and (out / "members.csv").exists()
+
+
+def test_cli_monte_carlo_writes_histograms(tmp_path, capsys):
+    out = tmp_path / "mc"
+    assert main(["sweep", "pd", "--inertia", "normal:1.0:0.1", "--damping", "uniform:0.3:0.7",
+                 "--stiffness", "normal:2:0.2", "--moment-limit", "2", "--samples", "400", "--seed", "1",
+                 "--spec", "overshoot<=40,settling<=3", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "400 members" in text and "meet the spec" in text
+    assert (out / "histograms.png").exists()
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--kp", "0:20"], "--kp='0:20' is invalid"),
+    (["--spec", "overshoot=5"], "--spec='overshoot=5' is invalid"),
+    (["--objective", "speed"], "--objective='speed' is invalid"),
+    (["--dt", "normal:0.001:0.0001"], "--dt="),
+])
+def test_cli_bad_input_is_one_line_exit_2(argv, needle, capsys, tmp_path):
+    assert main(["sweep", "pd", "--out", str(tmp_path)] + argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
