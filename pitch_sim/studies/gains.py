@@ -1,10 +1,11 @@
 """Study 6 — PD gains (goes beyond the study): a Kp × Kd grid on the study's PD case.
 
 Plant I = 1, c = 0.5, k = 2; PD u = −Kp θ − Kd q (θ_ref = 0) rejecting U0 = 1 N·m at t = 2 s;
-metrics over 10 s after the step against θ_ss = U0/(k + Kp). All grid points go through
-``engine.sweep`` at once. The ζ_cl = 1 curve is Kd = 2√(I (k + Kp)) − c. The best pair
-minimises the 2 % settling time subject to overshoot ≤ 5 %; it is re-checked by a single
-``engine.simulate`` run with a PDController (the node's code path).
+metrics over 10 s after the step against the model's final value θ_ss = U0/(k + Kp). All
+grid points go through ``pitch-sim sweep``'s code path (``sweep.run.run_sweep``, spec
+overshoot ≤ 5 %, best = least settling time). The ζ_cl = 1 curve is Kd = 2√(I (k + Kp)) − c.
+The best pair is re-checked by a single ``engine.simulate`` run with a PDController (the
+node's code path).
 """
 
 import math
@@ -12,9 +13,14 @@ import math
 import numpy as np
 
 from ..control import PDController
-from ..engine import simulate, sweep
+from ..engine import simulate
 from ..inputs import Step
 from ..metrics import step_metrics
+from ..scenario import Scenario
+from ..sweep.equilibrium import final_value
+from ..sweep.run import run_sweep
+from ..sweep.space import Axis
+from ..sweep.spec import best, meets, parse_spec
 from .common import (INERTIA, STEP_MOMENT, STEP_TIME, STIFFNESS, StudyResult, Table, save_figure,
                      study_plant)
 
@@ -43,16 +49,19 @@ def evaluate_pair(kp, kd, dt):
     plant = study_plant(DAMPING)
     traj = simulate(plant, Step(STEP_TIME, STEP_MOMENT), PDController(kp=kp, kd=kd), dt=dt,
                     duration=DURATION)
-    return step_metrics(traj.t, traj.theta, STEP_TIME, u=traj.moment,
-                        final_value=STEP_MOMENT / (STIFFNESS + kp)).as_dict()
+    theta_final, _, _ = final_value(INERTIA, DAMPING, STIFFNESS, dt, kp=kp, kd=kd, input_final=STEP_MOMENT)
+    return step_metrics(traj.t, traj.theta, STEP_TIME, u=traj.moment - STEP_MOMENT * (traj.t >= STEP_TIME),
+                        final_value=float(theta_final), reference=0.0).as_dict()
 
 
-def best_pair(kp, kd, overshoot, settling):
-    """(i, j) of the grid minimum of settling time with overshoot ≤ limit (settled only)."""
-    ok = (overshoot <= OVERSHOOT_LIMIT) & np.isfinite(settling)
-    score = np.where(ok, settling, np.inf)
-    i, j = np.unravel_index(int(np.argmin(score)), score.shape)
-    return int(i), int(j)
+def grid_sweep(kps, kds, dt, progress=None):
+    """The Kp × Kd grid through the sweep's code path: (SweepResult, meets-spec mask, best index)."""
+    scenario = Scenario(plant=study_plant(DAMPING), inputs=Step(STEP_TIME, STEP_MOMENT),
+                        controller=PDController(kp=0.0, kd=0.0), dt=dt, duration=DURATION, name=NAME)
+    result = run_sweep(scenario, [Axis("kp", tuple(float(v) for v in kps)), Axis("kd", tuple(float(v) for v in kds))],
+                       progress=progress)
+    ok = meets(result.results, parse_spec(f"overshoot<={OVERSHOOT_LIMIT:g}"))
+    return result, ok, best(result.results, ok)
 
 
 def run(out_dir, quick=False, progress=None):
@@ -61,12 +70,11 @@ def run(out_dir, quick=False, progress=None):
 
     kps, kds, dt = grid(quick)
     KP, KD = np.meshgrid(kps, kds, indexing="ij")
-    m = sweep(inertia=INERTIA, damping=DAMPING, stiffness=STIFFNESS, kp=KP, kd=KD,
-              inputs=Step(STEP_TIME, STEP_MOMENT), dt=dt, duration=DURATION, final_value="theory",
-              progress=progress)
-    overshoot, settling = m["overshoot"], m["settling_time"]
+    result, _, winner = grid_sweep(kps, kds, dt, progress)
+    overshoot = result.results["overshoot"].reshape(KP.shape)
+    settling = result.results["settling_time"].reshape(KP.shape)
     zeta = closed_loop_zeta(KP, KD)
-    i, j = best_pair(kps, kds, overshoot, settling)
+    i, j = (int(v) for v in np.unravel_index(winner, KP.shape))
     kp_best, kd_best = float(kps[i]), float(kds[j])
     brute = evaluate_pair(kp_best, kd_best, dt)
     zeta_best = float(zeta[i, j])

@@ -212,10 +212,27 @@ def _on_cluster(tasks, scheduler, bar):
             client.close()
 
 
+class _Callback:
+    """``progress(done, total)`` called per finished block, behind tqdm's update/close."""
+
+    def __init__(self, fn, total):
+        self.fn, self.total, self.done = fn, total, 0
+
+    def update(self, n):
+        self.done += n
+        self.fn(self.done, self.total)
+
+    def close(self):
+        pass
+
+
 def _progress_bar(total, progress):
-    """A tqdm bar that appears only when the sweep takes longer than a second."""
+    """``progress``: False, True (a tqdm bar, shown once the sweep takes more than a second)
+    or a callable(done, total)."""
     if not progress:
         return None
+    if callable(progress):
+        return _Callback(progress, total)
     from tqdm import tqdm
 
     return tqdm(total=total, unit="block", delay=1.0, leave=False)
