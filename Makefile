@@ -17,6 +17,7 @@ $(VENV)/.installed: setup.py requirements-ros.txt requirements-dev.txt
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements-ros.txt -r requirements-dev.txt
 	$(PY) -m pip install -q -e .
+	$(PY) -m pitch_sim.sweep.kernel   # compile the sweep kernel once into numba's cache
 	touch $@
 
 run: setup
@@ -37,6 +38,7 @@ bench: setup
 	$(PY) bench/realtime.py
 	$(PY) bench/recorder.py
 	$(PY) bench/analyze.py
+	$(PY) bench/sweep.py --write bench/results/sweep.md
 
 clean:
 	rm -rf out logs build install log *.egg-info

@@ -16,7 +16,9 @@ setup(
     ],
     # Only what rosdep cannot be assumed to provide and is safe to pip. Never the ROS
     # wheels: on a machine without ROS they come from requirements-ros.txt.
-    install_requires=['setuptools', 'numpy', 'scipy', 'matplotlib', 'pyyaml', 'mcap'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'matplotlib', 'pyyaml', 'mcap',
+                      # pitch-sim sweep: compiled kernel, blocks on Dask, Parquet tables, progress bar
+                      'numba', 'dask', 'distributed', 'pyarrow', 'tqdm'],
     extras_require={'test': ['pytest<9', 'hypothesis']},
     python_requires='>=3.10',
     zip_safe=True,

@@ -167,3 +167,11 @@ def test_cli_bad_input_is_one_line_exit_2(argv, needle, capsys, tmp_path):
     assert main(["sweep", "pd", "--out", str(tmp_path)] + argv) == 2
     err = capsys.readouterr().err.strip()
     assert needle in err and len(err.splitlines()) == 1
+
+
+def test_zero_step_member_is_flagged_not_an_error():
+    sweep = run_sweep(scenario("pd_track", 3.0), axes(theta_ref="0,0.2"))
+    r = sweep.results
+    assert list(r["zero_step"]) == [True, False]
+    assert np.isnan(r["overshoot"][0]) and np.isfinite(r["overshoot"][1])
+    assert not meets(r, parse_spec(""))[0]

@@ -7,7 +7,8 @@ anti-windup and integral_limit), then ``Stepper.step`` with the member's RK4 coe
 definitions of ``metrics.step_metrics_batch`` follow: y_initial, the running extreme of s·y
 with its neighbours (parabola-refined peak), the running minimum (undershoot), the first
 crossings of the rise levels, the last exit from the settling band, the trapezoidal error
-integrals and the effort sums. No trajectory is kept.
+integrals and the effort sums (effort = the command, as ``evaluation.evaluate``; open loop
+the input moment, via the ``effort_input`` row = magnitude). No trajectory is kept.
 
 Time-blocking: the members of a block are stepped together for ``SPAN`` steps (members in
 the inner loop, SIMD across them) into a small buffer of θ and commands that stays in cache;
@@ -42,7 +43,7 @@ P = {name: i for i, name in enumerate(PARAMS)}
 R = {name: i for i, name in enumerate(RESULTS)}
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, error_model="numpy")
 def run_block(par, t, shape_in, dt, first, j, w_j, t_step, band, lo, hi, hold, zero_rtol):
     """Run the members (columns of ``par``) over t (n+1 samples); returns the results.
 
@@ -60,7 +61,7 @@ def run_block(par, t, shape_in, dt, first, j, w_j, t_step, band, lo, hi, hold, z
     return out
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, error_model="numpy")
 def _run_chunk(par, t, shape_in, dt, first, j, w_j, t_step, weights, band, lo, hi, hold, zero_rtol):
     b = par.shape[1]
     last = t.size - 1
@@ -84,7 +85,7 @@ def _run_chunk(par, t, shape_in, dt, first, j, w_j, t_step, weights, band, lo, h
     return _finish(state, par[16], t, first, last, t_step, band, lo, hi, hold, zero_rtol)
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, error_model="numpy")
 def _step_members(par, th, q, integ, u_shape, gap, theta_out, command_out):
     """One engine step of every member: θ_n, command_n recorded, then (θ, q) advanced in place.
 
@@ -117,7 +118,7 @@ def _step_members(par, th, q, integ, u_shape, gap, theta_out, command_out):
         q[r] = p10[r] * y + p11[r] * v + g1[r] * total
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, error_model="numpy")
 def _time_weights(t, first, t_step):
     """Rows: trapezoid weights (Δt_{n−1} + Δt_n over the window), the same times (t − t_step),
     and the left-sum weights Δt_n (0 at the last sample); 0 before the window."""
@@ -131,7 +132,7 @@ def _time_weights(t, first, t_step):
     return w
 
 
-@njit(nogil=True, cache=True, inline="always")
+@njit(nogil=True, cache=True, error_model="numpy", inline="always")
 def _observe(state, r, theta, command, n0, n1, weights, first, j, w_j, band, lo, hi, yf, target):
     """Advance one member's running metrics over samples n0 … n1 − 1 (θ has n1 − n0 + 1)."""
     y0, s, size, max_sy, k_max, max_before, max_after, min_sy = state[r, 0], state[r, 1], state[r, 2], state[r, 3], state[r, 4], state[r, 5], state[r, 6], state[r, 7]
@@ -193,7 +194,7 @@ def _observe(state, r, theta, command, n0, n1, weights, first, j, w_j, band, lo,
     state[r, 23], state[r, 24], state[r, 25], state[r, 26] = e_abs, e_sq, e_max, a_max
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, error_model="numpy")
 def _finish(state, yf, t, first, last, t_step, band, lo, hi, hold, zero_rtol):
     """The metric definitions of ``step_metrics_batch`` from the running quantities."""
     b = yf.size
@@ -261,10 +262,27 @@ def _finish(state, yf, t, first, last, t_step, band, lo, hi, hold, zero_rtol):
     return out
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, error_model="numpy")
 def _crossing(t, first, k, level, za, zb):
     """Interpolated time of a first crossing at window sample k (t[first] if k = 0)."""
     if k == 0:
         return t[first]
     frac = (level - za) / (zb - za)
     return t[first + k - 1] + frac * (t[first + k] - t[first + k - 1])
+
+
+def compile_now():
+    """Compile (or load from numba's cache) the kernel on a tiny problem; returns seconds."""
+    import time
+
+    start = time.perf_counter()
+    t = np.arange(11) * 0.1
+    par = np.zeros((len(PARAMS), 2))
+    par[P["p00"]] = par[P["p11"]] = 1.0
+    par[P["moment_limit"]] = par[P["integral_bound"]] = np.inf
+    run_block(par, t, np.ones_like(t), 0.1, 0, 0, 0.0, 0.0, 0.02, 0.1, 0.9, 0.1, 1e-12)
+    return time.perf_counter() - start
+
+
+if __name__ == "__main__":
+    print(f"pitch_sim sweep kernel ready ({compile_now():.1f} s)")
