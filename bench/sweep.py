@@ -36,17 +36,10 @@ from pitch_sim.scenario import Scenario  # noqa: E402
 from pitch_sim.sweep import space  # noqa: E402
 from pitch_sim.sweep.run import run_sweep  # noqa: E402
 
+from engine import timed  # noqa: E402  (bench/engine.py: best wall time of repeated calls)
+
 STEPS = 6000
 DT = 0.001
-
-
-def timed(fn, repeat=3):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def classical_rk4(inertia, damping, stiffness, kp, kd, limit):
