@@ -175,3 +175,11 @@ def test_zero_step_member_is_flagged_not_an_error():
     assert list(r["zero_step"]) == [True, False]
     assert np.isnan(r["overshoot"][0]) and np.isfinite(r["overshoot"][1])
     assert not meets(r, parse_spec(""))[0]
+
+
+def test_multirate_members_equal_simulate():
+    s = scenario("pd_track", 3.0)
+    s.control_period = 5
+    sweep = run_sweep(s, axes(kp="uniform:1:15", kd="uniform:0.5:4", ki="uniform:0:2", moment_limit="0.8"),
+                      samples=6, seed=2)
+    assert_members_equal_simulate(sweep, range(sweep.size))

@@ -4,7 +4,7 @@ One function, ``final_value``, used for every member of a sweep (until the core'
 scenario-level final value lands, this is the sweep's single definition). Rule:
 
 * the loop must be stable: the spectral radius of the sampled loop map
-  (``closed_loop.is_stable``, RK4 plant, PD(+I) law) below 1; otherwise no final value
+  (``closed_loop.is_stable``, RK4 plant, PD(+I) law every control_period steps) below 1; otherwise no final value
   (NaN, source ``unstable``);
 * linear equilibrium θ_lin = g_ref·θ_ref + g_d·d from ``closed_loop.dc_gain`` (PI/PID
   included), d the constant input moment at the end of the run; its command
@@ -27,12 +27,13 @@ SOURCES = ("model", "model_saturated", "unstable")
 
 
 def final_value(inertia, damping, stiffness, dt, kp=0.0, kd=0.0, ki=0.0, theta_ref=0.0,
-                feedforward_stiffness=0.0, moment_limit=np.inf, integral_limit=np.inf, input_final=0.0):
+                feedforward_stiffness=0.0, moment_limit=np.inf, integral_limit=np.inf, input_final=0.0,
+                control_period=1):
     """(θ_final [rad], source index into SOURCES, stable) per member (broadcast arrays)."""
     i, c, k, h, kp, kd, ki, ref, kff, lim, ilim, d = np.broadcast_arrays(*(np.asarray(v, float) for v in (
         inertia, damping, stiffness, dt, kp, kd, ki, theta_ref, feedforward_stiffness, moment_limit,
         integral_limit, input_final)))
-    stable = is_stable(i, c, k, h, kp, kd, ki, 1, kff)
+    stable = is_stable(i, c, k, h, kp, kd, ki, control_period, kff)
     g_ref, g_d = dc_gain(i, c, k, kp, kd, ki, kff)
     with np.errstate(invalid="ignore", divide="ignore"):
         theta = g_ref * ref + g_d * d

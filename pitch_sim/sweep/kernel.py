@@ -44,10 +44,11 @@ R = {name: i for i, name in enumerate(RESULTS)}
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def run_block(par, t, shape_in, dt, first, j, w_j, t_step, band, lo, hi, hold, zero_rtol):
+def run_block(par, t, shape_in, dt, period, first, j, w_j, t_step, band, lo, hi, hold, zero_rtol):
     """Run the members (columns of ``par``) over t (n+1 samples); returns the results.
 
-    ``shape_in`` is the input profile at unit magnitude on t (u_in = magnitude·shape);
+    ``shape_in`` is the input profile at unit magnitude on t (u_in = magnitude·shape); the
+    law runs every ``period`` steps (the scenario's control_period) and its command is held;
     the post-step window starts at sample ``first``; y_initial = (1 − w_j)·y_j + w_j·y_{j+1};
     band, (lo, hi), hold and zero_rtol are the options of ``step_metrics_batch``.
     Members are taken ``MEMBERS`` at a time so that a chunk's buffers stay in cache.
@@ -56,18 +57,19 @@ def run_block(par, t, shape_in, dt, first, j, w_j, t_step, band, lo, hi, hold, z
     out = np.empty((len(RESULTS), par.shape[1]))
     for lo_m in range(0, par.shape[1], MEMBERS):
         chunk = np.ascontiguousarray(par[:, lo_m:lo_m + MEMBERS])
-        out[:, lo_m:lo_m + MEMBERS] = _run_chunk(chunk, t, shape_in, dt, first, j, w_j, t_step, weights,
+        out[:, lo_m:lo_m + MEMBERS] = _run_chunk(chunk, t, shape_in, dt, period, first, j, w_j, t_step, weights,
                                                  band, lo, hi, hold, zero_rtol)
     return out
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def _run_chunk(par, t, shape_in, dt, first, j, w_j, t_step, weights, band, lo, hi, hold, zero_rtol):
+def _run_chunk(par, t, shape_in, dt, period, first, j, w_j, t_step, weights, band, lo, hi, hold, zero_rtol):
     b = par.shape[1]
     last = t.size - 1
     th = par[14].copy()
     q = par[15].copy()
     integ = np.zeros(b)
+    held = np.zeros(b)
     theta_buf = np.empty((SPAN + 1, b))
     command_buf = np.empty((SPAN, b))
     state = np.zeros((b, len(_STATE)))
@@ -76,8 +78,8 @@ def _run_chunk(par, t, shape_in, dt, first, j, w_j, t_step, weights, band, lo, h
     for n0 in range(0, last + 1, SPAN):
         n1 = min(n0 + SPAN, last + 1)
         for n in range(n0, n1):
-            _step_members(par, th, q, integ, shape_in[n], dt if n > 0 else 0.0, theta_buf[n - n0],
-                          command_buf[n - n0])
+            _step_members(par, th, q, integ, held, n % period == 0, shape_in[n], period * dt if n > 0 else 0.0,
+                          theta_buf[n - n0], command_buf[n - n0])
         theta_buf[n1 - n0, :] = th
         for r in range(b):
             _observe(state, r, theta_buf, command_buf, n0, n1, weights, first, j, w_j,
@@ -86,8 +88,11 @@ def _run_chunk(par, t, shape_in, dt, first, j, w_j, t_step, weights, band, lo, h
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def _step_members(par, th, q, integ, u_shape, gap, theta_out, command_out):
+def _step_members(par, th, q, integ, held, control, u_shape, gap, theta_out, command_out):
     """One engine step of every member: θ_n, command_n recorded, then (θ, q) advanced in place.
+
+    At a control instant (``control``) the law runs with ``gap`` = time since its previous
+    run (0 the first time) and its command is kept in ``held``; otherwise ``held`` is applied.
 
     PDController.moment operation for operation, written branch-free: with Ki = 0 the
     integral stays 0 and adds +0.0; a zero feed-forward moment adds +0.0.
@@ -98,19 +103,23 @@ def _step_members(par, th, q, integ, u_shape, gap, theta_out, command_out):
     for r in range(th.size):
         y = th[r]
         v = q[r]
-        error = ref[r] - y
-        u = kp[r] * error - kd[r] * v
-        u = u + ffm[r]
-        z = integ[r]
-        s = u + ki[r] * z
-        saturated = abs(s) >= lim[r] and s * error > 0
-        z_new = z + error * gap
-        z_new = -ibound[r] if -ibound[r] > z_new else z_new   # min(max(z, −bound), bound)
-        z_new = ibound[r] if ibound[r] < z_new else z_new
-        z = z_new if (ki[r] != 0.0 and not saturated) else z
-        integ[r] = z
-        u = u + ki[r] * z
-        u = lim[r] if u > lim[r] else (-lim[r] if u < -lim[r] else u)
+        if control:
+            error = ref[r] - y
+            u = kp[r] * error - kd[r] * v
+            u = u + ffm[r]
+            z = integ[r]
+            s = u + ki[r] * z
+            saturated = abs(s) >= lim[r] and s * error > 0
+            z_new = z + error * gap
+            z_new = -ibound[r] if -ibound[r] > z_new else z_new   # min(max(z, −bound), bound)
+            z_new = ibound[r] if ibound[r] < z_new else z_new
+            z = z_new if (ki[r] != 0.0 and not saturated) else z
+            integ[r] = z
+            u = u + ki[r] * z
+            u = lim[r] if u > lim[r] else (-lim[r] if u < -lim[r] else u)
+            held[r] = u
+        else:
+            u = held[r]
         total = u + mag[r] * u_shape
         theta_out[r] = y
         command_out[r] = u + effort_input[r] * u_shape
@@ -280,7 +289,7 @@ def compile_now():
     par = np.zeros((len(PARAMS), 2))
     par[P["p00"]] = par[P["p11"]] = 1.0
     par[P["moment_limit"]] = par[P["integral_bound"]] = np.inf
-    run_block(par, t, np.ones_like(t), 0.1, 0, 0, 0.0, 0.0, 0.02, 0.1, 0.9, 0.1, 1e-12)
+    run_block(par, t, np.ones_like(t), 0.1, 1, 0, 0, 0.0, 0.0, 0.02, 0.1, 0.9, 0.1, 1e-12)
     return time.perf_counter() - start
 
 

@@ -135,7 +135,7 @@ def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers
     y_final, source, stable = final_value(
         members["inertia"], members["damping"], members["stiffness"], members["dt"], members["kp"],
         members["kd"], members["ki"], members["theta_ref"], members["feedforward_stiffness"],
-        members["moment_limit"], members["integral_limit"], input_final)
+        members["moment_limit"], members["integral_limit"], input_final, scenario.control_period)
     target = members["theta_ref"] if controlled else y_final
     blocks = []
     for dt, (n, t, shape_in) in grids.items():
@@ -145,7 +145,7 @@ def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers
             raise ParameterError("input.time", t_step, "leaves fewer than 3 samples after the step")
         j = int(np.searchsorted(t, t_step, side="right")) - 1
         w_j = (t_step - t[j]) / (t[j + 1] - t[j])
-        grid_args = (t, shape_in, dt, first, j, w_j, t_step, METRIC_OPTIONS["settling_band"],
+        grid_args = (t, shape_in, dt, scenario.control_period, first, j, w_j, t_step, METRIC_OPTIONS["settling_band"],
                      *METRIC_OPTIONS["rise_limits"], METRIC_OPTIONS["settle_hold"], ZERO_STEP_RTOL)
         for lo in range(0, index.size, block_members):
             sub = index[lo:lo + block_members]
