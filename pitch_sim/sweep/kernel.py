@@ -34,10 +34,16 @@ RESULTS = ("y_initial", "y_final", "step_size", "overshoot", "undershoot", "peak
 MEMBERS = 128
 #: Steps per time block (the θ/command buffer holds SPAN + 1 samples of each member).
 SPAN = 256
-#: Running-metric state per member (columns of the state array).
-_STATE = ("y0", "s", "size", "max_sy", "k_max", "max_before", "max_after", "min_sy", "z_prev",
-          "y_prev", "k_lo", "lo_a", "lo_b", "k_hi", "hi_a", "hi_b", "k_out", "out_a", "out_b",
-          "scale", "iae", "ise", "itae", "e_abs", "e_sq", "e_max", "a_max")
+#: Running-metric state per member (columns of the state array), in the step direction:
+#: sy = s·y with s = sign(y_final − y_initial), so the peak is the running maximum of sy.
+_STATE = ("y0", "s", "size", "max_sy", "k_max", "max_before", "max_after", "min_sy", "y_prev",
+          "k_lo", "lo_a", "lo_b", "k_hi", "hi_a", "hi_b", "k_out", "out_a", "out_b",
+          "iae", "ise", "itae", "e_abs", "e_sq", "e_max", "a_max")
+(Y0, S, SIZE, MAX_SY, K_MAX, MAX_BEFORE, MAX_AFTER, MIN_SY, Y_PREV, K_LO, LO_A, LO_B, K_HI, HI_A, HI_B,
+ K_OUT, OUT_A, OUT_B, IAE, ISE, ITAE, E_ABS, E_SQ, E_MAX, A_MAX) = range(len(_STATE))
+#: A level test is decided exactly (z as in step_metrics_batch) only for samples within
+#: this fraction of |Δ| of the level; farther samples are decided on s·y alone.
+NEAR = 1e-9
 
 P = {name: i for i, name in enumerate(PARAMS)}
 R = {name: i for i, name in enumerate(RESULTS)}
@@ -73,17 +79,29 @@ def _run_chunk(par, t, shape_in, dt, period, first, j, w_j, t_step, weights, ban
     theta_buf = np.empty((SPAN + 1, b))
     command_buf = np.empty((SPAN, b))
     state = np.zeros((b, len(_STATE)))
+    iae = np.zeros(b)
+    ise = np.zeros(b)
+    itae = np.zeros(b)
+    e_abs = np.zeros(b)
+    e_sq = np.zeros(b)
+    e_max = np.zeros(b)
     for r in range(b):
-        state[r, 10] = state[r, 13] = state[r, 16] = -1.0     # no crossing, no band exit yet
+        state[r, K_LO] = state[r, K_HI] = state[r, K_OUT] = -1.0     # no crossing, no band exit yet
     for n0 in range(0, last + 1, SPAN):
         n1 = min(n0 + SPAN, last + 1)
         for n in range(n0, n1):
             _step_members(par, th, q, integ, held, n % period == 0, shape_in[n], period * dt if n > 0 else 0.0,
                           theta_buf[n - n0], command_buf[n - n0])
+            if n >= first:
+                _error_integrals(theta_buf[n - n0], par[17], iae, ise, itae, weights[0, n], weights[1, n])
+                _effort_sums(command_buf[n - n0], e_abs, e_sq, e_max, weights[2, n])
         theta_buf[n1 - n0, :] = th
         for r in range(b):
             _observe(state, r, theta_buf, command_buf, n0, n1, weights, first, j, w_j,
                      band, lo, hi, par[16, r], par[17, r])
+    for r in range(b):
+        state[r, IAE], state[r, ISE], state[r, ITAE] = iae[r], ise[r], itae[r]
+        state[r, E_ABS], state[r, E_SQ], state[r, E_MAX] = e_abs[r], e_sq[r], e_max[r]
     return _finish(state, par[16], t, first, last, t_step, band, lo, hi, hold, zero_rtol)
 
 
@@ -141,29 +159,62 @@ def _time_weights(t, first, t_step):
     return w
 
 
+@njit(nogil=True, cache=True, error_model="numpy")
+def _error_integrals(theta, target, iae, ise, itae, w_trap, w_time):
+    """Trapezoid terms of ∫|e|, ∫e², ∫(t − t_step)|e| at one window sample, e = target − θ."""
+    for r in range(theta.size):
+        err = abs(target[r] - theta[r])
+        iae[r] += err * w_trap
+        ise[r] += err * err * w_trap
+        itae[r] += err * w_time
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def _effort_sums(effort, e_abs, e_sq, e_max, w_left):
+    """Left-sum terms of ∫|u|, ∫u² and the running max |u| at one window sample."""
+    for r in range(effort.size):
+        c = abs(effort[r])
+        e_abs[r] += c * w_left
+        e_sq[r] += c * c * w_left
+        e_max[r] = c if c > e_max[r] else e_max[r]
+
+
 @njit(nogil=True, cache=True, error_model="numpy", inline="always")
 def _observe(state, r, theta, command, n0, n1, weights, first, j, w_j, band, lo, hi, yf, target):
-    """Advance one member's running metrics over samples n0 … n1 − 1 (θ has n1 − n0 + 1)."""
-    y0, s, size, max_sy, k_max, max_before, max_after, min_sy = state[r, 0], state[r, 1], state[r, 2], state[r, 3], state[r, 4], state[r, 5], state[r, 6], state[r, 7]
-    z_prev, y_prev, k_lo, lo_a, lo_b, k_hi, hi_a, hi_b = state[r, 8], state[r, 9], state[r, 10], state[r, 11], state[r, 12], state[r, 13], state[r, 14], state[r, 15]
-    k_out, out_a, out_b, scale, iae, ise, itae = state[r, 16], state[r, 17], state[r, 18], state[r, 19], state[r, 20], state[r, 21], state[r, 22]
-    e_abs, e_sq, e_max, a_max = state[r, 23], state[r, 24], state[r, 25], state[r, 26]
+    """Advance member r's running metrics over samples n0 … n1 − 1 (θ rows n0 … n1).
+
+    z = s·(y − y_initial)/|Δ| is computed, as in ``step_metrics_batch``, only where a level
+    decision (rise levels, band edges) is close; elsewhere s·y against the level is enough.
+    """
+    st = state
+    a_max = st[r, A_MAX]
     if n0 <= j < n1:
         y0 = (1.0 - w_j) * theta[j - n0, r] + w_j * theta[j - n0 + 1, r]
         delta = yf - y0
-        s = 1.0 if delta > 0.0 else (-1.0 if delta < 0.0 else 0.0)
-        size = abs(delta)
-        scale = s / size
-        max_sy = -np.inf
-        min_sy = np.inf
+        st[r, Y0] = y0
+        st[r, S] = 1.0 if delta > 0.0 else (-1.0 if delta < 0.0 else 0.0)
+        st[r, SIZE] = abs(delta)
+        st[r, MAX_SY] = -np.inf
+        st[r, MIN_SY] = np.inf
     for n in range(n0, min(n1, first)):
         a = abs(theta[n - n0, r])
         a_max = a if a > a_max else a_max
-        y_prev = theta[n - n0, r]
+    st[r, A_MAX] = a_max
+    if n1 <= first:
+        st[r, Y_PREV] = theta[n1 - 1 - n0, r]
+        return
+    s, size = st[r, S], st[r, SIZE]
+    sy0 = s * st[r, Y0]
+    lo_near = sy0 + (lo - NEAR) * size
+    hi_near = sy0 + (hi - NEAR) * size
+    band_above = sy0 + (1.0 + band - NEAR) * size
+    band_below = sy0 + (1.0 - band + NEAR) * size
+    max_sy, k_max, max_before, max_after, min_sy = st[r, MAX_SY], st[r, K_MAX], st[r, MAX_BEFORE], st[r, MAX_AFTER], st[r, MIN_SY]
+    k_lo, lo_a, lo_b, k_hi, hi_a, hi_b = st[r, K_LO], st[r, LO_A], st[r, LO_B], st[r, K_HI], st[r, HI_A], st[r, HI_B]
+    k_out, out_a, out_b = st[r, K_OUT], st[r, OUT_A], st[r, OUT_B]
+    y_prev = theta[first - 1 - n0, r] if n0 < first else st[r, Y_PREV]
     for n in range(max(n0, first), n1):
         y = theta[n - n0, r]
-        a = abs(y)
-        a_max = a if a > a_max else a_max
         k = n - first
         sy = s * y
         if sy > max_sy:
@@ -173,34 +224,24 @@ def _observe(state, r, theta, command, n0, n1, weights, first, j, w_j, band, lo,
             max_after = s * theta[n - n0 + 1, r]
         if sy < min_sy:
             min_sy = sy
-        z = (y - y0) * scale
-        if k_lo < 0 and z >= lo:
-            k_lo = k
-            lo_a = z_prev
-            lo_b = z
-        if k_hi < 0 and z >= hi:
-            k_hi = k
-            hi_a = z_prev
-            hi_b = z
-        if abs(z - 1.0) > band:
+        if k_hi < 0:
+            if k_lo < 0 and sy >= lo_near and (sy - sy0) / size >= lo:
+                k_lo = k
+                lo_a = (s * y_prev - sy0) / size
+                lo_b = (sy - sy0) / size
+            if sy >= hi_near and (sy - sy0) / size >= hi:
+                k_hi = k
+                hi_a = (s * y_prev - sy0) / size
+                hi_b = (sy - sy0) / size
+        if (sy > band_above or sy < band_below) and abs((sy - sy0) / size - 1.0) > band:
             k_out = k
-            out_a = z
-        elif k_out == k - 1:
-            out_b = z
-        z_prev = z
-        err = abs(target - y)
-        iae += err * weights[0, n]
-        ise += err * err * weights[0, n]
-        itae += err * weights[1, n]
-        c = abs(command[n - n0, r])
-        e_abs += c * weights[2, n]
-        e_sq += c * c * weights[2, n]
-        e_max = c if c > e_max else e_max
+            out_a = (sy - sy0) / size
+            out_b = (s * theta[n - n0 + 1, r] - sy0) / size
         y_prev = y
-    state[r, 0], state[r, 1], state[r, 2], state[r, 3], state[r, 4], state[r, 5], state[r, 6], state[r, 7] = y0, s, size, max_sy, k_max, max_before, max_after, min_sy
-    state[r, 8], state[r, 9], state[r, 10], state[r, 11], state[r, 12], state[r, 13], state[r, 14], state[r, 15] = z_prev, y_prev, k_lo, lo_a, lo_b, k_hi, hi_a, hi_b
-    state[r, 16], state[r, 17], state[r, 18], state[r, 19], state[r, 20], state[r, 21], state[r, 22] = k_out, out_a, out_b, scale, iae, ise, itae
-    state[r, 23], state[r, 24], state[r, 25], state[r, 26] = e_abs, e_sq, e_max, a_max
+    st[r, MAX_SY], st[r, K_MAX], st[r, MAX_BEFORE], st[r, MAX_AFTER], st[r, MIN_SY] = max_sy, k_max, max_before, max_after, min_sy
+    st[r, K_LO], st[r, LO_A], st[r, LO_B], st[r, K_HI], st[r, HI_A], st[r, HI_B] = k_lo, lo_a, lo_b, k_hi, hi_a, hi_b
+    st[r, K_OUT], st[r, OUT_A], st[r, OUT_B] = k_out, out_a, out_b
+    st[r, Y_PREV] = y_prev
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -212,29 +253,28 @@ def _finish(state, yf, t, first, last, t_step, band, lo, hi, hold, zero_rtol):
     hold_time = hold * (t[-1] - t_step)
     for r in range(b):
         st = state[r]
-        y0, s, size, max_sy, k_max, max_before, max_after, min_sy = st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7]
-        k_lo, lo_a, lo_b, k_hi, hi_a, hi_b = st[10], st[11], st[12], st[13], st[14], st[15]
-        k_out, out_a, out_b, iae, ise, itae = st[16], st[17], st[18], st[20], st[21], st[22]
+        y0, s, size, max_sy, min_sy = st[Y0], st[S], st[SIZE], st[MAX_SY], st[MIN_SY]
+        a_max = max(st[A_MAX], abs(max_sy), abs(min_sy))      # max |θ| over all samples
         delta = yf[r] - y0
         out[0, r] = y0
         out[1, r] = yf[r]
         out[2, r] = delta
         out[16, r] = 0.0
-        out[17, r] = st[26]
-        if not abs(delta) > zero_rtol * max(1.0, st[26]):
+        out[17, r] = a_max
+        if not abs(delta) > zero_rtol * max(1.0, a_max):
             out[16, r] = 1.0
             continue
         over = s * (s * max_sy - yf[r])
         out[3, r] = 100.0 * (over if over > 0.0 else 0.0) / size
         under = -s * (s * min_sy - y0)
         out[4, r] = 100.0 * (under if under > 0.0 else 0.0) / size
-        k = int(k_max)
+        k = int(st[K_MAX])
         if 0 < k < m - 1:            # parabola through the peak sample and its neighbours
             tb = t[first + k]
             h1 = tb - t[first + k - 1]
             h2 = t[first + k + 1] - tb
-            d1 = (max_sy - max_before) / h1
-            d2 = (max_after - max_sy) / h2
+            d1 = (max_sy - st[MAX_BEFORE]) / h1
+            d2 = (st[MAX_AFTER] - max_sy) / h2
             curv = (d2 - d1) / (h1 + h2)
             slope = d1 + curv * h1
             x = 0.0
@@ -246,28 +286,29 @@ def _finish(state, yf, t, first, last, t_step, band, lo, hi, hold, zero_rtol):
         else:
             out[5, r] = s * max_sy
             out[6, r] = t[first + k] - t_step
-        if k_hi >= 0:
-            out[7, r] = (_crossing(t, first, int(k_hi), hi, hi_a, hi_b)
-                         - _crossing(t, first, int(k_lo), lo, lo_a, lo_b))
+        if st[K_HI] >= 0:
+            out[7, r] = (_crossing(t, first, int(st[K_HI]), hi, st[HI_A], st[HI_B])
+                         - _crossing(t, first, int(st[K_LO]), lo, st[LO_A], st[LO_B]))
         settled = True
         settling = 0.0
-        if k_out >= 0:
-            kl = int(k_out)
+        if st[K_OUT] >= 0:
+            kl = int(st[K_OUT])
             inside_end = kl < m - 1
+            out_a = st[OUT_A]
             level = 1.0 + band if out_a > 1.0 else 1.0 - band
             nxt = kl + 1 if inside_end else kl
-            frac = (level - out_a) / (out_b - out_a) if inside_end else 0.0
+            frac = (level - out_a) / (st[OUT_B] - out_a) if inside_end else 0.0
             exit_time = t[first + kl] + frac * (t[first + nxt] - t[first + kl])
             settled = inside_end and (t[-1] - exit_time >= hold_time)
             settling = exit_time - t_step
         out[8, r] = settling if settled else np.nan
         out[9, r] = 1.0 if settled else 0.0
-        out[10, r] = 0.5 * iae
-        out[11, r] = 0.5 * ise
-        out[12, r] = 0.5 * itae
-        out[13, r] = st[23]
-        out[14, r] = st[24]
-        out[15, r] = st[25]
+        out[10, r] = 0.5 * st[IAE]
+        out[11, r] = 0.5 * st[ISE]
+        out[12, r] = 0.5 * st[ITAE]
+        out[13, r] = st[E_ABS]
+        out[14, r] = st[E_SQ]
+        out[15, r] = st[E_MAX]
     return out
 
 
