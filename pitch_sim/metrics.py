@@ -151,18 +151,13 @@ def step_metrics_batch(t, y, t_step=0.0, *, u=None, y_initial=None, final_value=
     n = t.size
     y = y.reshape(-1, n)
 
-    first = int(np.searchsorted(t, t_step - WINDOW_EPS, side="left"))
-    if n - first < 3:
-        raise ParameterError("t_step", t_step, f"leaves {n - first} samples in the "
-                             "post-step window; it needs at least 3 samples")
+    first, j, w = step_window(t, t_step)
     tw = t[first:]
     tau = tw - t_step
     yw = y[:, first:]
 
     y0 = _member_values("y_initial", y_initial, batch_shape)
     if y0 is None:
-        j = int(np.searchsorted(t, t_step, side="right")) - 1
-        w = (t_step - t[j]) / (t[j + 1] - t[j])
         y0 = (1.0 - w) * y[:, j] + w * y[:, j + 1]
     yf = _member_values("final_value", final_value, batch_shape)
     if yf is None:
@@ -215,6 +210,18 @@ def step_metrics_batch(t, y, t_step=0.0, *, u=None, y_initial=None, final_value=
         for key, value in effort.items():
             result[key] = np.broadcast_to(value, batch_shape).copy()
     return {key: value.reshape(batch_shape) for key, value in result.items()}
+
+
+def step_window(t, t_step):
+    """(first, j, w): the post-step window starts at sample ``first``; the default y_initial
+    is (1 − w)·y[j] + w·y[j + 1] (y at t_step, linearly interpolated). t is increasing."""
+    first = int(np.searchsorted(t, t_step - WINDOW_EPS, side="left"))
+    if t.size - first < 3:
+        raise ParameterError("t_step", t_step, f"leaves {t.size - first} samples in the "
+                             "post-step window; it needs at least 3 samples")
+    j = int(np.searchsorted(t, t_step, side="right")) - 1
+    w = (t_step - t[j]) / (t[j + 1] - t[j])
+    return first, j, w
 
 
 def _check_signals(t, y, u, t_step):

@@ -129,7 +129,7 @@ def test_axis_forms_and_errors():
             space.parse_axis(name, text)
     with pytest.raises(ParameterError, match="members fall outside"):
         run_sweep(scenario("pd", 2.0), axes(inertia="normal:0:1"), samples=50)
-    with pytest.raises(ParameterError, match="whole steps"):
+    with pytest.raises(ParameterError, match="whole number of steps"):
         run_sweep(scenario("pd", 2.0), axes(dt="0.0007"))
     assert parse_spec("overshoot<=5, settling<2") == [("overshoot", "<=", 5.0), ("settling_time", "<", 2.0)]
 

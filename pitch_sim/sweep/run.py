@@ -17,7 +17,7 @@ import numpy as np
 from ..evaluation import scenario_step
 from ..inputs import Doublet, Pulse, Step, Zero
 from ..integrator import rk4_coefficients
-from ..metrics import WINDOW_EPS, ZERO_STEP_RTOL
+from ..metrics import ZERO_STEP_RTOL, step_window
 from ..validation import ParameterError
 from . import kernel, space
 from .equilibrium import SOURCES, final_value
@@ -86,14 +86,6 @@ def _check(scenario, axes, members):
                                      "must be >= 0 (the scenario does not set allow_unstable)")
 
 
-def steps_for(dt, duration):
-    """RK4 steps of a run: duration/dt, a whole number (to 1e-9) as ``Scenario.steps``."""
-    n = duration / dt
-    if abs(n - round(n)) > 1e-9 * max(1.0, n):
-        raise ParameterError("dt", dt, f"must divide the duration {duration:g} s into whole steps")
-    return int(round(n))
-
-
 def pack(members, index, controlled, y_final, target):
     """The kernel's parameter array (kernel.PARAMS rows) for the members at ``index``."""
     m = {k: v[index] for k, v in members.items()}
@@ -124,7 +116,7 @@ def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers
     grids = {}
     input_final = np.zeros(members["dt"].size)
     for dt in dts:
-        n = steps_for(float(dt), scenario.duration)
+        n = dataclasses.replace(scenario, dt=float(dt)).steps
         t = np.arange(n + 1) * float(dt)
         if not t[0] <= t_step < t[-1]:
             raise ParameterError("input.time", t_step, f"must lie in the run [0, {t[-1]:g}) s")
@@ -140,11 +132,7 @@ def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers
     blocks = []
     for dt, (n, t, shape_in) in grids.items():
         index = np.flatnonzero(members["dt"] == dt)
-        first = int(np.searchsorted(t, t_step - WINDOW_EPS, side="left"))
-        if t.size - first < 3:
-            raise ParameterError("input.time", t_step, "leaves fewer than 3 samples after the step")
-        j = int(np.searchsorted(t, t_step, side="right")) - 1
-        w_j = (t_step - t[j]) / (t[j + 1] - t[j])
+        first, j, w_j = step_window(t, t_step)
         grid_args = (t, shape_in, dt, scenario.control_period, first, j, w_j, t_step, METRIC_OPTIONS["settling_band"],
                      *METRIC_OPTIONS["rise_limits"], METRIC_OPTIONS["settle_hold"], ZERO_STEP_RTOL)
         for lo in range(0, index.size, block_members):
