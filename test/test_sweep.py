@@ -162,6 +162,8 @@ def test_cli_monte_carlo_writes_histograms(tmp_path, capsys):
     (["--spec", "overshoot=5"], "--spec='overshoot=5' is invalid"),
     (["--objective", "speed"], "--objective='speed' is invalid"),
     (["--dt", "normal:0.001:0.0001"], "--dt="),
+    (["--scheduler", "gpu"], "--scheduler='gpu' is invalid"),
+    (["--scheduler", "tcp://127.0.0.1:9"], "--scheduler='tcp://127.0.0.1:9' is invalid: no dask scheduler"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(argv, needle, capsys, tmp_path):
     assert main(["sweep", "pd", "--out", str(tmp_path)] + argv) == 2

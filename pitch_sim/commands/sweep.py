@@ -10,10 +10,11 @@ def add_arguments(parser):
 
     parser.add_argument("scenario", nargs="?", default="pd",
                         help="scenario YAML (a path, or a name in config/); default: pd")
+    axes = parser.add_argument_group("what varies", f"each flag takes {space.FORMS}; unset: the scenario's value")
     for name, (flag, node, _) in space.PARAMETERS.items():
         p = space.param(name)
-        parser.add_argument(f"--{flag}", dest=name, default=None, metavar="SWEEP",
-                            help=f"{node} {p.name} [{p.unit or '-'}]: {space.FORMS}")
+        axes.add_argument(f"--{flag}", dest=name, default=None, metavar="SWEEP",
+                          help=f"{node} {p.name}" + (f" [{p.unit}]" if p.unit else ""))
     parser.add_argument("--duration", type=float, default=None, help="override the run length [s]")
     parser.add_argument("--samples", type=int, default=1000, help="Monte Carlo draws (with a distribution); default 1000")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the draws; default 0")

@@ -158,9 +158,19 @@ def _block(par, grid_args):
     return kernel.run_block(par, *grid_args)
 
 
+#: Local Dask schedulers (names as dask.compute takes them).
+LOCAL_SCHEDULERS = ("threads", "sync", "synchronous", "processes")
+
+
 def compute_blocks(blocks, scheduler="threads", workers=None, progress=False):
     """Kernel outputs of ``blocks`` [(index, par, grid args)] in order, on Dask."""
     import dask
+
+    if not _is_distributed(scheduler) and scheduler not in LOCAL_SCHEDULERS:
+        raise ParameterError("--scheduler", scheduler, f"must be one of {', '.join(LOCAL_SCHEDULERS)} "
+                             "or a dask.distributed address tcp://HOST:PORT")
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise ParameterError("--workers", workers, "must be a whole number >= 1")
 
     tasks = [dask.delayed(_block, pure=False)(par, args) for _, par, args in blocks]
     bar = _progress_bar(len(tasks), progress)
@@ -188,7 +198,10 @@ def _is_distributed(scheduler):
 def _on_cluster(tasks, scheduler, bar):
     from distributed import Client, as_completed
 
-    client = scheduler if not isinstance(scheduler, str) else Client(scheduler, timeout="10s")
+    try:
+        client = scheduler if not isinstance(scheduler, str) else Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise ParameterError("--scheduler", scheduler, f"no dask scheduler answered ({exc})") from None
     try:
         futures = client.compute(tasks)
         if bar is not None:
