@@ -274,7 +274,7 @@ def recheck(sweep, index):
     single = simulate_member(sweep, index)
     worst = 0.0
     for key, value in single.items():
-        if value is None or isinstance(value, bool):
+        if key not in sweep.results or value is None or isinstance(value, (bool, str)):
             continue
         mine = float(sweep.results[key][index])
         if np.isnan(mine) and np.isnan(value):
