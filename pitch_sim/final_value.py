@@ -40,6 +40,64 @@ class FinalValue:
         return asdict(self)
 
 
+#: Outcomes of the model rule (``model_equilibrium``'s case index): the first three have a value.
+MODEL_CASES = ("linear", "integral_clamped", "saturated", "unstable", "no_equilibrium", "pd_unstable",
+               "integral_sign", "saturated_with_integral", "plant_unstable", "saturation_inconsistent")
+(LINEAR, INTEGRAL_CLAMPED, SATURATED, UNSTABLE, NO_EQUILIBRIUM, PD_UNSTABLE, INTEGRAL_SIGN,
+ SATURATED_WITH_INTEGRAL, PLANT_UNSTABLE, SATURATION_INCONSISTENT) = range(len(MODEL_CASES))
+
+
+def model_equilibrium(inertia, damping, stiffness, dt, kp=0.0, kd=0.0, ki=0.0, theta_ref=0.0,
+                      feedforward_stiffness=0.0, moment_limit=math.inf, integral_limit=math.inf,
+                      final_moment=0.0, control_period=1):
+    """The model rule of the module doc over broadcast parameter arrays (one loop per element).
+
+    Returns a dict of arrays: ``value`` θ_final [rad] (NaN where the model has none),
+    ``case`` (index into MODEL_CASES), ``rho`` (spectral radius of the sampled loop),
+    ``g_ref``, ``g_d`` (DC gains), ``u_eq`` [N·m] (command at the equilibrium used) and
+    ``sign`` (direction of the clamped integral or of the saturated command).
+    """
+    i, c, k, h, kp, kd, ki, ref, kff, lim, ilim, d = np.broadcast_arrays(*(np.asarray(v, float) for v in (
+        inertia, damping, stiffness, dt, kp, kd, ki, theta_ref, feedforward_stiffness, moment_limit,
+        integral_limit, final_moment)))
+    gains = dict(kp=kp, kd=kd, ki=ki, feedforward_stiffness=kff)
+    rho = closed_loop.spectral_radius(i, c, k, h, control_period=control_period, **gains)
+    g_ref, g_d = closed_loop.dc_gain(i, c, k, **gains)
+    stable = rho <= 1.0 - closed_loop.STABILITY_MARGIN
+    case = np.where(~stable, UNSTABLE, np.where(np.isnan(g_d), NO_EQUILIBRIUM, LINEAR))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        value = g_ref * ref + g_d * d
+        u_eq = k * value - d
+        sign = np.zeros_like(value)
+        wound = (case == LINEAR) & (ki != 0.0) & (np.abs(u_eq - kff * ref) > ilim)
+        if wound.any():
+            s = np.copysign(1.0, u_eq - kff * ref)
+            pd = dict(gains, ki=np.zeros_like(ki))
+            pd_stable = closed_loop.is_stable(i, c, k, h, control_period=control_period, **pd)
+            pd_ref, pd_d = closed_loop.dc_gain(i, c, k, **pd)
+            clamped = pd_ref * ref + pd_d * (d + s * ilim)
+            held = wound & pd_stable
+            case = np.where(wound & ~pd_stable, PD_UNSTABLE, case)
+            case = np.where(held & (s * (ref - clamped) <= 0.0), INTEGRAL_SIGN, np.where(held, INTEGRAL_CLAMPED, case))
+            value = np.where(held, clamped, value)
+            u_eq = np.where(held, k * clamped - d, u_eq)
+            sign = np.where(held, s, sign)
+        over = ((case == LINEAR) | (case == INTEGRAL_CLAMPED)) & (np.abs(u_eq) > lim)
+        case = np.where(over & (ki != 0.0), SATURATED_WITH_INTEGRAL, case)
+        limited = over & (ki == 0.0)
+        if limited.any():
+            plant_ok = (k > 0.0) & closed_loop.is_stable(i, c, k, h, control_period=control_period)
+            s = np.copysign(1.0, u_eq)
+            rest = (s * lim + d) / k
+            consistent = s * (kp * (ref - rest) + kff * ref) >= lim
+            case = np.where(limited & ~plant_ok, PLANT_UNSTABLE, case)
+            case = np.where(limited & plant_ok, np.where(consistent, SATURATED, SATURATION_INCONSISTENT), case)
+            value = np.where(limited & plant_ok, rest, value)
+            sign = np.where(limited & plant_ok, s, sign)
+        value = np.where(case <= SATURATED, value, np.nan)
+    return {"value": value, "case": case, "rho": rho, "g_ref": g_ref, "g_d": g_d, "u_eq": u_eq, "sign": sign}
+
+
 def model_final_value(scenario):
     """(FinalValue from the model, "") or (None, why the model gives none) for a Scenario."""
     if scenario.external_controller:
@@ -48,51 +106,40 @@ def model_final_value(scenario):
     if d is None:
         return None, f"the input ({type(scenario.inputs).__name__.lower()}) never ends constant: no final value"
     p, c = scenario.plant, scenario.controller
-    period = scenario.control_period
-    gains = dict(kp=c.kp, kd=c.kd, ki=c.ki, feedforward_stiffness=c.feedforward_stiffness) if c else {}
-    ref = c.theta_ref if c else 0.0
-    rho = float(closed_loop.spectral_radius(p.inertia, p.damping, p.stiffness, scenario.dt,
-                                            control_period=period, **gains))
-    if not rho <= 1.0 - closed_loop.STABILITY_MARGIN:
+    law = dict(kp=c.kp, kd=c.kd, ki=c.ki, theta_ref=c.theta_ref, feedforward_stiffness=c.feedforward_stiffness,
+               moment_limit=c.moment_limit, integral_limit=c.integral_limit) if c else {}
+    m = {key: v.item() for key, v in model_equilibrium(p.inertia, p.damping, p.stiffness, scenario.dt, **law,
+                                                       final_moment=d, control_period=scenario.control_period).items()}
+    case, rho, value = m["case"], m["rho"], m["value"]
+    shown = [f"{g:.6g}" if abs(g) > 1e-12 else "0" for g in (m["g_ref"], m["g_d"])]  # rounding noise of the solve
+    if case == UNSTABLE:
         return None, f"the sampled loop is not asymptotically stable (spectral radius {rho:.6g})"
-    g_ref, g_d = (float(g) for g in closed_loop.dc_gain(p.inertia, p.damping, p.stiffness, **gains))
-    if math.isnan(g_d):
+    if case == NO_EQUILIBRIUM:
         return None, "the loop has no unique equilibrium (k + Kp = 0 without integral action)"
-    value = g_ref * ref + g_d * d
-    shown = [f"{g:.6g}" if abs(g) > 1e-12 else "0" for g in (g_ref, g_d)]  # rounding noise of the solve
     if c is None:
         return FinalValue(value, "model", 0.0, f"open-loop equilibrium {shown[1]}·d (DC gain 1/k), d = {d:g} N·m; "
                                                 f"sampled plant ρ = {rho:.6f}"), ""
-    note = (f"{'PD' if c.ki == 0 else 'PID'} loop equilibrium (DC gain) {shown[0]}·θ_ref + {shown[1]}·d, "
-            f"θ_ref = {ref:g} rad, d = {d:g} N·m; sampled loop ρ = {rho:.6f}")
-    u_eq = p.stiffness * value - d
-    if c.ki != 0.0 and abs(u_eq - c.feedforward_stiffness * ref) > c.integral_limit:
-        s = math.copysign(1.0, u_eq - c.feedforward_stiffness * ref)
-        pd = dict(gains, ki=0.0)
-        if not closed_loop.is_stable(p.inertia, p.damping, p.stiffness, scenario.dt, control_period=period, **pd):
-            return None, "the integral saturates at integral_limit and the remaining PD loop is not stable"
-        g_ref, g_d = (float(g) for g in closed_loop.dc_gain(p.inertia, p.damping, p.stiffness, **pd))
-        value = g_ref * ref + g_d * (d + s * c.integral_limit)
-        if s * (ref - value) <= 0.0:
-            return None, "the integral would saturate at integral_limit but the error changes sign there"
-        u_eq = p.stiffness * value - d
-        note = f"PD equilibrium with the integral clamped at {s * c.integral_limit:g} N·m (integral_limit)"
-    if abs(u_eq) <= c.moment_limit:
-        return FinalValue(value, "model", 0.0, note), ""
-    if c.ki != 0.0:
-        return None, (f"the equilibrium needs |u| = {abs(u_eq):.6g} > moment_limit = {c.moment_limit:g} N·m and "
-                      "with integral action the saturated state depends on the anti-windup history")
-    if p.stiffness <= 0.0 or not closed_loop.is_stable(p.inertia, p.damping, p.stiffness, scenario.dt,
-                                                        control_period=period):
-        return None, (f"the equilibrium needs |u| = {abs(u_eq):.6g} > moment_limit = {c.moment_limit:g} N·m "
-                      "and the plant alone is not stable")
-    s = math.copysign(1.0, u_eq)
-    value = (s * c.moment_limit + d) / p.stiffness
-    if s * (c.kp * (ref - value) + c.feedforward_stiffness * ref) < c.moment_limit:
-        return None, "the saturated equilibrium is not self-consistent (the law would leave saturation there)"
+    gaps = {
+        PD_UNSTABLE: "the integral saturates at integral_limit and the remaining PD loop is not stable",
+        INTEGRAL_SIGN: "the integral would saturate at integral_limit but the error changes sign there",
+        SATURATED_WITH_INTEGRAL: (f"the equilibrium needs |u| = {abs(m['u_eq']):.6g} > moment_limit = {c.moment_limit:g} "
+                                  "N·m and with integral action the saturated state depends on the anti-windup history"),
+        PLANT_UNSTABLE: (f"the equilibrium needs |u| = {abs(m['u_eq']):.6g} > moment_limit = {c.moment_limit:g} N·m "
+                         "and the plant alone is not stable"),
+        SATURATION_INCONSISTENT: "the saturated equilibrium is not self-consistent (the law would leave saturation there)",
+    }
+    if case in gaps:
+        return None, gaps[case]
+    if case == SATURATED:
+        return FinalValue(value, "model", 0.0,
+                          f"saturated equilibrium: u = {m['sign'] * c.moment_limit:g} N·m (moment_limit), "
+                          f"θ = (u + d)/k, d = {d:g} N·m"), ""
+    if case == INTEGRAL_CLAMPED:
+        return FinalValue(value, "model", 0.0, f"PD equilibrium with the integral clamped at "
+                                               f"{m['sign'] * c.integral_limit:g} N·m (integral_limit)"), ""
     return FinalValue(value, "model", 0.0,
-                      f"saturated equilibrium: u = {s * c.moment_limit:g} N·m (moment_limit), "
-                      f"θ = (u + d)/k, d = {d:g} N·m"), ""
+                      f"{'PD' if c.ki == 0 else 'PID'} loop equilibrium (DC gain) {shown[0]}·θ_ref + {shown[1]}·d, "
+                      f"θ_ref = {c.theta_ref:g} rad, d = {d:g} N·m; sampled loop ρ = {rho:.6f}"), ""
 
 
 def final_value(scenario, t, theta, q, t_step, *, model=True, why=""):

@@ -9,8 +9,8 @@ from pitch_sim.cli import main
 from pitch_sim.resources import config_path
 from pitch_sim.scenario import Scenario
 from pitch_sim.sweep import space
-from pitch_sim.sweep.equilibrium import final_value
-from pitch_sim.sweep.run import run_sweep, simulate_member
+from pitch_sim.final_value import model_final_value
+from pitch_sim.sweep.run import member_scenario, run_sweep, simulate_member
 from pitch_sim.sweep.spec import best, meets, parse_spec
 from pitch_sim.validation import ParameterError
 
@@ -39,21 +39,28 @@ def assert_members_equal_simulate(sweep, members):
             else:
                 assert abs(mine - ref) <= 1e-12 * max(1.0, abs(ref)), (index, key, mine, ref)
         assert bool(sweep.results["settled"][index]) == single["settled"], index
+        assert single["final_value_source"] == "model" and sweep.results["final_value_source"][index] == "model"
 
 
 def test_random_members_with_saturation_and_integral_equal_simulate():
     sweep = run_sweep(scenario("pd_track", 4.0), axes(
         inertia="normal:1.0:0.1", damping="uniform:0.2:1.5", stiffness="uniform:1:4", kp="uniform:0:20",
-        kd="uniform:0.5:6", ki="uniform:0:4", moment_limit="uniform:0.3:3", integral_limit="0.4",
+        kd="uniform:0.5:6", ki="0,2.5", moment_limit="uniform:0.3:3", integral_limit="0.4",
         theta_ref="uniform:-0.4:0.4", feedforward_stiffness="1.5", theta0="uniform:-0.1:0.1",
-        dt="0.001,0.002"), samples=60, seed=3, block_members=50)
+        dt="0.001,0.002"), samples=40, seed=3, block_members=50)
     r = sweep.results
-    assert sweep.size == 120 and r["stable"].all()
+    assert sweep.size == 160 and r["stable"].all()
+    scored = r["final_value_source"] == "model"
     saturated = np.isclose(r["effort_max"], sweep.members["moment_limit"], rtol=0, atol=1e-15)
-    assert 10 < saturated.sum() < sweep.size          # the limit binds for part of the members
-    assert (r["final_value_source"] == "model_saturated").any()
-    picks = np.random.default_rng(7).choice(sweep.size, 12, replace=False)
-    assert_members_equal_simulate(sweep, list(picks) + [int(np.argmax(saturated))])
+    assert 10 < (saturated & scored).sum() < sweep.size          # the limit binds for part of the members
+    assert r["saturated_equilibrium"].any() and (r["final_value_case"] == "integral_clamped").any()
+    # no model value (PI whose equilibrium needs more than the limit): reported, not scored
+    unknown = ~scored
+    assert (r["final_value_case"][unknown] == "saturated_with_integral").all() and np.isnan(r["overshoot"][unknown]).all()
+    picks = np.random.default_rng(7).choice(np.flatnonzero(scored), 12, replace=False)
+    extra = [int(np.flatnonzero(saturated & scored)[0]), int(np.flatnonzero(r["saturated_equilibrium"])[0]),
+             int(np.flatnonzero(r["final_value_case"] == "integral_clamped")[0])]
+    assert_members_equal_simulate(sweep, list(picks) + extra)
 
 
 def test_disturbance_and_open_loop_members_equal_simulate():
@@ -66,25 +73,23 @@ def test_disturbance_and_open_loop_members_equal_simulate():
     assert np.allclose(open_loop.results["y_final"], 1.0 / open_loop.members["stiffness"], rtol=1e-14)
 
 
-def test_final_value_rule():
-    # PD rejecting U0 = 1: θ = U0/(k + Kp) while |u_eq| = Kp θ ≤ limit, else the saturated balance.
-    theta, source, stable = final_value(1.0, 0.5, 2.0, 0.001, kp=[4.0, 4.0], kd=1.0, moment_limit=[1.0, 0.5],
-                                        input_final=1.0)
-    assert theta[0] == pytest.approx(1 / 6, rel=1e-14) and source[0] == 0
-    assert theta[1] == pytest.approx((-0.5 + 1.0) / 2.0, rel=1e-14) and source[1] == 1
-    # PI tracks the reference; an integral limit below the needed moment leaves PD with ±limit
-    theta, _, _ = final_value(1.0, 0.5, 2.0, 0.001, kp=4.0, kd=1.0, ki=[2.0, 2.0], theta_ref=0.2,
-                              integral_limit=[np.inf, 0.1])
-    assert theta[0] == pytest.approx(0.2, rel=1e-12)
-    assert theta[1] == pytest.approx((4.0 * 0.2 + 0.1) / 6.0, rel=1e-12)
-    theta, source, stable = final_value(1.0, 0.5, 2.0, 0.001, kp=4.0, kd=-3.0)
-    assert not stable and np.isnan(theta) and source == 2
+def test_final_values_are_the_core_rule_of_each_member():
+    sweep = run_sweep(scenario("pd", 6.0), axes(kp="0,4,12", kd="-3,1,3", ki="0,1.5", moment_limit="0.5,5",
+                                               integral_limit="0.3"))
+    r = sweep.results
+    for index in range(sweep.size):
+        found, why = model_final_value(member_scenario(sweep, index))
+        if found is None:
+            assert r["final_value_source"][index] == "none" and np.isnan(r["y_final"][index]), why
+        else:
+            assert r["y_final"][index] == pytest.approx(found.value, rel=1e-14, abs=1e-15)
+    assert {"linear", "saturated", "unstable"} <= set(r["final_value_case"])
 
 
 def test_saturated_final_value_is_where_the_loop_ends():
     sweep = run_sweep(scenario("pd", 40.0), axes(moment_limit="0.6", kp="4", kd="3"))
     long = simulate_member(sweep, 0)
-    assert sweep.results["final_value_source"][0] == "model_saturated"
+    assert sweep.results["saturated_equilibrium"][0]
     assert sweep.results["y_final"][0] == pytest.approx((1.0 - 0.6) / 2.0, rel=1e-14)
     assert long["settled"] and sweep.results["settled"][0]
 
@@ -93,7 +98,7 @@ def test_unstable_members_are_flagged_not_scored():
     sweep = run_sweep(scenario("pd", 12.0), axes(kd="-3,1"))
     r = sweep.results
     assert list(r["stable"]) == [False, True]
-    assert r["final_value_source"][0] == "unstable" and np.isnan(r["overshoot"][0])
+    assert r["final_value_case"][0] == "unstable" and np.isnan(r["overshoot"][0])
     ok = meets(r, parse_spec("overshoot<=100"))
     assert list(ok) == [False, True] and best(r, ok) == 1
 

@@ -13,11 +13,10 @@ import math
 import numpy as np
 
 from ..control import PDController
-from ..engine import simulate
+from ..engine import simulate_scenario
+from ..evaluation import evaluate
 from ..inputs import Step
-from ..metrics import step_metrics
 from ..scenario import Scenario
-from ..sweep.equilibrium import final_value
 from ..sweep.run import run_sweep
 from ..sweep.space import Axis
 from ..sweep.spec import best, meets, parse_spec
@@ -44,21 +43,22 @@ def closed_loop_zeta(kp, kd, damping=DAMPING):
     return (damping + kd) / (2.0 * np.sqrt(INERTIA * (STIFFNESS + kp)))
 
 
+def pair_scenario(kp, kd, dt):
+    """The study's PD case with gains (Kp, Kd) at Δt = dt."""
+    return Scenario(plant=study_plant(DAMPING), inputs=Step(STEP_TIME, STEP_MOMENT),
+                    controller=PDController(kp=kp, kd=kd), dt=dt, duration=DURATION, name=NAME)
+
+
 def evaluate_pair(kp, kd, dt):
-    """Brute-force metrics of one gain pair: engine.simulate with a PDController."""
-    plant = study_plant(DAMPING)
-    traj = simulate(plant, Step(STEP_TIME, STEP_MOMENT), PDController(kp=kp, kd=kd), dt=dt,
-                    duration=DURATION)
-    theta_final, _, _ = final_value(INERTIA, DAMPING, STIFFNESS, dt, kp=kp, kd=kd, input_final=STEP_MOMENT)
-    return step_metrics(traj.t, traj.theta, STEP_TIME, u=traj.moment - STEP_MOMENT * (traj.t >= STEP_TIME),
-                        final_value=float(theta_final), reference=0.0).as_dict()
+    """Brute-force metrics of one gain pair: engine.simulate with a PDController, then
+    evaluation.evaluate (what ``pitch-sim simulate`` reports)."""
+    scenario = pair_scenario(kp, kd, dt)
+    return evaluate(scenario, simulate_scenario(scenario)).as_dict()
 
 
 def grid_sweep(kps, kds, dt, progress=None):
     """The Kp × Kd grid through the sweep's code path: (SweepResult, meets-spec mask, best index)."""
-    scenario = Scenario(plant=study_plant(DAMPING), inputs=Step(STEP_TIME, STEP_MOMENT),
-                        controller=PDController(kp=0.0, kd=0.0), dt=dt, duration=DURATION, name=NAME)
-    result = run_sweep(scenario, [Axis("kp", tuple(float(v) for v in kps)), Axis("kd", tuple(float(v) for v in kds))],
+    result = run_sweep(pair_scenario(0.0, 0.0, dt), [Axis("kp", tuple(float(v) for v in kps)), Axis("kd", tuple(float(v) for v in kds))],
                        progress=progress)
     ok = meets(result.results, parse_spec(f"overshoot<={OVERSHOOT_LIMIT:g}"))
     return result, ok, best(result.results, ok)

@@ -2,7 +2,8 @@
 
 Table columns: ``member`` (flat index, C order over the grid shape), the value of every
 swept parameter (SI units, names as in ``space.PARAMETERS``), ``stable``,
-``final_value_source``, ``meets_spec`` and the metric fields of ``StepMetrics`` (NaN where a
+``final_value_source`` (model, or none), ``final_value_case`` (``final_value.MODEL_CASES``),
+``saturated_equilibrium``, ``meets_spec`` and the metric fields of ``StepMetrics`` (NaN where a
 metric does not exist: not settled, unstable or zero step).
 """
 
@@ -25,7 +26,8 @@ def table(sweep, ok):
     columns = {"member": np.arange(sweep.size)}
     columns.update({name: sweep.members[name] for name in swept})
     columns.update(stable=sweep.results["stable"], final_value_source=sweep.results["final_value_source"].astype(str),
-                   meets_spec=ok)
+                   final_value_case=sweep.results["final_value_case"].astype(str),
+                   saturated_equilibrium=sweep.results["saturated_equilibrium"], meets_spec=ok)
     columns.update({name: sweep.results[name] for name in METRIC_COLUMNS})
     return pa.table(columns)
 

@@ -14,16 +14,15 @@ import time
 
 import numpy as np
 
+from ..closed_loop import STABILITY_MARGIN
 from ..evaluation import scenario_step
-from ..inputs import Doublet, Pulse, Step, Zero
+from ..final_value import MODEL_CASES, SATURATED, model_equilibrium
+from ..inputs import Zero
 from ..integrator import rk4_coefficients
 from ..metrics import ZERO_STEP_RTOL, step_window
 from ..validation import ParameterError
 from . import kernel, space
-from .equilibrium import SOURCES, final_value
 
-#: Input profiles a sweep accepts: they end constant, so the model has a final value.
-SETTLING_INPUTS = (Zero, Step, Pulse, Doublet)
 METRIC_OPTIONS = {"settling_band": 0.02, "rise_limits": (0.1, 0.9), "settle_hold": 0.1}
 
 
@@ -67,10 +66,13 @@ def base_values(scenario):
 
 
 def _check(scenario, axes, members):
-    if not isinstance(scenario.inputs, SETTLING_INPUTS):
+    if scenario.inputs.final_moment() is None:
         raise ParameterError("input.type", type(scenario.inputs).__name__.lower(),
-                             "a sweep needs an input that ends constant (none, step, pulse, doublet), "
-                             "so that each member has a model final value")
+                             "a sweep needs an input that ends constant, so that each member has a model "
+                             "final value (final_value rule)")
+    if scenario.external_controller:
+        raise ParameterError("scenario", scenario.name, "is closed by an external controller; a sweep needs "
+                             "the pd_controller law (or open loop)")
     names = {a.name for a in axes}
     if scenario.controller is None:
         gains = sorted(n for n in names if space.PARAMETERS[n][1] == "controller")
@@ -84,6 +86,17 @@ def _check(scenario, axes, members):
             if (members[name] < 0).any():
                 raise ParameterError("--" + name, float(members[name][np.argmax(members[name] < 0)]),
                                      "must be >= 0 (the scenario does not set allow_unstable)")
+
+
+def final_values(scenario, members, unit_final_moment):
+    """``final_value.model_equilibrium`` of every member (the model branch of the final-value
+    rule, the one every command uses); the input's final moment is magnitude × the unit
+    profile's."""
+    return model_equilibrium(
+        members["inertia"], members["damping"], members["stiffness"], members["dt"], members["kp"],
+        members["kd"], members["ki"], members["theta_ref"], members["feedforward_stiffness"],
+        members["moment_limit"], members["integral_limit"], members["magnitude"] * unit_final_moment,
+        scenario.control_period)
 
 
 def pack(members, index, controlled, y_final, target):
@@ -114,20 +127,14 @@ def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers
     t_step, _ = scenario_step(scenario)
     dts = np.unique(members["dt"])
     grids = {}
-    input_final = np.zeros(members["dt"].size)
     for dt in dts:
         n = dataclasses.replace(scenario, dt=float(dt)).steps
         t = np.arange(n + 1) * float(dt)
         if not t[0] <= t_step < t[-1]:
             raise ParameterError("input.time", t_step, f"must lie in the run [0, {t[-1]:g}) s")
-        shape_in = np.asarray(unit(t), dtype=float)
-        grids[float(dt)] = (n, t, shape_in)
-        input_final[members["dt"] == dt] = shape_in[-1]
-    input_final *= members["magnitude"]
-    y_final, source, stable = final_value(
-        members["inertia"], members["damping"], members["stiffness"], members["dt"], members["kp"],
-        members["kd"], members["ki"], members["theta_ref"], members["feedforward_stiffness"],
-        members["moment_limit"], members["integral_limit"], input_final, scenario.control_period)
+        grids[float(dt)] = (n, t, np.asarray(unit(t), dtype=float))
+    model = final_values(scenario, members, unit.final_moment())
+    y_final = model["value"]
     target = members["theta_ref"] if controlled else y_final
     blocks = []
     for dt, (n, t, shape_in) in grids.items():
@@ -148,8 +155,10 @@ def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers
     results["settled"] = results["settled"] == 1.0
     results["zero_step"] = results["zero_step"] == 1.0
     results["steady_state_error"] = (members["theta_ref"] - y_final) if controlled else np.full_like(y_final, np.nan)
-    results["stable"] = stable
-    results["final_value_source"] = np.asarray(SOURCES, dtype=object)[source]
+    results["stable"] = model["rho"] <= 1.0 - STABILITY_MARGIN
+    results["final_value_source"] = np.where(np.isfinite(y_final), "model", "none").astype(object)
+    results["final_value_case"] = np.asarray(MODEL_CASES, dtype=object)[model["case"]]
+    results["saturated_equilibrium"] = model["case"] == SATURATED
     return SweepResult(scenario, members, results, shape, grid, random, samples if random else 1, seed,
                        {dt: g[0] for dt, g in grids.items()}, seconds)
 
@@ -257,16 +266,13 @@ def member_scenario(sweep, index):
 
 
 def simulate_member(sweep, index):
-    """One member through ``engine.simulate`` and ``step_metrics`` (the node's code path), as a dict."""
+    """One member the way ``pitch-sim simulate`` runs it: engine.simulate, then
+    evaluation.evaluate (final-value rule, step_metrics); the StepMetrics as a dict."""
     from ..engine import simulate_scenario
-    from ..metrics import step_metrics
+    from ..evaluation import evaluate
 
     scenario = member_scenario(sweep, index)
-    trajectory = simulate_scenario(scenario)
-    t_step, reference = scenario_step(scenario)
-    effort = trajectory.moment - (scenario.inputs(trajectory.t) if scenario.controller is not None else 0.0)
-    return step_metrics(trajectory.t, trajectory.theta, t_step, u=effort, final_value=sweep.results["y_final"][index],
-                        reference=reference, **METRIC_OPTIONS).as_dict()
+    return evaluate(scenario, simulate_scenario(scenario), **METRIC_OPTIONS).as_dict()
 
 
 def recheck(sweep, index):
