@@ -10,6 +10,7 @@ from pitch_sim.resources import config_path
 from pitch_sim.scenario import Scenario
 from pitch_sim.sweep import space
 from pitch_sim.final_value import model_final_value
+from pitch_sim.inputs import Pulse
 from pitch_sim.sweep.run import member_scenario, run_sweep, simulate_member
 from pitch_sim.sweep.spec import best, meets, parse_spec
 from pitch_sim.validation import ParameterError
@@ -176,12 +177,17 @@ def test_cli_bad_input_is_one_line_exit_2(argv, needle, capsys, tmp_path):
     assert needle in err and len(err.splitlines()) == 1
 
 
-def test_zero_step_member_is_flagged_not_an_error():
-    sweep = run_sweep(scenario("pd_track", 3.0), axes(theta_ref="0,0.2"))
+def test_no_step_members_are_judged_like_evaluate():
+    # a pulse ends where it started: no step; peak and band are relative to the largest deviation
+    s = scenario("pd", 6.0)
+    s.inputs = Pulse(time=2.0, magnitude=1.0, width=0.5)
+    sweep = run_sweep(s, axes(kp="uniform:1:12", kd="uniform:0.5:5", moment_limit="uniform:0.4:2"), samples=8, seed=4)
     r = sweep.results
-    assert list(r["zero_step"]) == [True, False]
-    assert np.isnan(r["overshoot"][0]) and np.isfinite(r["overshoot"][1])
-    assert not meets(r, parse_spec(""))[0]
+    assert not r["step"].any() and np.isnan(r["overshoot"]).all() and np.isfinite(r["peak"]).all()
+    assert_members_equal_simulate(sweep, range(sweep.size))
+    still = run_sweep(scenario("pd_track", 3.0), axes(theta_ref="0,0.2"))      # θ ≡ 0 at θ_ref = 0
+    assert list(still.results["step"]) == [False, True]
+    assert_members_equal_simulate(still, [0, 1])
 
 
 def test_multirate_members_equal_simulate():

@@ -99,7 +99,8 @@ def _member_record(sweep, index):
     from ..sweep.report import METRIC_COLUMNS
 
     record = {"member": index, "parameters": {k: float(v[index]) for k, v in sweep.members.items()},
-              "final_value_source": str(sweep.results["final_value_source"][index])}
+              "final_value_source": str(sweep.results["final_value_source"][index]),
+              "final_value_case": str(sweep.results["final_value_case"][index])}
     record["metrics"] = {k: sweep.results[k][index].item() for k in METRIC_COLUMNS}
     return record
 
@@ -110,4 +111,5 @@ def _describe_best(sweep, index, objective):
     r = sweep.results
     return (f"best (min {objective}): {params}: overshoot {r['overshoot'][index]:.3f} %, settling "
             f"{r['settling_time'][index]:.4f} s, peak moment {r['effort_max'][index]:.4g} N·m, "
-            f"final value {r['y_final'][index]:.6g} rad ({r['final_value_source'][index]})")
+            f"final value {r['y_final'][index]:.6g} rad ({r['final_value_source'][index]}, "
+            f"{r['final_value_case'][index]})")

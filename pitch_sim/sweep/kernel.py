@@ -12,7 +12,9 @@ of a chunk's state in cache). The effort is the command, as in ``evaluation.eval
 (open loop the input moment, via the ``effort_input`` row = magnitude).
 Member parameters come in the rows of ``par`` (``PARAMS``), results in the rows of the
 returned array (``RESULTS``): the ``StepMetrics`` fields plus ``zero_step`` (1 where
-y_final − y_initial is a zero step; the metrics are then NaN) and ``max_abs_theta``.
+y_final − y_initial is a zero step; the metrics are then NaN), ``max_abs_theta`` and the
+window's largest and smallest θ. A ``y_initial`` row that is not NaN replaces the
+interpolated y_initial (the no-step rule of ``evaluation.judge``).
 """
 
 import numpy as np
@@ -24,7 +26,7 @@ from .running import RESULTS, R  # noqa: F401  (the kernel's result rows)
 #: Rows of the parameter array, one column per member.
 PARAMS = ("p00", "p01", "p10", "p11", "g0", "g1", "kp", "kd", "theta_ref", "feedforward_moment",
           "ki", "moment_limit", "integral_bound", "magnitude", "theta0", "q0", "y_final", "target",
-          "effort_input")
+          "effort_input", "y_initial")
 #: Members per chunk (a chunk's state, ~40 arrays of MEMBERS doubles, stays in cache).
 MEMBERS = 512
 P = {name: i for i, name in enumerate(PARAMS)}
@@ -72,7 +74,7 @@ def _run_chunk(par, t, shape_in, dt, period, first, j, w_j, t_step, weights, ban
         if n < first:
             running.abs_max(y_cur, a_max)
         if n == j:
-            running.initial(y_cur, th, w_j, yf, y0, s, size, sy0, inv, max_sy, min_sy)
+            running.initial(y_cur, th, w_j, par[19], yf, y0, s, size, sy0, inv, max_sy, min_sy)
         if n >= first:
             k = float(n - first)
             running.error_integrals(y_cur, target, iae, ise, itae, weights[0, n], weights[1, n])

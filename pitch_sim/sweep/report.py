@@ -15,7 +15,7 @@ from .spec import SUMMARY_METRICS
 
 METRIC_COLUMNS = ("y_initial", "y_final", "step_size", "steady_state_error", "overshoot", "undershoot",
                   "peak", "peak_time", "rise_time", "settling_time", "settled", "iae", "ise", "itae",
-                  "effort_abs", "effort_sq", "effort_max", "zero_step")
+                  "effort_abs", "effort_sq", "effort_max", "step")
 
 
 def table(sweep, ok):

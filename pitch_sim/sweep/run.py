@@ -99,8 +99,9 @@ def final_values(scenario, members, unit_final_moment):
         scenario.control_period)
 
 
-def pack(members, index, controlled, y_final, target):
-    """The kernel's parameter array (kernel.PARAMS rows) for the members at ``index``."""
+def pack(members, index, controlled, y_final, target, y_initial=None):
+    """The kernel's parameter array (kernel.PARAMS rows) for the members at ``index``;
+    ``y_initial`` (per member, at ``index``) replaces the interpolated one."""
     m = {k: v[index] for k, v in members.items()}
     par = np.empty((len(kernel.PARAMS), index.size))
     coefficients = rk4_coefficients(m["inertia"], m["damping"], m["stiffness"], m["dt"])
@@ -114,6 +115,7 @@ def pack(members, index, controlled, y_final, target):
     par[kernel.P["effort_input"]] = 0.0 if controlled else m["magnitude"]
     par[kernel.P["y_final"]] = y_final[index]
     par[kernel.P["target"]] = target[index]
+    par[kernel.P["y_initial"]] = np.nan if y_initial is None else y_initial
     return par
 
 
@@ -136,24 +138,24 @@ def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers
     model = final_values(scenario, members, unit.final_moment())
     y_final = model["value"]
     target = members["theta_ref"] if controlled else y_final
-    blocks = []
+    grid_args = {}
     for dt, (n, t, shape_in) in grids.items():
-        index = np.flatnonzero(members["dt"] == dt)
         first, j, w_j = step_window(t, t_step)
-        grid_args = (t, shape_in, dt, scenario.control_period, first, j, w_j, t_step, METRIC_OPTIONS["settling_band"],
-                     *METRIC_OPTIONS["rise_limits"], METRIC_OPTIONS["settle_hold"], ZERO_STEP_RTOL)
-        for lo in range(0, index.size, block_members):
-            sub = index[lo:lo + block_members]
-            blocks.append((sub, pack(members, sub, controlled, y_final, target), grid_args))
+        grid_args[dt] = (t, shape_in, dt, scenario.control_period, first, j, w_j, t_step,
+                         METRIC_OPTIONS["settling_band"], *METRIC_OPTIONS["rise_limits"],
+                         METRIC_OPTIONS["settle_hold"], ZERO_STEP_RTOL)
     start = time.perf_counter()
-    outputs = compute_blocks(blocks, scheduler, workers, progress)
+    everyone = np.arange(members["dt"].size)
+    results = _run(members, everyone, grid_args, controlled, y_final, target, None, block_members, scheduler,
+                   workers, progress)
+    no_step = (results["zero_step"] == 1.0) & np.isfinite(y_final)
+    if no_step.any():
+        _judge_no_step(results, np.flatnonzero(no_step), members, grid_args, controlled, y_final, target,
+                       block_members, scheduler, workers)
     seconds = time.perf_counter() - start
-    results = {name: np.empty(members["dt"].size) for name in kernel.RESULTS}
-    for (sub, _, _), out in zip(blocks, outputs):
-        for name, row in kernel.R.items():
-            results[name][sub] = out[row]
     results["settled"] = results["settled"] == 1.0
-    results["zero_step"] = results["zero_step"] == 1.0
+    results["step"] = (results["zero_step"] == 0.0) & np.isfinite(y_final)
+    del results["zero_step"], results["window_max"], results["window_min"]
     results["steady_state_error"] = (members["theta_ref"] - y_final) if controlled else np.full_like(y_final, np.nan)
     results["stable"] = model["rho"] <= 1.0 - STABILITY_MARGIN
     results["final_value_source"] = np.where(np.isfinite(y_final), "model", "none").astype(object)
@@ -161,6 +163,44 @@ def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers
     results["saturated_equilibrium"] = model["case"] == SATURATED
     return SweepResult(scenario, members, results, shape, grid, random, samples if random else 1, seed,
                        {dt: g[0] for dt, g in grids.items()}, seconds)
+
+
+def _run(members, index, grid_args, controlled, y_final, target, y_initial, block_members, scheduler, workers,
+         progress):
+    """Kernel results {field: (len(index),)} of the members at ``index``, in blocks per Δt."""
+    blocks = []
+    for dt, args in grid_args.items():
+        mine = np.flatnonzero(members["dt"][index] == dt)
+        for lo in range(0, mine.size, block_members):
+            sub = mine[lo:lo + block_members]
+            blocks.append((sub, pack(members, index[sub], controlled, y_final, target,
+                                     None if y_initial is None else y_initial[sub]), args))
+    outputs = compute_blocks(blocks, scheduler, workers, progress)
+    results = {name: np.empty(index.size) for name in kernel.RESULTS}
+    for (sub, _, _), out in zip(blocks, outputs):
+        for name, row in kernel.R.items():
+            results[name][sub] = out[row]
+    return results
+
+
+def _judge_no_step(results, index, members, grid_args, controlled, y_final, target, block_members, scheduler,
+                   workers):
+    """Members whose final value equals their initial value, judged as ``evaluation.judge``
+    does: the band and peak relative to the largest deviation from θ_final in the window;
+    overshoot, undershoot and rise time do not exist. Rerun with that y_initial."""
+    yf = y_final[index]
+    high = results["window_max"][index] - yf
+    low = results["window_min"][index] - yf
+    deviation = np.where(np.abs(high) >= np.abs(low), high, low)
+    sign = np.where(deviation >= 0.0, 1.0, -1.0)
+    scale = np.maximum(np.abs(deviation), 1e-9 * np.maximum(1.0, results["max_abs_theta"][index]))
+    again = _run(members, index, grid_args, controlled, y_final, target, yf - sign * scale, block_members,
+                 scheduler, workers, False)
+    for name in kernel.RESULTS:
+        if name not in ("y_initial", "step_size", "zero_step"):
+            results[name][index] = again[name]
+    for name in ("overshoot", "undershoot", "rise_time"):
+        results[name][index] = np.nan
 
 
 def _block(par, grid_args):

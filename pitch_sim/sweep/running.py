@@ -17,7 +17,7 @@ from numba import njit
 #: Rows of the result array.
 RESULTS = ("y_initial", "y_final", "step_size", "overshoot", "undershoot", "peak", "peak_time",
            "rise_time", "settling_time", "settled", "iae", "ise", "itae", "effort_abs", "effort_sq",
-           "effort_max", "zero_step", "max_abs_theta")
+           "effort_max", "zero_step", "max_abs_theta", "window_max", "window_min")
 #: |z − level| below which a level decision is made with the exact z (z is O(1)).
 NEAR = 1e-12
 R = {name: i for i, name in enumerate(RESULTS)}
@@ -46,12 +46,13 @@ def abs_max(y, a_max):
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def initial(y_j, y_next, w_j, yf, y0, s, size, sy0, inv, max_sy, min_sy):
-    """y_initial = (1 − w)·y_j + w·y_{j+1}, s = sign(Δ), |Δ| and the step-direction origin."""
+def initial(y_j, y_next, w_j, given, yf, y0, s, size, sy0, inv, max_sy, min_sy):
+    """y_initial = (1 − w)·y_j + w·y_{j+1} (or ``given`` where it is not NaN), s = sign(Δ)
+    (+1 for Δ = 0, a zero step), |Δ| and the step-direction origin."""
     for r in range(y_j.size):
-        y0[r] = (1.0 - w_j) * y_j[r] + w_j * y_next[r]
+        y0[r] = given[r] if given[r] == given[r] else (1.0 - w_j) * y_j[r] + w_j * y_next[r]
         delta = yf[r] - y0[r]
-        s[r] = 1.0 if delta > 0.0 else (-1.0 if delta < 0.0 else 0.0)
+        s[r] = -1.0 if delta < 0.0 else 1.0
         size[r] = abs(delta)
         sy0[r] = s[r] * y0[r]
         inv[r] = 1.0 / size[r]
@@ -152,6 +153,7 @@ def finish(t, first, t_step, band, lo, hi, hold, zero_rtol, yf, y0, s, size, max
         largest = max(a_max[r], abs(top), abs(min_sy[r]))      # max |θ| over all samples
         delta = yf[r] - y0[r]
         out[0, r], out[1, r], out[2, r], out[16, r], out[17, r] = y0[r], yf[r], delta, 0.0, largest
+        out[18, r], out[19, r] = (sr * top, sr * min_sy[r]) if sr > 0 else (sr * min_sy[r], sr * top)
         if not abs(delta) > zero_rtol * max(1.0, largest):
             out[16, r] = 1.0
             continue

@@ -3,8 +3,9 @@
 A spec is a comma-separated list of conditions ``METRIC OP VALUE`` (OP one of <=, <, >=, >),
 e.g. ``overshoot<=5,settling<=2``; metrics by their ``StepMetrics`` names or the aliases in
 ``ALIASES`` (``settling`` = settling_time [s], ``peak_moment`` = effort_max [N·m], …).
-A member meets a spec only when its loop is stable, its step is not zero, it settles
-within the run and every condition holds. The best member minimises the objective
+A member meets a spec only when its loop is stable, it has a model final value, it settles
+within the run and every condition holds (a NaN metric, e.g. the overshoot of a response
+with no step, fails its condition). The best member minimises the objective
 (default: the settling time) among the members that meet the spec.
 """
 
@@ -54,8 +55,8 @@ def parse_spec(text):
 
 
 def meets(results, conditions):
-    """Bool per member: stable, non-zero step, settled, and every condition (NaN fails)."""
-    ok = results["stable"] & ~results["zero_step"] & results["settled"]
+    """Bool per member: stable, a model final value, settled, and every condition (NaN fails)."""
+    ok = results["stable"] & np.isfinite(results["y_final"]) & results["settled"]
     for name, op, value in conditions:
         values = results[name]
         with np.errstate(invalid="ignore"):
