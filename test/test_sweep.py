@@ -145,7 +145,7 @@ def test_cli_grid_writes_map_and_best(tmp_path, capsys):
     assert main(["sweep", "pd", "--kp", "0:20:11", "--kd", "0:10:11", "--moment-limit", "2",
                  "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "best (min settling_time): kp=" in text and "re-run with engine.simulate" in text
+    assert "best (min settling_time): kp=" in text and "re-run as pitch-sim simulate does" in text
     import pyarrow.parquet as pq
 
     table = pq.read_table(out / "members.parquet")

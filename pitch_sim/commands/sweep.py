@@ -66,7 +66,7 @@ def main(args):
     else:
         print(_describe_best(sweep, winner, objective))
         check = recheck(sweep, winner)
-        print(f"best member re-run with engine.simulate: max |Δ metric| = {check:.1e}")
+        print(f"best member re-run as pitch-sim simulate does (engine.simulate, evaluate): max |Δ metric| = {check:.1e}")
     out = Path(args.out) if args.out else Path("out") / f"sweep_{scenario.name}"
     out.mkdir(parents=True, exist_ok=True)
     written = report.write_tables(sweep, ok, out)
