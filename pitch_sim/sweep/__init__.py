@@ -1,6 +1,6 @@
 """Sweeps of a scenario over grids and distributions of its parameters (``pitch-sim sweep``).
 
-``space`` (what varies), ``equilibrium`` (each member's final value), ``kernel`` (the loop
-and its metrics, compiled), ``run`` (blocks on Dask), ``spec`` (acceptance, summary, best
-member) and ``report`` (tables and figures).
+``space`` (what varies), ``run`` (members, final values from ``final_value``, results),
+``kernel`` (the loop, compiled) with ``running`` (its running metrics), ``scheduler`` (blocks
+on Dask), ``spec`` (acceptance, summary, best member) and ``report`` (tables, figures).
 """

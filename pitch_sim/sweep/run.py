@@ -1,10 +1,7 @@
-"""Run a sweep: members from a scenario and its axes, blocks of members on Dask, results.
+"""Run a sweep: members from a scenario and its axes, final values, kernel blocks, results.
 
-The members are split into independent blocks (``block_members`` each, per time grid); each
-block is one call of the compiled kernel (``kernel.run_block``, which releases the GIL), so
-blocks run in parallel on Dask: its threaded scheduler by default (``scheduler="threads"``,
-``workers`` threads), ``"sync"`` for one thread, or a ``dask.distributed`` scheduler address
-``tcp://host:port`` (or a ``distributed.Client``). Results do not depend on the scheduler or
+The members are split into independent blocks (``block_members`` each, per time grid), run
+where ``scheduler`` says (``sweep.scheduler``). Results do not depend on the scheduler or
 the block size: each member's numbers come from its own loop.
 """
 
@@ -22,6 +19,7 @@ from ..integrator import rk4_coefficients
 from ..metrics import ZERO_STEP_RTOL, step_window
 from ..validation import ParameterError
 from . import kernel, space
+from .scheduler import compute_blocks
 
 METRIC_OPTIONS = {"settling_band": 0.02, "rise_limits": (0.1, 0.9), "settle_hold": 0.1}
 
@@ -201,91 +199,6 @@ def _judge_no_step(results, index, members, grid_args, controlled, y_final, targ
             results[name][index] = again[name]
     for name in ("overshoot", "undershoot", "rise_time"):
         results[name][index] = np.nan
-
-
-def _block(par, grid_args):
-    return kernel.run_block(par, *grid_args)
-
-
-#: Local Dask schedulers (names as dask.compute takes them).
-LOCAL_SCHEDULERS = ("threads", "sync", "synchronous", "processes")
-
-
-def compute_blocks(blocks, scheduler="threads", workers=None, progress=False):
-    """Kernel outputs of ``blocks`` [(index, par, grid args)] in order, on Dask."""
-    import dask
-
-    if not _is_distributed(scheduler) and scheduler not in LOCAL_SCHEDULERS:
-        raise ParameterError("--scheduler", scheduler, f"must be one of {', '.join(LOCAL_SCHEDULERS)} "
-                             "or a dask.distributed address tcp://HOST:PORT")
-    if workers is not None and not (isinstance(workers, int) and workers >= 1):
-        raise ParameterError("--workers", workers, "must be a whole number >= 1")
-
-    tasks = [dask.delayed(_block, pure=False)(par, args) for _, par, args in blocks]
-    bar = _progress_bar(len(tasks), progress)
-    try:
-        if _is_distributed(scheduler):
-            return _on_cluster(tasks, scheduler, bar)
-        from dask.callbacks import Callback
-
-        class Ticks(Callback):
-            def _posttask(self, key, result, dsk, state, worker_id):
-                if bar is not None and str(key).startswith("_block"):
-                    bar.update(1)
-
-        with Ticks():
-            return list(dask.compute(*tasks, scheduler=scheduler, num_workers=workers))
-    finally:
-        if bar is not None:
-            bar.close()
-
-
-def _is_distributed(scheduler):
-    return not isinstance(scheduler, str) or scheduler.startswith(("tcp://", "tls://", "inproc://"))
-
-
-def _on_cluster(tasks, scheduler, bar):
-    from distributed import Client, as_completed
-
-    try:
-        client = scheduler if not isinstance(scheduler, str) else Client(scheduler, timeout="10s")
-    except (OSError, TimeoutError) as exc:
-        raise ParameterError("--scheduler", scheduler, f"no dask scheduler answered ({exc})") from None
-    try:
-        futures = client.compute(tasks)
-        if bar is not None:
-            for _ in as_completed(futures):
-                bar.update(1)
-        return client.gather(futures)
-    finally:
-        if client is not scheduler:
-            client.close()
-
-
-class _Callback:
-    """``progress(done, total)`` called per finished block, behind tqdm's update/close."""
-
-    def __init__(self, fn, total):
-        self.fn, self.total, self.done = fn, total, 0
-
-    def update(self, n):
-        self.done += n
-        self.fn(self.done, self.total)
-
-    def close(self):
-        pass
-
-
-def _progress_bar(total, progress):
-    """``progress``: False, True (a tqdm bar, shown once the sweep takes more than a second)
-    or a callable(done, total)."""
-    if not progress:
-        return None
-    if callable(progress):
-        return _Callback(progress, total)
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="block", delay=1.0, leave=False)
 
 
 def member_scenario(sweep, index):

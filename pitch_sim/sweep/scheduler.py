@@ -1,0 +1,96 @@
+"""Where a sweep's blocks run: Dask's threaded scheduler, one thread, or a dask.distributed cluster.
+
+Each block is one call of the compiled kernel (``kernel.run_block``, which releases the GIL),
+so blocks run in parallel on threads; ``scheduler`` is ``"threads"`` (default, ``workers``
+threads), ``"sync"``/``"synchronous"`` (one thread), ``"processes"``, a dask.distributed
+address ``tcp://host:port``, or a ``distributed.Client``. Progress: a tqdm bar that appears
+once the sweep runs longer than a second, or a callable(done, total).
+"""
+
+from ..validation import ParameterError
+from . import kernel
+
+
+def _block(par, grid_args):
+    return kernel.run_block(par, *grid_args)
+
+
+#: Local Dask schedulers (names as dask.compute takes them).
+LOCAL_SCHEDULERS = ("threads", "sync", "synchronous", "processes")
+
+
+def compute_blocks(blocks, scheduler="threads", workers=None, progress=False):
+    """Kernel outputs of ``blocks`` [(index, par, grid args)] in order, on Dask."""
+    import dask
+
+    if not _is_distributed(scheduler) and scheduler not in LOCAL_SCHEDULERS:
+        raise ParameterError("--scheduler", scheduler, f"must be one of {', '.join(LOCAL_SCHEDULERS)} "
+                             "or a dask.distributed address tcp://HOST:PORT")
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise ParameterError("--workers", workers, "must be a whole number >= 1")
+
+    tasks = [dask.delayed(_block, pure=False)(par, args) for _, par, args in blocks]
+    bar = _progress_bar(len(tasks), progress)
+    try:
+        if _is_distributed(scheduler):
+            return _on_cluster(tasks, scheduler, bar)
+        from dask.callbacks import Callback
+
+        class Ticks(Callback):
+            def _posttask(self, key, result, dsk, state, worker_id):
+                if bar is not None and str(key).startswith("_block"):
+                    bar.update(1)
+
+        with Ticks():
+            return list(dask.compute(*tasks, scheduler=scheduler, num_workers=workers))
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _is_distributed(scheduler):
+    return not isinstance(scheduler, str) or scheduler.startswith(("tcp://", "tls://", "inproc://"))
+
+
+def _on_cluster(tasks, scheduler, bar):
+    from distributed import Client, as_completed
+
+    try:
+        client = scheduler if not isinstance(scheduler, str) else Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise ParameterError("--scheduler", scheduler, f"no dask scheduler answered ({exc})") from None
+    try:
+        futures = client.compute(tasks)
+        if bar is not None:
+            for _ in as_completed(futures):
+                bar.update(1)
+        return client.gather(futures)
+    finally:
+        if client is not scheduler:
+            client.close()
+
+
+class _Callback:
+    """``progress(done, total)`` called per finished block, behind tqdm's update/close."""
+
+    def __init__(self, fn, total):
+        self.fn, self.total, self.done = fn, total, 0
+
+    def update(self, n):
+        self.done += n
+        self.fn(self.done, self.total)
+
+    def close(self):
+        pass
+
+
+def _progress_bar(total, progress):
+    """``progress``: False, True (a tqdm bar, shown once the sweep takes more than a second)
+    or a callable(done, total)."""
+    if not progress:
+        return None
+    if callable(progress):
+        return _Callback(progress, total)
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="block", delay=1.0, leave=False)
