@@ -142,6 +142,7 @@ def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers
         grid_args[dt] = (t, shape_in, dt, scenario.control_period, first, j, w_j, t_step,
                          METRIC_OPTIONS["settling_band"], *METRIC_OPTIONS["rise_limits"],
                          METRIC_OPTIONS["settle_hold"], ZERO_STEP_RTOL)
+    kernel.compile_now()          # load (or compile) the kernel here, so ``seconds`` is the sweep's
     start = time.perf_counter()
     everyone = np.arange(members["dt"].size)
     results = _run(members, everyone, grid_args, controlled, y_final, target, None, block_members, scheduler,
