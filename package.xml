@@ -24,12 +24,13 @@
   <exec_depend>python3-scipy</exec_depend>
   <!-- MCAP Python library: rosdistro's pip key, which installs mcap and mcap-ros2-support. -->
   <exec_depend>mcap-ros2-support</exec_depend>
-  <!-- pitch-sim sweep (offline tool, not the nodes): rosdep keys python3-numba, python3-dask
-       (distributed ships with it on Debian/Ubuntu), python3-pyarrow (pip key on older
-       distributions), python3-tqdm. -->
+  <!-- pitch-sim sweep (offline tool, not the nodes): compiled kernel, blocks on Dask, progress
+       bar. Debian/Ubuntu package these (python3-numba, python3-dask, python3-distributed,
+       python3-tqdm). pyarrow (Parquet tables) has no Debian/Ubuntu package and so no rosdep
+       key here: `pip install pyarrow`; without it the sweep writes members.csv only and says so. -->
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-dask</exec_depend>
-  <exec_depend>python3-pyarrow</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -196,3 +196,19 @@ def test_multirate_members_equal_simulate():
     sweep = run_sweep(s, axes(kp="uniform:1:15", kd="uniform:0.5:4", ki="uniform:0:2", moment_limit="0.8"),
                       samples=6, seed=2)
     assert_members_equal_simulate(sweep, range(sweep.size))
+
+
+def test_tables_without_pyarrow_are_csv_only(tmp_path, monkeypatch):
+    import csv
+    import sys
+
+    from pitch_sim.sweep import report
+
+    sweep = run_sweep(scenario("pd", 4.0), axes(kp="2,4,8", kd="1"))
+    ok = meets(sweep.results, parse_spec("overshoot<=50"))
+    monkeypatch.setitem(sys.modules, "pyarrow", None)
+    written, notes = report.write_tables(sweep, ok, tmp_path)
+    assert written == [tmp_path / "members.csv"] and "pyarrow is not installed" in notes[0]
+    rows = list(csv.DictReader(open(tmp_path / "members.csv")))
+    assert len(rows) == 3 and float(rows[2]["kp"]) == 8.0
+    assert float(rows[1]["overshoot"]) == sweep.results["overshoot"][1]

@@ -69,7 +69,9 @@ def main(args):
         print(f"best member re-run as pitch-sim simulate does (engine.simulate, evaluate): max |Δ metric| = {check:.1e}")
     out = Path(args.out) if args.out else Path("out") / f"sweep_{scenario.name}"
     out.mkdir(parents=True, exist_ok=True)
-    written = report.write_tables(sweep, ok, out)
+    written, notes = report.write_tables(sweep, ok, out)
+    for note in notes:
+        print(f"note: {note}")
     info.update(scenario=scenario.name, spec=args.spec, objective=objective, seconds=sweep.seconds,
                 traj_steps=sweep.traj_steps, scheduler=str(args.scheduler), shape=list(sweep.shape),
                 axes={a.name: a.describe() for a in axes}, samples=sweep.samples, seed=sweep.seed,

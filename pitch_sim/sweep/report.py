@@ -18,29 +18,39 @@ METRIC_COLUMNS = ("y_initial", "y_final", "step_size", "steady_state_error", "ov
                   "effort_abs", "effort_sq", "effort_max", "step")
 
 
-def table(sweep, ok):
-    """pyarrow Table of the members (see module doc)."""
-    import pyarrow as pa
-
+def columns(sweep, ok):
+    """{name: array} of the members table (see module doc)."""
     swept = [a.name for a in sweep.grid + sweep.random]
-    columns = {"member": np.arange(sweep.size)}
-    columns.update({name: sweep.members[name] for name in swept})
-    columns.update(stable=sweep.results["stable"], final_value_source=sweep.results["final_value_source"].astype(str),
-                   final_value_case=sweep.results["final_value_case"].astype(str),
-                   saturated_equilibrium=sweep.results["saturated_equilibrium"], meets_spec=ok)
-    columns.update({name: sweep.results[name] for name in METRIC_COLUMNS})
-    return pa.table(columns)
+    out = {"member": np.arange(sweep.size)}
+    out.update({name: sweep.members[name] for name in swept})
+    out.update(stable=sweep.results["stable"], final_value_source=sweep.results["final_value_source"].astype(str),
+               final_value_case=sweep.results["final_value_case"].astype(str),
+               saturated_equilibrium=sweep.results["saturated_equilibrium"], meets_spec=ok)
+    out.update({name: sweep.results[name] for name in METRIC_COLUMNS})
+    return out
 
 
 def write_tables(sweep, ok, out):
-    """members.csv and members.parquet in ``out``; returns the paths."""
-    import pyarrow.csv as pcsv
-    import pyarrow.parquet as pq
+    """members.csv and members.parquet in ``out`` (pyarrow); without pyarrow members.csv only
+    (Python's csv module) and a note. Returns (paths written, notes)."""
+    data = columns(sweep, ok)
+    try:
+        import pyarrow as pa
+        import pyarrow.csv as pcsv
+        import pyarrow.parquet as pq
+    except ImportError:
+        import csv
 
-    data = table(sweep, ok)
-    pcsv.write_csv(data, out / "members.csv")
-    pq.write_table(data, out / "members.parquet")
-    return [out / "members.csv", out / "members.parquet"]
+        with open(out / "members.csv", "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(data)
+            for row in zip(*(v.tolist() for v in data.values())):
+                writer.writerow(row)
+        return [out / "members.csv"], ["members.parquet not written: pyarrow is not installed (pip install pyarrow)"]
+    arrow = pa.table(data)
+    pcsv.write_csv(arrow, out / "members.csv")
+    pq.write_table(arrow, out / "members.parquet")
+    return [out / "members.csv", out / "members.parquet"], []
 
 
 def write_summary(path, info):
