@@ -1,12 +1,14 @@
 """Run a sweep: members from a scenario and its axes, final values, kernel blocks, results.
 
-The members are split into independent blocks (``block_members`` each, per time grid), run
-where ``scheduler`` says (``sweep.scheduler``). Results do not depend on the scheduler or
+The members are split into independent blocks per time grid — ``block_members`` each, or by
+default at most ``BLOCK`` with a block count that is a multiple of the local threads, so
+that they finish together — run where ``scheduler`` says (``sweep.scheduler``). Results do not depend on the scheduler or
 the block size: each member's numbers come from its own loop.
 """
 
 import dataclasses
 import math
+import os
 import time
 
 import numpy as np
@@ -21,6 +23,8 @@ from ..validation import ParameterError
 from . import kernel, space
 from .scheduler import compute_blocks
 
+#: Largest default block [members]: a few MB of parameters and results per task.
+BLOCK = 2048
 METRIC_OPTIONS = {"settling_band": 0.02, "rise_limits": (0.1, 0.9), "settle_hold": 0.1}
 
 
@@ -118,7 +122,7 @@ def pack(members, index, controlled, y_final, target, y_initial=None):
 
 
 def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers=None,
-              block_members=2048, progress=False):
+              block_members=None, progress=False):
     """Every member's metrics (``SweepResult``); see the module doc for the scheduler."""
     members, shape, grid, random = space.build(axes, base_values(scenario), samples, seed)
     _check(scenario, axes, members)
@@ -170,8 +174,9 @@ def _run(members, index, grid_args, controlled, y_final, target, y_initial, bloc
     blocks = []
     for dt, args in grid_args.items():
         mine = np.flatnonzero(members["dt"][index] == dt)
-        for lo in range(0, mine.size, block_members):
-            sub = mine[lo:lo + block_members]
+        size = block_members or _block_size(mine.size, scheduler, workers)
+        for lo in range(0, mine.size, size):
+            sub = mine[lo:lo + size]
             blocks.append((sub, pack(members, index[sub], controlled, y_final, target,
                                      None if y_initial is None else y_initial[sub]), args))
     outputs = compute_blocks(blocks, scheduler, workers, progress)
@@ -180,6 +185,14 @@ def _run(members, index, grid_args, controlled, y_final, target, y_initial, bloc
         for name, row in kernel.R.items():
             results[name][sub] = out[row]
     return results
+
+
+def _block_size(members, scheduler, workers):
+    """Members per block: ≤ BLOCK, and a block count that is a multiple of the local threads."""
+    threads = (workers or os.cpu_count() or 1) if scheduler == "threads" else 1
+    blocks = -(-max(members, 1) // BLOCK)
+    blocks = -(-blocks // threads) * threads
+    return max(1, -(-members // blocks))
 
 
 def _judge_no_step(results, index, members, grid_args, controlled, y_final, target, block_members, scheduler,
