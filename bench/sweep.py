@@ -83,13 +83,13 @@ def case(label, scenario, axes, samples, seed, baseline_members, cluster, rows):
     def ours(**kw):
         return run_sweep(scenario, axes, samples=samples, seed=seed, **kw)
 
-    sec, result = timed(lambda: ours(scheduler="sync"))
+    sec, result = timed(lambda: ours(scheduler="sync"), repeat=5)
     total = result.size * STEPS
     rows.append((label, "run_sweep, 1 core (Dask sync)", total / sec, sec, result.size))
     one_core = total / sec
-    sec, _ = timed(lambda: ours(scheduler="threads", workers=2))
+    sec, _ = timed(lambda: ours(scheduler="threads", workers=2), repeat=5)
     rows.append((label, "run_sweep, 2 threads (Dask threads)", total / sec, sec, result.size))
-    sec, remote = timed(lambda: ours(scheduler=cluster.scheduler_address))
+    sec, remote = timed(lambda: ours(scheduler=cluster.scheduler_address), repeat=5)
     rows.append((label, "run_sweep, LocalCluster 2 worker processes", total / sec, sec, result.size))
     same = all(np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
                for a, b in ((result.results[k], remote.results[k]) for k in result.results))

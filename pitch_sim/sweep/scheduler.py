@@ -29,12 +29,13 @@ def compute_blocks(blocks, scheduler="threads", workers=None, progress=False):
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise ParameterError("--workers", workers, "must be a whole number >= 1")
 
-    tasks = [dask.delayed(_block, pure=False)(par, args) for _, par, args in blocks]
-    bar = _progress_bar(len(tasks), progress)
+    bar = _progress_bar(len(blocks), progress)
     try:
         if _is_distributed(scheduler):
-            return _on_cluster(tasks, scheduler, bar)
+            return _on_cluster(blocks, scheduler, bar)
         from dask.callbacks import Callback
+
+        tasks = [dask.delayed(_block, pure=False)(par, args) for _, par, args in blocks]
 
         class Ticks(Callback):
             def _posttask(self, key, result, dsk, state, worker_id):
@@ -52,7 +53,8 @@ def _is_distributed(scheduler):
     return not isinstance(scheduler, str) or scheduler.startswith(("tcp://", "tls://", "inproc://"))
 
 
-def _on_cluster(tasks, scheduler, bar):
+def _on_cluster(blocks, scheduler, bar):
+    """One submitted task per block (its parameters travel with it, no large graph)."""
     from distributed import Client, as_completed
 
     try:
@@ -60,7 +62,7 @@ def _on_cluster(tasks, scheduler, bar):
     except (OSError, TimeoutError) as exc:
         raise ParameterError("--scheduler", scheduler, f"no dask scheduler answered ({exc})") from None
     try:
-        futures = client.compute(tasks)
+        futures = [client.submit(_block, par, args, pure=False) for _, par, args in blocks]
         if bar is not None:
             for _ in as_completed(futures):
                 bar.update(1)
