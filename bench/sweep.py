@@ -14,7 +14,7 @@ saturation); a classical k1..k4 numpy RK4 of the saturated loop without metrics;
 best numpy stepping (the exact RK4 map of ``BatchStepper`` with the saturated PD law, no
 metrics), which bounds what a numpy implementation could reach. Baselines of case 2 run
 on the first 10,000 members (the rate is per trajectory-step). Rates are traj-steps/s =
-members × steps / wall time.
+members × steps / wall time: the best of 5 runs for run_sweep, one run for each baseline.
 """
 
 import argparse
