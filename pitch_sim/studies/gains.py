@@ -1,10 +1,11 @@
 """Study 6 — PD gains (goes beyond the study): a Kp × Kd grid on the study's PD case.
 
 Plant I = 1, c = 0.5, k = 2; PD u = −Kp θ − Kd q (θ_ref = 0) rejecting U0 = 1 N·m at t = 2 s;
-metrics over 10 s after the step against θ_ss = U0/(k + Kp). All grid points go through
-``engine.sweep`` at once. The ζ_cl = 1 curve is Kd = 2√(I (k + Kp)) − c. The best pair
-minimises the 2 % settling time subject to overshoot ≤ 5 %; it is re-checked by a single
-``engine.simulate`` run with a PDController (the node's code path).
+metrics over 10 s after the step against the model's final value θ_ss = U0/(k + Kp). All
+grid points go through ``pitch-sim sweep``'s code path (``sweep.run.run_sweep``, spec
+overshoot ≤ 5 %, best = least settling time). The ζ_cl = 1 curve is Kd = 2√(I (k + Kp)) − c.
+The best pair is re-checked by a single ``engine.simulate`` run with a PDController (the
+node's code path).
 """
 
 import math
@@ -12,9 +13,13 @@ import math
 import numpy as np
 
 from ..control import PDController
-from ..engine import simulate, sweep
+from ..engine import simulate_scenario
+from ..evaluation import evaluate
 from ..inputs import Step
-from ..metrics import step_metrics
+from ..scenario import Scenario
+from ..sweep.run import run_sweep
+from ..sweep.space import Axis
+from ..sweep.spec import best, meets, parse_spec
 from .common import (INERTIA, STEP_MOMENT, STEP_TIME, STIFFNESS, StudyResult, Table, save_figure,
                      study_plant)
 
@@ -38,21 +43,25 @@ def closed_loop_zeta(kp, kd, damping=DAMPING):
     return (damping + kd) / (2.0 * np.sqrt(INERTIA * (STIFFNESS + kp)))
 
 
+def pair_scenario(kp, kd, dt):
+    """The study's PD case with gains (Kp, Kd) at Δt = dt."""
+    return Scenario(plant=study_plant(DAMPING), inputs=Step(STEP_TIME, STEP_MOMENT),
+                    controller=PDController(kp=kp, kd=kd), dt=dt, duration=DURATION, name=NAME)
+
+
 def evaluate_pair(kp, kd, dt):
-    """Brute-force metrics of one gain pair: engine.simulate with a PDController."""
-    plant = study_plant(DAMPING)
-    traj = simulate(plant, Step(STEP_TIME, STEP_MOMENT), PDController(kp=kp, kd=kd), dt=dt,
-                    duration=DURATION)
-    return step_metrics(traj.t, traj.theta, STEP_TIME, u=traj.moment,
-                        final_value=STEP_MOMENT / (STIFFNESS + kp)).as_dict()
+    """Brute-force metrics of one gain pair: engine.simulate with a PDController, then
+    evaluation.evaluate (what ``pitch-sim simulate`` reports)."""
+    scenario = pair_scenario(kp, kd, dt)
+    return evaluate(scenario, simulate_scenario(scenario)).as_dict()
 
 
-def best_pair(kp, kd, overshoot, settling):
-    """(i, j) of the grid minimum of settling time with overshoot ≤ limit (settled only)."""
-    ok = (overshoot <= OVERSHOOT_LIMIT) & np.isfinite(settling)
-    score = np.where(ok, settling, np.inf)
-    i, j = np.unravel_index(int(np.argmin(score)), score.shape)
-    return int(i), int(j)
+def grid_sweep(kps, kds, dt, progress=None):
+    """The Kp × Kd grid through the sweep's code path: (SweepResult, meets-spec mask, best index)."""
+    result = run_sweep(pair_scenario(0.0, 0.0, dt), [Axis("kp", tuple(float(v) for v in kps)), Axis("kd", tuple(float(v) for v in kds))],
+                       progress=progress)
+    ok = meets(result.results, parse_spec(f"overshoot<={OVERSHOOT_LIMIT:g}"))
+    return result, ok, best(result.results, ok)
 
 
 def run(out_dir, quick=False, progress=None):
@@ -61,12 +70,11 @@ def run(out_dir, quick=False, progress=None):
 
     kps, kds, dt = grid(quick)
     KP, KD = np.meshgrid(kps, kds, indexing="ij")
-    m = sweep(inertia=INERTIA, damping=DAMPING, stiffness=STIFFNESS, kp=KP, kd=KD,
-              inputs=Step(STEP_TIME, STEP_MOMENT), dt=dt, duration=DURATION, final_value="theory",
-              progress=progress)
-    overshoot, settling = m["overshoot"], m["settling_time"]
+    result, _, winner = grid_sweep(kps, kds, dt, progress)
+    overshoot = result.results["overshoot"].reshape(KP.shape)
+    settling = result.results["settling_time"].reshape(KP.shape)
     zeta = closed_loop_zeta(KP, KD)
-    i, j = best_pair(kps, kds, overshoot, settling)
+    i, j = (int(v) for v in np.unravel_index(winner, KP.shape))
     kp_best, kd_best = float(kps[i]), float(kds[j])
     brute = evaluate_pair(kp_best, kd_best, dt)
     zeta_best = float(zeta[i, j])
