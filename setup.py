@@ -29,11 +29,11 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'plant = pitch_sim.nodes.plant:main',
-            'pd_controller = pitch_sim.nodes.pd_controller:main',
-            'recorder = pitch_sim.nodes.recorder:main',
-            'replay = pitch_sim.nodes.replay:main',
-            'composed = pitch_sim.nodes.composed:main',
+            'plant = pitch_sim.nodes.entry:plant',
+            'pd_controller = pitch_sim.nodes.entry:pd_controller',
+            'recorder = pitch_sim.nodes.entry:recorder',
+            'replay = pitch_sim.nodes.entry:replay',
+            'composed = pitch_sim.nodes.entry:composed',
             'pitch-sim = pitch_sim.cli:main',
         ],
     },

@@ -1,7 +1,8 @@
 # PD (Kp = 4, Kd = 1, θ_ref = 0) rejecting the study's step moment U0 = 1 N·m at t = 2 s, c = 0.5.
 # Study case (uav-pitch-dynamics-study): I = 1 kg·m², k = 2 N·m/rad, dt = 1 ms, T = 6 s.
-# ROS 2 params file: ros2 run pitch_sim plant --ros-args --params-file <this file>; also read by pitch-sim.
-plant:
+# ROS 2 params file; /**/ = the node of that name in any namespace (-r __ns:=/uav1 works).
+# ros2 run pitch_sim plant --ros-args --params-file <this file>; also read by pitch-sim.
+/**/plant:
   ros__parameters:
     inertia: 1.0
     damping: 0.5
@@ -14,7 +15,7 @@ plant:
       type: step
       time: 2.0
       magnitude: 1.0
-pd_controller:
+/**/pd_controller:
   ros__parameters:
     kp: 4.0
     kd: 1.0

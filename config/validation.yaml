@@ -1,7 +1,8 @@
 # Validation case (study §2.5): u = 0, θ0 = 1 rad, q0 = 0, c = 0.5.
 # Study case (uav-pitch-dynamics-study): I = 1 kg·m², k = 2 N·m/rad, dt = 1 ms, T = 6 s.
-# ROS 2 params file: ros2 run pitch_sim plant --ros-args --params-file <this file>; also read by pitch-sim.
-plant:
+# ROS 2 params file; /**/ = the node of that name in any namespace (-r __ns:=/uav1 works).
+# ros2 run pitch_sim plant --ros-args --params-file <this file>; also read by pitch-sim.
+/**/plant:
   ros__parameters:
     inertia: 1.0
     damping: 0.5

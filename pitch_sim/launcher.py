@@ -168,6 +168,15 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
     return _run_processes(plan, record, verbose)
 
 
+def _drain(executor, collector, count, idle=0.5):
+    """Take queued states until ``count`` arrived or none came for ``idle`` s."""
+    seen, since = collector.received(), time.monotonic()
+    while collector.received() < count and time.monotonic() - since < idle:
+        executor.spin_once(timeout_sec=0.05)
+        if collector.received() != seen:
+            seen, since = collector.received(), time.monotonic()
+
+
 def _run_processes(plan, record, verbose):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -208,6 +217,9 @@ def _run_processes(plan, record, verbose):
                 if collector.diagnostics.get("mode") == "finished" or time.monotonic() - last > 2.0:
                     break
             if any(p.poll() is not None for p in children.values()):
+                # The plant exits once every subscriber acknowledged its states: they are queued
+                # here, not necessarily taken yet.
+                _drain(executor, collector, plan.n_steps + 1)
                 break
     finally:
         returncodes = {}

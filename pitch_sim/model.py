@@ -6,7 +6,7 @@ moment u in N·m. A positive moment increases θ.
 
 Negative damping (c < 0) feeds energy in (dynamic instability, e.g. flutter);
 negative stiffness (k < 0) is a statically unstable airframe (relaxed
-stability). Both are accepted only with ``allow_unstable=True``.
+stability). Both are accepted only with ``allow_unstable`` set.
 """
 
 import math
@@ -43,13 +43,13 @@ class PitchPlant:
             if self.damping < 0.0:
                 raise ParameterError(
                     "damping", self.damping,
-                    "must be >= 0 (negative damping is dynamically unstable; "
-                    "pass allow_unstable=True to simulate it)")
+                    "must be >= 0 (negative damping is dynamically unstable; set allow_unstable "
+                    "to true to simulate it, e.g. -p allow_unstable:=true)")
             if self.stiffness < 0.0:
                 raise ParameterError(
                     "stiffness", self.stiffness,
-                    "must be >= 0 (negative stiffness is statically unstable; "
-                    "pass allow_unstable=True to simulate it)")
+                    "must be >= 0 (negative stiffness is statically unstable; set allow_unstable "
+                    "to true to simulate it, e.g. -p allow_unstable:=true)")
 
     @property
     def decay_rate(self):

@@ -1,12 +1,15 @@
-"""The parameter tables of the plant and controller nodes: names, defaults, units, ranges.
+"""The parameter tables of the nodes: names, defaults, units, ranges.
 
 One source of truth, ROS-free: the nodes declare their ROS parameters from these tables
-(descriptors with ranges), and ``scenario`` reads the same names from YAML files written
-in the ROS 2 ``--params-file`` layout, so one file drives ``ros2 run`` and the offline engine.
+(descriptors with ranges), ``--help`` prints them, and ``scenario`` reads the plant's and
+controller's names from YAML files written in the ROS 2 ``--params-file`` layout, so one file
+drives ``ros2 run`` and the offline engine.
 """
 
 import math
 from dataclasses import dataclass
+
+from .mcap_records import MAX_CHUNK_BYTES
 
 
 @dataclass(frozen=True)
@@ -31,6 +34,20 @@ class Param:
             rule = f" Range [{self.low:g}, {self.high:g}]."
         unit = f" [{self.unit}]" if self.unit else ""
         return f"{self.description}{unit}.{rule}"
+
+    def help_line(self):
+        """One line of ``--help``: name := default, description, unit, rule, live or start-up only."""
+        default = self.default
+        if isinstance(default, bool):
+            default = str(default).lower()
+        elif isinstance(default, float) and math.isinf(default):
+            default = ".inf"
+        elif isinstance(default, list):
+            default = "[" + ", ".join(repr(v) for v in default) + "]"
+        elif isinstance(default, str):
+            default = repr(default)
+        when = "live" if self.live else "start-up only"
+        return f"  {self.name}:={default}\n      {self.describe()} ({when})"
 
 
 INPUT_TYPES = ("none", "step", "pulse", "doublet", "sine", "chirp")
@@ -62,10 +79,15 @@ PLANT = (
     Param("limit_policy", "refuse", "", "What to do with a command over moment_limit", choices=("refuse", "clamp")),
     Param("command_publishers", 1, "", "Command publishers to wait for before stepping (0 = open loop)", 0, 100, live=False),
     Param("state_subscribers", 1, "", "pitch/state (and pitch/sample) subscribers to wait for before stepping", 0, 100, live=False),
-    Param("start_timeout", 10.0, "s", "Wall time to wait for those before starting anyway", 0.0, 1e6, live=False),
+    Param("start_timeout", 10.0, "s", "Wall time to wait for those before starting anyway (.inf: wait until they are there)",
+          0.0, math.inf, live=False),
+    Param("stay_up", False, "", "Keep running after a finite duration (pitch/reset starts the run again); "
+          "false: exit once every subscriber acknowledged the last state"),
     Param("allowed_controllers", [""], "", "Node names whose commands are accepted; [''] = any"),
     Param("publish_clock", True, "", "Publish /clock (the plant owns simulation time)", live=False),
-    Param("qos_depth", 10, "", "Keep-last depth of the reliable topics", 1, 1000000, live=False),
+    Param("qos_depth", 100000, "messages", "Keep-last depth of the reliable topics: the backlog a slow subscriber "
+          "may fall behind; in lockstep the plant waits for acknowledgements rather than overwrite an "
+          "unacknowledged state", 1, 1000000, live=False),
 )
 
 CONTROLLER = (
@@ -76,7 +98,50 @@ CONTROLLER = (
     Param("feedforward_stiffness", 0.0, "N·m/rad", "Feed-forward k_ff·θ_ref; set to k to remove the PD offset", -1e9, 1e9),
     Param("ki", 0.0, "N·m/(rad·s)", "Integral gain Ki (0 = plain PD)", 0.0, 1e9),
     Param("integral_limit", math.inf, "N·m", "Anti-windup bound on |Ki·∫e dt|", 1e-12, math.inf),
-    Param("qos_depth", 10, "", "Keep-last depth of the reliable topics", 1, 1000000, live=False),
+    Param("qos_depth", 100000, "messages", "Keep-last depth of the reliable topics: the backlog a slow subscriber "
+          "may fall behind; the controller waits for acknowledgements rather than overwrite an "
+          "unacknowledged command", 1, 1000000, live=False),
+)
+
+RECORDER_TOPICS = ["pitch/state", "pitch/moment", "pitch/reference", "/clock", "/diagnostics"]
+COMPRESSIONS = ("zstd", "lz4", "none")
+IF_EXISTS = ("error", "suffix")
+
+RECORDER = (
+    Param("topics", RECORDER_TOPICS, "", "Topics to record (relative names resolve in the node's namespace)",
+          live=False),
+    Param("output", "", "", "Output .mcap path; '' = pitch_sim_<UTC time>.mcap in the working folder", live=False),
+    Param("if_exists", "error", "", "When the output exists: error (exit 2, file untouched), or suffix "
+          "(write name_1.mcap, ...)", choices=IF_EXISTS, live=False),
+    Param("flush_interval", 1.0, "s", "Write the open chunk and flush the file this often (a SIGKILL loses at "
+          "most this)", 0.01, 3600.0, live=False),
+    Param("compression", "zstd", "", "Chunk compression", choices=COMPRESSIONS, live=False),
+    Param("chunk_size", 1 << 20, "bytes", "Uncompressed chunk size that closes a chunk", 1024, MAX_CHUNK_BYTES // 4,
+          live=False),
+    Param("qos_depth", 100000, "messages", "Keep-last depth of the reliable subscriptions: the backlog the "
+          "recorder may fall behind a fast (lockstep) loop without losing messages", 1, 10000000, live=False),
+    Param("discovery_period", 0.2, "s", "How often to look for the topics in the ROS graph", 0.01, 60.0, live=False),
+    Param("scenario", "", "", "Scenario parameters file stored in the log's 'pitch_sim' metadata record (used "
+          "by pitch-sim analyze; its dt labels the states' steps); '' = none", live=False),
+    Param("wait_for_publishers", [""], "", "Topics that must have a publisher before gate_topic is subscribed "
+          "(a plant that waits for its state subscribers then starts only when these are recorded)", live=False),
+    Param("gate_topic", "pitch/state", "", "Topic subscribed last, after wait_for_publishers", live=False),
+    Param("gate_timeout", 10.0, "s", "Subscribe to gate_topic after this long anyway", 0.0, 3600.0, live=False),
+    Param("drain_idle", 3.5, "s", "On SIGINT/SIGTERM keep recording until no message sent before the signal "
+          "came for this long; more than one Fast DDS heartbeat period (3 s), so samples the transport "
+          "dropped under load are repaired before the file closes", 0.0, 600.0, live=False),
+)
+
+REPLAY = (
+    Param("path", "", "", "MCAP log to replay", live=False),
+    Param("rate", 1.0, "", "Playback rate factor (2 = twice as fast)", 1e-3, 1e3, live=False),
+    Param("loop", False, "", "Start again at the end", live=False),
+    Param("start_offset", 0.0, "s", "Skip this much of the log's start", 0.0, 1e9, live=False),
+    Param("topics", [""], "", "Topics to replay; [''] = all", live=False),
+    Param("remap", [""], "", "Topic remaps 'from:=to' applied when publishing", live=False),
+    Param("publish_clock", True, "", "Replay the log's /clock (when recorded and selected)", live=False),
+    Param("wait_for_subscribers", 0, "", "Wait until every replayed topic has this many subscribers (at most "
+          "10 s)", 0, 1000, live=False),
 )
 
 

@@ -3,10 +3,10 @@
 Scenario files are ROS 2 parameter files (``--params-file`` layout), so the same file runs
 the nodes and the offline engine::
 
-    plant:
+    /**/plant:                  # the node named plant, in any namespace
       ros__parameters: {inertia: 1.0, damping: 0.5, stiffness: 2.0, dt: 0.001,
                         duration: 6.0, input: {type: step, time: 2.0, magnitude: 1.0}}
-    pd_controller:              # omit for an open-loop run (then command_publishers: 0)
+    /**/pd_controller:          # omit for an open-loop run (then command_publishers: 0)
       ros__parameters: {kp: 4.0, kd: 1.0}
 
 Without a pd_controller section the plant still waits for ``command_publishers`` (default 1)
@@ -14,12 +14,17 @@ command publishers: such a file describes a loop closed by an external controlle
 pitch_sim does not know (``Scenario.external_controller``); with ``command_publishers: 0``
 it is open loop.
 
-Nested mappings flatten to dotted names (``input.type``), as ROS does; a ``/**`` section
-applies to every node.
+Section keys are matched against a node's fully qualified name the way rcl does (rclpy
+and rclcpp alike): a leading ``/`` is implied, ``/*`` stands for one namespace level and
+``/**`` for any number (``/**`` alone: every node), keys may nest (``uav1: plant:``), and
+where several sections set a parameter the last one in the file wins. ``load_params``
+applies exactly that for a given namespace, so ``pitch-sim`` reads what the nodes get.
+Nested mappings flatten to dotted names (``input.type``), as ROS does.
 """
 
 import difflib
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -120,21 +125,91 @@ def input_to_params(profile):
     return {f"input.{k}": v for k, v in spec.items()}
 
 
-def load_params(path):
-    """(plant values, controller values or None) as flat dicts from a ROS 2 params file."""
+def nest(values):
+    """Inverse of ``flatten``: {'input.type': 'step'} -> {'input': {'type': 'step'}}; infinite
+    values are left out (the nodes' defaults are infinite where a limit is off)."""
+    out = {}
+    for name, value in values.items():
+        if isinstance(value, float) and math.isinf(value):
+            continue
+        *parents, leaf = name.split(".")
+        node = out
+        for key in parents:
+            node = node.setdefault(key, {})
+        node[leaf] = value
+    return out
+
+
+def params_document(plant_values, controller_values=None):
+    """A scenario file's content ({section: {'ros__parameters': ...}}) with sections that apply in
+    any namespace (``/**/plant``, ``/**/pd_controller``)."""
+    data = {f"/**/{PLANT_NODE}": {"ros__parameters": nest(plant_values)}}
+    if controller_values is not None:
+        data[f"/**/{CONTROLLER_NODE}"] = {"ros__parameters": nest(controller_values)}
+    return data
+
+
+def _mapping(value, where, source):
+    """``value`` as a mapping (None = empty); a ParameterError naming ``where`` otherwise."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ParameterError("scenario", source, f"{where} must be a mapping, not {type(value).__name__}")
+    return value
+
+
+def _sections(data, source, prefix=""):
+    """(node key, flat parameters) of every ``ros__parameters`` section, in file order; a
+    mapping without ``ros__parameters`` is a namespace level (``uav1: plant: ...``). A node
+    name one typo away from the scenario's nodes is refused with the likely one."""
+    nodes = (PLANT_NODE, CONTROLLER_NODE)
+    for key, value in data.items():
+        name = f"{prefix}/{str(key).strip('/')}" if prefix else "/" + str(key).lstrip("/")
+        value = _mapping(value, repr(name), source)
+        if "ros__parameters" not in value:
+            yield from _sections(value, source, name)
+            continue
+        node = name.rsplit("/", 1)[-1]
+        near = difflib.get_close_matches(node, nodes + ("**",), n=1, cutoff=0.75)
+        if near and node not in nodes + ("**", "*"):
+            raise ParameterError("scenario", source, f"section {key!r} is not a node of the scenario; "
+                                                     f"did you mean {near[0]!r}? (nodes: {', '.join(nodes)}, /**)")
+        for other in value:
+            if other != "ros__parameters":
+                raise ParameterError("scenario", source, f"{key}.{other} is not allowed: a node section holds "
+                                                         "only 'ros__parameters'")
+        yield name, flatten(_mapping(value["ros__parameters"], f"{key}.ros__parameters", source))
+
+
+def key_matches(key, node_fqn):
+    """True when the params-file section ``key`` applies to the node ``node_fqn`` (rcl's rule:
+    ``/*`` one namespace level, ``/**`` any number of levels)."""
+    pattern = r"(/\w+)*".join(r"(/\w+)".join(map(re.escape, piece.split("/*")))
+                               for piece in key.split("/**"))
+    return re.fullmatch(pattern, node_fqn) is not None
+
+
+def load_params(path, namespace="/"):
+    """(plant values, controller values or None) as flat dicts, as the nodes named ``plant`` and
+    ``pd_controller`` in ``namespace`` get them from the params file ``path`` (module doc).
+
+    The controller values are None (open loop) unless a section names ``pd_controller``
+    itself (a ``/**`` section for every node does not)."""
     path = Path(path)
     try:
         text = path.read_text()
     except FileNotFoundError:
         raise ParameterError("scenario", str(path), "file does not exist") from None
+    except IsADirectoryError:
+        raise ParameterError("scenario", str(path), "is a folder, not a params file") from None
     except UnicodeDecodeError as exc:
         raise ParameterError("scenario", str(path), f"is not UTF-8 text (byte {exc.start})") from None
     except OSError as exc:
         raise ParameterError("scenario", str(path), f"cannot be read ({exc.strerror})") from None
-    return params_from_text(text, str(path))
+    return params_from_text(text, str(path), namespace)
 
 
-def params_from_text(text, source):
+def params_from_text(text, source, namespace="/"):
     """``load_params`` of a params file's text; ``source`` names it in the errors."""
     try:
         data = yaml.safe_load(text) or {}
@@ -145,43 +220,22 @@ def params_from_text(text, source):
         raise ParameterError("scenario", source, f"is not valid YAML{where}: {what}") from None
     except RecursionError:
         raise ParameterError("scenario", source, "is not valid YAML: nested too deeply") from None
-
-    def mapping(value, where):
-        if value is None:
-            return {}
-        if not isinstance(value, dict):
-            raise ParameterError("scenario", source, f"{where} must be a mapping, not {type(value).__name__}")
-        return value
-
-    data = mapping(data, "the file")
-    nodes = (PLANT_NODE, CONTROLLER_NODE)
-    for key in data:
-        near = difflib.get_close_matches(str(key).lstrip("/"), nodes + ("**",), n=1, cutoff=0.75)
-        if near and str(key).lstrip("/") not in nodes + ("**",):
-            raise ParameterError("scenario", source, f"section {key!r} is not a node of the scenario; "
-                                                     f"did you mean {near[0]!r}? (nodes: {', '.join(nodes)}, /**)")
-
-    def parameters_of(key):
-        section = mapping(data[key], repr(key))
-        for name in section:
-            if name != "ros__parameters":
-                raise ParameterError("scenario", source, f"{key}.{name} is not allowed: a node section holds "
-                                                         "only 'ros__parameters'")
-        return flatten(mapping(section.get("ros__parameters"), f"{key}.ros__parameters"))
-
-    common = parameters_of("/**") if "/**" in data else {}
+    sections = list(_sections(_mapping(data, "the file", source), source))
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
 
     def section(node):
-        for key in (node, f"/{node}"):
-            if key in data:
-                values = {**common, **parameters_of(key)}
-                values.pop("use_sim_time", None)
-                return values
-        return None
+        values, named = {}, False
+        for key, params in sections:
+            if key_matches(key, f"{ns}/{node}"):
+                values.update(params)
+                named = named or key.rsplit("/", 1)[-1] == node
+        values.pop("use_sim_time", None)
+        return values if named else None
 
     plant_values = section(PLANT_NODE)
     if plant_values is None:
-        raise ParameterError("scenario", source, f"has no '{PLANT_NODE}: ros__parameters:' section")
+        raise ParameterError("scenario", source, f"has no section for the {PLANT_NODE} node in "
+                             f"namespace {ns or '/'} (e.g. '/**/{PLANT_NODE}: ros__parameters:')")
     return plant_values, section(CONTROLLER_NODE)
 
 
@@ -265,9 +319,5 @@ class Scenario:
 
     def to_yaml(self):
         """This scenario as a ROS 2 params file (text)."""
-        def clean(values):
-            return {k: v for k, v in values.items() if not (isinstance(v, float) and math.isinf(v))}
-        data = {PLANT_NODE: {"ros__parameters": clean(self.plant_params())}}
-        if self.controller is not None:
-            data[CONTROLLER_NODE] = {"ros__parameters": clean(self.controller_params())}
-        return yaml.safe_dump(data, sort_keys=False)
+        return yaml.safe_dump(params_document(self.plant_params(), self.controller_params()),
+                              sort_keys=False)

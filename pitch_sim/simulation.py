@@ -48,7 +48,14 @@ class PlantSimulation:
         if stepper is None or changed & set(PHYSICS):
             plant = PitchPlant(values["inertia"], values["damping"], values["stiffness"],
                                values["allow_unstable"])
-            check_dt(plant, values["dt"])
+            try:
+                check_dt(plant, values["dt"])
+            except ParameterError as exc:
+                moved = sorted(changed & set(PHYSICS[:4]))
+                if self.stepper is None or "dt" in changed or not moved:
+                    raise
+                raise ParameterError(moved[0], values[moved[0]], f"with dt={values['dt']:g} s (unchanged) "
+                                     f"it makes RK4 unstable: dt {exc.rule}; lower dt first") from None
             stepper = Stepper(plant, values["dt"])
         if inputs is None or any(name.startswith("input.") for name in changed):
             inputs = input_from_params(values)

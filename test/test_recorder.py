@@ -182,7 +182,7 @@ def test_existing_output_is_an_error_or_gets_a_suffix(processes, tmp_path):
     out = tmp_path / "taken.mcap"
     out.write_bytes(b"keep me")
     rec = processes.node("recorder", params={"output": str(out)}, name="rec_error")
-    assert rec.wait(30) == 1
+    assert rec.wait(30) == 2
     assert "output=" in log_text(rec) and "never overwrites" in log_text(rec)
     assert out.read_bytes() == b"keep me"
     rec = processes.node("recorder", params={"output": str(out), "if_exists": "suffix"}, name="rec_suffix")

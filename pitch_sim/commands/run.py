@@ -34,32 +34,15 @@ def add_arguments(parser):
                              "topics, no process hop: several times faster in lockstep)")
 
 
-def _nest(values):
-    """{'input.type': 'step'} -> {'input': {'type': 'step'}}; infinite values left to defaults."""
-    out = {}
-    for name, value in values.items():
-        if isinstance(value, float) and math.isinf(value):
-            continue
-        *parents, leaf = name.split(".")
-        node = out
-        for key in parents:
-            node = node.setdefault(key, {})
-        node[leaf] = value
-    return out
-
-
 def write_params_file(args, path):
     """The scenario file with the command-line overrides applied, every plant parameter kept."""
     import yaml
 
-    from ..scenario import CONTROLLER_NODE, PLANT_NODE
+    from ..scenario import params_document
     from .simulate import scenario_params
 
     _, plant_values, controller_values = scenario_params(args)
-    data = {PLANT_NODE: {"ros__parameters": _nest(plant_values)}}
-    if controller_values is not None:
-        data[CONTROLLER_NODE] = {"ros__parameters": _nest(controller_values)}
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    path.write_text(yaml.safe_dump(params_document(plant_values, controller_values), sort_keys=False))
 
 
 def main(args):

@@ -23,10 +23,14 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from .. import parameters
+from ..log_writer import RecorderError
 from ..validation import ParameterError
 from .pd_controller import PDController
 from .plant import Plant
-from .recorder import Recorder, RecorderError, StopRequest
+from .recorder import Recorder
+from .spin import help_text
+from .stop import install as install_stop
 from . import topics
 from .topics import SAMPLE, STATE
 from .timing import Lockstep
@@ -82,7 +86,7 @@ class Composition:
         ``timeout`` wall seconds; then serve the peers what is still delivered."""
         deadline = None if timeout is None else time.monotonic() + timeout
         while self.context.ok() and not (stop is not None and stop.requested):
-            if self.plant.finished and not stay_up:
+            if self.plant.done() and not stay_up:
                 break
             if deadline is not None and time.monotonic() > deadline:
                 break
@@ -150,7 +154,13 @@ def run_in_process(plan, record=None):
 
 def parse_args(argv):
     """Own options (before --ros-args) of the composed executable."""
-    parser = argparse.ArgumentParser(prog="composed", description=__doc__.splitlines()[0])
+    tables = {"plant parameters": parameters.PLANT, "pd_controller parameters": parameters.CONTROLLER,
+              "recorder parameters (with --record)": parameters.RECORDER}
+    parser = argparse.ArgumentParser(
+        prog="ros2 run pitch_sim composed", description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="ROS arguments after --ros-args apply to every node (-p NAME:=VALUE, --params-file FILE, "
+               "-r __ns:=/NS).\n\n" + help_text("", "", tables))
     parser.add_argument("--no-controller", action="store_true",
                         help="no pd_controller in the process (an outside controller publishes pitch/moment)")
     parser.add_argument("--record", metavar="LOG.mcap", default=None,
@@ -167,8 +177,8 @@ def main(args=None):
     """``ros2 run pitch_sim composed [--record LOG.mcap] [--no-controller] [--ros-args ...]``."""
     argv = sys.argv if args is None else args
     options = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    stop = install_stop()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopRequest()
     composition = None
     code = 0
     try:

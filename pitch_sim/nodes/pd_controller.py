@@ -3,7 +3,9 @@
 Event-driven (no timer): every ``pitch/state`` is answered on ``pitch/moment`` with
 u = PDController.moment(θ, q, Δt), Δt = time since the previous state's stamp (0 for the
 first state, and after a reset, seen as a stamp that goes back). ``pitch/reference``
-sets θ_ref live; so do ``ros2 param set`` on the gains.
+sets θ_ref live; so do ``ros2 param set`` on the gains. A ``topics.AckPacer`` keeps the
+command writer from overwriting a command a subscriber (a recorder) has not acknowledged. The
+controller stays up when the plant ends (a restarted plant is answered as before).
 """
 
 import time
@@ -37,6 +39,7 @@ class PDController(Node):
         self._previous_ns = None
         self._command = Float64()
         self.moment_pub = self.create_publisher(Float64, topics.MOMENT, qos)
+        self.pacer = topics.AckPacer([self.moment_pub], self.params["qos_depth"])
         self.state_sub = self.create_subscription(JointState, topics.STATE, self._on_state, qos)
         self.reference_sub = self.create_subscription(Float64, topics.REFERENCE, self._on_reference, qos)
         self._fast = topics.FastWait(self, [self.state_sub, self.reference_sub])
@@ -80,6 +83,7 @@ class PDController(Node):
         self._previous_ns = t_ns
         self._command.data = self.law.moment(msg.position[0], msg.velocity[0], gap)
         self.moment_pub.publish(self._command)
+        self.pacer.published()
 
     def _on_reference(self, msg):
         try:
@@ -90,9 +94,14 @@ class PDController(Node):
         self.law.configure(theta_ref=theta_ref)
 
 
+    def close(self, interrupted=False):
+        """Before the process ends: let subscribers acknowledge the last commands (briefly)."""
+        topics.wait_acknowledged([self.moment_pub], 2.0)
+
+
 def main(args=None):
     """``ros2 run pitch_sim pd_controller [--ros-args ...]``."""
-    return spin_node(PDController, "pd_controller", args)
+    return spin_node(PDController, "pd_controller", args, parameters.CONTROLLER, __doc__.split("\n\n")[0])
 
 
 if __name__ == "__main__":

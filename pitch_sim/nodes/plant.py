@@ -16,6 +16,12 @@ once ``command_publishers`` publishers on ``pitch/moment`` and ``state_subscribe
 subscribers on ``pitch/state`` (or ``pitch/sample``) are matched and stayed so for ``start_settle`` s, or after
 ``start_timeout``. With ``control_period`` m > 1 the state of every control instant is also
 published on ``pitch/sample``: the controller's input (remap ``pitch/state:=pitch/sample``).
+
+Delivery: in lockstep a ``topics.AckPacer`` keeps the state, sample and clock writers from
+overwriting a sample a subscriber has not acknowledged (the loop waits for the slowest one
+instead). After a finite ``duration`` the node is ``done()`` unless ``stay_up``: ``close``
+waits until every subscriber acknowledged what was published and the process exits 0; on
+SIGINT/SIGTERM ``close`` waits at most INTERRUPT_ACK_TIMEOUT s.
 """
 
 import time
@@ -43,6 +49,8 @@ START_SETTLE = 0.3
 #: Period [s] of the graph checks; diagnostics go out every DIAGNOSTICS_EVERY of them (1 Hz).
 HOUSEKEEPING = 0.25
 DIAGNOSTICS_EVERY = 4
+#: Longest wait [s] for acknowledgements when stopped by a signal (ros2 launch escalates after 5 s).
+INTERRUPT_ACK_TIMEOUT = 2.0
 
 
 class Plant(Node):
@@ -73,6 +81,8 @@ class Plant(Node):
                            if self.sim.control_period > 1 else None)
         self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos) if self.params["publish_clock"] else None
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.pacer = (topics.AckPacer([self.state_pub, self.sample_pub, self.clock_pub], self.params["qos_depth"])
+                      if self.params["mode"] == "lockstep" else None)
         self.create_service(Trigger, topics.RESET, self._on_reset)
         self.create_service(SetBool, topics.PAUSE, self._on_pause)
         self.timing = (RealTime if self.params["mode"] == "realtime" else Lockstep)(self)
@@ -109,6 +119,13 @@ class Plant(Node):
         self.state_pub.publish(self._state)
         if self.sample_pub is not None and sim.control_instant():
             self.sample_pub.publish(self._state)
+        if self.pacer is not None:
+            timeouts = self.pacer.timeouts
+            self.pacer.published()
+            if self.pacer.timeouts != timeouts:
+                self.get_logger().warning(
+                    f"a subscriber of {', '.join(self.pacer.pending)} acknowledged nothing for "
+                    f"{self.pacer.timeout:g} s at t={sim.t:.6g} s; going on (it may miss states)")
 
     def step(self, moment):
         """Integrate one step with ``moment`` (+ input) held and publish the new state.
@@ -129,6 +146,22 @@ class Plant(Node):
         self.get_logger().info(f"finished at t={self.sim.t:.6g} s after {self.sim.steps} steps "
                                f"(timeouts {c['timeouts']}, rejected {c['rejected']})")
         self._publish_diagnostics()
+
+    def done(self):
+        """True once a finite run is finished and ``stay_up`` is false: the process may end."""
+        return self.finished and not self.params.values["stay_up"]
+
+    def close(self, interrupted=False):
+        """Before the process ends: wait until every subscriber acknowledged what was published."""
+        publishers = [self.state_pub, self.sample_pub, self.clock_pub, self.diag_pub]
+        timeout = INTERRUPT_ACK_TIMEOUT if interrupted else topics.ACK_TIMEOUT
+        pending = topics.wait_acknowledged([p for p in publishers if p is not None], timeout)
+        if pending:
+            self.get_logger().warning(f"exiting after {timeout:g} s with {', '.join(pending)} "
+                                      f"not acknowledged by every subscriber")
+        elif self.finished and not interrupted:
+            self.get_logger().info(f"every subscriber acknowledged the {self.sim.steps + 1} states; exiting "
+                                   f"(stay_up:=true keeps the plant up)")
 
     # start -----------------------------------------------------------------------------------
     def state_subscriptions(self):
@@ -243,6 +276,8 @@ class Plant(Node):
             "wall_time": self._run_wall if self._run_wall is not None else time.monotonic() - self._run_mono,
             "sim_minus_wall": self.timing.diagnostics().get("sim_minus_wall", 0.0),
             "latency_p50": p50, "latency_p99": p99,
+            "ack_waits": self.pacer.waits if self.pacer else 0,
+            "ack_timeouts": self.pacer.timeouts if self.pacer else 0,
         }
 
     def _publish_diagnostics(self):
@@ -258,7 +293,7 @@ class Plant(Node):
 
 def main(args=None):
     """``ros2 run pitch_sim plant [--ros-args ...]``."""
-    return spin_node(Plant, "plant", args)
+    return spin_node(Plant, "plant", args, parameters.PLANT, __doc__.split("\n\n")[0])
 
 
 if __name__ == "__main__":

@@ -11,16 +11,19 @@ what it lost; a file that is no log, a bad parameter or a topic not in the log i
 ``replay: error: …`` and exit status 2 (no traceback).
 """
 
+import sys
 import time
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from .. import parameters
 from ..validation import LogError, ParameterError
-from .recorder import message_class
+from .ros_params import ParameterSet
+from .spin import begin
+from .topic_finder import message_class
+from .topics import wait_acknowledged
 
 CLOCK = "/clock"
 
@@ -82,28 +85,7 @@ class Replay(Node):
 
     def __init__(self):
         super().__init__("replay")
-        d = ParameterDescriptor
-        self.declare_parameter("path", "", d(description="MCAP log to replay", read_only=True))
-        self.declare_parameter("rate", 1.0, d(
-            description="Playback rate factor (2 = twice as fast)",
-            floating_point_range=[FloatingPointRange(from_value=1e-3, to_value=1e3)], read_only=True))
-        self.declare_parameter("loop", False, d(description="Start again at the end", read_only=True))
-        self.declare_parameter("start_offset", 0.0, d(
-            description="Skip this much of the log's start [s]",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e9)], read_only=True))
-        self.declare_parameter("topics", [""], d(
-            description="Topics to replay; [''] = all", type=ParameterType.PARAMETER_STRING_ARRAY,
-            read_only=True))
-        self.declare_parameter("remap", [""], d(
-            description="Topic remaps 'from:=to' applied when publishing",
-            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
-        self.declare_parameter("publish_clock", True, d(
-            description="Replay the log's /clock (when recorded and selected)", read_only=True))
-        self.declare_parameter("wait_for_subscribers", 0, d(
-            description="Wait until every replayed topic has this many subscribers (max 10 s)",
-            read_only=True))
-        p = {n: self.get_parameter(n).value for n in (
-            "path", "rate", "loop", "start_offset", "topics", "remap", "publish_clock", "wait_for_subscribers")}
+        p = ParameterSet(self, parameters.REPLAY, lambda values, changed: None).values
         if not p["path"]:
             raise ParameterError("path", p["path"], "must name an MCAP log")
         self.rate, self.loop = p["rate"], p["loop"]
@@ -122,26 +104,27 @@ class Replay(Node):
         self.get_logger().info(f"{len(self.messages)} messages from {p['path']} at rate {self.rate:g}"
                                + (" (looping)" if self.loop else ""))
 
-    def wait_subscribers(self, timeout=10.0):
+    def wait_subscribers(self, stop, timeout=10.0):
         """Block until every publisher has ``wait_for_subscribers`` subscribers (or timeout)."""
         deadline = time.monotonic() + timeout
-        while self.wait_for and time.monotonic() < deadline and rclpy.ok():
+        while self.wait_for and time.monotonic() < deadline and not stop.requested:
             if all(pub.get_subscription_count() >= self.wait_for for pub in self.publishers_by_topic.values()):
                 return
             time.sleep(0.02)
 
-    def play(self):
-        """Publish every message at its time; returns the number published."""
+    def play(self, stop):
+        """Publish every message at its time until done or ``stop.requested``; the number published."""
         published = 0
-        while rclpy.ok() and self.messages:
+        while not stop.requested and self.messages:
             first = self.messages[0][0]
             w0 = time.monotonic()
             for log_time, topic, data in self.messages:
                 due = w0 + (log_time - first) / 1e9 / self.rate
                 delay = due - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                if not rclpy.ok():
+                while delay > 0 and not stop.requested:
+                    time.sleep(min(delay, 0.1))
+                    delay = due - time.monotonic()
+                if stop.requested:
                     return published
                 self.publishers_by_topic[topic].publish(data)
                 published += 1
@@ -151,27 +134,28 @@ class Replay(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    """``ros2 run pitch_sim replay --ros-args -p path:=run.mcap ...``; returns the exit code."""
+    stop = begin(list(sys.argv if args is None else args), "replay", __doc__.split("\n\n")[0], parameters.REPLAY)
+    if stop is None:
+        return 0
     node = None
     code = 0
     try:
-        node = Replay()
-        node.wait_subscribers()
-        n = node.play()
-        print(f"[replay] published {n} messages", flush=True)
-        time.sleep(0.5)  # let reliable transport deliver the tail
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        if not stop.requested:
+            node = Replay()
+            node.wait_subscribers(stop)
+            n = node.play(stop)
+            print(f"[replay] published {n} messages", flush=True)
+            wait_acknowledged(list(node.publishers_by_topic.values()), 2.0)  # deliver the tail
     except (ParameterError, LogError) as exc:
-        print(f"replay: error: {exc}", flush=True)
+        print(f"replay: error: {exc}", file=sys.stderr, flush=True)
         code = 2
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    if code:
-        raise SystemExit(code)
+    return code
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -6,12 +6,19 @@ read-only when the table says it is not live). Numbers accept integers or floats
 (``ros2 param set /plant inertia 2`` works). Every set request is checked against the
 table and then by ``apply(values, changed)``; a ``ParameterError`` from either becomes
 ``SetParametersResult(successful=False, reason=...)`` and nothing changes.
+
+Start values are checked the same way: rclpy's own refusals while declaring (a value out of
+the descriptor's range, a wrong type) become the table's ``ParameterError`` naming the
+parameter, the value and the rule, which the nodes' main turns into one line and exit 2.
+A number that reached a node as a string (``ros2 param set`` reads YAML 1.1, where ``1e6`` is
+a string) is refused with the spelling that works (``1.0e+6``).
 """
 
 import math
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
 from ..validation import ParameterError
 
@@ -38,10 +45,26 @@ def descriptor(param):
     return d
 
 
+def yaml_float(text):
+    """``text`` written as a float that YAML 1.1 (ros2 param set) reads as one, or None."""
+    try:
+        x = float(text)
+    except (TypeError, ValueError):
+        return None
+    mantissa, _, exponent = repr(x).partition("e")
+    if not exponent:
+        return mantissa
+    mantissa = mantissa if "." in mantissa else mantissa + ".0"
+    return f"{mantissa}e{'' if exponent[0] in '+-' else '+'}{exponent}"
+
+
 def coerce(param, value):
     """``value`` checked against one table entry (type, range, choices); returns the clean value."""
     kind = type(param.default)
     if kind is float:
+        if isinstance(value, str) and yaml_float(value) is not None:
+            raise ParameterError(param.name, value, f"must be a number, not the string {value!r} "
+                                 f"(YAML 1.1 reads that as text: write {yaml_float(value)})")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ParameterError(param.name, value, "must be a number")
         value = float(value)
@@ -73,7 +96,14 @@ class ParameterSet:
         self.table = {p.name: p for p in table}
         self.apply = apply
         for p in table:
-            node.declare_parameter(p.name, p.default, descriptor(p))
+            try:
+                node.declare_parameter(p.name, p.default, descriptor(p))
+            except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+                # rclpy refused the start value (range or type); name the table's rule instead.
+                override = getattr(node, "_parameter_overrides", {}).get(p.name)
+                value = override.value if override is not None else None
+                coerce(p, value)
+                raise ParameterError(p.name, value, str(exc)) from None
         self.values = {}
         for name, p in self.table.items():
             self.values[name] = coerce(p, node.get_parameter(name).value)

@@ -1,29 +1,105 @@
-"""The common ``main`` body of the plant and controller nodes."""
+"""The common main of the pitch_sim node executables: ``--help``, signals, start errors, exit codes.
 
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+* ``--help`` / ``-h`` (before ``--ros-args``): the node's parameters with default, unit, rule
+  and whether they are live are printed, and nothing else happens (no rclpy, no file); exit 0.
+* SIGINT / SIGTERM (one or several, to the process or its group): ``stop.StopRequest`` (why
+  rclpy's handlers are not installed is said there); the spin loop ends within ``POLL`` s, the
+  node's ``close(interrupted)`` runs (the plant and controller wait briefly for their
+  subscribers' acknowledgements), then the node is destroyed and rclpy shut down; exit 0.
+* A node whose ``done()`` becomes true (the plant after a finite ``duration``) ends the same
+  way with ``close(False)``.
+* An invalid start value (``ParameterError``; rclpy's own refusals are converted by
+  ``ros_params``) is one error line and exit 2.
+"""
 
-from ..validation import ParameterError
+import os
+import sys
+
+from .stop import install as install_stop
+
+#: Longest time [s] the spin loop blocks before it looks at the stop request.
+POLL = 0.1
+HELP = ("-h", "--help")
 
 
-def spin_node(node_class, name, args=None):
-    """Init rclpy, build ``node_class()``, spin it on a SingleThreadedExecutor until Ctrl-C or
-    shutdown, clean up; returns the exit code (2 when a parameter is invalid at start)."""
-    rclpy.init(args=args)
+def help_requested(argv):
+    """True when ``-h``/``--help`` is among the arguments before ``--ros-args``."""
+    args = list(argv[1:])
+    if "--ros-args" in args:
+        args = args[:args.index("--ros-args")]
+    return any(a in HELP for a in args)
+
+
+def help_text(executable, summary, tables):
+    """``--help`` text: usage and summary (when ``executable``), and every table's parameters
+    ({title: table})."""
+    lines = []
+    if executable:
+        lines = [f"usage: ros2 run pitch_sim {executable} [--ros-args [-p NAME:=VALUE]... [--params-file FILE] "
+                 f"[-r __ns:=/NAMESPACE]]", "", summary.strip(), ""]
+    for title, table in tables.items():
+        lines.append(f"{title} (NAME:=DEFAULT, description [unit], rule; live = ros2 param set applies it "
+                     f"while running):")
+        lines += [p.help_line() for p in table]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def print_help(text):
+    """Print ``text``; a reader that closed the pipe early (``| head``) is not an error."""
     try:
-        node = node_class()
+        print(text, flush=True)
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
+def begin(argv, name, summary, table):
+    """Common start of a node's main: prints ``--help`` and returns None, or installs the stop
+    handlers, initialises rclpy without its signal handlers and returns the StopRequest."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    if help_requested(argv):
+        print_help(help_text(name, summary, {"parameters": table}))
+        return None
+    stop = install_stop()
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    return stop
+
+
+def spin_until(executor, stop, done=None):
+    """Spin ``executor`` until a stop request, shutdown, or ``done()``."""
+    while not stop.requested and executor.context.ok() and not (done is not None and done()):
+        executor.spin_once(timeout_sec=POLL)
+
+
+def spin_node(node_class, name, args=None, table=(), summary=""):
+    """``main`` of a node executable (module doc); returns the exit code."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from ..validation import ParameterError
+
+    stop = begin(list(sys.argv if args is None else args), name, summary, table)
+    if stop is None:
+        return 0
+    node = executor = None
+    code = 0
+    try:
+        if not stop.requested:
+            node = node_class()
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            spin_until(executor, stop, getattr(node, "done", None))
+            if hasattr(node, "close"):
+                node.close(interrupted=stop.requested)
     except ParameterError as exc:
         rclpy.logging.get_logger(name).error(str(exc))
-        rclpy.try_shutdown()
-        return 2
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        code = 2
     finally:
-        executor.shutdown()
-        node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code

@@ -13,8 +13,11 @@ Relative names, so ``--ros-args -r __ns:=/uav1`` or remaps move the whole loop:
 - services ``pitch/reset`` (std_srvs/Trigger) and ``pitch/pause`` (std_srvs/SetBool) on the plant.
 
 QoS: reliable (a lost state or command stalls a lockstep step until the timeout), keep-last
-with a configurable depth (bounded memory; the depth must cover the longest burst a slow
-subscriber may fall behind, e.g. a recorder during an open-loop run), volatile.
+with a configurable depth (bounded memory; the depth is the backlog a slow subscriber may fall
+behind, e.g. a recorder during an open-loop run), volatile. A keep-last writer overwrites the
+oldest sample when its history is full, acknowledged or not; ``AckPacer`` keeps a writer from
+doing so by waiting for its readers' acknowledgements first (flow control by the slowest
+reliable subscriber).
 """
 
 import time
@@ -35,6 +38,8 @@ PAUSE = "pitch/pause"
 JOINT = "pitch"
 
 DEFAULT_DEPTH = 10
+#: Longest wait [s] for acknowledgements before a writer goes on (a reader that stopped).
+ACK_TIMEOUT = 10.0
 
 
 def qos(depth=DEFAULT_DEPTH):
@@ -95,6 +100,53 @@ def wait_acknowledged(publishers, timeout):
         if not pub.wait_for_all_acked(Duration(nanoseconds=int(remaining * 1e9))):
             pending.append(pub.topic_name)
     return pending
+
+
+class AckPacer:
+    """Keeps reliable keep-last writers from overwriting a sample a reader has not acknowledged.
+
+    Call ``published()`` after each publication of the pacing writer (the others publish at
+    most as often). Every ``check_every`` publications it asks, without waiting, whether every
+    reliable reader acknowledged everything; if so the count of possibly unacknowledged samples
+    restarts at 0. When that count would exceed the history ``depth`` before the next check, it
+    waits (at most ``timeout`` s) for the acknowledgements. So the writer never drops a sample
+    a matched reader has not received, and the caller is paced by the slowest reader only when
+    it falls ``depth`` samples behind. Fast DDS readers acknowledge when the writer's heartbeat
+    asks (piggybacked or periodic), so a small depth means frequent, slow waits (see
+    doc/recorder.md for the measured cost). ``waits``, ``wait_time`` [s] and ``timeouts`` count
+    what it did; ``pending`` names the topics still unacknowledged after a timeout.
+    """
+
+    def __init__(self, publishers, depth, check_every=64, timeout=ACK_TIMEOUT):
+        from rclpy.duration import Duration
+
+        self.publishers = [p for p in publishers if p is not None]
+        self.depth = int(depth)
+        self.check_every = max(1, min(int(check_every), self.depth // 4))
+        self.timeout = timeout
+        self.sent = 0  # publications since every reader last acknowledged everything
+        self.waits = self.timeouts = 0
+        self.wait_time = 0.0
+        self.pending = []
+        self._now = Duration(nanoseconds=0)
+
+    def all_acked(self):
+        """True when every reliable reader acknowledged every sample (no wait)."""
+        return all(p.wait_for_all_acked(self._now) for p in self.publishers)
+
+    def published(self):
+        self.sent += 1
+        if self.sent % self.check_every:
+            return
+        if self.all_acked():
+            self.sent = 0
+        elif self.sent + self.check_every > self.depth:
+            start = time.monotonic()
+            self.pending = wait_acknowledged(self.publishers, self.timeout)
+            self.wait_time += time.monotonic() - start
+            self.waits += 1
+            self.timeouts += bool(self.pending)
+            self.sent = 0
 
 
 def serve(subscription, callback, limit=None):

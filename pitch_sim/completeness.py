@@ -1,0 +1,184 @@
+"""What a recording is missing: one accounting for the recorder (live) and for any log (ROS-free).
+
+The mechanism is the publisher's sequence number s of every message (1, 2, 3, … per writer;
+rmw_fastrtps fills ``publication_sequence_number``, the recorder stores it in each MCAP
+message's ``sequence`` field, 32 bits). Per topic:
+
+* **before first**: the first message received has s = s₁, so s₁ − 1 messages that writer
+  sent earlier were not recorded (recorder started or subscribed late);
+* **gaps**: a jump from s to s' > s + 1 means s' − s − 1 messages lost in between (a
+  keep-last writer or reader history overwrote them, or a link dropped them for good);
+* **new publisher**: s' ≤ s means the sequence restarted, i.e. another writer (the plant
+  was restarted): a new segment starts, and its own "before first" is counted.
+  rclpy gives no publisher id, so with several publishers on one topic at once the segments
+  are not meaningful; the report then says so (``publishers`` > 1).
+
+For ``pitch/state`` the same events are also labelled by simulation step: the stamp is
+t_n = n·Δt, so n = round(t/Δt) with the scenario's Δt (else the smallest positive stamp
+difference of the first two states). The step accounting finds what sequence numbers cannot: the first step
+recorded (a late recorder says "from step n"), steps missing inside (stamp jumps, also when an
+RMW gives no sequence numbers), a reset (stamp back to 0 under the same writer) as a new run,
+and, given the plant's final ``t`` from its /diagnostics (mode ``finished``), a missing tail.
+Missing = before first + gaps (+ tail), never silently zero.
+"""
+
+from dataclasses import dataclass, field
+
+#: Missing ranges kept per topic (the counts stay exact beyond).
+MAX_RANGES = 20
+
+
+@dataclass
+class TopicAccount:
+    """Sequence-number accounting of one topic (module doc)."""
+
+    topic: str
+    received: int = 0
+    before_first: int = 0
+    gaps: int = 0
+    segments: int = 0  # writers seen one after the other (1 = one publisher throughout)
+    unnumbered: int = 0  # messages without a sequence number (RMW does not fill it)
+    last: int = None
+    ranges: list = field(default_factory=list)  # (first missing s, last missing s) of each gap
+
+    def add(self, sequence):
+        """Count one message with publisher sequence number ``sequence`` (None/0: unknown).
+
+        Returns (event, missing): event ``"first"``, ``"restart"`` (a new writer), ``"gap"`` or
+        None, and the number of messages found missing just before this one."""
+        self.received += 1
+        if not sequence:
+            self.unnumbered += 1
+            return None, 0
+        event, missing = None, 0
+        if self.last is None or sequence <= self.last:
+            event = "first" if self.last is None else "restart"
+            self.segments += 1
+            missing = sequence - 1
+            self.before_first += missing
+        elif sequence > self.last + 1:
+            event, missing = "gap", sequence - self.last - 1
+            self.gaps += missing
+            if len(self.ranges) < MAX_RANGES:
+                self.ranges.append((self.last + 1, sequence - 1))
+        self.last = sequence
+        return event, missing
+
+    @property
+    def missing(self):
+        return self.before_first + self.gaps
+
+    def summary(self):
+        return {"received": self.received, "missing": self.missing, "before_first": self.before_first,
+                "gaps": self.gaps, "publishers": self.segments, "unnumbered": self.unnumbered}
+
+
+@dataclass
+class StepAccount:
+    """Step accounting of ``pitch/state`` from stamps t_n = n·Δt (module doc). ``dt`` [s] or None."""
+
+    dt: float = None
+    runs: list = field(default_factory=list)  # [first step, last step, missing inside] per run
+    ranges: list = field(default_factory=list)  # (run, first missing step, last missing step)
+    final_t: float = None  # the plant's t at "finished" (from /diagnostics)
+    _pending: list = field(default_factory=list)  # stamps before Δt is known
+
+    def step(self, t_ns):
+        return round(t_ns * 1e-9 / self.dt)
+
+    def add(self, t_ns, new_publisher=False):
+        """Count one state with stamp ``t_ns`` [ns]; returns the steps found missing before it."""
+        if self.dt is None:
+            self._pending.append((t_ns, new_publisher))
+            if len(self._pending) < 2 or t_ns <= self._pending[-2][0]:
+                return 0
+            self.dt = (t_ns - self._pending[-2][0]) * 1e-9
+            pending, self._pending = self._pending, []
+            return sum(self._add(t, new) for t, new in pending)
+        return self._add(t_ns, new_publisher)
+
+    def _add(self, t_ns, new_publisher):
+        n = self.step(t_ns)
+        if not self.runs or new_publisher or n <= self.runs[-1][1]:
+            self.runs.append([n, n, 0])
+            return 0
+        run = self.runs[-1]
+        missing = n - run[1] - 1
+        if missing > 0:
+            run[2] += missing
+            if len(self.ranges) < MAX_RANGES:
+                self.ranges.append((len(self.runs) - 1, run[1] + 1, n - 1))
+        run[1] = n
+        return missing
+
+    def tail(self):
+        """Steps missing after the last state recorded, per the plant's final t (None: unknown)."""
+        if self.final_t is None or not self.runs:
+            return None
+        return max(0, round(self.final_t / self.dt) - self.runs[-1][1])
+
+    def summary(self):
+        if not self.runs:
+            return {"dt": self.dt, "runs": []}
+        return {"dt": self.dt, "runs": [{"first_step": a, "last_step": b, "missing_inside": m}
+                                        for a, b, m in self.runs],
+                "missing_ranges": [{"run": r, "from_step": a, "to_step": b} for r, a, b in self.ranges],
+                "missing_tail": self.tail()}
+
+
+class Completeness:
+    """Accounting of a whole recording: one TopicAccount per topic, steps of ``state_topic``."""
+
+    def __init__(self, state_topic="/pitch/state", dt=None):
+        self.state_topic = state_topic
+        self.topics = {}
+        self.steps = StepAccount(dt)
+
+    def add(self, topic, sequence, stamp_ns=None):
+        """One message; ``stamp_ns`` is the state's header stamp for ``state_topic``. Returns
+        (event, messages missing before it by sequence, steps missing before it by stamp);
+        event as ``TopicAccount.add`` (``"gap"`` also for a stamp jump without a sequence gap)."""
+        account = self.topics.get(topic)
+        if account is None:
+            account = self.topics[topic] = TopicAccount(topic)
+        event, missing = account.add(sequence)
+        steps = 0
+        if topic == self.state_topic and stamp_ns is not None:
+            steps = self.steps.add(stamp_ns, new_publisher=event == "restart")
+            if steps and event is None:
+                event = "gap"
+        return event, missing, steps
+
+    def missing(self):
+        """Messages known to be missing, all topics (sequence numbers, plus the state tail)."""
+        tail = self.steps.tail() or 0
+        return sum(a.missing for a in self.topics.values()) + tail
+
+    def report(self):
+        """JSON-ready dict: per topic counts and the state steps."""
+        return {"topics": {t: a.summary() for t, a in self.topics.items()}, "state_steps": self.steps.summary(),
+                "missing": self.missing()}
+
+    def lines(self):
+        """Human summary lines (what the recorder prints on exit)."""
+        out = []
+        for topic, a in self.topics.items():
+            text = (f"{topic}: missing {a.missing} (before the first {a.before_first}, gaps {a.gaps})")
+            if a.segments > 1:
+                text += (f", sequence restarted {a.segments - 1}x (a new publisher, e.g. the plant "
+                         f"restarted, or several at once)")
+            if a.unnumbered:
+                text += f", {a.unnumbered} without sequence numbers"
+            out.append(text)
+        s = self.steps
+        for i, (first, last, inside) in enumerate(s.runs):
+            text = (f"{self.state_topic} run {i + 1}: steps {first}..{last} (t = {first * s.dt:.6g} .. "
+                    f"{last * s.dt:.6g} s), {inside} missing inside")
+            if i == 0 and first > 0:
+                text += f"; recording starts at step {first}, steps 0..{first - 1} were not recorded"
+            out.append(text)
+        tail = s.tail()
+        if tail:
+            out.append(f"{self.state_topic}: {tail} steps after the last recorded one are missing "
+                       f"(the plant finished at t = {s.final_t:.6g} s)")
+        return out

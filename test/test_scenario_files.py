@@ -1,0 +1,140 @@
+"""Scenario files apply in any namespace, and ``scenario.load_params`` reads what rclpy gives the
+nodes: every shipped config and a file using every section form, compared with real rclpy
+parameter overrides (in-process nodes) in several namespaces; a plant process under
+``__ns:=/uav1`` runs the scenario."""
+
+import math
+from pathlib import Path
+
+import pytest
+
+from conftest import wait_for
+
+from pitch_sim.scenario import Scenario, load_params
+from pitch_sim.validation import ParameterError
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = sorted((ROOT / "config").glob("*.yaml"))
+NAMESPACES = ("/", "/uav1", "/fleet/uav2")
+
+#: Every section form rcl knows, overlapping, so the order of application matters.
+FORMS = """
+/**:
+  ros__parameters: {damping: 9.0, kd: 9.0}
+plant:
+  ros__parameters: {inertia: 2.0}
+/**/plant:
+  ros__parameters: {damping: 1.0, input: {type: step, magnitude: 3.0}}
+/*/plant:
+  ros__parameters: {stiffness: 5.0}
+uav1:
+  plant:
+    ros__parameters: {theta0: 0.25}
+/fleet/uav2/plant:
+  ros__parameters: {q0: -0.5}
+/**/pd_controller:
+  ros__parameters: {kp: 7.0}
+"""
+
+
+def rclpy_overrides(path, namespace, node_name):
+    """The parameters rclpy gives ``node_name`` in ``namespace`` from the params file ``path``."""
+    import rclpy
+    from rclpy.node import Node
+
+    context = rclpy.Context()
+    rclpy.init(context=context, args=["--ros-args", "-r", f"__ns:={namespace}", "--params-file", str(path)])
+    try:
+        node = Node(node_name, context=context, automatically_declare_parameters_from_overrides=True,
+                    start_parameter_services=False)
+        values = {name: node.get_parameter(name).value for name in node._parameters
+                  if name not in ("use_sim_time", "start_type_description_service")}
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    return values
+
+
+@pytest.mark.parametrize("namespace", NAMESPACES)
+@pytest.mark.parametrize("path", CONFIGS, ids=[p.stem for p in CONFIGS])
+def test_shipped_scenarios_apply_in_any_namespace_as_load_params_reads_them(path, namespace):
+    plant, controller = load_params(path, namespace)
+    assert plant == rclpy_overrides(path, namespace, "plant")
+    assert plant["duration"] > 0 and plant["dt"] == 0.001
+    if controller is not None:
+        assert controller == rclpy_overrides(path, namespace, "pd_controller")
+    assert (controller is not None) == path.stem.startswith("pd")
+    assert path.read_text().count("\n/**/plant:\n") == 1
+
+
+@pytest.mark.parametrize("namespace", NAMESPACES)
+def test_every_section_form_matches_rclpy_in_file_order(tmp_path, namespace):
+    path = tmp_path / "forms.yaml"
+    path.write_text(FORMS)
+    plant, controller = load_params(path, namespace)
+    assert plant == rclpy_overrides(path, namespace, "plant")
+    assert controller == rclpy_overrides(path, namespace, "pd_controller")
+    expected = {"/": {"damping": 1.0, "inertia": 2.0},
+                "/uav1": {"damping": 1.0, "stiffness": 5.0, "theta0": 0.25},
+                "/fleet/uav2": {"damping": 1.0, "q0": -0.5}}[namespace]
+    assert {k: plant[k] for k in expected} == expected
+    assert controller == {"kp": 7.0, "kd": 9.0, "damping": 9.0}
+
+
+def test_a_file_without_a_plant_section_for_the_namespace_is_refused(tmp_path):
+    path = tmp_path / "root_only.yaml"
+    path.write_text("/plant:\n  ros__parameters: {damping: 1.0}\n")
+    assert load_params(path)[0] == {"damping": 1.0}
+    with pytest.raises(ParameterError, match=r"no section for the plant node in namespace /uav1 "
+                                             r"\(e.g. '/\*\*/plant: ros__parameters:'\)"):
+        load_params(path, "/uav1")
+
+
+def test_written_scenarios_use_the_any_namespace_form_and_round_trip(tmp_path):
+    scenario = Scenario.from_yaml(ROOT / "config" / "pd.yaml")
+    path = tmp_path / "written.yaml"
+    path.write_text(scenario.to_yaml())
+    assert path.read_text().startswith("/**/plant:\n")
+    for namespace in NAMESPACES:
+        plant, controller = load_params(path, namespace)
+        assert plant == rclpy_overrides(path, namespace, "plant")
+        assert controller == {k: v for k, v in scenario.controller_params().items() if not math.isinf(v)}
+    again = Scenario.from_yaml(path)
+    assert again.plant_params() == scenario.plant_params()
+
+
+def test_plant_process_in_a_namespace_runs_the_scenario(processes, ros):
+    """``python -m pitch_sim.nodes.plant --ros-args -r __ns:=/uav1 --params-file config/pd.yaml``
+    gets the file's parameters (open loop here, so it runs on its own) and publishes under /uav1."""
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    from pitch_sim.nodes import topics
+
+    node = rclpy.create_node("ns_probe", context=ros, start_parameter_services=False)
+    executor = SingleThreadedExecutor(context=ros)
+    executor.add_node(node)
+    states = []
+    node.create_subscription(JointState, "/uav1/pitch/state", lambda m: states.append(topics.from_state(m)),
+                             topics.qos(100000))
+    client = node.create_client(GetParameters, "/uav1/plant/get_parameters")
+    plant = processes.node("plant", "-r", "__ns:=/uav1", "-p", "stay_up:=true",
+                           params_file=ROOT / "config" / "step_c0.5.yaml")
+    try:
+        assert client.wait_for_service(timeout_sec=20), plant.log_path.read_text()
+        future = client.call_async(GetParameters.Request(names=["input.type", "duration", "damping"]))
+        deadline_ok = wait_for(lambda: (executor.spin_once(timeout_sec=0.05), future.done())[1], timeout=20)
+        assert deadline_ok
+        assert [parameter_value_to_python(v) for v in future.result().values] == ["step", 6.0, 0.5]
+        assert wait_for(lambda: (executor.spin_once(timeout_sec=0.05), len(states) >= 6001)[1], timeout=60)
+        plant_values, _ = load_params(ROOT / "config" / "step_c0.5.yaml", "/uav1")
+        offline = Scenario.from_params(plant_values)
+        from pitch_sim.engine import simulate_scenario
+        theta = [s[1] for s in states[:6001]]
+        assert theta == list(simulate_scenario(offline).theta)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
