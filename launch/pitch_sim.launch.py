@@ -1,41 +1,106 @@
-"""Plant + PD controller closed loop from one scenario file (a ROS 2 params file).
+"""The pitch loop from one scenario file: plant, controller (PD, an outside one, or none) and recorder.
 
-    ros2 launch pitch_sim pitch_sim.launch.py
-    ros2 launch pitch_sim pitch_sim.launch.py scenario:=/path/to/scenario.yaml use_sim_time:=true
+    ros2 launch pitch_sim pitch_sim.launch.py                                # shipped scenario pd
+    ros2 launch pitch_sim pitch_sim.launch.py scenario:=step_c0.5            # open loop (no controller)
+    ros2 launch pitch_sim pitch_sim.launch.py scenario:=/path/to/my.yaml mode:=realtime
+    ros2 launch pitch_sim pitch_sim.launch.py namespace:=uav1 record:=true output:=uav1.mcap
+    ros2 launch pitch_sim pitch_sim.launch.py controller:=external           # your controller closes the loop
+
+``scenario`` is a path or the name of a shipped scenario (share/pitch_sim/config/NAME.yaml); a
+scenario that does not exist or has no plant section stops the launch with an error naming it.
+``controller``: ``auto`` (PD when the file has a pd_controller section, else open loop), ``pd``,
+``external`` (the plant waits for an outside controller on pitch/moment) or ``none`` (open loop).
+With ``record:=true`` the recorder writes ``output`` and the plant waits for it too, so the log
+holds every state. The launch ends when the plant finishes a finite scenario (it exits once
+every subscriber acknowledged the last state) and says so; ``stay_up:=true`` keeps it up.
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-from launch_ros.substitutions import FindPackageShare
+
+CONTROLLERS = ("auto", "pd", "external", "none")
+ARGUMENTS = (
+    ("scenario", "pd", "Scenario: a params file path, or a shipped name (pd, pd_track, step_c0.5, ...)"),
+    ("controller", "auto", "auto (pd if the scenario has a pd_controller section, else none), pd, "
+                           "external (wait for an outside controller on pitch/moment) or none (open loop)"),
+    ("mode", "", "Plant mode: lockstep or realtime ('' = the scenario's, default lockstep)"),
+    ("namespace", "", "Namespace of the loop's nodes and topics (e.g. uav1; /clock stays global)"),
+    ("record", "false", "Start the recorder (the plant waits for it, so every state is logged)"),
+    ("output", "", "Recorder output .mcap ('' = pitch_sim_<UTC time>.mcap in the working folder)"),
+    ("use_sim_time", "false", "Controller follows the /clock published by the plant"),
+    ("publish_clock", "true", "Plant publishes /clock (with several loops: only one of them)"),
+    ("stay_up", "false", "Keep the nodes up after the plant finished a finite scenario"),
+)
+
+
+def _flag(context, name):
+    value = LaunchConfiguration(name).perform(context).strip().lower()
+    if value not in ("true", "false"):
+        raise RuntimeError(f"{name}:={value!r} is invalid: must be true or false")
+    return value == "true"
+
+
+def _loop(context):
+    from pitch_sim.resources import config_path, shipped_scenarios
+    from pitch_sim.scenario import load_params
+
+    arg = {name: LaunchConfiguration(name).perform(context).strip() for name, _, _ in ARGUMENTS}
+    path = config_path(arg["scenario"])
+    if not path.is_file():
+        raise RuntimeError(f"scenario:={arg['scenario']!r} is invalid: no such file, nor a shipped scenario "
+                           f"(shipped: {', '.join(shipped_scenarios())})")
+    namespace = "/" + arg["namespace"].strip("/") if arg["namespace"].strip("/") else ""
+    plant_values, controller_values = load_params(path, namespace or "/")
+    controller = arg["controller"].lower()
+    if controller not in CONTROLLERS:
+        raise RuntimeError(f"controller:={controller!r} is invalid: must be one of {', '.join(CONTROLLERS)}")
+    if controller == "auto":
+        controller = "pd" if controller_values is not None else "none"
+    if arg["mode"] not in ("", "lockstep", "realtime"):
+        raise RuntimeError(f"mode:={arg['mode']!r} is invalid: must be lockstep or realtime")
+    record, stay_up = _flag(context, "record"), _flag(context, "stay_up")
+    closed = controller != "none"
+    plant_overrides = {"command_publishers": 1 if closed else 0,
+                       "state_subscribers": int(closed) + int(record),
+                       "stay_up": stay_up, "publish_clock": _flag(context, "publish_clock")}
+    if arg["mode"]:
+        plant_overrides["mode"] = arg["mode"]
+    common = {"namespace": namespace, "output": "screen", "emulate_tty": True}
+    plant = Node(package="pitch_sim", executable="plant", name="plant",
+                 parameters=[str(path), plant_overrides], **common)
+    actions = [LogInfo(msg=f"pitch_sim: scenario {path}, controller {controller}, "
+                           f"mode {plant_overrides.get('mode', plant_values.get('mode', 'lockstep'))}"
+                           + (f", namespace {namespace}" if namespace else "")), plant]
+    if controller == "pd":
+        remaps = [("pitch/state", "pitch/sample")] if int(plant_values.get("control_period", 1)) > 1 else []
+        actions.append(Node(package="pitch_sim", executable="pd_controller", name="pd_controller",
+                            parameters=[str(path), {"use_sim_time": _flag(context, "use_sim_time")}],
+                            remappings=remaps, **common))
+    if record:
+        recorder = {"scenario": str(path), "wait_for_publishers": ["/clock", "pitch/moment"] if closed else ["/clock"]}
+        if arg["output"]:
+            recorder["output"] = arg["output"]
+        actions.append(Node(package="pitch_sim", executable="recorder", name="recorder",
+                            parameters=[recorder], **common))
+    actions.append(RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=_plant_exited)))
+    return actions
+
+
+def _plant_exited(event, context):
+    """The plant ended (a finite scenario, or an error): stop the other nodes, say why."""
+    if event.returncode == 0:
+        text = "the plant finished the scenario; stopping the other nodes (stay_up:=true keeps them up)"
+    else:
+        text = f"the plant exited with code {event.returncode}; stopping the other nodes"
+    return [LogInfo(msg=f"pitch_sim: {text}"), EmitEvent(event=Shutdown(reason=text))]
 
 
 def generate_launch_description():
-    scenario = LaunchConfiguration('scenario')
-    use_sim_time = LaunchConfiguration('use_sim_time')
     return LaunchDescription([
-        DeclareLaunchArgument(
-            'scenario',
-            default_value=PathJoinSubstitution([FindPackageShare('pitch_sim'), 'config', 'pd.yaml']),
-            description='Scenario: ROS 2 params file with plant and pd_controller sections'),
-        DeclareLaunchArgument(
-            'use_sim_time', default_value='false',
-            description='Controller follows the /clock published by the plant'),
-        Node(
-            package='pitch_sim',
-            executable='plant',
-            name='plant',
-            parameters=[scenario],
-            output='screen',
-            emulate_tty=True,
-        ),
-        Node(
-            package='pitch_sim',
-            executable='pd_controller',
-            name='pd_controller',
-            parameters=[scenario, {'use_sim_time': use_sim_time}],
-            output='screen',
-            emulate_tty=True,
-        ),
+        *(DeclareLaunchArgument(name, default_value=default, description=text) for name, default, text in ARGUMENTS),
+        OpaqueFunction(function=_loop),
     ])

@@ -28,6 +28,14 @@ from dataclasses import dataclass, field
 MAX_RANGES = 20
 
 
+def state_stamp(cdr):
+    """header.stamp [ns] of a serialized JointState (CDR: 4-byte encapsulation, then sec, nanosec),
+    None when too short."""
+    if len(cdr) < 12:
+        return None
+    return int.from_bytes(cdr[4:8], "little", signed=True) * 1_000_000_000 + int.from_bytes(cdr[8:12], "little")
+
+
 @dataclass
 class TopicAccount:
     """Sequence-number accounting of one topic (module doc)."""
@@ -182,3 +190,16 @@ class Completeness:
             out.append(f"{self.state_topic}: {tail} steps after the last recorded one are missing "
                        f"(the plant finished at t = {s.final_t:.6g} s)")
         return out
+
+
+def account_file(path, dt=None, state_topic="/pitch/state"):
+    """The same accounting over a recorded MCAP log, in the order its messages were written
+    (= received): the recorder's live report can be checked against the file alone."""
+    from mcap.reader import make_reader
+
+    accounting = Completeness(state_topic, dt)
+    with open(path, "rb") as fh:
+        for _, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+            stamp = state_stamp(message.data) if channel.topic == state_topic else None
+            accounting.add(channel.topic, message.sequence, stamp)
+    return accounting

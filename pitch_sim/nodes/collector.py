@@ -10,7 +10,6 @@ state n+1 [N·m] (the moment applied from t_n; NaN for the last).
 """
 
 import math
-import struct
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -18,6 +17,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
+from ..completeness import state_stamp
 from ..engine import Trajectory
 from ..cdr_layouts import joint_state_layout
 from . import topics
@@ -80,8 +80,7 @@ class Collector(Node):
         """Index n of the newest state received (None before the first)."""
         if not self.states:
             return None
-        sec, nanosec = struct.unpack_from("<iI", self.states[-1], 4)
-        return round((sec * 1_000_000_000 + nanosec) * 1e-9 / dt)
+        return round(state_stamp(self.states[-1]) * 1e-9 / dt)
 
     def trajectory(self):
         """The received states as an engine Trajectory (module doc)."""

@@ -28,7 +28,7 @@ from pathlib import Path
 from rclpy.node import Node
 
 from .. import parameters
-from ..completeness import Completeness
+from ..completeness import Completeness, state_stamp
 from ..log_writer import LogWriter, RecorderError
 from ..validation import ParameterError
 from .spin import begin
@@ -129,9 +129,8 @@ class Recorder(Node):
     def _account(self, topic, data, sequence):
         """Completeness of one message; logs what it shows missing."""
         stamp = None
-        if topic == self.state_topic and len(data) >= 12:
-            sec, nanosec = int.from_bytes(data[4:8], "little", signed=True), int.from_bytes(data[8:12], "little")
-            stamp = sec * 1_000_000_000 + nanosec
+        if topic == self.state_topic:
+            stamp = state_stamp(data)
         event, missing, steps = self.completeness.add(topic, sequence, stamp)
         if event is not None:
             self._report(topic, event, sequence, max(missing, steps), stamp)
@@ -152,7 +151,8 @@ class Recorder(Node):
                         f"it sent before were not received")
         elif event == "restart":
             log.warning(f"{topic}: sequence restarted at #{sequence}{where}: a new publisher (e.g. the plant "
-                        f"restarted); {missing} of its messages before were not received")
+                        f"restarted, or a second one)" + (f"; its {missing} messages before were not received"
+                                                          if missing else ""))
         else:
             log.warning(f"{topic}: {missing} message(s) lost before #{sequence}{where}", throttle_duration_sec=1.0)
 

@@ -1,0 +1,77 @@
+"""The recording accounting (pitch_sim.completeness): sequence numbers per topic, steps of the
+states, restarts, the missing tail, and the same numbers from a written log."""
+
+import json
+
+import pytest
+
+from pitch_sim.completeness import Completeness, TopicAccount, account_file
+
+MS = 1_000_000
+
+
+def feed(acc, steps, seq_offset=1, topic="/pitch/state"):
+    for n in steps:
+        acc.add(topic, n + seq_offset, n * MS)
+
+
+def test_late_start_gaps_and_step_labels():
+    acc = Completeness(dt=0.001)
+    feed(acc, list(range(949, 1200)) + list(range(1300, 30001)))
+    state = acc.topics["/pitch/state"]
+    assert (state.received, state.before_first, state.gaps, state.missing) == (30001 - 949 - 100, 949, 100, 1049)
+    assert state.ranges == [(1201, 1300)]  # sequence numbers n + 1 of steps 1200..1299
+    steps = acc.steps.summary()
+    assert steps["runs"] == [{"first_step": 949, "last_step": 30000, "missing_inside": 100}]
+    assert steps["missing_ranges"] == [{"run": 0, "from_step": 1200, "to_step": 1299}]
+    lines = acc.lines()
+    assert "recording starts at step 949, steps 0..948 were not recorded" in lines[1]
+    assert acc.missing() == 1049 and json.loads(json.dumps(acc.report()))["missing"] == 1049
+
+
+def test_restart_is_a_new_segment_and_the_tail_comes_from_the_final_time():
+    acc = Completeness(dt=0.001)
+    feed(acc, range(0, 500))
+    events = [acc.add("/pitch/state", 1, 0), acc.add("/pitch/state", 2, MS), acc.add("/pitch/state", 5, 4 * MS)]
+    assert [e[0] for e in events] == ["restart", None, "gap"] and events[2][1:] == (2, 2)
+    assert acc.topics["/pitch/state"].segments == 2
+    assert [r[:2] for r in acc.steps.runs] == [[0, 499], [0, 4]]
+    acc.steps.final_t = 0.010
+    assert acc.steps.tail() == 6 and acc.missing() == 2 + 6
+
+
+def test_stamp_gap_without_sequence_numbers_and_dt_from_the_first_pair():
+    acc = Completeness(dt=None)
+    for n in (10, 11, 12, 20, 21):
+        event = acc.add("/pitch/state", 0, n * 2 * MS)  # no sequence numbers, dt = 2 ms
+    assert event == (None, 0, 0)
+    assert acc.steps.dt == pytest.approx(0.002)
+    assert acc.steps.runs == [[10, 21, 7]]
+    assert acc.topics["/pitch/state"].unnumbered == 5
+
+
+def test_topic_account_events():
+    a = TopicAccount("/x")
+    assert [a.add(s) for s in (3, 4, 7, 2)] == [("first", 2), (None, 0), ("gap", 2), ("restart", 1)]
+    assert a.summary() == {"received": 4, "missing": 5, "before_first": 3, "gaps": 2, "publishers": 2,
+                           "unnumbered": 0}
+
+
+def test_the_same_accounting_from_a_written_log(tmp_path):
+    from rclpy.serialization import serialize_message
+
+    from pitch_sim.log_writer import LogWriter
+    from pitch_sim.nodes.topics import state_message
+
+    log = LogWriter(tmp_path / "gaps.mcap")
+    channel, problem = log.channel("/pitch/state", "sensor_msgs/msg/JointState", [])
+    assert problem is None
+    live = Completeness(dt=0.001)
+    for n in list(range(5, 40)) + list(range(45, 60)):
+        data = serialize_message(state_message(t=n * 1e-3))
+        live.add("/pitch/state", n + 1, n * MS)
+        log.write(channel, n, data, n, n + 1)
+    log.finish()
+    again = account_file(tmp_path / "gaps.mcap", dt=0.001)
+    assert again.report() == live.report()
+    assert again.report()["topics"]["/pitch/state"]["missing"] == 5 + 5
