@@ -30,7 +30,7 @@ from .pd_controller import PDController
 from .plant import Plant
 from .recorder import Recorder
 from .spin import help_text
-from .stop import install as install_stop
+from .stop import ignore_from_now, install as install_stop
 from . import topics
 from .topics import SAMPLE, STATE
 from .timing import Lockstep
@@ -194,6 +194,7 @@ def main(args=None):
         if composition is not None:
             composition.close()
         rclpy.try_shutdown()
+        ignore_from_now()
     return code
 
 

@@ -32,6 +32,7 @@ from ..completeness import Completeness, state_stamp
 from ..log_writer import LogWriter, RecorderError
 from ..validation import ParameterError
 from .spin import begin
+from .stop import ignore_from_now
 
 #: Longest drain [s] after a stop request.
 DRAIN_TIMEOUT = 8.0
@@ -271,6 +272,7 @@ def main(args=None):
             node.finish()
             node.destroy_node()
         rclpy.try_shutdown()
+        ignore_from_now()
     return code
 
 

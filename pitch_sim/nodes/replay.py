@@ -22,6 +22,7 @@ from .. import parameters
 from ..validation import LogError, ParameterError
 from .ros_params import ParameterSet
 from .spin import begin
+from .stop import ignore_from_now
 from .topic_finder import message_class
 from .topics import wait_acknowledged
 
@@ -154,6 +155,7 @@ def main(args=None):
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        ignore_from_now()
     return code
 
 

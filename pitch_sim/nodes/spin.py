@@ -15,7 +15,7 @@
 import os
 import sys
 
-from .stop import install as install_stop
+from .stop import ignore_from_now, install as install_stop
 
 #: Longest time [s] the spin loop blocks before it looks at the stop request.
 POLL = 0.1
@@ -102,4 +102,5 @@ def spin_node(node_class, name, args=None, table=(), summary=""):
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        ignore_from_now()
     return code

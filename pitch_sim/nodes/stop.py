@@ -9,7 +9,10 @@ KeyboardInterrupt, which a second SIGINT raises anywhere, e.g. inside ``destroy_
 terminal's Ctrl-C reaches every process of the group, and ``ros2 launch`` forwards another).
 Here a signal only sets ``requested``; the main thread sees it within a poll period, finishes
 its work (acknowledgements, the recorder's drain), destroys its nodes and shuts rclpy down
-in order. Signals after the first are counted and otherwise ignored.
+in order. Signals after the first are counted and otherwise ignored. When the main function
+returns, ``ignore_from_now`` sets SIGINT and SIGTERM to SIG_IGN: at interpreter exit CPython puts
+SIG_DFL back for signals with a Python handler, and a signal during the DDS teardown that
+follows (participants are destroyed then) would kill the process with -2 after a clean run.
 """
 
 import signal
@@ -37,3 +40,9 @@ def install():
     if _installed is None:
         _installed = StopRequest()
     return _installed
+
+
+def ignore_from_now():
+    """The process is ending: SIGINT and SIGTERM are ignored from here on (module doc)."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)

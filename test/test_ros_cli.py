@@ -1,0 +1,203 @@
+"""The ROS way with the real CLI: ``colcon build``, ``ros2 launch`` with each argument, ``ros2 run``
+in a namespace, ``ros2 param get``, recording by hand in both start orders, Ctrl-C of the
+process group, and a launch_testing test. Skipped (with the reason) where ``ros2``, ``colcon``
+or launch_testing are not installed: CI has no ros2 CLI; a ROS 2 Jazzy install or the
+ros2-cli test tool (ros2cli, launch, launch_ros built from source) has them."""
+
+import importlib.util
+import os
+import shlex
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import DOMAIN_ID, wait_for
+
+from pitch_sim.log_reader import read_log
+
+ROOT = Path(__file__).resolve().parent.parent
+MISSING = [name for name, ok in (("ros2", shutil.which("ros2")), ("colcon", shutil.which("colcon")),
+                                 ("launch_testing", importlib.util.find_spec("launch_testing")),
+                                 ("launch_ros", importlib.util.find_spec("launch_ros"))) if not ok]
+pytestmark = pytest.mark.skipif(bool(MISSING), reason=f"needs the ros2 CLI and launch_testing; not installed: "
+                                                      f"{', '.join(MISSING)} (CI has none)")
+
+
+@pytest.fixture(scope="module")
+def ws(tmp_path_factory):
+    """A colcon workspace with this checkout in src/, built as the README says."""
+    ws = tmp_path_factory.mktemp("ws")
+    (ws / "src").mkdir()
+    (ws / "src" / "pitch_sim").symlink_to(ROOT)
+    subprocess.run(["colcon", "build", "--packages-select", "pitch_sim"], cwd=ws, check=True,
+                   capture_output=True, text=True)
+    return ws
+
+
+def shell(ws, command):
+    """argv running ``command`` in bash after sourcing the workspace (what a user types)."""
+    return ["bash", "-c", f". install/local_setup.bash && exec {command}"]
+
+
+def environment():
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHONPATH")}
+    if os.environ.get("PYTHONPATH"):  # keep the CLI tool's paths, drop this checkout's source tree
+        env["PYTHONPATH"] = os.pathsep.join(p for p in os.environ["PYTHONPATH"].split(os.pathsep)
+                                            if p and Path(p).resolve() != ROOT)
+    env.update(ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    return env
+
+
+class Terminal:
+    """A command in its own process group, as in a terminal; Ctrl-C = SIGINT to the group."""
+
+    def __init__(self, ws, command, name, tmp_path):
+        self.path = tmp_path / f"{name}.log"
+        self.proc = subprocess.Popen(shell(ws, command), cwd=ws, stdout=open(self.path, "wb"),
+                                     stderr=subprocess.STDOUT, env=environment(), process_group=0)
+
+    def text(self):
+        return self.path.read_text(errors="replace")
+
+    def ctrl_c(self, timeout=30):
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGINT)
+        return self.wait(timeout)
+
+    def wait(self, timeout=90):
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            raise
+
+
+@pytest.fixture
+def terminals(ws, tmp_path):
+    opened = []
+
+    def open_terminal(command, name):
+        opened.append(Terminal(ws, command, name, tmp_path))
+        return opened[-1]
+    yield open_terminal
+    for t in opened:
+        if t.proc.poll() is None:
+            os.killpg(t.proc.pid, signal.SIGKILL)
+            t.proc.wait(10)
+
+
+def ros2(ws, *args, timeout=60):
+    out = subprocess.run(shell(ws, "ros2 " + " ".join(shlex.quote(a) for a in args)), cwd=ws, env=environment(),
+                         capture_output=True, text=True, timeout=timeout)
+    return out.returncode, out.stdout + out.stderr
+
+
+def offline(name, **plant):
+    from pitch_sim.engine import simulate_scenario
+    from pitch_sim.scenario import Scenario, load_params
+
+    plant_values, controller_values = load_params(ROOT / "config" / f"{name}.yaml")
+    return simulate_scenario(Scenario.from_params({**plant_values, **plant}, controller_values))
+
+
+def clean(text):
+    return "Traceback" not in text and "process has died" not in text and "KeyboardInterrupt" not in text
+
+
+def test_launch_default_ends_by_itself_when_the_plant_finishes(ws, terminals):
+    t = terminals("ros2 launch pitch_sim pitch_sim.launch.py", "default")
+    assert t.wait() == 0, t.text()
+    text = t.text()
+    assert "controller pd" in text and "every subscriber acknowledged the 6001 states" in text
+    assert "the plant finished the scenario; stopping the other nodes" in text and clean(text)
+
+
+def test_launch_open_loop_scenario_in_a_namespace_with_recorder(ws, terminals, tmp_path):
+    out = tmp_path / "uav1.mcap"
+    t = terminals(f"ros2 launch pitch_sim pitch_sim.launch.py scenario:=step_c0.5 namespace:=uav1 "
+                  f"record:=true output:={out}", "open_loop")
+    assert t.wait() == 0, t.text()
+    assert "controller none" in t.text() and "pd_controller" not in t.text() and clean(t.text())
+    theta = read_log(out).columns("/uav1/pitch/state")["position"]
+    np.testing.assert_array_equal(theta, offline("step_c0.5").theta)  # every state, the open-loop ones
+    assert theta[-1] == pytest.approx(0.3828, abs=5e-5)
+
+
+def test_launch_controller_none_runs_a_closed_loop_file_open_loop(ws, terminals, tmp_path):
+    out = tmp_path / "none.mcap"
+    t = terminals(f"ros2 launch pitch_sim pitch_sim.launch.py controller:=none record:=true output:={out}", "none")
+    assert t.wait() == 0, t.text()
+    np.testing.assert_array_equal(read_log(out).columns("pitch/state")["position"], offline("step_c0.5").theta)
+
+
+def test_launch_external_controller_waits_for_one(ws, terminals, tmp_path):
+    t = terminals("ros2 launch pitch_sim pitch_sim.launch.py controller:=external", "external")
+    assert wait_for(lambda: "waiting for 1 command publisher(s)" in t.text(), timeout=30), t.text()
+    time.sleep(1.0)
+    assert t.proc.poll() is None and "starting:" not in t.text()  # nothing commands it yet
+    ext = terminals("ros2 run pitch_sim pd_controller --ros-args --params-file "
+                    "install/pitch_sim/share/pitch_sim/config/pd.yaml", "outside_pd")
+    assert t.wait() == 0, t.text()
+    assert "every subscriber acknowledged the 6001 states" in t.text()
+    assert ext.ctrl_c() == 0 and clean(ext.text())
+
+
+def test_launch_realtime_use_sim_time_stays_up_and_ctrl_c_is_clean(ws, terminals):
+    for attempt in range(2):
+        t = terminals("ros2 launch pitch_sim pitch_sim.launch.py mode:=realtime use_sim_time:=true stay_up:=true",
+                      f"realtime_{attempt}")
+        assert wait_for(lambda: "starting:" in t.text(), timeout=30), t.text()
+        if attempt == 0:
+            assert "Boolean value is: True" in ros2(ws, "param", "get", "/pd_controller", "use_sim_time")[1]
+            assert "String value is: realtime" in ros2(ws, "param", "get", "/plant", "mode")[1]
+            assert "Boolean value is: True" in ros2(ws, "param", "get", "/plant", "stay_up")[1]
+        assert t.ctrl_c() == 0, t.text()
+        assert clean(t.text()), t.text()
+
+
+def test_launch_missing_scenario_fails_loudly(ws):
+    code, text = ros2(ws, "launch", "pitch_sim", "pitch_sim.launch.py", "scenario:=no_such_scenario")
+    assert code != 0
+    assert "scenario:='no_such_scenario' is invalid: no such file, nor a shipped scenario (shipped: pd," in text
+
+
+def test_ros2_run_plant_in_a_namespace_gets_the_scenario(ws, terminals):
+    t = terminals("ros2 run pitch_sim plant --ros-args -r __ns:=/uav1 --params-file "
+                  "install/pitch_sim/share/pitch_sim/config/pd.yaml -p stay_up:=true", "ns_plant")
+    assert wait_for(lambda: "plant ready" in t.text(), timeout=30), t.text()
+    assert "String value is: step" in ros2(ws, "param", "get", "/uav1/plant", "input.type")[1]
+    assert "Double value is: 6.0" in ros2(ws, "param", "get", "/uav1/plant", "duration")[1]
+    assert t.ctrl_c() == 0 and clean(t.text())
+
+
+@pytest.mark.parametrize("order", ["recorder,plant,pd_controller", "plant,pd_controller,recorder"])
+def test_recording_by_hand_with_ros2_run_keeps_every_state(ws, terminals, tmp_path, order):
+    """The recipe of doc/recorder.md, typed in three terminals in either order."""
+    out = tmp_path / "by_hand.mcap"
+    config = "install/pitch_sim/share/pitch_sim/config/pd.yaml"
+    commands = {"recorder": f"ros2 run pitch_sim recorder --ros-args -p output:={out}",
+                "plant": f"ros2 run pitch_sim plant --ros-args --params-file {config} -p state_subscribers:=2 "
+                         f"-p start_timeout:=.inf",
+                "pd_controller": f"ros2 run pitch_sim pd_controller --ros-args --params-file {config}"}
+    opened = {}
+    for name in order.split(","):
+        opened[name] = terminals(commands[name], name)
+        time.sleep(2.0)
+    assert opened["plant"].wait() == 0, opened["plant"].text()
+    assert opened["recorder"].ctrl_c() == 0 and opened["pd_controller"].ctrl_c() == 0
+    np.testing.assert_array_equal(read_log(out).columns("pitch/state")["position"], offline("pd").theta)
+    report = opened["recorder"].text()
+    assert "/pitch/state: received 6001, written 6001, dropped 0, missing 0" in report and clean(report)
+
+
+def test_launch_testing_runs_the_launch_file(ws, tmp_path):
+    out = tmp_path / "lt.mcap"
+    argv = shell(ws, f"launch_test {ROOT / 'test' / 'launch' / 'launch_testing_loop.py'} output:={out}")
+    run = subprocess.run(argv, cwd=ws, env=environment(), capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "OK" in run.stdout + run.stderr and read_log(out).complete
