@@ -96,3 +96,31 @@ def test_gate_zero_order_hold_timeout():
     assert not g.check_timeout(12.5, 1.0) and g.counts["timeouts"] == 1  # counted once
     g.admit(2.0, 2, 13.0)
     assert g.held_moment() == 2.0
+
+
+def test_a_refused_physics_change_names_the_parameter_that_changed_not_dt():
+    values = plant_values(dt=0.01)
+    sim = PlantSimulation(values)
+    with pytest.raises(ParameterError) as refused:
+        sim.configure({**values, "stiffness": 1e6}, {"stiffness"})
+    assert refused.value.name == "stiffness"
+    assert str(refused.value).startswith("stiffness=1000000.0 is invalid: with dt=0.01 s (unchanged) it makes "
+                                         "RK4 unstable: dt must be <= 0.00282896 s")
+    assert sim.stepper.plant.stiffness == 2.0  # nothing changed
+    with pytest.raises(ParameterError, match=r"^dt=0\.01 is invalid"):
+        sim.configure({**values, "stiffness": 1e6}, {"stiffness", "dt"})
+
+
+def test_numbers_sent_as_yaml_strings_are_refused_with_the_spelling_that_works():
+    from pitch_sim.nodes.ros_params import coerce, descriptor
+
+    table = {p.name: p for p in parameters.PLANT}
+    with pytest.raises(ParameterError) as refused:
+        coerce(table["stiffness"], "1e6")
+    assert str(refused.value) == ("stiffness='1e6' is invalid: must be a number, not the string '1e6' "
+                                  "(YAML 1.1 reads that as text: write 1000000.0)")
+    with pytest.raises(ParameterError, match=r"write 1\.0e-07\)$"):
+        coerce(table["dt"], "1e-7")
+    recorder = {p.name: p for p in parameters.RECORDER}
+    assert descriptor(recorder["compression"]).additional_constraints == "one of: zstd, lz4, none"
+    assert descriptor(recorder["if_exists"]).additional_constraints == "one of: error, suffix"

@@ -138,3 +138,36 @@ def test_plant_process_in_a_namespace_runs_the_scenario(processes, ros):
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+def test_two_namespaced_loops_with_one_clock_owner(processes, ros):
+    """Several vehicles: /uav1 and /uav2 each run the scenario on their own topics; only /uav1
+    publishes the global /clock (publish_clock:=false for the other)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    from pitch_sim.engine import simulate_scenario
+    from pitch_sim.nodes import topics
+
+    node = rclpy.create_node("fleet_probe", context=ros, start_parameter_services=False)
+    executor = SingleThreadedExecutor(context=ros)
+    executor.add_node(node)
+    states = {ns: [] for ns in ("/uav1", "/uav2")}
+    for ns, got in states.items():
+        node.create_subscription(JointState, f"{ns}/pitch/state", lambda m, got=got: got.append(topics.from_state(m)),
+                                 topics.qos(100000))
+    path = ROOT / "config" / "step_c0.5.yaml"
+    for ns, clock in (("/uav1", "true"), ("/uav2", "false")):
+        processes.node("plant", "-r", f"__ns:={ns}", "-p", f"publish_clock:={clock}", "-p", "stay_up:=true",
+                       params_file=path, name=f"plant{ns.replace('/', '_')}")
+    try:
+        assert wait_for(lambda: (executor.spin_once(timeout_sec=0.05),
+                                 all(len(s) >= 6001 for s in states.values()))[1], timeout=60)
+        clock_owners = {i.node_namespace for i in node.get_publishers_info_by_topic("/clock")}
+        assert clock_owners == {"/uav1"}
+        reference = list(simulate_scenario(Scenario.from_yaml(path)).theta)
+        assert all([s[1] for s in got[:6001]] == reference for got in states.values())
+    finally:
+        executor.shutdown()
+        node.destroy_node()
