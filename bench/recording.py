@@ -34,8 +34,9 @@ def _environment(domain):
     return env
 
 
-def run(steps, depth, pacer, record, domain, folder):
-    """One loop; returns (steps/s, exit wait [s], states written or None)."""
+def run(steps, depth, pacer, record, domain, folder, stall=0.0):
+    """One loop; ``stall`` s: the recorder is stopped (SIGSTOP) that long 1 s after the start.
+    Returns (steps/s, exit wait [s], states written or None)."""
     env = _environment(domain)
     out = Path(folder) / f"run_{depth}_{pacer}_{record}.mcap"
     plant_cmd = ([sys.executable, "-m", "pitch_sim.nodes.plant"] if pacer else
@@ -54,6 +55,14 @@ def run(steps, depth, pacer, record, domain, folder):
                                        "--params-file", str(ROOT / "config" / "pd.yaml"),
                                        "-p", f"qos_depth:={depth}"], env=env, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.STDOUT))
+        if stall:
+            deadline = time.monotonic() + 60
+            while "starting" not in log.read_text() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(1.0)
+            procs[0].send_signal(19)  # SIGSTOP
+            time.sleep(stall)
+            procs[0].send_signal(18)  # SIGCONT
         plant.wait(600)
     for p in procs:
         p.send_signal(2)
@@ -76,23 +85,25 @@ def main():
     parser.add_argument("--domain", type=int, default=11)
     parser.add_argument("--write", default=None)
     args = parser.parse_args()
-    cases = [(args.steps, 100000, False, False), (args.steps, 100000, True, False),
-             (args.steps, 100000, False, True), (args.steps, 100000, True, True),
-             (args.small_steps, 10, False, True), (args.small_steps, 10, True, True)]
+    cases = [(args.steps, 100000, False, False, 0.0), (args.steps, 100000, True, False, 0.0),
+             (args.steps, 100000, False, True, 0.0), (args.steps, 100000, True, True, 0.0),
+             (args.small_steps, 10, False, True, 0.0), (args.small_steps, 10, True, True, 0.0),
+             (args.steps, 1000, False, True, 1.0), (args.steps, 1000, True, True, 1.0)]
     rows = []
     runs = {case: [] for case in cases}
     with tempfile.TemporaryDirectory() as folder:
         for _ in range(args.repeat):
             for case in cases:
-                runs[case].append(run(*case, args.domain, folder))
+                runs[case].append(run(*case[:4], args.domain, folder, stall=case[4]))
     median = {case: tuple(float(np.median([r[i] for r in rs])) for i in (0, 1)) for case, rs in runs.items()}
-    base = {record: median[(args.steps, 100000, False, record)][0] for record in (False, True)}
+    base = {record: median[(args.steps, 100000, False, record, 0.0)][0] for record in (False, True)}
     for case, rs in runs.items():
-        steps, depth, pacer, record = case
+        steps, depth, pacer, record, stall = case
         rate, wait = median[case]
         ratio = f"{rate / base[record]:.2f}×" if depth == 100000 else "—"
+        record_text = f"yes, stopped {stall:g} s" if stall else ("yes" if record else "no")
         written = [r[2] for r in rs]
-        rows.append(f"| {depth} | {'yes' if pacer else 'no (baseline)'} | {'yes' if record else 'no'} | {steps} | "
+        rows.append(f"| {depth} | {'yes' if pacer else 'no (baseline)'} | {record_text} | {steps} | "
                     f"{rate:,.0f} ({min(r[0] for r in rs):,.0f}–{max(r[0] for r in rs):,.0f}) | {ratio} | "
                     f"{wait:.2f} | {'—' if written[0] is None else ', '.join(f'{w} of {steps + 1}' for w in written)} |")
     text = "\n".join([
@@ -102,9 +113,10 @@ def main():
         f"{time.strftime('%Y-%m-%d')}, this machine (2 cores, shared).", "",
         "| qos_depth | pacer | recorder | steps | steps/s, median (range) | vs baseline | exit wait [s], median | states in the log |",
         "|---|---|---|---|---|---|---|---|", *rows, "",
-        "Baseline: the same processes with `AckPacer.published` a no-op (the plant never waits for "
-        "acknowledgements). Exit wait: from the plant's \"finished\" to \"every subscriber acknowledged\" "
-        "(the plant then exits; 0 when it did not wait).", ""])
+        "Baseline: the same processes with the plant's `AckPacer.published` a no-op (the plant never waits "
+        "for acknowledgements; the controller's pacer is on in every row). \"stopped 1 s\": the recorder "
+        "process is stopped (SIGSTOP) for 1 s, 1 s into the run, as a recorder that falls behind. Exit wait: "
+        "from the plant's \"finished\" to \"every subscriber acknowledged\" (the plant then exits).", ""])
     print(text)
     if args.write:
         Path(args.write).write_text(text)
