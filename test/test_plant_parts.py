@@ -121,6 +121,8 @@ def test_numbers_sent_as_yaml_strings_are_refused_with_the_spelling_that_works()
                                   "(YAML 1.1 reads that as text: write 1000000.0)")
     with pytest.raises(ParameterError, match=r"write 1\.0e-07\)$"):
         coerce(table["dt"], "1e-7")
+    with pytest.raises(ParameterError, match=r"write \.nan\)$"):
+        coerce(table["inertia"], "nan")
     recorder = {p.name: p for p in parameters.RECORDER}
     assert descriptor(recorder["compression"]).additional_constraints == "one of: zstd, lz4, none"
     assert descriptor(recorder["if_exists"]).additional_constraints == "one of: error, suffix"

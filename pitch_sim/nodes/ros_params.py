@@ -51,6 +51,8 @@ def yaml_float(text):
         x = float(text)
     except (TypeError, ValueError):
         return None
+    if not math.isfinite(x):
+        return ".nan" if math.isnan(x) else (".inf" if x > 0 else "-.inf")
     mantissa, _, exponent = repr(x).partition("e")
     if not exponent:
         return mantissa
