@@ -26,8 +26,8 @@ PD = Scenario.from_yaml(config_path("pd"))
 def external_scenario(tmp_path, duration=4.0):
     """pd.yaml's plant with no pd_controller section (command_publishers left at its default 1)."""
     data = yaml.safe_load(config_path("pd").read_text())
-    del data["pd_controller"]
-    data["plant"]["ros__parameters"]["duration"] = duration
+    del data["/**/pd_controller"]
+    data["/**/plant"]["ros__parameters"]["duration"] = duration
     path = tmp_path / "external.yaml"
     path.write_text(yaml.safe_dump(data))
     return path

@@ -100,8 +100,8 @@ def test_external_nonlinear_controller_log_gets_an_estimated_final_value(process
     from pitch_sim.launcher import node_command, recorder_params
 
     data = yaml.safe_load(config_path("pd").read_text())
-    del data["pd_controller"]  # the plant waits for command_publishers = 1 (default): an external loop
-    data["plant"]["ros__parameters"]["duration"] = 4.0
+    del data["/**/pd_controller"]  # the plant waits for command_publishers = 1 (default): an external loop
+    data["/**/plant"]["ros__parameters"]["duration"] = 4.0
     params = tmp_path / "external.yaml"
     params.write_text(yaml.safe_dump(data))
     script = tmp_path / "saturating_controller.py"  # u = −6·tanh(3θ) − 2q

@@ -394,12 +394,19 @@ def test_parameter_declarations_follow_the_tables(ros):
         coerce(table["dt"], 5.0)
 
 
-def test_launch_file_compiles_and_uses_the_default_scenario():
+def test_launch_file_compiles_and_declares_its_arguments():
+    """Without launch installed (CI): it compiles and declares the arguments the README names;
+    test_ros_cli.py runs it where ros2 launch exists."""
+    import ast
+
     path = ROOT / "launch" / "pitch_sim.launch.py"
     py_compile.compile(str(path), doraise=True)
-    text = path.read_text()
-    assert "def generate_launch_description" in text
-    assert "pd.yaml" in text and "FindPackageShare" in text and "executable='plant'" in text
+    tree = ast.parse(path.read_text())
+    arguments = next(ast.literal_eval(node.value) for node in tree.body if isinstance(node, ast.Assign)
+                     and getattr(node.targets[0], "id", None) == "ARGUMENTS")
+    defaults = {name: default for name, default, _ in arguments}
+    assert defaults == {"scenario": "pd", "controller": "auto", "mode": "", "namespace": "", "record": "false",
+                        "output": "", "use_sim_time": "false", "publish_clock": "true", "stay_up": "false"}
 
 
 def test_realtime_mode_steps_on_the_schedule_without_gaps():

@@ -8,8 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from conftest import wait_for
-
 from pitch_sim.scenario import Scenario, load_params
 from pitch_sim.validation import ParameterError
 
@@ -35,6 +33,16 @@ uav1:
 /**/pd_controller:
   ros__parameters: {kp: 7.0}
 """
+
+
+def spin_until(executor, predicate, timeout):
+    """Spin ``executor`` (one callback per turn) until ``predicate()`` or ``timeout`` s."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    return predicate()
 
 
 def rclpy_overrides(path, namespace, node_name):
@@ -126,10 +134,9 @@ def test_plant_process_in_a_namespace_runs_the_scenario(processes, ros):
     try:
         assert client.wait_for_service(timeout_sec=20), plant.log_path.read_text()
         future = client.call_async(GetParameters.Request(names=["input.type", "duration", "damping"]))
-        deadline_ok = wait_for(lambda: (executor.spin_once(timeout_sec=0.05), future.done())[1], timeout=20)
-        assert deadline_ok
+        assert spin_until(executor, future.done, 20)
         assert [parameter_value_to_python(v) for v in future.result().values] == ["step", 6.0, 0.5]
-        assert wait_for(lambda: (executor.spin_once(timeout_sec=0.05), len(states) >= 6001)[1], timeout=60)
+        assert spin_until(executor, lambda: len(states) >= 6001, 60), (len(states), plant.log_path.read_text())
         plant_values, _ = load_params(ROOT / "config" / "step_c0.5.yaml", "/uav1")
         offline = Scenario.from_params(plant_values)
         from pitch_sim.engine import simulate_scenario
@@ -162,8 +169,8 @@ def test_two_namespaced_loops_with_one_clock_owner(processes, ros):
         processes.node("plant", "-r", f"__ns:={ns}", "-p", f"publish_clock:={clock}", "-p", "stay_up:=true",
                        params_file=path, name=f"plant{ns.replace('/', '_')}")
     try:
-        assert wait_for(lambda: (executor.spin_once(timeout_sec=0.05),
-                                 all(len(s) >= 6001 for s in states.values()))[1], timeout=60)
+        assert spin_until(executor, lambda: all(len(s) >= 6001 for s in states.values()), 60), \
+            {ns: len(s) for ns, s in states.items()}
         clock_owners = {i.node_namespace for i in node.get_publishers_info_by_topic("/clock")}
         assert clock_owners == {"/uav1"}
         reference = list(simulate_scenario(Scenario.from_yaml(path)).theta)
