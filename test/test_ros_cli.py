@@ -97,6 +97,16 @@ def ros2(ws, *args, timeout=60):
     return out.returncode, out.stdout + out.stderr
 
 
+def ros2_seen(ws, text, *args, tries=10):
+    """``ros2 *args`` output once it contains ``text`` (the CLI's discovery of a new node may lag)."""
+    for _ in range(tries):
+        out = ros2(ws, *args)[1]
+        if text in out:
+            return out
+        time.sleep(1.0)
+    return out
+
+
 def offline(name, **plant):
     from pitch_sim.engine import simulate_scenario
     from pitch_sim.scenario import Scenario, load_params
@@ -153,7 +163,8 @@ def test_launch_realtime_use_sim_time_stays_up_and_ctrl_c_is_clean(ws, terminals
                       f"realtime_{attempt}")
         assert wait_for(lambda: "starting:" in t.text(), timeout=30), t.text()
         if attempt == 0:
-            assert "Boolean value is: True" in ros2(ws, "param", "get", "/pd_controller", "use_sim_time")[1]
+            assert "Boolean value is: True" in ros2_seen(ws, "Boolean value is: True", "param", "get",
+                                                         "/pd_controller", "use_sim_time")
             assert "String value is: realtime" in ros2(ws, "param", "get", "/plant", "mode")[1]
             assert "Boolean value is: True" in ros2(ws, "param", "get", "/plant", "stay_up")[1]
         assert t.ctrl_c() == 0, t.text()
