@@ -29,13 +29,13 @@ run (no states, non-finite values, an invalid recorded scenario, the step outsid
 states) is a LogError naming the file.
 """
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .exact_csv import csv_rows
 from .log_reader import FLOAT64, JOINT_STATE, LogError, read_log
 
 STATE, MOMENT, REFERENCE = "/pitch/state", "/pitch/moment", "/pitch/reference"
@@ -75,73 +75,6 @@ class Run:
             fh.write(b"t,theta,q,moment,theta_ref\n")
             for start in range(0, self.t.size, block):
                 fh.write(csv_rows([c[start:start + block] for c in columns]))
-
-
-_GROUPS = np.frombuffer("".join(f"{k:04d}" for k in range(10000)).encode(), np.uint8).reshape(10000, 4)
-_SCALE = np.array([np.longdouble(10) ** (k - 16) for k in range(-340, 320)], dtype=np.longdouble)
-
-
-def format_e17(x):
-    """(n, 24) ASCII bytes of x as '±d.dddddddddddddddde±ddd' (17 significant digits, which
-    round-trip every float64 exactly; ±0 as ±0.0000000000000000e+000), or None when x has a
-NaN or ±inf (see csv_rows).
-
-    Vectorised: the 17-digit integer mantissa is x / 10^(e−16) rounded in extended
-    precision (error ≪ half a unit of the 17th digit), digits come from a 4-digit table.
-    """
-    x = np.asarray(x, np.float64)
-    if not np.all(np.isfinite(x)):
-        return None
-    zero = x == 0
-    ax = np.where(zero, 1.0, np.abs(x))
-    e = np.floor(np.log10(ax)).astype(np.int64)
-    a = ax.astype(np.longdouble)
-    m = np.rint(a / _SCALE[e + 340]).astype(np.int64)
-    for _ in range(2):  # log10 may be one off next to a power of ten
-        fix = (m >= 10 ** 17) | (m < 10 ** 16)
-        if not fix.any():
-            break
-        e[fix] += np.where(m[fix] >= 10 ** 17, 1, -1)
-        m[fix] = np.rint(a[fix] / _SCALE[e[fix] + 340]).astype(np.int64)
-    m[zero] = 0
-    e[zero] = 0
-    out = np.empty((x.size, 24), np.uint8)
-    out[:, 0] = np.where(np.signbit(x), ord("-"), ord("+"))
-    d0 = m // 10 ** 16
-    r = m - d0 * 10 ** 16
-    out[:, 1] = d0 + 48
-    out[:, 2] = ord(".")
-    for k, p in enumerate((10 ** 12, 10 ** 8, 10 ** 4)):
-        g = r // p
-        r -= g * p
-        out[:, 3 + 4 * k:7 + 4 * k] = _GROUPS[g]
-    out[:, 15:19] = _GROUPS[r]
-    out[:, 19] = ord("e")
-    out[:, 20] = np.where(e < 0, ord("-"), ord("+"))
-    ae = np.abs(e)
-    out[:, 21] = ae // 100 + 48
-    out[:, 22] = (ae // 10) % 10 + 48
-    out[:, 23] = ae % 10 + 48
-    return out
-
-
-def csv_rows(columns):
-    """CSV lines (bytes) of equal-length float columns; every value round-trips exactly.
-
-    Columns without NaN/inf are formatted by ``format_e17``; others with repr()."""
-    n = len(columns[0])
-    cells = []
-    for c in columns:
-        fixed = format_e17(c)
-        if fixed is None:
-            text = [repr(v).encode() for v in np.asarray(c, float).tolist()]
-            width = max(map(len, text), default=1)
-            fixed = np.frombuffer(b"".join(t.ljust(width, b"\0") for t in text), np.uint8).reshape(n, width)
-        cells.append(fixed)
-        cells.append(np.full((n, 1), ord(","), np.uint8))
-    cells[-1] = np.full((n, 1), ord("\n"), np.uint8)
-    mat = np.concatenate(cells, axis=1)
-    return mat.tobytes() if mat.all() else mat[mat != 0].tobytes()
 
 
 def recorded_scenario(log):
@@ -316,65 +249,3 @@ def summary(run, metrics):
             "scenario": None if s is None else {"name": s.name, "plant": s.plant_params(),
                                                 "controller": s.controller_params()},
             "metrics": metrics.as_dict()}
-
-
-#: Figures draw at most about this many samples per curve (every k-th sample of longer runs).
-PLOT_POINTS = 50_000
-
-
-def plot_slice(n):
-    """Slice taking every k-th of n samples so that at most ~PLOT_POINTS are drawn."""
-    return slice(None, None, max(1, -(-n // PLOT_POINTS)))
-
-
-def write_run_outputs(run, metrics, out, plots=True):
-    """metrics.json, series.csv and (optionally) response.png / phase.png into ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(summary(run, metrics), indent=2, default=float))
-    run.write_csv(out / "series.csv")
-    written = [out / "metrics.json", out / "series.csv"]
-    if plots:
-        from . import plots as figures
-        sl = plot_slice(run.t.size)
-        fig = figures.response_figure(run.t[sl], run.theta[sl], run.q[sl], run.moment[sl], metrics.as_dict(),
-                                      run.t_step, title=f"{run.name} (recorded)")
-        written += figures.save(fig, out / "response")
-        fig = figures.phase_figure({run.name: (run.theta[sl], run.q[sl])})
-        written += figures.save(fig, out / "phase")
-    return written
-
-
-def differences(a, b):
-    """{metric: b − a} for the numeric metrics both have (None where either is missing)."""
-    out = {}
-    for key, va in a.items():
-        vb = b.get(key)
-        if isinstance(va, bool) or isinstance(vb, bool):
-            continue
-        if isinstance(va, (int, float)) and isinstance(vb, (int, float)):
-            out[key] = float(vb) - float(va)
-        elif key in b:
-            out[key] = None
-    return out
-
-
-def compare_figure(runs):
-    """θ, q, u of several runs {label: Run} overlaid (three panels)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7.5))
-    for label, run in runs.items():
-        sl = plot_slice(run.t.size)
-        axes[0].plot(run.t[sl], run.theta[sl], lw=1.3, label=label)
-        axes[1].plot(run.t[sl], run.q[sl], lw=1.1, label=label)
-        axes[2].step(run.t[sl], run.moment[sl], where="post", lw=1.1, label=label)
-    for ax, unit in zip(axes, ("θ [rad]", "q [rad/s]", "u [N·m]")):
-        ax.set_ylabel(unit)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[2].set_xlabel("t [s]")
-    axes[0].set_title("Recorded runs compared")
-    fig.tight_layout()
-    return fig

@@ -64,3 +64,30 @@ def save(fig, path, formats=("png",)):
         written.append(out)
     plt.close(fig)
     return written
+
+
+#: Figures draw at most about this many samples per curve (every k-th sample of longer runs).
+PLOT_POINTS = 50_000
+
+
+def plot_slice(n):
+    """Slice taking every k-th of n samples so that at most ~PLOT_POINTS are drawn."""
+    return slice(None, None, max(1, -(-n // PLOT_POINTS)))
+
+
+def compare_figure(runs):
+    """θ, q, u of several recorded runs {label: analysis.Run} overlaid (three panels)."""
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7.5))
+    for label, run in runs.items():
+        sl = plot_slice(run.t.size)
+        axes[0].plot(run.t[sl], run.theta[sl], lw=1.3, label=label)
+        axes[1].plot(run.t[sl], run.q[sl], lw=1.1, label=label)
+        axes[2].step(run.t[sl], run.moment[sl], where="post", lw=1.1, label=label)
+    for ax, unit in zip(axes, ("θ [rad]", "q [rad/s]", "u [N·m]")):
+        ax.set_ylabel(unit)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[2].set_xlabel("t [s]")
+    axes[0].set_title("Recorded runs compared")
+    fig.tight_layout()
+    return fig

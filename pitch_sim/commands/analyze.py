@@ -62,14 +62,14 @@ def main(args):
     rows = {label: m.as_dict() for label, m in results.items()}
     if args.compare:
         a, b = labels
-        rows[f"{b} − {a}"] = analysis.differences(rows[a], rows[b])
+        rows[f"{b} − {a}"] = differences(rows[a], rows[b])
     print(metrics_table(rows))
     base = Path(args.out) if args.out else Path("out") / ("compare_" + "_vs_".join(labels) if args.compare
                                                          else runs[0].name)
     written = []
     for label, run in zip(labels, runs):
         folder = base / label if len(runs) > 1 else base
-        written += analysis.write_run_outputs(run, results[label], folder, plots=not args.no_plots)
+        written += write_run_outputs(run, results[label], folder, plots=not args.no_plots)
     if args.compare:
         a, b = labels
         base.mkdir(parents=True, exist_ok=True)
@@ -79,10 +79,44 @@ def main(args):
         written.append(base / "compare.json")
         if not args.no_plots:
             from .. import plots as figures
-            written += figures.save(analysis.compare_figure(dict(zip(labels, runs))), base / "compare_response")
-            sl = {label: analysis.plot_slice(r.t.size) for label, r in zip(labels, runs)}
+            written += figures.save(figures.compare_figure(dict(zip(labels, runs))), base / "compare_response")
+            sl = {label: figures.plot_slice(r.t.size) for label, r in zip(labels, runs)}
             written += figures.save(figures.phase_figure({l: (r.theta[sl[l]], r.q[sl[l]]) for l, r in zip(labels, runs)}),
                                     base / "compare_phase")
     for path in written:
         print(f"wrote {path}")
     return 0
+
+
+def write_run_outputs(run, metrics, out, plots=True):
+    """metrics.json, series.csv and (optionally) response.png / phase.png into ``out``."""
+    from .. import analysis
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(analysis.summary(run, metrics), indent=2, default=float))
+    run.write_csv(out / "series.csv")
+    written = [out / "metrics.json", out / "series.csv"]
+    if plots:
+        from .. import plots as figures
+        sl = figures.plot_slice(run.t.size)
+        fig = figures.response_figure(run.t[sl], run.theta[sl], run.q[sl], run.moment[sl], metrics.as_dict(),
+                                      run.t_step, title=f"{run.name} (recorded)")
+        written += figures.save(fig, out / "response")
+        fig = figures.phase_figure({run.name: (run.theta[sl], run.q[sl])})
+        written += figures.save(fig, out / "phase")
+    return written
+
+
+def differences(a, b):
+    """{metric: b − a} for the numeric metrics both have (None where either is missing)."""
+    out = {}
+    for key, va in a.items():
+        vb = b.get(key)
+        if isinstance(va, bool) or isinstance(vb, bool):
+            continue
+        if isinstance(va, (int, float)) and isinstance(vb, (int, float)):
+            out[key] = float(vb) - float(va)
+        elif key in b:
+            out[key] = None
+    return out
