@@ -68,8 +68,9 @@ def _check_names(node, values, table):
 
 
 def _check_values(node, values, table):
-    """Each value of the type its table entry states (the ranges are checked where the
-    value is used, with the rule that applies there, e.g. the stable Δt)."""
+    """Each value of the type and in the range its table entry states (the same rules as the
+    node's descriptors; rules that depend on several values, e.g. the stable Δt, are checked
+    where the values are used)."""
     for p in table:
         if p.name not in values:
             continue
@@ -84,8 +85,11 @@ def _check_values(node, values, table):
             if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
                 raise ParameterError(name, value, "must be a list of strings")
         else:
-            if _number(value) is None:
+            number = _number(value)
+            if number is None:
                 raise ParameterError(name, value, f"must be a number ({p.unit or 'no unit'})")
+            if not p.low <= number <= p.high:
+                raise ParameterError(name, value, f"must be in [{p.low:g}, {p.high:g}] {p.unit}".rstrip())
 
 
 def _number(value):

@@ -45,7 +45,9 @@ def test_flags_override_the_scenario(tmp_path, capsys):
 
 @pytest.mark.parametrize("args, message", [
     (["--damping", "-1"], "damping=-1.0 is invalid"),
-    (["--dt", "3.0", "--duration", "30"], "dt=3.0 is invalid: must be <="),
+    (["--dt", "3.0", "--duration", "30"], "plant.dt=3.0 is invalid: must be in [1e-07, 1] s"),
+    (["--damping", "10", "--dt", "0.5", "--duration", "30"], "dt=0.5 is invalid: must be <= 0.284335 s: RK4"),  # RK4 limit, c = 10
+    (["--inertia", "1e-300"], "plant.inertia=1e-300 is invalid: must be in [1e-09, 1e+09] kg·m²"),
     (["--input", "ramp"], "input.type='ramp'"),
     (["--duration", "0.0015"], "whole number of steps"),
 ])
