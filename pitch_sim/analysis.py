@@ -29,6 +29,7 @@ run (no states, non-finite values, an invalid recorded scenario, the step outsid
 states) is a LogError naming the file.
 """
 
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,6 +61,7 @@ class Run:
     messages: int
     counts: dict = field(default_factory=dict)
     problems: list = field(default_factory=list)  # what the reader skipped and where, state gaps
+    recording: dict | None = None  # the recorder's own accounting of what it missed (completeness)
 
     def trajectory(self):
         """The series as an engine Trajectory."""
@@ -213,7 +215,21 @@ def load_run(path, scenario=None, t_step=None, name=None):
     problems = ([f"{STATE}: {gaps}"] if gaps else []) + log.problems
     return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
                float(step), reference, log.complete, "; ".join(problems) or None, log.message_count(), counts,
-               problems=problems)
+               problems=problems, recording=recorder_accounting(log))
+
+
+def recorder_accounting(log):
+    """The recorder's 'pitch_sim_completeness' record ({"report": dict, "lines": [str]}) or None
+    (a killed recorder or another writer leaves none)."""
+    record = log.metadata.get("pitch_sim_completeness")
+    if not record:
+        return None
+    try:
+        report = json.loads(record.get("report", ""))
+    except ValueError:
+        return None
+    return {"report": report if isinstance(report, dict) else {},
+            "lines": [line for line in str(record.get("lines", "")).splitlines() if line]}
 
 
 def salvage_note(run, limit=3):
@@ -248,4 +264,5 @@ def summary(run, metrics):
             "t_step": run.t_step, "reference": run.reference,
             "scenario": None if s is None else {"name": s.name, "plant": s.plant_params(),
                                                 "controller": s.controller_params()},
+            "recorder_missed": None if run.recording is None else run.recording["report"],
             "metrics": metrics.as_dict()}

@@ -204,3 +204,10 @@ def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path):
     assert n0 > 0
     assert f"recording starts at step {n0}, steps 0..{n0 - 1} were not recorded" in text
     assert f"/pitch/state: recording from the publisher's message #{n0 + 1}" in text
+    # pitch-sim analyze of that log says it too (the recorder's accounting is in the file)
+    report = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "analyze", str(out), "--no-plots",
+                             "--t-step", f"{n0 * 1e-3 + 1.0:g}", "--out", str(tmp_path / "analysis")],
+                            capture_output=True, text=True, timeout=120)
+    assert report.returncode == 0, report.stderr
+    assert "the recorder missed" in report.stdout
+    assert f"recording starts at step {n0}, steps 0..{n0 - 1} were not recorded" in report.stdout

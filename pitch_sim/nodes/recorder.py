@@ -207,7 +207,8 @@ class Recorder(Node):
         self.finished = True
         size = None
         try:
-            self.log.add_metadata("pitch_sim_completeness", {"report": json.dumps(self.completeness.report())})
+            self.log.add_metadata("pitch_sim_completeness", {"report": json.dumps(self.completeness.report()),
+                                                             "lines": "\n".join(self.completeness.lines())})
             size = self.log.finish()
         except OSError as exc:
             self.get_logger().error(f"finishing {self.path} failed: {exc.strerror}")
