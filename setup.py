@@ -16,7 +16,9 @@ setup(
     ],
     # Only what rosdep cannot be assumed to provide and is safe to pip. Never the ROS
     # wheels: on a machine without ROS they come from requirements-ros.txt.
-    install_requires=['setuptools', 'numpy', 'scipy', 'matplotlib', 'pyyaml', 'mcap'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'matplotlib', 'pyyaml', 'mcap',
+                      # pitch-sim sweep: compiled kernel, blocks on Dask, Parquet tables, progress bar
+                      'numba', 'dask', 'distributed', 'pyarrow', 'tqdm'],
     extras_require={'test': ['pytest<9', 'hypothesis']},
     python_requires='>=3.10',
     zip_safe=True,
@@ -27,11 +29,11 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'plant = pitch_sim.nodes.plant:main',
-            'pd_controller = pitch_sim.nodes.pd_controller:main',
-            'recorder = pitch_sim.nodes.recorder:main',
-            'replay = pitch_sim.nodes.replay:main',
-            'composed = pitch_sim.nodes.composed:main',
+            'plant = pitch_sim.nodes.entry:plant',
+            'pd_controller = pitch_sim.nodes.entry:pd_controller',
+            'recorder = pitch_sim.nodes.entry:recorder',
+            'replay = pitch_sim.nodes.entry:replay',
+            'composed = pitch_sim.nodes.entry:composed',
             'pitch-sim = pitch_sim.cli:main',
         ],
     },

@@ -123,7 +123,7 @@ def main():
                 samples.append((time.monotonic() - t0, {**{n: process_sample(pid) for n, pid in pids.items()},
                                                         "load": (os.getloadavg()[0], 0.0)}))
                 if "finished at" in (out / "plant.log").read_text(errors="replace"):
-                    break
+                    break  # (the plant exits once its subscribers acknowledged the last state)
                 if any(p.poll() is not None for p in procs.values()):
                     raise RuntimeError(f"a process ended early: {[(n, p.returncode) for n, p in procs.items()]}")
                 time.sleep(args.sample)

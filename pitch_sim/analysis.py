@@ -9,7 +9,8 @@ Series of a run (``Run``), rebuilt from ``pitch/state`` (sensor_msgs/JointState)
   recorded ``pitch/moment`` command plus the input profile at t_N (the engine's convention)
   when the scenario is known and a command answered every state (open loop: the input
   profile at t_N), else it repeats moment[N-1]. It is never applied, so θ and q do not
-  depend on it.
+  depend on it. Before a gap (states missing from a damaged log) moment[n] repeats
+  moment[n-1]: the state that carried it is lost.
 * θ_ref(t_n) [rad]: the last ``pitch/reference`` value received before state n (by receive
   time), or the scenario's θ_ref.
 
@@ -21,16 +22,21 @@ is at ``t_step`` if given, else at the first reference change, else at the first
 the moment; the reference is the last θ_ref received (if any). θ_final follows the rule of
 ``pitch_sim.final_value``: the scenario's model when its law is the one that ran (the recorded
 commands are checked against it), else estimated from the recorded tail, else the last sample.
+
+A damaged or incomplete log gives the states the reader could recover; ``Run.problems``
+lists what it skipped (``log_reader``) and the gaps in the states. A log that cannot give a
+run (no states, non-finite values, an invalid recorded scenario, the step outside the
+states) is a LogError naming the file.
 """
 
 import json
 import math
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .exact_csv import csv_rows
 from .log_reader import FLOAT64, JOINT_STATE, LogError, read_log
 
 STATE, MOMENT, REFERENCE = "/pitch/state", "/pitch/moment", "/pitch/reference"
@@ -54,6 +60,8 @@ class Run:
     problem: str | None
     messages: int
     counts: dict = field(default_factory=dict)
+    problems: list = field(default_factory=list)  # what the reader skipped and where, state gaps
+    recording: dict | None = None  # the recorder's own accounting of what it missed (completeness)
 
     def trajectory(self):
         """The series as an engine Trajectory."""
@@ -71,84 +79,28 @@ class Run:
                 fh.write(csv_rows([c[start:start + block] for c in columns]))
 
 
-_GROUPS = np.frombuffer("".join(f"{k:04d}" for k in range(10000)).encode(), np.uint8).reshape(10000, 4)
-_SCALE = np.array([np.longdouble(10) ** (k - 16) for k in range(-340, 320)], dtype=np.longdouble)
-
-
-def format_e17(x):
-    """(n, 24) ASCII bytes of x as '±d.dddddddddddddddde±ddd' (17 significant digits, which
-    round-trip every float64 exactly; ±0 as ±0.0000000000000000e+000), or None when x has a
-NaN or ±inf (see csv_rows).
-
-    Vectorised: the 17-digit integer mantissa is x / 10^(e−16) rounded in extended
-    precision (error ≪ half a unit of the 17th digit), digits come from a 4-digit table.
-    """
-    x = np.asarray(x, np.float64)
-    if not np.all(np.isfinite(x)):
-        return None
-    zero = x == 0
-    ax = np.where(zero, 1.0, np.abs(x))
-    e = np.floor(np.log10(ax)).astype(np.int64)
-    a = ax.astype(np.longdouble)
-    m = np.rint(a / _SCALE[e + 340]).astype(np.int64)
-    for _ in range(2):  # log10 may be one off next to a power of ten
-        fix = (m >= 10 ** 17) | (m < 10 ** 16)
-        if not fix.any():
-            break
-        e[fix] += np.where(m[fix] >= 10 ** 17, 1, -1)
-        m[fix] = np.rint(a[fix] / _SCALE[e[fix] + 340]).astype(np.int64)
-    m[zero] = 0
-    e[zero] = 0
-    out = np.empty((x.size, 24), np.uint8)
-    out[:, 0] = np.where(np.signbit(x), ord("-"), ord("+"))
-    d0 = m // 10 ** 16
-    r = m - d0 * 10 ** 16
-    out[:, 1] = d0 + 48
-    out[:, 2] = ord(".")
-    for k, p in enumerate((10 ** 12, 10 ** 8, 10 ** 4)):
-        g = r // p
-        r -= g * p
-        out[:, 3 + 4 * k:7 + 4 * k] = _GROUPS[g]
-    out[:, 15:19] = _GROUPS[r]
-    out[:, 19] = ord("e")
-    out[:, 20] = np.where(e < 0, ord("-"), ord("+"))
-    ae = np.abs(e)
-    out[:, 21] = ae // 100 + 48
-    out[:, 22] = (ae // 10) % 10 + 48
-    out[:, 23] = ae % 10 + 48
-    return out
-
-
-def csv_rows(columns):
-    """CSV lines (bytes) of equal-length float columns; every value round-trips exactly.
-
-    Columns without NaN/inf are formatted by ``format_e17``; others with repr()."""
-    n = len(columns[0])
-    cells = []
-    for c in columns:
-        fixed = format_e17(c)
-        if fixed is None:
-            text = [repr(v).encode() for v in np.asarray(c, float).tolist()]
-            width = max(map(len, text), default=1)
-            fixed = np.frombuffer(b"".join(t.ljust(width, b"\0") for t in text), np.uint8).reshape(n, width)
-        cells.append(fixed)
-        cells.append(np.full((n, 1), ord(","), np.uint8))
-    cells[-1] = np.full((n, 1), ord("\n"), np.uint8)
-    mat = np.concatenate(cells, axis=1)
-    return mat.tobytes() if mat.all() else mat[mat != 0].tobytes()
-
-
-def scenario_from_text(text, name="recorded"):
-    """Scenario from the text of a ROS 2 params file."""
+def recorded_scenario(log):
+    """The scenario in the log's ``pitch_sim`` metadata record (None without one), checked
+    like a scenario file; a bad one is a LogError naming the log and the record."""
     from .scenario import Scenario
-    with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as fh:
-        fh.write(text)
+    from .validation import ParameterError
+    record = log.metadata.get("pitch_sim", {})
+    text = record.get("scenario_yaml")
+    if not text:
+        return None
+    source = f"{log.path} (its pitch_sim metadata record)"
     try:
-        scenario = Scenario.from_yaml(fh.name)
-    finally:
-        Path(fh.name).unlink()
-    scenario.name = name
-    return scenario
+        return Scenario.from_text(text, Path(record.get("scenario_file", "recorded")).stem, source)
+    except ParameterError as exc:
+        raise LogError(f"{log.path}: the scenario recorded in the log is invalid ({exc}); "
+                       "give one with --scenario") from None
+
+
+def _state(log):
+    """' (file incomplete: …)' / ' (file damaged: …)' for error messages, '' for a sound log."""
+    if not log.problems:
+        return ""
+    return f" (file {'damaged' if log.complete else 'incomplete'}: {log.note()})"
 
 
 def _require(log, topic, type_name):
@@ -156,14 +108,26 @@ def _require(log, topic, type_name):
     present = ", ".join(f"{k} [{v[0]}]" for k, v in sorted(log.topics().items())) or "none"
     if info is None:
         raise LogError(f"{log.path}: no {topic} ({type_name}) channel in the log; topics present: {present}"
-                       + ("" if log.complete else f" (file incomplete: {log.problem})"))
-    if info.schema_name != type_name:
-        raise LogError(f"{log.path}: {topic} has type {info.schema_name}, expected {type_name}")
+                       + _state(log))
+    if info.schema_name != type_name or info.message_encoding != "cdr":
+        raise LogError(f"{log.path}: {topic} has type {info.schema_name} ({info.message_encoding}), "
+                       f"expected {type_name} (cdr)")
     cols = log.columns(topic)
     if not cols or len(cols.get("log_time", ())) == 0:
-        raise LogError(f"{log.path}: {topic} has no readable {type_name} messages"
-                       + ("" if log.complete else f" (file incomplete: {log.problem})"))
+        raise LogError(f"{log.path}: {topic} has no readable {type_name} messages" + _state(log))
     return cols
+
+
+def _gaps(t, dt):
+    """(indices n after which states are missing, '… states missing …' text or None) of a
+    state series on a Δt grid."""
+    steps = np.rint(np.diff(t) / dt).astype(np.int64)
+    holes = np.flatnonzero(steps > 1)
+    if not holes.size:
+        return holes, None
+    spans = ", ".join(f"{t[i] + dt:g} … {t[i + 1] - dt:g} s" for i in holes[:3].tolist())
+    return holes, (f"{int(np.sum(steps[holes] - 1))} states missing in {holes.size} gap(s) (t = {spans}"
+                   + (", …" if holes.size > 3 else "") + ")")
 
 
 def load_run(path, scenario=None, t_step=None, name=None):
@@ -183,11 +147,14 @@ def load_run(path, scenario=None, t_step=None, name=None):
     q = states["velocity"][idx]
     effort = states["effort"][idx]
     state_log_time = states["log_time"][idx]
+    for label, values in (("position θ", theta), ("velocity q", q), ("effort u", effort)):
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise LogError(f"{log.path}: {STATE} state {int(bad[0])} (t = {stamp[bad[0]] / 1e9:g} s) has "
+                           f"{label} = {values[bad[0]]!r}; the metrics need finite values")
 
     if scenario is None:
-        text = log.metadata.get("pitch_sim", {}).get("scenario_yaml")
-        if text:
-            scenario = scenario_from_text(text, Path(log.metadata["pitch_sim"].get("scenario_file", "recorded")).stem)
+        scenario = recorded_scenario(log)
     t = stamp / 1e9
     if scenario is not None:
         n = np.rint(stamp / (scenario.dt * 1e9)).astype(np.int64)
@@ -197,6 +164,9 @@ def load_run(path, scenario=None, t_step=None, name=None):
     moments = log.columns(MOMENT) if (log.channel(MOMENT) and log.channel(MOMENT).schema_name == FLOAT64) else {}
     moment = np.empty_like(theta)
     moment[:-1] = effort[1:]
+    holes, gaps = _gaps(t, scenario.dt if scenario is not None else float(np.median(np.diff(t))))
+    before = holes[holes > 0]
+    moment[before] = moment[before - 1]  # the state that carried it is missing: hold the last one
     # The command answering the last state exists only if the controller sent it before it stopped.
     last_command = float(moments["data"][-1]) if moments and len(moments["data"]) >= theta.size else None
     if scenario is not None:
@@ -240,10 +210,36 @@ def load_run(path, scenario=None, t_step=None, name=None):
         step = t_step
     if not t[0] <= step < t[-1]:
         raise LogError(f"{log.path}: the states span t = {t[0]:g} … {t[-1]:g} s, which does not contain "
-                       f"the step at {step:g} s" + ("" if log.complete else f" (file incomplete: {log.problem})"))
+                       f"the step at {step:g} s" + _state(log))
     counts = {topic: n for topic, (_, n) in log.topics().items()}
+    problems = ([f"{STATE}: {gaps}"] if gaps else []) + log.problems
     return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
-               float(step), reference, log.complete, log.problem, log.message_count(), counts)
+               float(step), reference, log.complete, "; ".join(problems) or None, log.message_count(), counts,
+               problems=problems, recording=recorder_accounting(log))
+
+
+def recorder_accounting(log):
+    """The recorder's 'pitch_sim_completeness' record ({"report": dict, "lines": [str]}) or None
+    (a killed recorder or another writer leaves none)."""
+    record = log.metadata.get("pitch_sim_completeness")
+    if not record:
+        return None
+    try:
+        report = json.loads(record.get("report", ""))
+    except ValueError:
+        return None
+    return {"report": report if isinstance(report, dict) else {},
+            "lines": [line for line in str(record.get("lines", "")).splitlines() if line]}
+
+
+def salvage_note(run, limit=3):
+    """'file incomplete (…)' / 'file damaged (…)' with the first ``limit`` problems of a run
+    read from a damaged or incomplete log, or None for a sound one."""
+    if not run.problems:
+        return None
+    more = len(run.problems) - limit
+    shown = "; ".join(run.problems[:limit]) + (f" (and {more} more, listed in metrics.json)" if more > 0 else "")
+    return f"file {'damaged' if run.complete else 'incomplete'} ({shown})"
 
 
 def run_metrics(run, **options):
@@ -268,66 +264,5 @@ def summary(run, metrics):
             "t_step": run.t_step, "reference": run.reference,
             "scenario": None if s is None else {"name": s.name, "plant": s.plant_params(),
                                                 "controller": s.controller_params()},
+            "recorder_missed": None if run.recording is None else run.recording["report"],
             "metrics": metrics.as_dict()}
-
-
-#: Figures draw at most about this many samples per curve (every k-th sample of longer runs).
-PLOT_POINTS = 50_000
-
-
-def plot_slice(n):
-    """Slice taking every k-th of n samples so that at most ~PLOT_POINTS are drawn."""
-    return slice(None, None, max(1, -(-n // PLOT_POINTS)))
-
-
-def write_run_outputs(run, metrics, out, plots=True):
-    """metrics.json, series.csv and (optionally) response.png / phase.png into ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(summary(run, metrics), indent=2, default=float))
-    run.write_csv(out / "series.csv")
-    written = [out / "metrics.json", out / "series.csv"]
-    if plots:
-        from . import plots as figures
-        sl = plot_slice(run.t.size)
-        fig = figures.response_figure(run.t[sl], run.theta[sl], run.q[sl], run.moment[sl], metrics.as_dict(),
-                                      run.t_step, title=f"{run.name} (recorded)")
-        written += figures.save(fig, out / "response")
-        fig = figures.phase_figure({run.name: (run.theta[sl], run.q[sl])})
-        written += figures.save(fig, out / "phase")
-    return written
-
-
-def differences(a, b):
-    """{metric: b − a} for the numeric metrics both have (None where either is missing)."""
-    out = {}
-    for key, va in a.items():
-        vb = b.get(key)
-        if isinstance(va, bool) or isinstance(vb, bool):
-            continue
-        if isinstance(va, (int, float)) and isinstance(vb, (int, float)):
-            out[key] = float(vb) - float(va)
-        elif key in b:
-            out[key] = None
-    return out
-
-
-def compare_figure(runs):
-    """θ, q, u of several runs {label: Run} overlaid (three panels)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7.5))
-    for label, run in runs.items():
-        sl = plot_slice(run.t.size)
-        axes[0].plot(run.t[sl], run.theta[sl], lw=1.3, label=label)
-        axes[1].plot(run.t[sl], run.q[sl], lw=1.1, label=label)
-        axes[2].step(run.t[sl], run.moment[sl], where="post", lw=1.1, label=label)
-    for ax, unit in zip(axes, ("θ [rad]", "q [rad/s]", "u [N·m]")):
-        ax.set_ylabel(unit)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[2].set_xlabel("t [s]")
-    axes[0].set_title("Recorded runs compared")
-    fig.tight_layout()
-    return fig

@@ -9,7 +9,7 @@ import importlib
 import signal
 import sys
 
-from .validation import ParameterError
+from .validation import LogError, ParameterError
 
 COMMANDS = {
     "simulate": "Run a scenario offline (no ROS): metrics table, CSV, JSON, figures",
@@ -17,6 +17,7 @@ COMMANDS = {
     "study": "Reproduce the study: every figure, table, report.md and metrics.json",
     "identify": "Estimate I, c, k and a moment bias from a recorded log (MCAP or CSV)",
     "analyze": "Analyze recorded MCAP logs (no ROS): metrics, series CSV, figures, --compare",
+    "sweep": "Sweep a scenario over grids and distributions of its parameters: table, summary, best member, maps",
 }
 
 
@@ -33,13 +34,13 @@ def build_parser():
 
 
 def main(argv=None):
-    """Entry point; returns the process exit code (2 for bad input)."""
+    """Entry point; returns the process exit code (2 for bad input: a parameter or a log)."""
     if hasattr(signal, "SIGPIPE"):  # `pitch-sim ... | head` ends quietly, as other Unix tools do
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     args = build_parser().parse_args(argv)
     try:
         return int(args._main(args) or 0)
-    except ParameterError as exc:
+    except (ParameterError, LogError) as exc:
         print(f"pitch-sim {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -1,7 +1,6 @@
 """``pitch-sim analyze``: metrics, series CSV and figures from recorded MCAP logs (no ROS needed)."""
 
 import json
-import sys
 from pathlib import Path
 
 
@@ -19,20 +18,27 @@ def add_arguments(parser):
 
 
 def _report(run):
-    if not run.complete:
-        print(f"{run.path}: file incomplete ({run.problem}); recovered {run.messages} messages from the "
-              f"complete chunks ({', '.join(f'{k}: {v}' for k, v in sorted(run.counts.items()))})")
+    from .. import analysis
+
+    counts = ", ".join(f"{k}: {v}" for k, v in sorted(run.counts.items()))
+    note = analysis.salvage_note(run)
+    if note:
+        print(f"{run.path}: {note}; recovered {run.messages} messages ({counts})")
     else:
-        print(f"{run.path}: {run.messages} messages ({', '.join(f'{k}: {v}' for k, v in sorted(run.counts.items()))})")
+        print(f"{run.path}: {run.messages} messages ({counts})")
     source = f"scenario {run.scenario.name}" if run.scenario is not None else "no scenario (step found from the data)"
     print(f"  {run.t.size} states, t = {run.t[0]:g} … {run.t[-1]:g} s, step at {run.t_step:g} s, {source}")
+    recording = run.recording
+    if recording and recording["report"].get("missing"):
+        print(f"  the recorder missed {recording['report']['missing']} message(s):")
+        for line in recording["lines"]:
+            print(f"    {line}")
 
 
 def main(args):
     from .. import analysis
-    from ..log_reader import LogError
     from ..tables import metrics_table
-    from ..validation import ParameterError
+    from ..validation import LogError, ParameterError
 
     scenario = None
     if args.scenario:
@@ -42,11 +48,7 @@ def main(args):
     paths = list(args.compare) if args.compare else args.logs
     if not paths:
         raise ParameterError("LOG.mcap", "", "give at least one log (or --compare A.mcap B.mcap)")
-    try:
-        runs = [analysis.load_run(p, scenario=scenario, t_step=args.t_step) for p in paths]
-    except LogError as exc:
-        print(f"pitch-sim analyze: error: {exc}", file=sys.stderr)
-        return 2
+    runs = [analysis.load_run(p, scenario=scenario, t_step=args.t_step) for p in paths]
     labels = []
     for run in runs:
         label = run.name
@@ -56,18 +58,23 @@ def main(args):
     results = {}
     for label, run in zip(labels, runs):
         _report(run)
-        results[label] = analysis.run_metrics(run)
+        try:
+            results[label] = analysis.run_metrics(run)
+        except ParameterError as exc:  # e.g. a salvaged log that holds no step
+            note = analysis.salvage_note(run)
+            raise LogError(f"{run.path}: no step metrics from its states ({exc})"
+                           + (f"; {note}" if note else "")) from None
     rows = {label: m.as_dict() for label, m in results.items()}
     if args.compare:
         a, b = labels
-        rows[f"{b} − {a}"] = analysis.differences(rows[a], rows[b])
+        rows[f"{b} − {a}"] = differences(rows[a], rows[b])
     print(metrics_table(rows))
     base = Path(args.out) if args.out else Path("out") / ("compare_" + "_vs_".join(labels) if args.compare
                                                          else runs[0].name)
     written = []
     for label, run in zip(labels, runs):
         folder = base / label if len(runs) > 1 else base
-        written += analysis.write_run_outputs(run, results[label], folder, plots=not args.no_plots)
+        written += write_run_outputs(run, results[label], folder, plots=not args.no_plots)
     if args.compare:
         a, b = labels
         base.mkdir(parents=True, exist_ok=True)
@@ -77,10 +84,44 @@ def main(args):
         written.append(base / "compare.json")
         if not args.no_plots:
             from .. import plots as figures
-            written += figures.save(analysis.compare_figure(dict(zip(labels, runs))), base / "compare_response")
-            sl = {label: analysis.plot_slice(r.t.size) for label, r in zip(labels, runs)}
+            written += figures.save(figures.compare_figure(dict(zip(labels, runs))), base / "compare_response")
+            sl = {label: figures.plot_slice(r.t.size) for label, r in zip(labels, runs)}
             written += figures.save(figures.phase_figure({l: (r.theta[sl[l]], r.q[sl[l]]) for l, r in zip(labels, runs)}),
                                     base / "compare_phase")
     for path in written:
         print(f"wrote {path}")
     return 0
+
+
+def write_run_outputs(run, metrics, out, plots=True):
+    """metrics.json, series.csv and (optionally) response.png / phase.png into ``out``."""
+    from .. import analysis
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(analysis.summary(run, metrics), indent=2, default=float))
+    run.write_csv(out / "series.csv")
+    written = [out / "metrics.json", out / "series.csv"]
+    if plots:
+        from .. import plots as figures
+        sl = figures.plot_slice(run.t.size)
+        fig = figures.response_figure(run.t[sl], run.theta[sl], run.q[sl], run.moment[sl], metrics.as_dict(),
+                                      run.t_step, title=f"{run.name} (recorded)")
+        written += figures.save(fig, out / "response")
+        fig = figures.phase_figure({run.name: (run.theta[sl], run.q[sl])})
+        written += figures.save(fig, out / "phase")
+    return written
+
+
+def differences(a, b):
+    """{metric: b − a} for the numeric metrics both have (None where either is missing)."""
+    out = {}
+    for key, va in a.items():
+        vb = b.get(key)
+        if isinstance(va, bool) or isinstance(vb, bool):
+            continue
+        if isinstance(va, (int, float)) and isinstance(vb, (int, float)):
+            out[key] = float(vb) - float(va)
+        elif key in b:
+            out[key] = None
+    return out

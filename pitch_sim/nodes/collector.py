@@ -3,14 +3,13 @@
 layout (``serve`` takes what was delivered without an executor turn).
 
 States are taken as serialized CDR (no per-message conversion) and decoded at the end:
-by the fixed one-joint layout (``log_reader.joint_state_layout``) with numpy when every
+by the fixed one-joint layout (``cdr_layouts.joint_state_layout``) with numpy when every
 message has it, else one by one with rclpy.serialization. ``trajectory()`` gives the run in
 the engine's convention: t from header.stamp [s], θ [rad], q [rad/s], moment[n] = effort of
 state n+1 [N·m] (the moment applied from t_n; NaN for the last).
 """
 
 import math
-import struct
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -18,8 +17,9 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
+from ..completeness import state_stamp
 from ..engine import Trajectory
-from ..log_reader import joint_state_layout
+from ..cdr_layouts import joint_state_layout
 from . import topics
 from .plant_diagnostics import HARDWARE_ID
 
@@ -84,8 +84,7 @@ class Collector(Node):
         """Index n of the newest state received (None before the first)."""
         if not self.states:
             return None
-        sec, nanosec = struct.unpack_from("<iI", self.states[-1], 4)
-        return round((sec * 1_000_000_000 + nanosec) * 1e-9 / dt)
+        return round(state_stamp(self.states[-1]) * 1e-9 / dt)
 
     def trajectory(self):
         """The received states as an engine Trajectory (module doc)."""

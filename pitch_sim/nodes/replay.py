@@ -5,18 +5,26 @@ in log-time order. Parameters select topics (default: all), remap them, skip the
 ``start_offset`` seconds of the log, loop, and include or drop the recorded ``/clock``.
 Replaying only ``pitch/moment`` drives a plant open loop with a recorded command stream, so
 a recorded run can be re-simulated with other plant parameters.
+
+A damaged or incomplete log is replayed as far as it can be read, with a warning saying
+what it lost; a file that is no log, a bad parameter or a topic not in the log is one line
+``replay: error: …`` and exit status 2 (no traceback).
 """
 
+import sys
 import time
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..validation import ParameterError
-from .recorder import message_class
+from .. import parameters
+from ..validation import LogError, ParameterError
+from .ros_params import ParameterSet
+from .spin import begin
+from .stop import ignore_from_now
+from .topic_finder import message_class
+from .topics import wait_acknowledged
 
 CLOCK = "/clock"
 
@@ -37,42 +45,40 @@ def parse_remaps(entries):
 
 
 def load_messages(path, topics=(), publish_clock=True, start_offset=0.0):
-    """(channels {topic: type}, [(log_time_ns, topic, bytes)] in log-time order) of a log."""
-    from mcap.reader import make_reader
+    """(channels {topic: type}, [(log_time_ns, topic, bytes)] in log-time order, salvage note
+    or None) of a log, read by ``log_reader`` (a damaged or incomplete log gives what it
+    still holds, and the note says what it lost; LogError when nothing can be read).
+    Channels whose type is not installed here are left out unless asked for by name."""
+    from ..log_reader import Series, read_log
 
     wanted = {"/" + t.lstrip("/") for t in topics if t}
-    try:
-        fh = open(path, "rb")
-    except OSError as exc:
-        raise ParameterError("path", str(path), f"cannot be opened ({exc.strerror})") from None
-    with fh:
-        reader = make_reader(fh)
+    log = read_log(path, raw=True)
+    present = sorted(info.topic for info in log.channels.values())
+    channels, skipped = {}, {}
+    for info in log.channels.values():
+        if (wanted and info.topic not in wanted) or (info.topic == CLOCK and not publish_clock):
+            continue
         try:
-            summary = reader.get_summary()
-        except Exception as exc:
-            raise ParameterError("path", str(path), f"is not a readable MCAP log ({exc})") from None
-        if summary is None:
-            raise ParameterError("path", str(path), "has no summary (incomplete log); salvage it with "
-                                                    "pitch-sim analyze first")
-        channels = {}
-        for ch in summary.channels.values():
-            schema = summary.schemas.get(ch.schema_id)
-            if ch.message_encoding != "cdr" or schema is None:
-                continue
-            if wanted and ch.topic not in wanted:
-                continue
-            if ch.topic == CLOCK and not publish_clock:
-                continue
-            channels[ch.topic] = schema.name
-        missing = wanted - set(channels) - ({CLOCK} if not publish_clock else set())
-        if missing:
-            raise ParameterError("topics", sorted(missing), f"not in the log (it has: "
-                                 f"{', '.join(sorted(c.topic for c in summary.channels.values()))})")
-        start = summary.statistics.message_start_time + int(round(start_offset * 1e9))
-        messages = [(m.log_time, ch.topic, bytes(m.data))
-                    for _, ch, m in reader.iter_messages(topics=list(channels), start_time=start,
-                                                         log_time_order=True)]
-    return channels, messages
+            message_class(info.schema_name)
+        except (ImportError, AttributeError, ValueError):
+            skipped[info.topic] = info.schema_name
+            continue
+        if info.message_encoding == "cdr":
+            channels[info.topic] = info.schema_name
+    missing = wanted - set(channels) - ({CLOCK} if not publish_clock else set())
+    if missing:
+        raise ParameterError("topics", sorted(missing), "not in the log or not of an installed cdr type "
+                             f"(it has: {', '.join(present) or 'no channels'})")
+    by_id = {cid: info.topic for cid, info in log.channels.items() if info.topic in channels}
+    first = min((lt for s in log.series.values() for lt, _, _ in s.raw), default=0)
+    start = first + int(round(start_offset * 1e9))
+    messages = sorted(((lt, by_id[cid], data) for cid in by_id for lt, _, data in log.series.get(cid, Series()).raw
+                       if lt >= start), key=lambda m: m[0])
+    notes = [f"not replayed (type not installed): {', '.join(f'{k} [{v}]' for k, v in sorted(skipped.items()))}"] \
+        if skipped else []
+    if log.problems:
+        notes.insert(0, f"file {'damaged' if log.complete else 'incomplete'} ({log.note()})")
+    return channels, messages, "; ".join(notes) or None
 
 
 class Replay(Node):
@@ -80,33 +86,14 @@ class Replay(Node):
 
     def __init__(self):
         super().__init__("replay")
-        d = ParameterDescriptor
-        self.declare_parameter("path", "", d(description="MCAP log to replay", read_only=True))
-        self.declare_parameter("rate", 1.0, d(
-            description="Playback rate factor (2 = twice as fast)",
-            floating_point_range=[FloatingPointRange(from_value=1e-3, to_value=1e3)], read_only=True))
-        self.declare_parameter("loop", False, d(description="Start again at the end", read_only=True))
-        self.declare_parameter("start_offset", 0.0, d(
-            description="Skip this much of the log's start [s]",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e9)], read_only=True))
-        self.declare_parameter("topics", [""], d(
-            description="Topics to replay; [''] = all", type=ParameterType.PARAMETER_STRING_ARRAY,
-            read_only=True))
-        self.declare_parameter("remap", [""], d(
-            description="Topic remaps 'from:=to' applied when publishing",
-            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
-        self.declare_parameter("publish_clock", True, d(
-            description="Replay the log's /clock (when recorded and selected)", read_only=True))
-        self.declare_parameter("wait_for_subscribers", 0, d(
-            description="Wait until every replayed topic has this many subscribers (max 10 s)",
-            read_only=True))
-        p = {n: self.get_parameter(n).value for n in (
-            "path", "rate", "loop", "start_offset", "topics", "remap", "publish_clock", "wait_for_subscribers")}
+        p = ParameterSet(self, parameters.REPLAY, lambda values, changed: None).values
         if not p["path"]:
             raise ParameterError("path", p["path"], "must name an MCAP log")
         self.rate, self.loop = p["rate"], p["loop"]
         self.remaps = parse_remaps(p["remap"])
-        channels, self.messages = load_messages(p["path"], p["topics"], p["publish_clock"], p["start_offset"])
+        channels, self.messages, note = load_messages(p["path"], p["topics"], p["publish_clock"], p["start_offset"])
+        if note:
+            self.get_logger().warning(f"{p['path']}: {note}")
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         self.publishers_by_topic = {}
@@ -118,26 +105,27 @@ class Replay(Node):
         self.get_logger().info(f"{len(self.messages)} messages from {p['path']} at rate {self.rate:g}"
                                + (" (looping)" if self.loop else ""))
 
-    def wait_subscribers(self, timeout=10.0):
+    def wait_subscribers(self, stop, timeout=10.0):
         """Block until every publisher has ``wait_for_subscribers`` subscribers (or timeout)."""
         deadline = time.monotonic() + timeout
-        while self.wait_for and time.monotonic() < deadline and rclpy.ok():
+        while self.wait_for and time.monotonic() < deadline and not stop.requested:
             if all(pub.get_subscription_count() >= self.wait_for for pub in self.publishers_by_topic.values()):
                 return
             time.sleep(0.02)
 
-    def play(self):
-        """Publish every message at its time; returns the number published."""
+    def play(self, stop):
+        """Publish every message at its time until done or ``stop.requested``; the number published."""
         published = 0
-        while rclpy.ok() and self.messages:
+        while not stop.requested and self.messages:
             first = self.messages[0][0]
             w0 = time.monotonic()
             for log_time, topic, data in self.messages:
                 due = w0 + (log_time - first) / 1e9 / self.rate
                 delay = due - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                if not rclpy.ok():
+                while delay > 0 and not stop.requested:
+                    time.sleep(min(delay, 0.1))
+                    delay = due - time.monotonic()
+                if stop.requested:
                     return published
                 self.publishers_by_topic[topic].publish(data)
                 published += 1
@@ -147,27 +135,29 @@ class Replay(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    """``ros2 run pitch_sim replay --ros-args -p path:=run.mcap ...``; returns the exit code."""
+    stop = begin(list(sys.argv if args is None else args), "replay", __doc__.split("\n\n")[0], parameters.REPLAY)
+    if stop is None:
+        return 0
     node = None
     code = 0
     try:
-        node = Replay()
-        node.wait_subscribers()
-        n = node.play()
-        print(f"[replay] published {n} messages", flush=True)
-        time.sleep(0.5)  # let reliable transport deliver the tail
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ParameterError as exc:
-        print(f"replay: error: {exc}", flush=True)
-        code = 1
+        if not stop.requested:
+            node = Replay()
+            node.wait_subscribers(stop)
+            n = node.play(stop)
+            print(f"[replay] published {n} messages", flush=True)
+            wait_acknowledged(list(node.publishers_by_topic.values()), 2.0)  # deliver the tail
+    except (ParameterError, LogError) as exc:
+        print(f"replay: error: {exc}", file=sys.stderr, flush=True)
+        code = 2
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    if code:
-        raise SystemExit(code)
+        ignore_from_now()
+    return code
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -1,0 +1,214 @@
+"""pitch-sim sweep: members equal engine.simulate + step_metrics, final values, Dask, CLI."""
+
+import math
+
+import numpy as np
+import pytest
+
+from pitch_sim.cli import main
+from pitch_sim.resources import config_path
+from pitch_sim.scenario import Scenario
+from pitch_sim.sweep import space
+from pitch_sim.final_value import model_final_value
+from pitch_sim.inputs import Pulse
+from pitch_sim.sweep.run import member_scenario, run_sweep, simulate_member
+from pitch_sim.sweep.spec import best, meets, parse_spec
+from pitch_sim.validation import ParameterError
+
+FIELDS = ("y_initial", "y_final", "step_size", "overshoot", "undershoot", "peak", "peak_time", "rise_time",
+          "settling_time", "iae", "ise", "itae", "effort_abs", "effort_sq", "effort_max", "steady_state_error")
+
+
+def scenario(name, duration):
+    s = Scenario.from_yaml(config_path(name))
+    s.duration = duration
+    return s
+
+
+def axes(**texts):
+    return [space.parse_axis(name, text) for name, text in texts.items()]
+
+
+def assert_members_equal_simulate(sweep, members):
+    for index in members:
+        single = simulate_member(sweep, index)
+        for key in FIELDS:
+            mine, ref = float(sweep.results[key][index]), single[key]
+            ref = math.nan if ref is None else float(ref)
+            if math.isnan(ref):
+                assert math.isnan(mine), (index, key, mine)
+            else:
+                assert abs(mine - ref) <= 1e-12 * max(1.0, abs(ref)), (index, key, mine, ref)
+        assert bool(sweep.results["settled"][index]) == single["settled"], index
+        assert single["final_value_source"] == "model" and sweep.results["final_value_source"][index] == "model"
+
+
+def test_random_members_with_saturation_and_integral_equal_simulate():
+    sweep = run_sweep(scenario("pd_track", 4.0), axes(
+        inertia="normal:1.0:0.1", damping="uniform:0.2:1.5", stiffness="uniform:1:4", kp="uniform:0:20",
+        kd="uniform:0.5:6", ki="0,2.5", moment_limit="uniform:0.3:3", integral_limit="0.4",
+        theta_ref="uniform:-0.4:0.4", feedforward_stiffness="1.5", theta0="uniform:-0.1:0.1",
+        dt="0.001,0.002"), samples=40, seed=3, block_members=50)
+    r = sweep.results
+    assert sweep.size == 160 and r["stable"].all()
+    scored = r["final_value_source"] == "model"
+    saturated = np.isclose(r["effort_max"], sweep.members["moment_limit"], rtol=0, atol=1e-15)
+    assert 10 < (saturated & scored).sum() < sweep.size          # the limit binds for part of the members
+    assert r["saturated_equilibrium"].any() and (r["final_value_case"] == "integral_clamped").any()
+    # no model value (PI whose equilibrium needs more than the limit): reported, not scored
+    unknown = ~scored
+    assert (r["final_value_case"][unknown] == "saturated_with_integral").all() and np.isnan(r["overshoot"][unknown]).all()
+    picks = np.random.default_rng(7).choice(np.flatnonzero(scored), 12, replace=False)
+    extra = [int(np.flatnonzero(saturated & scored)[0]), int(np.flatnonzero(r["saturated_equilibrium"])[0]),
+             int(np.flatnonzero(r["final_value_case"] == "integral_clamped")[0])]
+    assert_members_equal_simulate(sweep, list(picks) + extra)
+
+
+def test_disturbance_and_open_loop_members_equal_simulate():
+    sweep = run_sweep(scenario("pd", 5.0), axes(kp="0:20:6", kd="0.5:8:4", moment_limit="1.2",
+                                               magnitude="uniform:0.5:2"), samples=2, seed=1)
+    assert sweep.shape == (6, 4, 2)
+    assert_members_equal_simulate(sweep, [0, 7, 20, 33, 47])
+    open_loop = run_sweep(scenario("step_c0.5", 6.0), axes(damping="0.2:4:5", stiffness="1,3"))
+    assert_members_equal_simulate(open_loop, range(open_loop.size))
+    assert np.allclose(open_loop.results["y_final"], 1.0 / open_loop.members["stiffness"], rtol=1e-14)
+
+
+def test_final_values_are_the_core_rule_of_each_member():
+    sweep = run_sweep(scenario("pd", 6.0), axes(kp="0,4,12", kd="-3,1,3", ki="0,1.5", moment_limit="0.5,5",
+                                               integral_limit="0.3"))
+    r = sweep.results
+    for index in range(sweep.size):
+        found, why = model_final_value(member_scenario(sweep, index))
+        if found is None:
+            assert r["final_value_source"][index] == "none" and np.isnan(r["y_final"][index]), why
+        else:
+            assert r["y_final"][index] == pytest.approx(found.value, rel=1e-14, abs=1e-15)
+    assert {"linear", "saturated", "unstable"} <= set(r["final_value_case"])
+
+
+def test_saturated_final_value_is_where_the_loop_ends():
+    sweep = run_sweep(scenario("pd", 40.0), axes(moment_limit="0.6", kp="4", kd="3"))
+    long = simulate_member(sweep, 0)
+    assert sweep.results["saturated_equilibrium"][0]
+    assert sweep.results["y_final"][0] == pytest.approx((1.0 - 0.6) / 2.0, rel=1e-14)
+    assert long["settled"] and sweep.results["settled"][0]
+
+
+def test_unstable_members_are_flagged_not_scored():
+    sweep = run_sweep(scenario("pd", 12.0), axes(kd="-3,1"))
+    r = sweep.results
+    assert list(r["stable"]) == [False, True]
+    assert r["final_value_case"][0] == "unstable" and np.isnan(r["overshoot"][0])
+    ok = meets(r, parse_spec("overshoot<=100"))
+    assert list(ok) == [False, True] and best(r, ok) == 1
+
+
+def test_blocks_and_threads_do_not_change_results():
+    s = scenario("pd", 4.0)
+    ax = axes(kp="0:20:9", kd="0:6:7", moment_limit="1.5")
+    a = run_sweep(s, ax, scheduler="sync", block_members=2048)
+    b = run_sweep(s, ax, scheduler="threads", workers=2, block_members=5)
+    for key in a.results:
+        np.testing.assert_array_equal(a.results[key], b.results[key])
+
+
+def test_local_dask_distributed_cluster_gives_identical_results():
+    from distributed import LocalCluster
+
+    s = scenario("pd", 4.0)
+    ax = axes(inertia="normal:1:0.1", kp="uniform:2:12", kd="uniform:0.5:4", moment_limit="1.2")
+    local = run_sweep(s, ax, samples=300, seed=5, scheduler="sync")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        remote = run_sweep(s, ax, samples=300, seed=5, scheduler=cluster.scheduler_address, block_members=64)
+    for key in local.results:
+        np.testing.assert_array_equal(local.results[key], remote.results[key])
+
+
+def test_axis_forms_and_errors():
+    assert space.parse_axis("kp", "0:20:5").values == (0.0, 5.0, 10.0, 15.0, 20.0)
+    assert space.parse_axis("kd", "1,2.5").values == (1.0, 2.5)
+    assert space.parse_axis("inertia", "normal:1:0.1").distribution == "normal"
+    for name, text in (("kp", "0:20"), ("kp", "a,b"), ("kp", "0:1:0"), ("dt", "uniform:0.001:0.002"),
+                       ("inertia", "normal:1:-1")):
+        with pytest.raises(ParameterError):
+            space.parse_axis(name, text)
+    with pytest.raises(ParameterError, match="members fall outside"):
+        run_sweep(scenario("pd", 2.0), axes(inertia="normal:0:1"), samples=50)
+    with pytest.raises(ParameterError, match="whole number of steps"):
+        run_sweep(scenario("pd", 2.0), axes(dt="0.0007"))
+    assert parse_spec("overshoot<=5, settling<2") == [("overshoot", "<=", 5.0), ("settling_time", "<", 2.0)]
+
+
+def test_cli_grid_writes_map_and_best(tmp_path, capsys):
+    out = tmp_path / "map"
+    assert main(["sweep", "pd", "--kp", "0:20:11", "--kd", "0:10:11", "--moment-limit", "2",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "best (min settling_time): kp=" in text and "re-run as pitch-sim simulate does" in text
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(out / "members.parquet")
+    assert table.num_rows == 121 and {"kp", "kd", "overshoot", "meets_spec"} <= set(table.column_names)
+    assert (out / "map.png").stat().st_size > 10_000 and (out / "members.csv").exists()
+
+
+def test_cli_monte_carlo_writes_histograms(tmp_path, capsys):
+    out = tmp_path / "mc"
+    assert main(["sweep", "pd", "--inertia", "normal:1.0:0.1", "--damping", "uniform:0.3:0.7",
+                 "--stiffness", "normal:2:0.2", "--moment-limit", "2", "--samples", "400", "--seed", "1",
+                 "--spec", "overshoot<=40,settling<=3", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "400 members" in text and "meet the spec" in text
+    assert (out / "histograms.png").exists()
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--kp", "0:20"], "--kp='0:20' is invalid"),
+    (["--spec", "overshoot=5"], "--spec='overshoot=5' is invalid"),
+    (["--objective", "speed"], "--objective='speed' is invalid"),
+    (["--dt", "normal:0.001:0.0001"], "--dt="),
+    (["--scheduler", "gpu"], "--scheduler='gpu' is invalid"),
+    (["--scheduler", "tcp://127.0.0.1:9"], "--scheduler='tcp://127.0.0.1:9' is invalid: no dask scheduler"),
+])
+def test_cli_bad_input_is_one_line_exit_2(argv, needle, capsys, tmp_path):
+    assert main(["sweep", "pd", "--out", str(tmp_path)] + argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+
+
+def test_no_step_members_are_judged_like_evaluate():
+    # a pulse ends where it started: no step; peak and band are relative to the largest deviation
+    s = scenario("pd", 6.0)
+    s.inputs = Pulse(time=2.0, magnitude=1.0, width=0.5)
+    sweep = run_sweep(s, axes(kp="uniform:1:12", kd="uniform:0.5:5", moment_limit="uniform:0.4:2"), samples=8, seed=4)
+    r = sweep.results
+    assert not r["step"].any() and np.isnan(r["overshoot"]).all() and np.isfinite(r["peak"]).all()
+    assert_members_equal_simulate(sweep, range(sweep.size))
+    still = run_sweep(scenario("pd_track", 3.0), axes(theta_ref="0,0.2"))      # θ ≡ 0 at θ_ref = 0
+    assert list(still.results["step"]) == [False, True]
+    assert_members_equal_simulate(still, [0, 1])
+
+
+def test_multirate_members_equal_simulate():
+    s = scenario("pd_track", 3.0)
+    s.control_period = 5
+    sweep = run_sweep(s, axes(kp="uniform:1:15", kd="uniform:0.5:4", ki="uniform:0:2", moment_limit="0.8"),
+                      samples=6, seed=2)
+    assert_members_equal_simulate(sweep, range(sweep.size))
+
+
+def test_tables_without_pyarrow_are_csv_only(tmp_path, monkeypatch):
+    import csv
+    import sys
+
+    from pitch_sim.sweep import report
+
+    sweep = run_sweep(scenario("pd", 4.0), axes(kp="2,4,8", kd="1"))
+    ok = meets(sweep.results, parse_spec("overshoot<=50"))
+    monkeypatch.setitem(sys.modules, "pyarrow", None)
+    written, notes = report.write_tables(sweep, ok, tmp_path)
+    assert written == [tmp_path / "members.csv"] and "pyarrow is not installed" in notes[0]
+    rows = list(csv.DictReader(open(tmp_path / "members.csv")))
+    assert len(rows) == 3 and float(rows[2]["kp"]) == 8.0
+    assert float(rows[1]["overshoot"]) == sweep.results["overshoot"][1]
