@@ -1,7 +1,7 @@
 """The plant's command inputs: topics arbitrated by priority and timeout, the way twist_mux
 arbitrates ``cmd_vel`` sources, and the lockstep rule that tells which state a command answers.
 
-``command_inputs`` lists the input topics, highest priority first; an entry ``TOPIC:TIMEOUT``
+``command_inputs`` lists the input topics, highest priority first; an entry ``TOPIC@TIMEOUT``
 gives that input its own timeout [s] (else ``command_timeout``). An input is
 
 * *blocked* while a publisher not named in ``allowed_controllers`` is on its topic (graph
@@ -41,23 +41,23 @@ DEFAULT_INPUT = "pitch/moment"
 
 def parse_inputs(entries):
     """[(topic, timeout [s] or None)] from ``command_inputs`` entries ``TOPIC`` or
-    ``TOPIC:TIMEOUT`` (None: the default timeout).
+    ``TOPIC@TIMEOUT`` (None: the default timeout).
 
     Raises ParameterError naming the entry for an empty topic, a timeout that is not a number
     > 0, or a topic listed twice."""
     inputs = []
     for i, entry in enumerate(entries):
-        topic, sep, timeout = str(entry).strip().partition(":")
+        topic, sep, timeout = str(entry).strip().partition("@")
         name = f"command_inputs[{i}]"
         if not topic or any(c.isspace() for c in topic):
-            raise ParameterError(name, entry, "must be TOPIC or TOPIC:TIMEOUT_S (a topic name, no spaces)")
+            raise ParameterError(name, entry, "must be TOPIC or TOPIC@TIMEOUT_S (a topic name, no spaces)")
         if sep:
             try:
                 seconds = float(timeout)
             except ValueError:
                 seconds = math.nan
             if not (seconds > 0 and math.isfinite(seconds)):
-                raise ParameterError(name, entry, "timeout after ':' must be a number > 0 [s]")
+                raise ParameterError(name, entry, "timeout after '@' must be a number > 0 [s]")
         else:
             seconds = None
         if topic in (t for t, _ in inputs):

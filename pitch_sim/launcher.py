@@ -141,16 +141,26 @@ class RunPlan:
     external: tuple = ()  # nodes of EXTERNAL_NODES started elsewhere (waited for, not started)
 
 
-def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=None, controller=True,
-             discovery="localhost", profile=None, external=()):
-    """The RunPlan of ``run_loop``'s arguments; this process gets the same discovery range and
-    Fast DDS profile (for the in-process collector)."""
+def check_network(discovery, external, composed=False):
+    """The ``external`` node names as a tuple; ParameterError for an unknown discovery range or
+    node, or external nodes with the composed layout."""
     if discovery not in DISCOVERY:
         raise ParameterError("discovery", discovery, f"must be one of {', '.join(DISCOVERY)}")
     external = tuple(external)
     for name in external:
         if name not in EXTERNAL_NODES:
             raise ParameterError("external", name, f"must be one of {', '.join(EXTERNAL_NODES)}")
+    if composed and external:
+        raise ParameterError("external", ",".join(external), "cannot be used with composed (every node runs "
+                             "in this process)")
+    return external
+
+
+def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=None, controller=True,
+             discovery="localhost", profile=None, external=()):
+    """The RunPlan of ``run_loop``'s arguments; this process gets the same discovery range and
+    Fast DDS profile (for the in-process collector)."""
+    external = check_network(discovery, external)
     profile = dds.resolve(profile)
     plant_values, controller_values = load_params(scenario_path)
     plant_values = {**plant_values, **(extra_plant_params or {})}
@@ -194,6 +204,7 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
     nodes started on other hosts (``EXTERNAL_NODES``), waited for by the plant.
     Returns a LoopResult.
     """
+    check_network(discovery, external, composed)
     plan = plan_run(scenario_path, domain_id, extra_plant_params, timeout, controller, discovery, profile,
                     external)
     if composed:

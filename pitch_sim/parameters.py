@@ -84,7 +84,7 @@ PLANT = (
     Param("stay_up", False, "", "Keep running after a finite duration (pitch/reset starts the run again); "
           "false: exit once every subscriber acknowledged the last state"),
     Param("command_inputs", ["pitch/moment"], "", "Command input topics, highest priority first; "
-          "TOPIC:TIMEOUT_S gives one its own timeout (else command_timeout)", live=False),
+          "TOPIC@TIMEOUT_S gives one its own timeout (else command_timeout)", live=False),
     Param("allowed_controllers", [""], "", "Node names whose commands are accepted on every input; [''] = any"),
     Param("publish_clock", True, "", "Publish /clock (the plant owns simulation time)", live=False),
     Param("qos_depth", 100000, "messages", "Keep-last depth of the reliable topics: the backlog a slow subscriber "

@@ -8,16 +8,16 @@ from pitch_sim.validation import ParameterError
 
 
 def test_parse_inputs_priority_order_and_own_timeouts():
-    assert parse_inputs(["pitch/input/pd", "pitch/moment:0.25"]) == [("pitch/input/pd", None),
+    assert parse_inputs(["pitch/input/pd", "pitch/moment@0.25"]) == [("pitch/input/pd", None),
                                                                      ("pitch/moment", 0.25)]
-    for bad, rule in ((["a:0"], "> 0"), (["a:x"], "> 0"), (["a b"], "no spaces"), ([""], "TOPIC"),
-                      (["a", "a:1"], "listed twice"), ([], "at least one")):
+    for bad, rule in ((["a@0"], "> 0"), (["a@x"], "> 0"), (["a b"], "no spaces"), ([""], "TOPIC"),
+                      (["a", "a@1"], "listed twice"), ([], "at least one")):
         with pytest.raises(ParameterError, match=rule):
             parse_inputs(bad)
 
 
 def test_default_timeout_follows_command_timeout_unless_given():
-    mux = CommandMux(["a", "b:0.2"], default_timeout=1.0)
+    mux = CommandMux(["a", "b@0.2"], default_timeout=1.0)
     mux.configure(3.0)
     assert [i.timeout for i in mux] == [3.0, 0.2]
 
@@ -39,7 +39,7 @@ def test_awaited_is_the_highest_priority_present_input_and_blocking_skips_it():
 
 
 def test_selected_is_the_highest_priority_live_input():
-    mux = CommandMux(["joystick:0.2", "pd:1.0"])
+    mux = CommandMux(["joystick@0.2", "pd@1.0"])
     joystick, pd = mux.inputs
     joystick.last_mono, pd.last_mono = 10.0, 10.0
     assert mux.selected(10.1) is joystick

@@ -62,7 +62,8 @@ def main(args):
     from ..engine import simulate_scenario
     from ..evaluation import evaluate
     from ..integrator import check_dt
-    from ..launcher import pick_domain_id, run_loop
+    from .. import dds
+    from ..launcher import check_network, pick_domain_id, run_loop
     from ..tables import metrics_table
     from .simulate import load_scenario, write_outputs
 
@@ -76,7 +77,9 @@ def main(args):
     if args.real_time_factor is not None:
         extra["real_time_factor"] = args.real_time_factor
     domain = pick_domain_id(args.domain)
-    external = tuple(name for name in args.external.split(",") if name.strip())
+    external = check_network(args.discovery, (n.strip() for n in args.external.split(",") if n.strip()),
+                             args.composed)
+    dds.resolve()  # a missing profile file is an error before anything starts
     record = None if args.no_record or "recorder" in external else Path(args.record or time.strftime(
         f"logs/{scenario.name}_%Y%m%d_%H%M%S.mcap", time.gmtime()))
     if record is not None and record.exists():

@@ -94,8 +94,8 @@ class RealTime(Policy):
             if not self.outage:
                 self.outage = True
                 self._sent.clear()
-                self.gate.counts["timeouts"] += 1
                 self.warn_timeout(None, self.params["command_timeout"])
+                return self.gate.timeout()
             return self.gate.policy_moment()
         self.outage = False
         self.last_source = source
