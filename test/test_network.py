@@ -108,22 +108,30 @@ def test_three_hosts_over_a_lossy_link_match_the_engine(lab, processes, tmp_path
         assert stats[direction]["forwarded"] > 500 and stats[direction]["dropped"] > 5, stats
 
 
-def test_link_cut_lockstep_waits_and_stays_exact(lab, processes, tmp_path):
-    """A 2 s cut mid-run with command_timeout 5 s: lockstep waits it out; every step, exact."""
-    plant = lab.add_host("plant", delay=0.002)
+def run_with_a_cut(lab, processes, tmp_path, frames, duration, loss=0.0, **plant_values):
+    """pitch-sim run with the controller on a second host; after the plant sent ``frames``
+    frames the link is cut for 2 s. Returns (deviation, timeouts, the relay's counters at the
+    restore, the recorder's (t, θ, q, effort, diagnostics))."""
+    plant = lab.add_host("plant", delay=0.002, loss=loss, seed=3, impaired=True)
     control = lab.add_host("control")
-    scenario = scenario_file(tmp_path, 0.6, command_timeout=5.0)
+    scenario = scenario_file(tmp_path, duration, **plant_values)
     out = tmp_path / "cut.mcap"
     start_node(processes, control, "pd_controller", scenario)
     run = start_run(processes, plant, scenario, "--external", "pd_controller", "--record", str(out))
-    wait_for_traffic(plant.link, 400)
+    wait_for_traffic(plant.link, frames)
     plant.link.cut()
     time.sleep(2.0)
-    cut = plant.link.restore()
+    restored = plant.link.restore()
     deviation, timeouts = counters(finished_run(run))
+    return deviation, timeouts, restored, recorded(out)
+
+
+def test_link_cut_lockstep_waits_and_stays_exact(lab, processes, tmp_path):
+    """A 2 s cut mid-run with command_timeout 5 s: lockstep waits it out; every step, exact."""
+    deviation, timeouts, cut, (_, theta, _, _, diagnostics) = run_with_a_cut(
+        lab, processes, tmp_path, 400, 0.6, command_timeout=5.0)
     assert deviation == 0.0 and timeouts == 0
     assert cut["a>b"]["cut"] > 0  # the cut dropped the plant's repair attempts
-    _, theta, _, _, diagnostics = recorded(out)
     assert theta.size == 601 and diagnostics["commands_stale"] == "0"
     assert float(diagnostics["wall_time"]) > 2.0
 
@@ -132,38 +140,19 @@ def test_link_cut_lockstep_timeout_policy_keeps_the_loop_in_phase(lab, processes
     """A 2 s cut with command_timeout 0.5 s: the hold policy answers the timed-out steps; the
     late answers to those states arrive after the cut and are discarded as stale, so every
     later step uses the answer to its own state (u_n − input = PD(θ_n, q_n)), not an older one."""
-    plant = lab.add_host("plant", delay=0.002)
-    control = lab.add_host("control")
-    scenario = scenario_file(tmp_path, 0.6, command_timeout=0.5)
-    out = tmp_path / "cut.mcap"
-    start_node(processes, control, "pd_controller", scenario)
-    run = start_run(processes, plant, scenario, "--external", "pd_controller", "--record", str(out))
-    wait_for_traffic(plant.link, 400)
-    plant.link.cut()
-    time.sleep(2.0)
-    plant.link.restore()
-    _, timeouts = counters(finished_run(run))
-    t, theta, q, effort, diagnostics = recorded(out)
+    _, timeouts, _, (t, theta, q, effort, diagnostics) = run_with_a_cut(
+        lab, processes, tmp_path, 400, 0.6, command_timeout=0.5)
     assert theta.size == 601  # no step lost
     assert timeouts >= 3 and int(diagnostics["commands_stale"]) == timeouts
     assert assert_in_phase(t, theta, q, effort, KP, KD, STEP_TIME) == timeouts
 
 
 def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processes, tmp_path):
-    """Real time at 1 kHz across the link, cut for 2 s: the schedule keeps going (every step),
-    the hold policy applies once the input timed out, commands are used again after the cut."""
-    plant = lab.add_host("plant", delay=0.002, loss=0.01, seed=3)
-    control = lab.add_host("control")
-    scenario = scenario_file(tmp_path, 4.0, mode="realtime", command_timeout=0.5)
-    out = tmp_path / "rt.mcap"
-    start_node(processes, control, "pd_controller", scenario)
-    run = start_run(processes, plant, scenario, "--external", "pd_controller", "--record", str(out))
-    wait_for_traffic(plant.link, 1500)
-    plant.link.cut()
-    time.sleep(2.0)
-    plant.link.restore()
-    _, timeouts = counters(finished_run(run))
-    t, theta, q, effort, diagnostics = recorded(out)
+    """Real time at 1 kHz across a link with 1 % loss, cut for 2 s: the schedule keeps going
+    (every step), the hold policy applies once the input timed out, commands are used again
+    after the cut."""
+    _, timeouts, _, (t, theta, q, effort, diagnostics) = run_with_a_cut(
+        lab, processes, tmp_path, 1500, 4.0, loss=0.01, mode="realtime", command_timeout=0.5)
     assert theta.size == 4001 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(4000))
     assert timeouts >= 1
     assert int(diagnostics["steps_without_command"]) > 1000  # the cut's steps held the last command
