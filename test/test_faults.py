@@ -51,9 +51,9 @@ def test_plant_restarted_under_a_running_controller_and_recorder(processes, tmp_
     """Stop (SIGINT) or kill (SIGKILL) the plant mid-run and start a new one: the controller
     (law reset on the stamp going back) and the recorder (same file) carry on. The new run
     has every state; after a clean stop it is exact. After a kill, Fast DDS's shared-memory
-    transport may hold the controller's next commands for a few seconds (the dead reader's
-    buffers), so the new plant's first steps may time out: each late answer is then stale and
-    every other step answers its own state."""
+    transport may hold the controller's next commands back (the dead reader's buffers): the new
+    plant then publishes its first state again (each copy logged with the same stamp), the
+    held-back answer is stale, and every step answers its own state."""
     scenario = scenario_file(tmp_path, 0.8, real_time_factor=1.0, state_subscribers=2, qos_depth=100000)
     out = tmp_path / "restart.mcap"
     processes.node("pd_controller", params_file=scenario)
@@ -72,6 +72,9 @@ def test_plant_restarted_under_a_running_controller_and_recorder(processes, tmp_
     restart = np.flatnonzero(np.diff(t) < 0)
     assert restart.size == 1  # one gap: the stamps go back where the new plant began
     k = restart[0] + 1
+    copies = np.flatnonzero(np.diff(t[k:]) == 0) + k + 1  # the new run's re-sent first state
+    assert int(diagnostics["states_resent"]) == copies.size and np.all(copies <= k + copies.size)
+    t, theta, q, effort = (np.delete(a, copies) for a in (t, theta, q, effort))
     assert 50 < k < 800 and t.size - k == 801  # part of the first run, then every state of the new one
     offline = simulate_scenario(Scenario.from_yaml(scenario))
     np.testing.assert_array_equal(theta[:k], offline.theta[:k])  # the first run up to its last state
