@@ -43,8 +43,10 @@ def process_sample(pid):
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     except OSError:
         return None
-    rss = next(int(line.split()[1]) for line in status.splitlines() if line.startswith("VmRSS:"))
-    return rss, (int(fields[11]) + int(fields[12])) / TICKS
+    rss = [int(line.split()[1]) for line in status.splitlines() if line.startswith("VmRSS:")]
+    if not rss:
+        return None  # (a zombie: it has ended, its memory is gone)
+    return rss[0], (int(fields[11]) + int(fields[12])) / TICKS
 
 
 def log_figures(path, dt, n_steps):
