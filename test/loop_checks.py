@@ -6,16 +6,26 @@ from pitch_sim.log_reader import read_log
 
 
 def recorded(path):
-    """(t, θ, q, effort) of pitch/state and the plant's last /diagnostics values in a log."""
+    """(t, θ, q, effort) of pitch/state and the plant's last /diagnostics values in a log.
+
+    A lockstep plant publishes its first state again while the answer is overdue
+    (``states_resent``); the recorder logs each copy (it records what it received). Copies
+    (a state with the previous one's stamp) are checked to carry the same values and dropped;
+    their number is ``diagnostics["copies in log"]``."""
     log = read_log(path)
     c = log.columns("pitch/state")
-    t = (c["sec"].astype(np.int64) * 1_000_000_000 + c["nanosec"]) / 1e9
+    stamps = c["sec"].astype(np.int64) * 1_000_000_000 + c["nanosec"]
+    copy = np.concatenate([[False], np.diff(stamps) == 0])
+    series = [c["position"], c["velocity"], c["effort"]]
+    for values in series:
+        np.testing.assert_array_equal(values[copy], values[np.flatnonzero(copy) - 1])
     diagnostics = {}
     for _, _, msg in log.decoded("/diagnostics"):
         for status in msg.status:
             if status.hardware_id == "pitch_sim":
                 diagnostics = {kv.key: kv.value for kv in status.values}
-    return t, c["position"], c["velocity"], c["effort"], diagnostics
+    diagnostics["copies in log"] = int(copy.sum())
+    return (stamps[~copy] / 1e9, *(values[~copy] for values in series), diagnostics)
 
 
 def assert_in_phase(t, theta, q, effort, kp, kd, step_time, step=1.0):

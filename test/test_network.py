@@ -103,6 +103,7 @@ def test_three_hosts_over_a_lossy_link_match_the_engine(lab, processes, tmp_path
     np.testing.assert_array_equal(q, offline.q)
     np.testing.assert_array_equal(effort[1:], offline.moment[:-1])
     assert diagnostics["command_timeouts"] == "0" and diagnostics["commands_stale"] == "0"
+    assert diagnostics["copies in log"] == int(diagnostics["states_resent"])  # each re-sent first state, once
     stats = plant.link.stats()
     for direction in ("a>b", "b>a"):  # the loop crossed the link and lost frames both ways
         assert stats[direction]["forwarded"] > 500 and stats[direction]["dropped"] > 5, stats
