@@ -3,7 +3,12 @@
 Series of a run (``Run``), rebuilt from ``pitch/state`` (sensor_msgs/JointState):
 
 * t_n [s] from header.stamp (simulation time), θ_n = position [rad], q_n = velocity [rad/s];
-  states are sorted by stamp and a repeated stamp keeps its first message.
+  states are sorted by stamp and a repeated stamp keeps its first message. A lockstep plant
+  publishes its first state again while its answer is overdue: such copies (the previous
+  state's stamp) are counted once, and ``Run.notes`` says how many. A log of a plant that
+  was restarted under a running recorder holds several runs (the stamps go back to the
+  first state's stamp after another state): the last run is analysed and the note says which
+  states of the log it is.
 * moment[n] [N·m] = the moment applied over [t_n, t_{n+1}) = effort of state n+1 (the plant
   publishes the moment that produced a state with it). The last moment[N] is the last
   recorded ``pitch/moment`` command plus the input profile at t_N (the engine's convention)
@@ -62,6 +67,7 @@ class Run:
     counts: dict = field(default_factory=dict)
     problems: list = field(default_factory=list)  # what the reader skipped and where, state gaps
     recording: dict | None = None  # the recorder's own accounting of what it missed (completeness)
+    notes: list = field(default_factory=list)  # how the series was read: runs in the log, re-sent states
 
     def trajectory(self):
         """The series as an engine Trajectory."""
@@ -135,7 +141,20 @@ def load_run(path, scenario=None, t_step=None, name=None):
     log = read_log(path)
     states = _require(log, STATE, JOINT_STATE)
     stamp = states["sec"].astype(np.int64) * 1_000_000_000 + states["nanosec"].astype(np.int64)
-    order = np.argsort(stamp, kind="stable")
+    received = np.argsort(states["log_time"], kind="stable")  # (the recorder's order)
+    in_received = stamp[received]
+    resent = np.concatenate([[False], in_received[1:] == in_received[:-1]])
+    starts = np.flatnonzero((in_received == in_received[0]) & ~resent)
+    notes = []
+    if starts.size > 1:
+        notes.append(f"{STATE}: {starts.size} runs in the log (the stamps go back to t = {in_received[0] / 1e9:g} s: "
+                     f"a restarted plant); analyzing the last, states {int(starts[-1])}..{stamp.size - 1} "
+                     "in the order received")
+    if resent[starts[-1]:].any():
+        notes.append(f"{STATE}: {int(resent[starts[-1]:].sum())} re-sent state(s) (the previous state's stamp) "
+                     "counted once")
+    run_states = received[starts[-1]:]
+    order = run_states[np.argsort(stamp[run_states], kind="stable")]
     stamp = stamp[order]
     keep = np.ones(stamp.size, bool)
     keep[1:] = stamp[1:] != stamp[:-1]
@@ -215,7 +234,7 @@ def load_run(path, scenario=None, t_step=None, name=None):
     problems = ([f"{STATE}: {gaps}"] if gaps else []) + log.problems
     return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
                float(step), reference, log.complete, "; ".join(problems) or None, log.message_count(), counts,
-               problems=problems, recording=recorder_accounting(log))
+               problems=problems, recording=recorder_accounting(log), notes=notes)
 
 
 def recorder_accounting(log):
@@ -265,4 +284,5 @@ def summary(run, metrics):
             "scenario": None if s is None else {"name": s.name, "plant": s.plant_params(),
                                                 "controller": s.controller_params()},
             "recorder_missed": None if run.recording is None else run.recording["report"],
+            "notes": run.notes,
             "metrics": metrics.as_dict()}

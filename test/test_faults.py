@@ -16,6 +16,7 @@ from loop_checks import assert_in_phase, recorded
 from test_nodes import Probe
 
 from pitch_sim import launcher
+from pitch_sim.analysis import load_run
 from pitch_sim.engine import simulate_scenario
 from pitch_sim.scenario import Scenario
 
@@ -79,6 +80,9 @@ def test_plant_restarted_under_a_running_controller_and_recorder(processes, tmp_
     timeouts = int(diagnostics["command_timeouts"])
     assert int(diagnostics["commands_stale"]) == timeouts
     assert assert_in_phase(t[k:], theta[k:], q[k:], effort[k:], 4.0, 1.0, 0.1) == timeouts
+    run = load_run(out)  # analyze reads the last run and says so
+    assert run.t.size == 801 and any("2 runs in the log" in note for note in run.notes), run.notes
+    np.testing.assert_array_equal(run.theta, theta[k:])
     if stop == signal.SIGINT:
         assert timeouts == 0
         np.testing.assert_array_equal(theta[k:], offline.theta)  # the new run: exact

@@ -28,6 +28,8 @@ def _report(run):
         print(f"{run.path}: {run.messages} messages ({counts})")
     source = f"scenario {run.scenario.name}" if run.scenario is not None else "no scenario (step found from the data)"
     print(f"  {run.t.size} states, t = {run.t[0]:g} … {run.t[-1]:g} s, step at {run.t_step:g} s, {source}")
+    for line in run.notes:
+        print(f"  {line}")
     recording = run.recording
     if recording and recording["report"].get("missing"):
         print(f"  the recorder missed {recording['report']['missing']} message(s):")
