@@ -105,7 +105,8 @@ def sweep(inertia=1.0, damping=0.5, stiffness=2.0, kp=0.0, kd=0.0, theta_ref=0.0
     ``step_metrics_batch`` arrays of the broadcast shape, computed block by block so that at
     most ``memory`` bytes of trajectories are held; otherwise {"t", "theta", "q", "moment"}
     with trajectories on the last axis. ``final_value``/``reference`` may be arrays or
-    "theory" (θ_ss of the linear loop). ``progress(done, total)`` is called per block.
+    "theory" (θ_final of ``final_value.model_equilibrium``: the sampled loop's equilibrium,
+    NaN where it is unstable). ``progress(done, total)`` is called per block.
     """
     dt = positive("dt", dt)
     n_steps = _count_steps(dt, duration)
@@ -121,8 +122,9 @@ def sweep(inertia=1.0, damping=0.5, stiffness=2.0, kp=0.0, kd=0.0, theta_ref=0.0
         t_step = float(getattr(inputs, "time", 0.0))
     bias = flat[6] * flat[5] + flat[3] * flat[5]
     if isinstance(final_value, str) or isinstance(reference, str):
-        u_last = float(u_in[-1])
-        theory = (bias + u_last) / (flat[2] + flat[3])
+        from .final_value import model_equilibrium  # the one rule (NaN where the loop has no final value)
+        theory = model_equilibrium(flat[0], flat[1], flat[2], dt, kp=flat[3], kd=flat[4], theta_ref=flat[5],
+                                   feedforward_stiffness=flat[6], final_moment=float(u_in[-1]))["value"]
     else:
         theory = None
 
