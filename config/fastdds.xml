@@ -14,8 +14,8 @@
 
   Applies to every data writer of the process (the default profile), whatever its topic or
   namespace. Why, and what it costs: doc/nodes.md "Over a network"; bench/results/network.md.
-  pitch-sim run loads it; for ros2 run, in every process of the loop (plant, controller,
-  recorder; your own controller too):
+  Every pitch_sim process loads it, however started (pitch_sim/dds.py; PITCH_SIM_DDS_PROFILE=none
+  gives Fast DDS's defaults). Your own controller process on another computer loads it with
       export FASTRTPS_DEFAULT_PROFILES_FILE=<share/pitch_sim>/config/fastdds.xml
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
