@@ -185,8 +185,9 @@ def result_text(args, record, f, samples, link, codes, load_start, load_end, sta
         counts = link[direction]
         lines.append(f"| relay {label}: frames forwarded / dropped | {counts['forwarded']} / {counts['dropped']} "
                      f"({100 * counts['dropped'] / max(1, counts['received']):.2f} %) | — |")
-    final = samples[-1][1] if samples else {}
-    cpu = {n: v[1] for n, v in final.items() if v and n != "load"}
+    cpu = {}  # each process's CPU time at its last live sample
+    for _, s in samples:
+        cpu.update({n: v[1] for n, v in s.items() if v and n != "load"})
     lines.append(f"| CPU time (s) | " + ", ".join(f"{n} {v:.0f}" for n, v in cpu.items()) + " | — |")
     lines.append(f"| exit codes | " + ", ".join(f"{n}={c}" for n, c in codes.items()) + " | 0 |")
     loads = [s["load"][0] for _, s in samples]
