@@ -181,8 +181,10 @@ def run_lockstep(domain, steps, composed=False, record=False, control_period=1):
     with tempfile.TemporaryDirectory() as tmp, tempfile.TemporaryFile() as log:
         if composed:
             options = ["--record", str(Path(tmp) / "bench.mcap")] if record else []
+            # (composed remaps its controller to pitch/sample itself; a process-wide remap would
+            # put the plant's states on the sample topic too)
             argv = [sys.executable, "-m", "pitch_sim.nodes.composed", *options,
-                    *node_command("plant", scenario, params, remaps)[3:]]
+                    *node_command("plant", scenario, params)[3:]]
             procs = [subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)]
         else:
             controller = node_command("pd_controller", scenario, remaps=remaps)
