@@ -18,7 +18,8 @@ t_n = n·Δt, so n = round(t/Δt) with the scenario's Δt (else the smallest pos
 difference of the first two states). The step accounting finds what sequence numbers cannot: the first step
 recorded (a late recorder says "from step n"), steps missing inside (stamp jumps, also when an
 RMW gives no sequence numbers), a reset (stamp back to 0 under the same writer) as a new run,
-and, given the plant's final ``t`` from its /diagnostics (mode ``finished``), a missing tail.
+a state received again with the previous one's stamp (a lockstep plant re-sends its first
+state while the answer is overdue) counted once (``repeated``), and, given the plant's final ``t`` from its /diagnostics (mode ``finished``), a missing tail.
 Missing = before first + gaps (+ tail), never silently zero.
 """
 
@@ -89,6 +90,7 @@ class StepAccount:
     runs: list = field(default_factory=list)  # [first step, last step, missing inside] per run
     ranges: list = field(default_factory=list)  # (run, first missing step, last missing step)
     final_t: float = None  # the plant's t at "finished" (from /diagnostics)
+    repeated: int = 0  # states with the previous one's stamp (a lockstep plant's re-sent first state)
     _pending: list = field(default_factory=list)  # stamps before Δt is known
 
     def step(self, t_ns):
@@ -107,7 +109,10 @@ class StepAccount:
 
     def _add(self, t_ns, new_publisher):
         n = self.step(t_ns)
-        if not self.runs or new_publisher or n <= self.runs[-1][1]:
+        if self.runs and not new_publisher and n == self.runs[-1][1]:
+            self.repeated += 1  # the same state again, counted once
+            return 0
+        if not self.runs or new_publisher or n < self.runs[-1][1]:
             self.runs.append([n, n, 0])
             return 0
         run = self.runs[-1]
@@ -129,7 +134,7 @@ class StepAccount:
         if not self.runs:
             return {"dt": self.dt, "runs": []}
         return {"dt": self.dt, "runs": [{"first_step": a, "last_step": b, "missing_inside": m}
-                                        for a, b, m in self.runs],
+                                        for a, b, m in self.runs], "repeated": self.repeated,
                 "missing_ranges": [{"run": r, "from_step": a, "to_step": b} for r, a, b in self.ranges],
                 "missing_tail": self.tail()}
 
@@ -185,6 +190,9 @@ class Completeness:
             if i == 0 and first > 0:
                 text += f"; recording starts at step {first}, steps 0..{first - 1} were not recorded"
             out.append(text)
+        if s.repeated:
+            out.append(f"{self.state_topic}: {s.repeated} state(s) received again with the previous one's stamp "
+                       "(re-sent), counted once")
         tail = s.tail()
         if tail:
             out.append(f"{self.state_topic}: {tail} steps after the last recorded one are missing "

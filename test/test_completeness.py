@@ -40,6 +40,14 @@ def test_restart_is_a_new_segment_and_the_tail_comes_from_the_final_time():
     assert acc.steps.tail() == 6 and acc.missing() == 2 + 6
 
 
+def test_a_re_sent_first_state_is_counted_once_not_as_a_new_run():
+    acc = Completeness(dt=0.001)
+    for seq, n in enumerate((0, 0, 0, 1, 2, 3), start=1):  # state 0 published three times
+        acc.add("/pitch/state", seq, n * MS)
+    assert acc.steps.runs == [[0, 3, 0]] and acc.steps.repeated == 2 and acc.missing() == 0
+    assert acc.lines()[-1] == "/pitch/state: 2 state(s) received again with the previous one's stamp (re-sent), counted once"
+
+
 def test_stamp_gap_without_sequence_numbers_and_dt_from_the_first_pair():
     acc = Completeness(dt=None)
     for n in (10, 11, 12, 20, 21):
