@@ -129,9 +129,10 @@ def test_axis_forms_and_errors():
     assert space.parse_axis("kp", "0:20:5").values == (0.0, 5.0, 10.0, 15.0, 20.0)
     assert space.parse_axis("kd", "1,2.5").values == (1.0, 2.5)
     assert space.parse_axis("inertia", "normal:1:0.1").distribution == "normal"
-    for name, text in (("kp", "0:20"), ("kp", "a,b"), ("kp", "0:1:0"), ("dt", "uniform:0.001:0.002"),
-                       ("inertia", "normal:1:-1")):
-        with pytest.raises(ParameterError):
+    for name, text, rule in (("kp", "0:20", "must be VALUE"), ("kp", "a,b", "must be VALUE"),
+                             ("kp", "0:1:0", "COUNT >= 1"), ("dt", "uniform:0.001:0.002", "not a distribution"),
+                             ("inertia", "normal:1:-1", "STD >= 0")):
+        with pytest.raises(ParameterError, match=rule):
             space.parse_axis(name, text)
     with pytest.raises(ParameterError, match="members fall outside"):
         run_sweep(scenario("pd", 2.0), axes(inertia="normal:0:1"), samples=50)
@@ -167,7 +168,7 @@ def test_cli_monte_carlo_writes_histograms(tmp_path, capsys):
     (["--kp", "0:20"], "--kp='0:20' is invalid"),
     (["--spec", "overshoot=5"], "--spec='overshoot=5' is invalid"),
     (["--objective", "speed"], "--objective='speed' is invalid"),
-    (["--dt", "normal:0.001:0.0001"], "--dt="),
+    (["--dt", "normal:0.001:0.0001"], "--dt='normal:0.001:0.0001' is invalid: dt takes values or a range, not a distribution"),
     (["--scheduler", "gpu"], "--scheduler='gpu' is invalid"),
     (["--scheduler", "tcp://127.0.0.1:9"], "--scheduler='tcp://127.0.0.1:9' is invalid: no dask scheduler"),
 ])

@@ -94,6 +94,8 @@ def parse_axis(name, text):
             values = tuple(float(v) for v in text.split(","))
         else:
             raise ValueError
+    except ParameterError:
+        raise  # (a ValueError too: the specific rule, not the generic forms)
     except ValueError:
         raise ParameterError(flag, text, f"must be {FORMS}") from None
     return Axis(name, values=values)
