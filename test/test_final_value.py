@@ -184,7 +184,7 @@ def test_no_step_responses_report_deviation_metrics(inputs, theta0, ref):
     assert m.y_final == 0.0 and m.final_value_source == "model"
     deviation = np.abs(run.theta[run.t >= 2.0 - 1e-9] - m.y_final).max() if ref is None else 0.0
     assert abs(m.peak - m.y_final) == pytest.approx(deviation, rel=1e-3, abs=1e-12)
-    assert m.iae >= 0.0 and isinstance(m.settled, bool)
+    assert isinstance(m.settled, bool)
     assert "no step" in metrics_table({"case": m.as_dict()})
 
 

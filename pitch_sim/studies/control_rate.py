@@ -16,9 +16,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..closed_loop import dc_gain, loop_eigenvalues
+from ..closed_loop import loop_eigenvalues
 from ..engine import simulate_scenario
 from ..evaluation import evaluate
+from ..final_value import model_final_value
 from ..resources import config_path
 from ..scenario import Scenario
 from .common import StudyResult, Table, save_figure, theoretical_overshoot
@@ -62,9 +63,8 @@ def run(out_dir, quick=False, progress=None):
     base = Scenario.from_yaml(config_path("pd"))
     t_step = float(base.inputs.time)
     scenario = replace(base, duration=t_step + WINDOW)  # quick or not: the study takes ~2 s
-    p, c = scenario.plant, scenario.controller
-    theta_ss = float(np.dot(dc_gain(p.inertia, p.damping, p.stiffness, c.kp, c.kd, c.ki, c.feedforward_stiffness),
-                            [c.theta_ref, base.inputs.magnitude]))
+    c = scenario.controller
+    theta_ss = model_final_value(scenario)[0].value  # the loop's equilibrium (the same for every period)
     periods = np.arange(1, CURVE_MAX + 1)
     radius = np.array([eigen_summary(scenario, int(m))[0] for m in periods])
     unstable = periods[radius >= 1.0]
