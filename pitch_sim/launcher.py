@@ -157,10 +157,10 @@ def check_network(discovery, external, composed=False):
 
 
 def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=None, controller=True,
-             discovery="localhost", profile=None, external=()):
+             discovery="localhost", profile=None, external=(), composed=False):
     """The RunPlan of ``run_loop``'s arguments; this process gets the same discovery range and
     Fast DDS profile (for the in-process collector)."""
-    external = check_network(discovery, external)
+    external = check_network(discovery, external, composed)
     profile = dds.resolve(profile)
     plant_values, controller_values = load_params(scenario_path)
     plant_values = {**plant_values, **(extra_plant_params or {})}
@@ -204,9 +204,8 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
     nodes started on other hosts (``EXTERNAL_NODES``), waited for by the plant.
     Returns a LoopResult.
     """
-    check_network(discovery, external, composed)
     plan = plan_run(scenario_path, domain_id, extra_plant_params, timeout, controller, discovery, profile,
-                    external)
+                    external, composed)
     if composed:
         from .nodes.composed import run_in_process
         return run_in_process(plan, record)

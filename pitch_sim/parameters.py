@@ -42,9 +42,7 @@ class Param:
             default = str(default).lower()
         elif isinstance(default, float) and math.isinf(default):
             default = ".inf"
-        elif isinstance(default, list):
-            default = "[" + ", ".join(repr(v) for v in default) + "]"
-        elif isinstance(default, str):
+        elif isinstance(default, (list, str)):
             default = repr(default)
         when = "live" if self.live else "start-up only"
         return f"  {self.name}:={default}\n      {self.describe()} ({when})"

@@ -21,22 +21,19 @@ import time
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
 
-from .. import dds, parameters
+from .. import parameters
 from ..log_writer import RecorderError
 from ..validation import ParameterError
 from .pd_controller import PDController
 from .plant import Plant
 from .recorder import Recorder
-from .spin import help_text
-from .stop import ignore_from_now, install as install_stop
+from .spin import begin, help_text
+from .stop import ignore_from_now
 from . import topics
 from .topics import SAMPLE, STATE
 from .lockstep import Lockstep
 
-#: Longest wait [s] for outside subscribers to acknowledge the last messages before exiting.
-ACK_TIMEOUT = 10.0
 
 
 def node_args(ros_args):
@@ -95,7 +92,7 @@ class Composition:
         if self.plant.finished:
             self.deliver()
 
-    def deliver(self, timeout=ACK_TIMEOUT):
+    def deliver(self, timeout=topics.ACK_TIMEOUT):
         """Before the process ends: wait until outside subscribers acknowledged what the nodes
         published (reliable QoS), so a subscriber that lags loses nothing; says what is missing."""
         publishers = [pub for node in self.nodes for pub in node.publishers]
@@ -176,14 +173,8 @@ def parse_args(argv):
 def main(args=None):
     """``ros2 run pitch_sim composed [--record LOG.mcap] [--no-controller] [--ros-args ...]``."""
     argv = sys.argv if args is None else args
-    options = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    try:
-        dds.apply()
-    except ParameterError as exc:
-        print(f"composed: error: {exc}", file=sys.stderr)
-        return 2
-    stop = install_stop()
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    options = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])  # (argparse handles --help)
+    stop = begin(argv, "composed", "", ())  # the DDS profile, the stop handlers, rclpy
     composition = None
     code = 0
     try:
@@ -192,9 +183,12 @@ def main(args=None):
                                   ["-p", f"output:={options.record}"],
                                   outside_subscribers=options.outside_subscribers)
         composition.spin(stop, stay_up=options.stay_up)
-    except (ParameterError, RecorderError) as exc:
+    except ParameterError as exc:
         print(f"composed: error: {exc}", file=sys.stderr, flush=True)
         code = 2
+    except RecorderError as exc:  # (as the recorder executable: it cannot write its file)
+        print(f"composed: error: {exc}", file=sys.stderr, flush=True)
+        code = 1
     finally:
         if composition is not None:
             composition.close()

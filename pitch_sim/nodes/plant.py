@@ -64,7 +64,6 @@ class Plant(Node):
     def __init__(self, start_settle=START_SETTLE, **kwargs):
         super().__init__("plant", **kwargs)
         self.sim = None
-        self.gate = None
         self.mux = None
         self.timing = None
         self.published_ns = 0  # system-clock publish time of the newest state
@@ -240,10 +239,6 @@ class Plant(Node):
         """Clock subscribers; per input: several publishers, publishers not in allowed_controllers."""
         self._clock_subscribers = self.clock_pub.get_subscription_count() if self.clock_pub else 0
         self.inputs.check_graph([a for a in self.params.values["allowed_controllers"] if a])
-
-    def latency_percentiles(self):
-        """(p50, p99) of state→command latency [s] so far, NaN without samples."""
-        return self.latency.percentiles()
 
     def diagnostics(self):
         """The plant's counters and mode as {key: value}."""
