@@ -91,6 +91,7 @@ class StepAccount:
     ranges: list = field(default_factory=list)  # (run, first missing step, last missing step)
     final_t: float = None  # the plant's t at "finished" (from /diagnostics)
     repeated: int = 0  # states with the previous one's stamp (a lockstep plant's re-sent first state)
+    _last_ns: int = None  # stamp of the previous state [ns]
     _pending: list = field(default_factory=list)  # stamps before Δt is known
 
     def step(self, t_ns):
@@ -109,7 +110,8 @@ class StepAccount:
 
     def _add(self, t_ns, new_publisher):
         n = self.step(t_ns)
-        if self.runs and not new_publisher and n == self.runs[-1][1]:
+        repeated, self._last_ns = self.runs and not new_publisher and t_ns == self._last_ns, t_ns
+        if repeated:
             self.repeated += 1  # the same state again, counted once
             return 0
         if not self.runs or new_publisher or n < self.runs[-1][1]:
@@ -191,7 +193,7 @@ class Completeness:
                 text += f"; recording starts at step {first}, steps 0..{first - 1} were not recorded"
             out.append(text)
         if s.repeated:
-            out.append(f"{self.state_topic}: {s.repeated} state(s) received again with the previous one's stamp "
+            out.append(f"{self.state_topic}: {s.repeated} state(s) with the previous one's stamp again "
                        "(re-sent), counted once")
         tail = s.tail()
         if tail:

@@ -78,10 +78,8 @@ class LogWriter:
         try:
             self.writer = Writer(self.file, chunk_size=chunk_size, compression=kind, enable_data_crcs=True)
             self.writer.start(profile="ros2", library=LIBRARY)
-            meta = {"recorder": LIBRARY, "started_utc": datetime.now(timezone.utc).isoformat(),
-                    **(metadata or {})}
-            meta["crc32"] = metadata_crc(meta)
-            self.writer.add_metadata("pitch_sim", meta)
+            self.add_metadata("pitch_sim", {"recorder": LIBRARY, "started_utc": datetime.now(timezone.utc).isoformat(),
+                                            **(metadata or {})})
             self.file.flush()
             os.fsync(self.file.fileno())
         except OSError as exc:

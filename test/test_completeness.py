@@ -45,7 +45,7 @@ def test_a_re_sent_first_state_is_counted_once_not_as_a_new_run():
     for seq, n in enumerate((0, 0, 0, 1, 2, 3), start=1):  # state 0 published three times
         acc.add("/pitch/state", seq, n * MS)
     assert acc.steps.runs == [[0, 3, 0]] and acc.steps.repeated == 2 and acc.missing() == 0
-    assert acc.lines()[-1] == "/pitch/state: 2 state(s) received again with the previous one's stamp (re-sent), counted once"
+    assert acc.lines()[-1] == "/pitch/state: 2 state(s) with the previous one's stamp again (re-sent), counted once"
 
 
 def test_stamp_gap_without_sequence_numbers_and_dt_from_the_first_pair():

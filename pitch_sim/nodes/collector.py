@@ -29,8 +29,8 @@ class Collector(Node):
 
     def __init__(self, depth, **kwargs):
         super().__init__("pitch_sim_collector", start_parameter_services=False, **kwargs)
-        self.states = []  # CDR bytes of every pitch/state received (a re-sent state once)
-        self.resent = 0  # states received again with the previous one's stamp (lockstep re-send)
+        self.states = []  # CDR bytes of every pitch/state received (a re-sent state once: the
+        # plant counts its re-sends as states_resent)
         self.diagnostics = {}
         self.state_sub = self.create_subscription(JointState, topics.STATE, self._on_state,
                                                   topics.qos(depth), raw=True)
@@ -40,10 +40,8 @@ class Collector(Node):
         self._decoded = None
 
     def _on_state(self, data):
-        if self.states and data[4:12] == self.states[-1][4:12]:  # the same header.stamp
-            self.resent += 1
-            return
-        self.states.append(data)
+        if not (self.states and data[4:12] == self.states[-1][4:12]):  # not the same header.stamp again
+            self.states.append(data)
 
     def received(self):
         """States received so far."""

@@ -196,19 +196,16 @@ class Recorder(Node):
         callbacks = self.finder.callbacks
         return sum(topics.serve(sub, callbacks[topic]) for topic, sub in list(self.subs.items()))
 
-    def received(self):
-        """Messages received so far (all topics)."""
-        return sum(st.received for st in self.stats.values())
-
     def finish(self):
         """Write the completeness record, summary and footer, close the file, print the counts."""
         if self.finished:
             return
         self.finished = True
         size = None
+        lines = self.completeness.lines()
         try:
             self.log.add_metadata("pitch_sim_completeness", {"report": json.dumps(self.completeness.report()),
-                                                             "lines": "\n".join(self.completeness.lines())})
+                                                             "lines": "\n".join(lines)})
             size = self.log.finish()
         except OSError as exc:
             self.get_logger().error(f"finishing {self.path} failed: {exc.strerror}")
@@ -219,7 +216,7 @@ class Recorder(Node):
                        if account else "nothing received")
             print(f"[recorder] {s.topic}: received {s.received}, written {s.written}, "
                   f"dropped {s.received - s.written}, {missing}", flush=True)
-        for line in self.completeness.lines()[len(self.completeness.topics):]:
+        for line in lines[len(self.completeness.topics):]:  # (the per-topic lines are printed above)
             print(f"[recorder] {line}", flush=True)
         total_r = sum(s.received for s in self.stats.values())
         total_w = sum(s.written for s in self.stats.values())
