@@ -217,7 +217,7 @@ def run_lockstep(domain, steps, composed=False, record=False, control_period=1):
 def run_command(domain, composed):
     """(total wall [s], stepping wall [s]) of the user's command `pitch-sim run pd --record LOG
     --out DIR` (recorder and figures), separate processes or --composed."""
-    import re
+    from pitch_sim.commands.run import SELF_CHECK
 
     with tempfile.TemporaryDirectory() as tmp:
         argv = [sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--domain", str(domain),
@@ -226,7 +226,10 @@ def run_command(domain, composed):
         out = subprocess.run(argv + (["--composed"] if composed else []), env=_environment(domain),
                              capture_output=True, text=True, timeout=300, cwd=tmp)
         total = time.perf_counter() - start
-    stepping = float(re.search(r"steps in ([0-9.]+) s wall", out.stdout).group(1))
+    match = SELF_CHECK.search(out.stdout)
+    if out.returncode != 0 or not match:
+        raise RuntimeError(f"pitch-sim run failed ({out.returncode}):\n{out.stdout}\n{out.stderr}")
+    stepping = float(match["wall"])
     return total, stepping
 
 

@@ -19,7 +19,6 @@ set (writer: heartbeatPeriod, nackResponseDelay; reader: heartbeatResponseDelay)
 
 import argparse
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -32,10 +31,9 @@ sys.path.insert(0, str(ROOT))
 from pitch_sim import launcher  # noqa: E402
 from pitch_sim.netlab import hosts  # noqa: E402
 from pitch_sim.netlab.relay import parse_seconds  # noqa: E402
+from pitch_sim.commands.run import SELF_CHECK  # noqa: E402
 from pitch_sim.resources import config_path  # noqa: E402
 
-LINE = re.compile(r"max \|θ_ros − θ_offline\| = (\S+) rad over (\d+) states; (\d+) steps in (\S+) s wall "
-                  r"\(\S+ steps/s\); timeouts (\d+)")
 SHIPPED = ROOT / "config" / "fastdds.xml"
 NS = "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"
 ELEMENTS = {"heartbeatPeriod": "data_writer", "nackResponseDelay": "data_writer",
@@ -96,11 +94,10 @@ def run_once(lab_hosts, domain, steps, profile):
         finally:
             for proc in reversed(helpers):
                 launcher.stop_process(proc)
-    match = LINE.search(out.stdout)
+    match = SELF_CHECK.search(out.stdout)
     if not match:  # (a node's exit code at SIGINT alone does not void the measurement)
         raise RuntimeError(f"pitch-sim run failed ({out.returncode}):\n{out.stdout}\n{out.stderr}")
-    deviation, _, done, wall, timeouts = match.groups()
-    return int(done) / float(wall), int(timeouts), float(deviation)
+    return int(match["steps"]) / float(match["wall"]), int(match["timeouts"]), float(match["deviation"])
 
 
 def main():

@@ -156,7 +156,8 @@ def growth(samples, name, warmup):
 def result_text(args, record, f, samples, link, codes, load_start, load_end, started):
     d = f["diagnostics"]
     command = (f"sudo .venv/bin/python bench/soak.py --duration {args.duration:g} --loss {args.loss:g} "
-               f"--delay {args.delay:g} --warmup {args.warmup:g} --domain {args.domain} --seed {args.seed}")
+               f"--delay {args.delay:g} --warmup {args.warmup:g} --domain {args.domain} --seed {args.seed} "
+               f"--out {args.out}" + (f" --write {args.write}" if args.write else ""))
     lines = [f"Command: `{command}` (started {started}; load average at start "
              f"{tuple(round(x, 2) for x in load_start)}, at end {tuple(round(x, 2) for x in load_end)})", "",
              f"Log `{record}`: {f['states']} states of {f['expected']} expected, missing {f['missing']}, "

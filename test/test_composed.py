@@ -11,6 +11,8 @@ import pytest
 from conftest import DOMAIN_ID, wait_for
 from test_nodes import PD, Probe, offline, received
 
+from pitch_sim.commands.run import SELF_CHECK
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -90,3 +92,5 @@ def test_pitch_sim_run_composed_prints_the_self_check():
     assert out.returncode == 0, out.stderr
     assert "max |θ_ros − θ_offline| = 0 rad over 6001 states" in out.stdout
     assert "steps/s" in out.stdout and "exit codes composed=0" in out.stdout
+    check = SELF_CHECK.search(out.stdout)  # the pattern the benchmarks and network tests read it with
+    assert (check["deviation"], check["states"], check["steps"], check["timeouts"]) == ("0", "6001", "6000", "0")

@@ -6,7 +6,6 @@ with the reason elsewhere. A few seconds of simulated time each."""
 
 import json
 import os
-import re
 import signal
 import sys
 import time
@@ -19,6 +18,7 @@ from conftest import DOMAIN_ID, wait_for
 from loop_checks import assert_in_phase, recorded
 
 from pitch_sim import dds, launcher
+from pitch_sim.commands.run import SELF_CHECK
 from pitch_sim.engine import simulate_scenario
 from pitch_sim.netlab import hosts
 from pitch_sim.scenario import Scenario
@@ -74,9 +74,9 @@ def finished_run(proc, timeout=150):
 
 def counters(text):
     """The self-check line's numbers: max |θ_ros − θ_offline| and the timeouts."""
-    match = re.search(r"max \|θ_ros − θ_offline\| = (\S+) rad .* timeouts (\d+)", text)
+    match = SELF_CHECK.search(text)
     assert match, text
-    return float(match.group(1)), int(match.group(2))
+    return float(match["deviation"]), int(match["timeouts"])
 
 
 def wait_for_traffic(link, frames, timeout=60):

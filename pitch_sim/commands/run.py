@@ -10,12 +10,17 @@ Fast DDS's defaults).
 """
 
 import math
+import re
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 from ..validation import ParameterError
+
+#: The self-check line ``main`` prints (benchmarks and tests read their numbers with it).
+SELF_CHECK = re.compile(r"max \|θ_ros − θ_offline\| = (?P<deviation>\S+) rad over (?P<states>\d+) states; "
+                        r"(?P<steps>\d+) steps in (?P<wall>\S+) s wall \(\S+ steps/s\); timeouts (?P<timeouts>\d+)")
 
 
 def add_arguments(parser):

@@ -162,9 +162,6 @@ class Host:
         """``argv`` run inside this host."""
         return ["ip", "netns", "exec", self.namespace, *argv]
 
-    def run(self, argv, **kwargs):
-        return subprocess.run(self.command(argv), **kwargs)
-
 
 class Lab:
     """Hosts in network namespaces on one bridge (module doc); a context manager."""
