@@ -45,6 +45,7 @@ def _flag(context, name):
 
 
 def _loop(context):
+    from pitch_sim.launcher import controller_remaps, recorder_params
     from pitch_sim.resources import config_path, shipped_scenarios
     from pitch_sim.scenario import load_params
 
@@ -76,16 +77,13 @@ def _loop(context):
                            f"mode {plant_overrides.get('mode', plant_values.get('mode', 'lockstep'))}"
                            + (f", namespace {namespace}" if namespace else "")), plant]
     if controller == "pd":
-        remaps = [("pitch/state", "pitch/sample")] if int(plant_values.get("control_period", 1)) > 1 else []
+        remaps = list(controller_remaps(plant_values.get("control_period", 1)).items())
         actions.append(Node(package="pitch_sim", executable="pd_controller", name="pd_controller",
                             parameters=[str(path), {"use_sim_time": _flag(context, "use_sim_time")}],
                             remappings=remaps, **common))
     if record:
-        recorder = {"scenario": str(path), "wait_for_publishers": ["/clock", "pitch/moment"] if closed else ["/clock"]}
-        if arg["output"]:
-            recorder["output"] = arg["output"]
         actions.append(Node(package="pitch_sim", executable="recorder", name="recorder",
-                            parameters=[recorder], **common))
+                            parameters=[recorder_params(arg["output"], path, closed)], **common))
     actions.append(RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=_plant_exited)))
     return actions
 

@@ -104,11 +104,18 @@ def node_command(module, params_file, params=None, remaps=None):
 
 
 def recorder_params(record, params_file, closed_loop=True):
-    """Parameters of the recorder writing the log ``record`` (a .mcap path; the scenario file
-    goes into its 'pitch_sim' metadata). It subscribes to pitch/state (which starts the
-    plant) only once /clock and pitch/moment are matched."""
+    """Parameters of the recorder writing the log ``record`` (a .mcap path; empty or None: the
+    recorder's default name; the scenario file goes into its 'pitch_sim' metadata). It
+    subscribes to pitch/state (which starts the plant) only once /clock and pitch/moment are
+    matched."""
     wait = ["/clock", "pitch/moment"] if closed_loop else ["/clock"]
-    return {"output": str(record), "scenario": str(params_file), "wait_for_publishers": wait}
+    return {**({"output": str(record)} if record else {}), "scenario": str(params_file), "wait_for_publishers": wait}
+
+
+def controller_remaps(control_period):
+    """The controller's remaps: at ``control_period`` > 1 it answers pitch/sample (the state at
+    each control instant), not every pitch/state."""
+    return {"pitch/state": "pitch/sample"} if int(control_period) > 1 else {}
 
 
 def stop_process(proc, sig=signal.SIGINT, timeout=10.0):
@@ -180,7 +187,7 @@ def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=Non
     # Every state must reach the collector (and recorder) even when they lag: depth = run length.
     depth = max(10, min(n_steps + 1, 1_000_000))
     plant_params.setdefault("qos_depth", depth)
-    remaps = {"pitch/state": "pitch/sample"} if int(plant_values.get("control_period", 1)) > 1 else {}
+    remaps = controller_remaps(plant_values.get("control_period", 1))
     if timeout is None:
         rtf = float(plant_values.get("real_time_factor", 0.0))
         if plant_values.get("mode") == "realtime":
