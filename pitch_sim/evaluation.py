@@ -29,7 +29,7 @@ import numpy as np
 
 from .final_value import final_value
 from .inputs import Zero, step_time
-from .metrics import WINDOW_EPS, ZERO_STEP_RTOL, step_metrics
+from .metrics import check_signals, step_metrics, step_window, zero_step
 
 #: Fraction of steps whose command may differ from the law (command timeouts, a live reference change).
 LAW_TOLERANCE = 0.01
@@ -46,19 +46,17 @@ def scenario_step(scenario):
 
 def judge(t, theta, t_step, final, *, u=None, reference=None, **options):
     """StepMetrics of θ(t) stepped at t_step [s] against ``final`` (a FinalValue); module doc."""
-    t = np.asarray(t, float)
-    theta = np.asarray(theta, float)
+    t, theta, _, t_step = check_signals(t, theta, u, t_step)
     record = dict(final_value_source=final.source, final_value_uncertainty=final.uncertainty,
                   final_value_note=final.note)
-    y0 = float(np.interp(t_step, t, theta))
+    first, j, w = step_window(t, t_step)  # (the window and y(t_step) of step_metrics)
+    y0 = float((1.0 - w) * theta[j] + w * theta[j + 1])
     delta = final.value - y0
-    zero = abs(delta) <= ZERO_STEP_RTOL * max(1.0, float(np.max(np.abs(theta)))) or (
-        final.uncertainty is not None and abs(delta) <= 2.0 * final.uncertainty)
+    zero = bool(zero_step(delta, theta)) or (final.uncertainty is not None and abs(delta) <= 2.0 * final.uncertainty)
     if not zero:
         m = step_metrics(t, theta, t_step, u=u, final_value=final.value, reference=reference, **options)
         return replace(m, **record)
-    window = theta[t >= t_step - WINDOW_EPS]
-    deviation = (window if window.size else theta) - final.value  # an empty window: step_metrics says so
+    deviation = theta[first:] - final.value
     k = int(np.argmax(np.abs(deviation)))
     sign = 1.0 if deviation[k] >= 0 else -1.0
     scale = max(abs(float(deviation[k])), 1e-9 * max(1.0, float(np.max(np.abs(theta)))))

@@ -145,7 +145,7 @@ def step_metrics_batch(t, y, t_step=0.0, *, u=None, y_initial=None, final_value=
     rise_time/settling_time that do not exist, steady_state_error without a reference
     and the effort entries without u.
     """
-    t, y, u, t_step = _check_signals(t, y, u, t_step)
+    t, y, u, t_step = check_signals(t, y, u, t_step)
     band, lo, hi, hold = _check_options(settling_band, rise_limits, settle_hold)
     batch_shape = y.shape[:-1]
     n = t.size
@@ -165,7 +165,7 @@ def step_metrics_batch(t, y, t_step=0.0, *, u=None, y_initial=None, final_value=
     ref = _member_values("reference", reference, batch_shape)
 
     delta = yf - y0
-    zero = np.abs(delta) <= ZERO_STEP_RTOL * np.maximum(1.0, np.abs(y).max(axis=-1))
+    zero = zero_step(delta, y)
     if zero.any():
         k = int(np.argmax(zero))
         raise ParameterError("y", f"member {_member_index(k, batch_shape)}",
@@ -212,6 +212,12 @@ def step_metrics_batch(t, y, t_step=0.0, *, u=None, y_initial=None, final_value=
     return {key: value.reshape(batch_shape) for key, value in result.items()}
 
 
+def zero_step(delta, y):
+    """True where a step of size ``delta`` counts as zero for the response(s) ``y`` (last axis:
+    time): |Δ| ≤ ZERO_STEP_RTOL·max(1, max|y|)."""
+    return np.abs(delta) <= ZERO_STEP_RTOL * np.maximum(1.0, np.abs(y).max(axis=-1))
+
+
 def step_window(t, t_step):
     """(first, j, w): the post-step window starts at sample ``first``; the default y_initial
     is (1 − w)·y[j] + w·y[j + 1] (y at t_step, linearly interpolated). t is increasing."""
@@ -224,7 +230,9 @@ def step_window(t, t_step):
     return first, j, w
 
 
-def _check_signals(t, y, u, t_step):
+def check_signals(t, y, u, t_step):
+    """(t, y, u, t_step) as float arrays, or a ParameterError naming the signal that breaks
+    the module doc's rules (1-D increasing finite t, y and u on it, t_step inside t)."""
     t = np.asarray(t, dtype=float)
     if t.ndim != 1:
         raise ParameterError("t", f"array of shape {t.shape}", "must be 1-D")
