@@ -31,6 +31,7 @@ def main():
     from diagnostic_msgs.msg import DiagnosticArray
 
     from pitch_sim.launcher import node_command
+    from pitch_sim.nodes.plant_diagnostics import plant_values
 
     scenario = ROOT / "config" / "pd.yaml"
     plant = node_command("plant", scenario, {"mode": "realtime", "dt": args.dt,
@@ -41,9 +42,7 @@ def main():
     last = {}
 
     def on_diagnostics(msg):
-        for status in msg.status:
-            if status.hardware_id == "pitch_sim":
-                last.update({kv.key: kv.value for kv in status.values})
+        last.update(plant_values(msg) or {})
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     procs = [subprocess.Popen(controller, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),

@@ -30,6 +30,7 @@ sys.path.insert(0, str(ROOT))
 from pitch_sim import launcher  # noqa: E402
 from pitch_sim.log_reader import read_log  # noqa: E402
 from pitch_sim.netlab import hosts  # noqa: E402
+from pitch_sim.nodes.plant_diagnostics import plant_values  # noqa: E402
 from pitch_sim.netlab.relay import parse_fraction, parse_seconds  # noqa: E402
 from pitch_sim.resources import config_path  # noqa: E402
 
@@ -58,12 +59,11 @@ def log_figures(path, dt, n_steps):
     present = np.isin(expected, stamps)
     drift, last = [], {}
     for _, _, msg in log.decoded("/diagnostics"):
-        for status in msg.status:
-            if status.hardware_id == "pitch_sim":
-                values = {kv.key: kv.value for kv in status.values}
-                if values.get("mode") in ("realtime", "finished"):
-                    drift.append(float(values["sim_minus_wall"]))
-                last = values
+        values = plant_values(msg)
+        if values is not None:
+            if values.get("mode") in ("realtime", "finished"):
+                drift.append(float(values["sim_minus_wall"]))
+            last = values
     # Publish time of state n against the schedule t_0 + n·Δt (t_0: state 0's publish time).
     n = np.rint(stamps / (dt * 1e9)).astype(np.int64)
     late_ms = ((c["publish_time"].astype(np.int64) - int(c["publish_time"][0])) - n * int(round(dt * 1e9))) / 1e6

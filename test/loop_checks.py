@@ -3,6 +3,7 @@
 import numpy as np
 
 from pitch_sim.log_reader import read_log
+from pitch_sim.nodes.plant_diagnostics import plant_values
 
 
 def recorded(path):
@@ -21,9 +22,7 @@ def recorded(path):
         np.testing.assert_array_equal(values[copy], values[np.flatnonzero(copy) - 1])
     diagnostics = {}
     for _, _, msg in log.decoded("/diagnostics"):
-        for status in msg.status:
-            if status.hardware_id == "pitch_sim":
-                diagnostics = {kv.key: kv.value for kv in status.values}
+        diagnostics = plant_values(msg) or diagnostics
     diagnostics["copies in log"] = int(copy.sum())
     return (stamps[~copy] / 1e9, *(values[~copy] for values in series), diagnostics)
 

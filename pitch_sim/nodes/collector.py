@@ -21,7 +21,7 @@ from ..completeness import state_stamp
 from ..engine import Trajectory
 from ..cdr_layouts import joint_state_layout
 from . import topics
-from .plant_diagnostics import HARDWARE_ID
+from .plant_diagnostics import plant_values
 
 
 class Collector(Node):
@@ -70,9 +70,9 @@ class Collector(Node):
         return self._decoded
 
     def _on_diagnostics(self, msg):
-        for status in msg.status:
-            if status.hardware_id == HARDWARE_ID:
-                self.diagnostics = {kv.key: kv.value for kv in status.values}
+        values = plant_values(msg)
+        if values is not None:
+            self.diagnostics = values
 
     def serve(self):
         """Composed layout: take the states already delivered (diagnostics come by the executor)."""

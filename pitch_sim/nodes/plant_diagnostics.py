@@ -14,6 +14,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 HARDWARE_ID = "pitch_sim"
 
 
+def plant_values(msg):
+    """{key: value} of the plant's status (hardware_id HARDWARE_ID) in a DiagnosticArray (or a
+    decoded one from a log), None when the message has none."""
+    for status in msg.status:
+        if status.hardware_id == HARDWARE_ID:
+            return {kv.key: kv.value for kv in status.values}
+    return None
+
+
 class LatencyStats:
     """Latency samples [s] counted in log-spaced bins 1 % wide from 1 µs to 100 s (below and
     above: the end bins): constant memory however long a run lasts, percentiles within 1 %."""

@@ -25,12 +25,15 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from .. import parameters
 from ..completeness import Completeness, state_stamp
 from ..log_writer import LogWriter, RecorderError
 from ..validation import ParameterError
+from .plant_diagnostics import plant_values
 from .spin import begin
 from .stop import ignore_from_now
 
@@ -159,19 +162,13 @@ class Recorder(Node):
 
     def _plant_status(self, data):
         """The plant's final t from its /diagnostics (mode finished), for the missing tail."""
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.serialization import deserialize_message
-
-        from .plant_diagnostics import HARDWARE_ID
-
         try:
             msg = deserialize_message(data, DiagnosticArray)
         except Exception:  # noqa: BLE001 - not ours to judge; it is recorded as it came
             return
-        for status in msg.status:
-            if status.hardware_id == HARDWARE_ID:
-                values = {kv.key: kv.value for kv in status.values}
-                self.completeness.steps.final_t = float(values["t"]) if values.get("mode") == "finished" else None
+        values = plant_values(msg)
+        if values is not None:
+            self.completeness.steps.final_t = float(values["t"]) if values.get("mode") == "finished" else None
 
     def _callback(self, topic, type_name):
         stats = self.stats[topic] = TopicStats(topic, type_name)
