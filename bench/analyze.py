@@ -46,10 +46,10 @@ def generate(path, hours):
     """Write the synthetic log; returns the number of messages."""
     from mcap.writer import CompressionType, Writer
 
-    from pitch_sim import rosbag_schema
-    from pitch_sim.engine import simulate_scenario
-    from pitch_sim.resources import config_path
-    from pitch_sim.scenario import Scenario
+    from pitch_sim.base.resources import config_path
+    from pitch_sim.core.scenario import Scenario
+    from pitch_sim.logs import rosbag_schema
+    from pitch_sim.sim.engine import simulate_scenario
 
     scenario = Scenario.from_yaml(config_path("pd"))
     scenario.duration = 3600.0 * hours
@@ -116,7 +116,7 @@ def main():
     start = time.perf_counter()
     code = cli(argv)
     elapsed = time.perf_counter() - start
-    from pitch_sim.log_reader import read_log
+    from pitch_sim.logs.reader import read_log
     start = time.perf_counter()
     log = read_log(path)
     read_only = time.perf_counter() - start

@@ -21,11 +21,11 @@ from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pitch_sim.control import PDController  # noqa: E402
-from pitch_sim.engine import simulate  # noqa: E402
-from pitch_sim.inputs import Step  # noqa: E402
-from pitch_sim.integrator import BatchStepper, rk4_step  # noqa: E402
-from pitch_sim.model import PitchPlant  # noqa: E402
+from pitch_sim.core.control import PDController  # noqa: E402
+from pitch_sim.core.inputs import Step  # noqa: E402
+from pitch_sim.core.integrator import BatchStepper, rk4_step  # noqa: E402
+from pitch_sim.core.model import PitchPlant  # noqa: E402
+from pitch_sim.sim.engine import simulate  # noqa: E402
 
 PLANT = PitchPlant(1.0, 0.5, 2.0)
 DT = 1e-3

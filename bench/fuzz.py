@@ -29,8 +29,8 @@ sys.path.insert(0, str(ROOT / "test"))
 
 
 def record_log(folder, domain):
-    from pitch_sim.launcher import run_loop
-    from pitch_sim.resources import config_path
+    from pitch_sim.base.resources import config_path
+    from pitch_sim.runs.loop import run_loop
     path = Path(folder) / "pd.mcap"
     result = run_loop(config_path("pd"), record=path, domain_id=domain)
     if not result.complete:

@@ -172,7 +172,7 @@ def run_pingpong(domain, count, fast=False):
 def run_lockstep(domain, steps, composed=False, record=False, control_period=1):
     """steps/s of the lockstep loop (plant + pd_controller, no other subscriber), from the plant's
     "starting" / "finished" log stamps; separate processes or the composed executable."""
-    from pitch_sim.launcher import node_command
+    from pitch_sim.runs.plan import node_command
 
     env = _environment(domain)
     scenario = ROOT / "config" / "pd.yaml"

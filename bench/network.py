@@ -28,11 +28,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pitch_sim import launcher  # noqa: E402
+from pitch_sim.base.resources import config_path  # noqa: E402
+from pitch_sim.commands.run import SELF_CHECK  # noqa: E402
 from pitch_sim.netlab import hosts  # noqa: E402
 from pitch_sim.netlab.relay import parse_seconds  # noqa: E402
-from pitch_sim.commands.run import SELF_CHECK  # noqa: E402
-from pitch_sim.resources import config_path  # noqa: E402
+from pitch_sim.runs.plan import node_command, recorder_params, ros_environment  # noqa: E402
+from pitch_sim.runs.processes import stop_process  # noqa: E402
 
 SHIPPED = ROOT / "config" / "fastdds.xml"
 NS = "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"
@@ -74,7 +75,7 @@ def variant_profile(spec, folder):
 def run_once(lab_hosts, domain, steps, profile):
     """One pitch-sim run, the controller (and recorder) on other hosts: (steps/s, timeouts, max |Δθ|)."""
     plant_host, control_host, logger_host = lab_hosts
-    env = launcher.ros_environment(domain, "subnet" if plant_host else "localhost", profile)
+    env = ros_environment(domain, "subnet" if plant_host else "localhost", profile)
     scenario = config_path("pd")
     run_argv = [sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--duration", f"{steps * 0.001:g}",
                 "--theta0", "0.2", "--input-time", "0.01", "--domain", str(domain), "--no-record", "--timeout", "900"]
@@ -83,17 +84,17 @@ def run_once(lab_hosts, domain, steps, profile):
         if plant_host is not None:
             external = "pd_controller,recorder" if logger_host else "pd_controller"
             run_argv = plant_host.command(run_argv + ["--discovery", "subnet", "--external", external])
-            helpers.append(subprocess.Popen(control_host.command(launcher.node_command("pd_controller", scenario)),
+            helpers.append(subprocess.Popen(control_host.command(node_command("pd_controller", scenario)),
                                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT))
             if logger_host:
-                helpers.append(subprocess.Popen(logger_host.command(launcher.node_command(
-                    "recorder", scenario, launcher.recorder_params(Path(tmp) / "run.mcap", scenario))),
+                helpers.append(subprocess.Popen(logger_host.command(node_command(
+                    "recorder", scenario, recorder_params(Path(tmp) / "run.mcap", scenario))),
                     env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT))
         try:
             out = subprocess.run(run_argv, env=env, capture_output=True, text=True, timeout=1200)
         finally:
             for proc in reversed(helpers):
-                launcher.stop_process(proc)
+                stop_process(proc)
     match = SELF_CHECK.search(out.stdout)
     if not match:  # (a node's exit code at SIGINT alone does not void the measurement)
         raise RuntimeError(f"pitch-sim run failed ({out.returncode}):\n{out.stdout}\n{out.stderr}")

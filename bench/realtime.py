@@ -30,8 +30,8 @@ def main():
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from pitch_sim.launcher import node_command
     from pitch_sim.nodes.plant_diagnostics import plant_values
+    from pitch_sim.runs.plan import node_command
 
     scenario = ROOT / "config" / "pd.yaml"
     plant = node_command("plant", scenario, {"mode": "realtime", "dt": args.dt,

@@ -47,9 +47,9 @@ def main():
     parser.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
     args = parser.parse_args()
 
-    from pitch_sim.launcher import node_command, ros_environment
-    from pitch_sim.log_reader import read_log
-    from pitch_sim.resources import config_path
+    from pitch_sim.base.resources import config_path
+    from pitch_sim.logs.reader import read_log
+    from pitch_sim.runs.plan import node_command, ros_environment
 
     env = ros_environment(args.domain)
     tmp = Path(tempfile.mkdtemp(prefix="bench_recorder_"))

@@ -72,7 +72,7 @@ def run(steps, depth, pacer, record, domain, folder, stall=0.0):
     wait = stamps.get("every subscriber acknowledged", stamps["finished"]) - stamps["finished"]
     written = None
     if record:
-        from pitch_sim.log_reader import read_log
+        from pitch_sim.logs.reader import read_log
         written = len(read_log(out).columns("pitch/state")["position"])
     return rate, wait, written
 

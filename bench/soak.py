@@ -27,12 +27,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pitch_sim import launcher  # noqa: E402
-from pitch_sim.log_reader import read_log  # noqa: E402
+from pitch_sim.base.resources import config_path  # noqa: E402
+from pitch_sim.logs.reader import read_log  # noqa: E402
 from pitch_sim.netlab import hosts  # noqa: E402
-from pitch_sim.nodes.plant_diagnostics import plant_values  # noqa: E402
 from pitch_sim.netlab.relay import parse_fraction, parse_seconds  # noqa: E402
-from pitch_sim.resources import config_path  # noqa: E402
+from pitch_sim.nodes.plant_diagnostics import plant_values  # noqa: E402
+from pitch_sim.runs.plan import node_command, recorder_params, ros_environment  # noqa: E402
+from pitch_sim.runs.processes import stop_process  # noqa: E402
 
 TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -101,7 +102,7 @@ def main():
     scenario = config_path("pd")
     dt = 0.001
     n_steps = int(round(args.duration / dt))
-    env = launcher.ros_environment(args.domain, "subnet", str(ROOT / "config" / "fastdds.xml"))
+    env = ros_environment(args.domain, "subnet", str(ROOT / "config" / "fastdds.xml"))
     load_start, started = os.getloadavg(), time.strftime("%Y-%m-%d %H:%M:%S")
     samples = []  # (elapsed, {name: (rss kB, cpu s)})
     procs = {}
@@ -112,10 +113,10 @@ def main():
         def start(name, host, argv):
             procs[name] = subprocess.Popen(host.command(argv), env=env, stdout=open(out / f"{name}.log", "wb"),
                                            stderr=subprocess.STDOUT)
-        start("pd_controller", control_host, launcher.node_command("pd_controller", scenario))
-        start("recorder", control_host, launcher.node_command(
-            "recorder", scenario, launcher.recorder_params(record, scenario)))
-        start("plant", plant_host, launcher.node_command("plant", scenario, {
+        start("pd_controller", control_host, node_command("pd_controller", scenario))
+        start("recorder", control_host, node_command(
+            "recorder", scenario, recorder_params(record, scenario)))
+        start("plant", plant_host, node_command("plant", scenario, {
             "mode": "realtime", "duration": args.duration, "state_subscribers": 2, "qos_depth": 10000}))
         pids = {**{name: p.pid for name, p in procs.items()}, "relay": plant_host.link.process.pid}
         t0 = time.monotonic()
@@ -132,7 +133,7 @@ def main():
             time.sleep(3.0)  # the recorder takes the tail
             link = plant_host.link.stats()
         finally:
-            codes = {name: launcher.stop_process(procs[name], timeout=60)
+            codes = {name: stop_process(procs[name], timeout=60)
                      for name in ("recorder", "pd_controller", "plant") if name in procs}
     load_end = os.getloadavg()
     figures = log_figures(record, dt, n_steps)

@@ -28,15 +28,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pitch_sim.engine import sweep as engine_sweep  # noqa: E402
-from pitch_sim.inputs import Step  # noqa: E402
-from pitch_sim.integrator import BatchStepper  # noqa: E402
-from pitch_sim.resources import config_path  # noqa: E402
-from pitch_sim.scenario import Scenario  # noqa: E402
+from engine import timed  # noqa: E402  (bench/engine.py: best wall time of repeated calls)
+
+from pitch_sim.base.resources import config_path  # noqa: E402
+from pitch_sim.core.inputs import Step  # noqa: E402
+from pitch_sim.core.integrator import BatchStepper  # noqa: E402
+from pitch_sim.core.scenario import Scenario  # noqa: E402
+from pitch_sim.sim.engine import sweep as engine_sweep  # noqa: E402
 from pitch_sim.sweep import space  # noqa: E402
 from pitch_sim.sweep.run import run_sweep  # noqa: E402
-
-from engine import timed  # noqa: E402  (bench/engine.py: best wall time of repeated calls)
 
 STEPS = 6000
 DT = 0.001

@@ -15,12 +15,13 @@ holds every state. The launch ends when the plant finishes a finite scenario (it
 every subscriber acknowledged the last state) and says so; ``stay_up:=true`` keeps it up.
 """
 
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from launch import LaunchDescription
 
 CONTROLLERS = ("auto", "pd", "external", "none")
 ARGUMENTS = (
@@ -45,9 +46,9 @@ def _flag(context, name):
 
 
 def _loop(context):
-    from pitch_sim.launcher import controller_remaps, recorder_params
-    from pitch_sim.resources import config_path, shipped_scenarios
-    from pitch_sim.scenario import load_params
+    from pitch_sim.base.resources import config_path, shipped_scenarios
+    from pitch_sim.core.scenario import load_params
+    from pitch_sim.runs.plan import controller_remaps, recorder_params
 
     arg = {name: LaunchConfiguration(name).perform(context).strip() for name, _, _ in ARGUMENTS}
     path = config_path(arg["scenario"])

@@ -9,7 +9,7 @@ import importlib
 import signal
 import sys
 
-from .validation import LogError, ParameterError
+from .base.validation import LogError, ParameterError
 
 COMMANDS = {
     "simulate": "Run a scenario offline (no ROS): metrics table, CSV, JSON, figures",

@@ -9,14 +9,16 @@ import time
 
 import pytest
 
-from pitch_sim import launcher
+from pitch_sim.runs import plan as run_plan
+from pitch_sim.runs.loop import run_loop
+from pitch_sim.runs.processes import stop_process
 
 DOMAIN_ID = int(os.environ.get("PITCH_SIM_TEST_DOMAIN", os.getpid() % 100 + 1))
 
 
 def ros_environment():
-    """Environment for ROS processes of this test session (the launcher's, on DOMAIN_ID)."""
-    return launcher.ros_environment(DOMAIN_ID)
+    """Environment for ROS processes of this test session (runs.plan's, on DOMAIN_ID)."""
+    return run_plan.ros_environment(DOMAIN_ID)
 
 
 # In-process rclpy nodes (test probes) must use the same isolation as the child processes.
@@ -52,7 +54,7 @@ class Processes:
         args += list(ros_args)
         return self.start(args, name=name or module)
 
-    stop = staticmethod(launcher.stop_process)
+    stop = staticmethod(stop_process)
 
     def stop_all(self):
         for proc in reversed(self.children):
@@ -93,11 +95,11 @@ def recorded(tmp_path_factory):
     """{scenario name: log path} of the ``pd`` and ``step_c0.5`` lockstep runs recorded
     through real plant, controller and recorder processes (as ``pitch-sim run`` does), once
     per session."""
-    from pitch_sim.resources import config_path
+    from pitch_sim.base.resources import config_path
     folder = tmp_path_factory.mktemp("runs")
     logs = {}
     for name in ("pd", "step_c0.5"):
         logs[name] = folder / f"{name}.mcap"
-        result = launcher.run_loop(config_path(name), record=logs[name], domain_id=DOMAIN_ID)
+        result = run_loop(config_path(name), record=logs[name], domain_id=DOMAIN_ID)
         assert result.complete and all(code == 0 for code in result.returncodes.values()), result.logs
     return logs

@@ -15,12 +15,12 @@ bench/fuzz.py).
 import json
 import os
 import select
+import struct
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
-import struct
 
 MAGIC = b"\x89MCAP0\r\n"
 HUGE = (2 ** 63, 2 ** 64 - 1, 2 ** 32, 2 ** 40 + 7)
@@ -186,10 +186,10 @@ class Reference:
     """What the intact log holds: its states by time and its analyze metrics."""
 
     def __init__(self, path):
-        from pitch_sim import analysis
-        run = analysis.load_run(path)
+        from pitch_sim.analysis import recorded_run
+        run = recorded_run.load_run(path)
         self.rows = {round(t * 1e9): (th, q) for t, th, q in zip(run.t.tolist(), run.theta, run.q)}
-        self.metrics = analysis.run_metrics(run).as_dict()
+        self.metrics = recorded_run.run_metrics(run).as_dict()
         self.samples = run.t.size
 
 

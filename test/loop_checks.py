@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from pitch_sim.log_reader import read_log
+from pitch_sim.logs.reader import read_log
 from pitch_sim.nodes.plant_diagnostics import plant_values
 
 

@@ -9,12 +9,12 @@ import sys
 import numpy as np
 import pytest
 
-from pitch_sim import rosbag_schema
-from pitch_sim.engine import simulate_scenario
-from pitch_sim.evaluation import evaluate
-from pitch_sim.log_reader import read_log
-from pitch_sim.resources import config_path
-from pitch_sim.scenario import Scenario
+from pitch_sim.base.resources import config_path
+from pitch_sim.core.scenario import Scenario
+from pitch_sim.logs import rosbag_schema
+from pitch_sim.logs.reader import read_log
+from pitch_sim.response.evaluation import evaluate
+from pitch_sim.sim.engine import simulate_scenario
 
 
 def analyze(*args):
@@ -96,9 +96,9 @@ def engine_log(path, scenario, chunk_size=16384, metadata=True, record=None):
 
 
 def test_truncated_log_is_salvaged_chunk_by_chunk(tmp_path):
+    from mcap.data_stream import ReadDataStream
     from mcap.reader import make_reader
     from mcap.records import Chunk, Message
-    from mcap.data_stream import ReadDataStream
     from mcap.stream_reader import breakup_chunk
     scenario = Scenario.from_yaml(config_path("pd"))
     full = tmp_path / "full.mcap"
@@ -122,7 +122,7 @@ def test_truncated_log_is_salvaged_chunk_by_chunk(tmp_path):
     summary = json.loads((tmp_path / "out" / "metrics.json").read_text())
     n = summary["samples"]
     assert summary["complete"] is False and n == log.columns("pitch/state")["position"].size
-    from pitch_sim.engine import Trajectory
+    from pitch_sim.sim.trajectory import Trajectory
     head = Trajectory(tr.t[:n], tr.theta[:n], tr.q[:n], tr.moment[:n])
     expected = evaluate(scenario, head).as_dict()
     assert summary["metrics"]["overshoot"] == pytest.approx(expected["overshoot"], rel=1e-12)
@@ -147,7 +147,8 @@ def test_log_without_scenario_gets_an_estimated_final_value(tmp_path):
 
 def test_log_of_a_pulse_response_has_no_step_and_does_not_crash(tmp_path):
     from dataclasses import replace
-    from pitch_sim.inputs import Pulse
+
+    from pitch_sim.core.inputs import Pulse
     scenario = replace(Scenario.from_yaml(config_path("step_c0.5")), inputs=Pulse(2.0, 1.0, 0.5))
     engine_log(tmp_path / "pulse.mcap", scenario)
     done = analyze(tmp_path / "pulse.mcap", "--out", tmp_path / "out")
@@ -234,17 +235,17 @@ def test_fast_decoder_equals_mcap_ros2_with_odd_messages(tmp_path, compression):
 
 
 def test_t_step_option_overrides_the_scenario_step(recorded):
-    from pitch_sim import analysis
-    default = analysis.run_metrics(analysis.load_run(recorded["pd"])).as_dict()
-    same = analysis.run_metrics(analysis.load_run(recorded["pd"], t_step=2.0)).as_dict()
+    from pitch_sim.analysis import recorded_run
+    default = recorded_run.run_metrics(recorded_run.load_run(recorded["pd"])).as_dict()
+    same = recorded_run.run_metrics(recorded_run.load_run(recorded["pd"], t_step=2.0)).as_dict()
     assert same == default  # the override path computes what evaluate() does
-    later = analysis.load_run(recorded["pd"], t_step=2.5)
-    assert later.t_step == 2.5 and analysis.run_metrics(later).peak_time == pytest.approx(default["peak_time"] - 0.5)
+    later = recorded_run.load_run(recorded["pd"], t_step=2.5)
+    assert later.t_step == 2.5 and recorded_run.run_metrics(later).peak_time == pytest.approx(default["peak_time"] - 0.5)
 
 
 def test_fast_decoder_ignores_cdr_padding_bytes(tmp_path):
     """Serializers leave alignment padding uninitialised: it must not send messages to the slow path."""
-    from pitch_sim.cdr_layouts import joint_state_layout
+    from pitch_sim.logs.cdr_layouts import joint_state_layout
     payloads = []
     for k in range(500):
         data = bytearray(joint_cdr(k, frame_id="base_link"))
@@ -263,7 +264,7 @@ def test_scenario_recorded_in_a_log_is_checked_like_a_scenario_file(tmp_path):
     """A typo in the recorded scenario is refused with the known keys listed (exit 2, the log
     and its record named; --scenario replaces it); a recorded scenario whose record fails
     its crc32 is not used, and the note says so."""
-    from pitch_sim.mcap_records import metadata_crc
+    from pitch_sim.logs.mcap_records import metadata_crc
     scenario = Scenario.from_yaml(config_path("pd"))
     typo = {"scenario_yaml": scenario.to_yaml().replace("damping:", "dampnig:"), "scenario_file": "pd.yaml"}
     typo["crc32"] = metadata_crc(typo)

@@ -8,11 +8,11 @@ import sys
 import numpy as np
 import pytest
 
+from pitch_sim.base.resources import config_path
 from pitch_sim.cli import main
-from pitch_sim.engine import simulate_scenario
-from pitch_sim.evaluation import evaluate
-from pitch_sim.resources import config_path
-from pitch_sim.scenario import Scenario
+from pitch_sim.core.scenario import Scenario
+from pitch_sim.response.evaluation import evaluate
+from pitch_sim.sim.engine import simulate_scenario
 
 
 def test_simulate_writes_csv_json_figures_matching_the_engine(tmp_path, capsys):

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from pitch_sim import closed_loop
-from pitch_sim.control import PDController
-from pitch_sim.engine import simulate
-from pitch_sim.inputs import Step
-from pitch_sim.integrator import Stepper, rk4_map
-from pitch_sim.model import PitchPlant
-from pitch_sim.validation import ParameterError
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.core import closed_loop
+from pitch_sim.core.control import PDController
+from pitch_sim.core.inputs import Step
+from pitch_sim.core.integrator import Stepper, rk4_map
+from pitch_sim.core.model import PitchPlant
+from pitch_sim.sim.engine import simulate
 
 
 def iterate(big_m, big_n, s0, w, steps):

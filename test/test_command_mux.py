@@ -3,8 +3,8 @@ and the lockstep answer count that tells a late answer from the next one."""
 
 import pytest
 
-from pitch_sim.command_mux import CommandMux, parse_inputs
-from pitch_sim.validation import ParameterError
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.sim.command_mux import CommandMux, parse_inputs
 
 
 def test_parse_inputs_priority_order_and_own_timeouts():

@@ -1,11 +1,11 @@
-"""The recording accounting (pitch_sim.completeness): sequence numbers per topic, steps of the
+"""The recording accounting (pitch_sim.logs.completeness): sequence numbers per topic, steps of the
 states, restarts, the missing tail, and the same numbers from a written log."""
 
 import json
 
 import pytest
 
-from pitch_sim.completeness import Completeness, TopicAccount, account_file
+from pitch_sim.logs.completeness import Completeness, TopicAccount, account_file
 
 MS = 1_000_000
 
@@ -68,7 +68,7 @@ def test_topic_account_events():
 def test_the_same_accounting_from_a_written_log(tmp_path):
     from rclpy.serialization import serialize_message
 
-    from pitch_sim.log_writer import LogWriter
+    from pitch_sim.logs.writer import LogWriter
     from pitch_sim.nodes.topics import state_message
 
     log = LogWriter(tmp_path / "gaps.mcap")

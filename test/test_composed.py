@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import DOMAIN_ID, wait_for
 from test_nodes import PD, Probe, offline, received
 
@@ -26,7 +25,7 @@ def composed(processes, *options, params=None, name="composed"):
 def test_composed_executable_keeps_node_names_topics_and_exactness(processes, ros, tmp_path):
     """An outside probe sees /plant, /pd_controller, /recorder, sets a plant parameter, receives
     every state (= offline engine); the in-process recorder's log is complete; exit 0 at the end."""
-    from pitch_sim.analysis import load_run
+    from pitch_sim.analysis.recorded_run import load_run
 
     log = tmp_path / "composed.mcap"
     probe = Probe(ros, name="outside_probe")
@@ -70,9 +69,9 @@ def test_composed_with_an_outside_controller(processes, ros):
 def test_control_period_through_the_nodes_equals_the_engine(layout, tmp_path):
     """control_period 10: the controller answers pitch/sample every 10 steps, the plant holds its
     command; the trajectory equals engine.simulate(control_period=10) exactly."""
-    from pitch_sim.engine import simulate_scenario
-    from pitch_sim.launcher import run_loop
-    from pitch_sim.scenario import Scenario, load_params
+    from pitch_sim.core.scenario import Scenario, load_params
+    from pitch_sim.runs.loop import run_loop
+    from pitch_sim.sim.engine import simulate_scenario
 
     plant_values, controller_values = load_params(PD)
     scenario = Scenario.from_params({**plant_values, "control_period": 10}, controller_values)

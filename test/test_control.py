@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from pitch_sim.control import PDController
-from pitch_sim.engine import simulate
-from pitch_sim.inputs import Step
-from pitch_sim.metrics import step_metrics
-from pitch_sim.model import PitchPlant
-from pitch_sim.validation import ParameterError
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.core.control import PDController
+from pitch_sim.core.inputs import Step
+from pitch_sim.core.model import PitchPlant
+from pitch_sim.response.metrics import step_metrics
+from pitch_sim.sim.engine import simulate
 
 PLANT = PitchPlant(1.0, 0.5, 2.0)
 

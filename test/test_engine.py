@@ -5,16 +5,16 @@ import math
 import numpy as np
 import pytest
 
-from pitch_sim.control import PDController
-from pitch_sim.engine import simulate, simulate_scenario, sweep
-from pitch_sim.evaluation import evaluate
-from pitch_sim.inputs import Step
-from pitch_sim.integrator import Stepper
-from pitch_sim.metrics import step_metrics
-from pitch_sim.model import PitchPlant
-from pitch_sim.resources import config_path
-from pitch_sim.scenario import Scenario
-from pitch_sim.validation import ParameterError
+from pitch_sim.base.resources import config_path
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.core.control import PDController
+from pitch_sim.core.inputs import Step
+from pitch_sim.core.integrator import Stepper
+from pitch_sim.core.model import PitchPlant
+from pitch_sim.core.scenario import Scenario
+from pitch_sim.response.evaluation import evaluate
+from pitch_sim.response.metrics import step_metrics
+from pitch_sim.sim.engine import simulate, simulate_scenario, sweep
 
 
 def test_simulate_calls_the_step_function_with_the_documented_convention():

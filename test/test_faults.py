@@ -10,15 +10,14 @@ import time
 import numpy as np
 import pytest
 import yaml
-
 from conftest import wait_for
 from loop_checks import assert_in_phase, recorded
 from test_nodes import Probe
 
-from pitch_sim import launcher
-from pitch_sim.analysis import load_run
-from pitch_sim.engine import simulate_scenario
-from pitch_sim.scenario import Scenario
+from pitch_sim.analysis.recorded_run import load_run
+from pitch_sim.core.scenario import Scenario
+from pitch_sim.runs.plan import node_command, recorder_params
+from pitch_sim.sim.engine import simulate_scenario
 
 #: ``python - N SECONDS TOPIC``: N nodes intruder_0.. in one process, each publishing 100 N·m
 #: on TOPIC every millisecond for SECONDS.
@@ -58,8 +57,8 @@ def test_plant_restarted_under_a_running_controller_and_recorder(processes, tmp_
     scenario = scenario_file(tmp_path, 0.8, real_time_factor=1.0, state_subscribers=2, qos_depth=100000)
     out = tmp_path / "restart.mcap"
     processes.node("pd_controller", params_file=scenario)
-    recorder = processes.start(launcher.node_command(
-        "recorder", scenario, launcher.recorder_params(out, scenario)), name="recorder")
+    recorder = processes.start(node_command(
+        "recorder", scenario, recorder_params(out, scenario)), name="recorder")
     first = processes.node("plant", params_file=scenario, name="plant_1")
     assert wait_for(lambda: "starting:" in first.log_path.read_text(), timeout=30), first.log_path.read_text()
     time.sleep(0.3)  # about 300 of 800 steps (paced at real time)

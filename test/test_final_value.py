@@ -6,19 +6,18 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import yaml
-
 from test_nodes import SaturatingLaw  # u = −6·tanh(3θ) − 2q, a law pitch_sim does not know
 
+from pitch_sim.analysis.tables import metrics_table
+from pitch_sim.base.resources import config_path
 from pitch_sim.cli import main
-from pitch_sim.control import PDController
-from pitch_sim.engine import simulate, simulate_scenario
-from pitch_sim.evaluation import evaluate
-from pitch_sim.final_value import final_value, model_final_value
-from pitch_sim.inputs import Doublet, Pulse, Sine, Step, make_input
-from pitch_sim.model import PitchPlant
-from pitch_sim.resources import config_path
-from pitch_sim.scenario import Scenario
-from pitch_sim.tables import metrics_table
+from pitch_sim.core.control import PDController
+from pitch_sim.core.inputs import Doublet, Pulse, Sine, Step, make_input
+from pitch_sim.core.model import PitchPlant
+from pitch_sim.core.scenario import Scenario
+from pitch_sim.response.evaluation import evaluate
+from pitch_sim.response.final_value import final_value, model_final_value
+from pitch_sim.sim.engine import simulate, simulate_scenario
 
 PD = Scenario.from_yaml(config_path("pd"))
 
@@ -60,7 +59,7 @@ def test_pd_overshoot_is_against_the_model_final_value():
 
 def test_pd_matches_python_control_step_info():
     control = pytest.importorskip("control")
-    from pitch_sim import closed_loop
+    from pitch_sim.core import closed_loop
     big_m, big_n = closed_loop.loop_map(1.0, 0.5, 2.0, 0.001, 4.0, 1.0)
     sys = control.ss(big_m, big_n[:, 1:], [[1.0, 0.0, 0.0]], [[0.0]], 0.001)
     info = control.step_info(sys, T=np.arange(6001) * 0.001)

@@ -9,13 +9,12 @@ import sys
 
 import pytest
 import yaml
-
 from conftest import ros_environment, wait_for
 from test_nodes import EXTERNAL_CONTROLLER, SaturatingLaw
 
+from pitch_sim.base.resources import config_path, shipped_scenarios
 from pitch_sim.cli import main
-from pitch_sim.resources import config_path, shipped_scenarios
-from pitch_sim.scenario import Scenario
+from pitch_sim.core.scenario import Scenario
 
 pytest.importorskip("rclpy")
 
@@ -96,8 +95,8 @@ def test_run_and_analyze_of_a_response_without_a_step(args, tmp_path):
 
 
 def test_external_nonlinear_controller_log_gets_an_estimated_final_value(processes, tmp_path):
-    from pitch_sim.engine import simulate
-    from pitch_sim.launcher import node_command, recorder_params
+    from pitch_sim.runs.plan import node_command, recorder_params
+    from pitch_sim.sim.engine import simulate
 
     data = yaml.safe_load(config_path("pd").read_text())
     del data["/**/pd_controller"]  # the plant waits for command_publishers = 1 (default): an external loop
@@ -124,7 +123,7 @@ def test_external_nonlinear_controller_log_gets_an_estimated_final_value(process
     assert m["y_final"] == pytest.approx(truth, rel=0.01)
     assert m["final_value_uncertainty"] < 0.005 * truth
     # the last sample is 3 % away from the long-run value: the estimate is what makes it right
-    from pitch_sim.analysis import load_run
+    from pitch_sim.analysis.recorded_run import load_run
     assert abs(load_run(log).theta[-1] - truth) > 0.02 * truth
 
     # The same log analysed under the PD scenario file: its commands are not the PD law's.

@@ -13,12 +13,11 @@ import struct
 import types
 
 import pytest
+from fuzzing import KINDS, Reference, Worker, judge, mutate, records
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fuzzing import KINDS, Reference, Worker, judge, mutate, records
-
-from pitch_sim import rosbag_schema
+from pitch_sim.logs import rosbag_schema
 
 NUMBER = st.integers(0, 2 ** 40)
 MUTATION = st.tuples(st.sampled_from(sorted(KINDS)), NUMBER, NUMBER, NUMBER)

@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 from pitch_sim import cli
-from pitch_sim.control import PDController
-from pitch_sim.engine import Trajectory, simulate
-from pitch_sim.identification import Series, check_series, identify
-from pitch_sim.recorded_series import read_csv
-from pitch_sim.inputs import Doublet, Step
-from pitch_sim.model import PitchPlant
-from pitch_sim.validation import ParameterError
+from pitch_sim.analysis.identification import Series, check_series, identify
+from pitch_sim.analysis.recorded_series import read_csv
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.core.control import PDController
+from pitch_sim.core.inputs import Doublet, Step
+from pitch_sim.core.model import PitchPlant
+from pitch_sim.sim.engine import simulate
+from pitch_sim.sim.trajectory import Trajectory
 
 TRUE = {"inertia": 1.3, "damping": 0.7, "stiffness": 2.4, "bias": 0.05}
 NOISE_THETA, NOISE_Q = 1e-3, 2e-3
@@ -130,7 +131,7 @@ def test_cli_identify_bad_file(tmp_path, capsys):
 def test_recorded_mcap_log_with_noise(recorded):
     """A PD run through plant + controller + recorder processes, read back from its MCAP log,
     with sensor noise added: the estimates are within 1 % of the scenario's plant."""
-    from pitch_sim.recorded_series import read_mcap
+    from pitch_sim.analysis.recorded_series import read_mcap
 
     series = read_mcap(recorded["pd"])
     assert series.t.size > 5000

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from pitch_sim.inputs import Chirp, Doublet, Pulse, Sine, Step, Zero, describe_input, make_input
-from pitch_sim.validation import ParameterError
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.core.inputs import Chirp, Doublet, Pulse, Sine, Step, Zero, describe_input, make_input
 
 
 def test_step_switches_at_its_time_including_sampled_times():

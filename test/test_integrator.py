@@ -5,13 +5,20 @@ import math
 import numpy as np
 import pytest
 
-from pitch_sim.convergence import convergence_study
-from pitch_sim.engine import simulate
-from pitch_sim.inputs import Step
-from pitch_sim.integrator import (BatchStepper, Stepper, check_dt, closed_loop_eigenvalues,
-                                  max_stable_dt, rk4_amplification, rk4_step)
-from pitch_sim.model import PitchPlant
-from pitch_sim.validation import ParameterError
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.core.inputs import Step
+from pitch_sim.core.integrator import (
+    BatchStepper,
+    Stepper,
+    check_dt,
+    closed_loop_eigenvalues,
+    max_stable_dt,
+    rk4_amplification,
+    rk4_step,
+)
+from pitch_sim.core.model import PitchPlant
+from pitch_sim.sim.convergence import convergence_study
+from pitch_sim.sim.engine import simulate
 
 VALIDATION = PitchPlant(1.0, 0.5, 2.0)
 

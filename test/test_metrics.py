@@ -1,4 +1,4 @@
-"""Tests of pitch_sim.metrics against closed-form pitch-axis responses and hand sums."""
+"""Tests of pitch_sim.response.metrics against closed-form pitch-axis responses and hand sums."""
 
 import contextlib
 import math
@@ -10,10 +10,10 @@ from hypothesis import strategies as st
 from scipy.linalg import solve_continuous_lyapunov
 from scipy.optimize import brentq
 
-from pitch_sim import metrics
-from pitch_sim.metrics import StepMetrics, step_metrics, step_metrics_batch
-from pitch_sim.model import PitchPlant
-from pitch_sim.validation import ParameterError
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.core.model import PitchPlant
+from pitch_sim.response import metrics
+from pitch_sim.response.metrics import StepMetrics, step_metrics, step_metrics_batch
 
 DT = 1e-3
 T_STEP = 2.0

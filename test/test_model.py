@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from pitch_sim.model import CRITICAL, OVERDAMPED, UNDERDAMPED, UNSTABLE, MARGINAL, PitchPlant
-from pitch_sim.validation import ParameterError
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.core.model import CRITICAL, MARGINAL, OVERDAMPED, UNDERDAMPED, UNSTABLE, PitchPlant
 
 STUDY_C = (0.2, 0.5, 1.0, 1.5, 2.0, 4.0, 10.0)
 

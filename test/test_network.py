@@ -13,15 +13,15 @@ import time
 import numpy as np
 import pytest
 import yaml
-
 from conftest import DOMAIN_ID, wait_for
 from loop_checks import assert_in_phase, recorded
 
-from pitch_sim import dds, launcher
+from pitch_sim.base import dds
 from pitch_sim.commands.run import SELF_CHECK
-from pitch_sim.engine import simulate_scenario
+from pitch_sim.core.scenario import Scenario
 from pitch_sim.netlab import hosts
-from pitch_sim.scenario import Scenario
+from pitch_sim.runs.plan import node_command, recorder_params, ros_environment
+from pitch_sim.sim.engine import simulate_scenario
 
 REASON = hosts.unavailable()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f"needs network namespaces: {REASON}")
@@ -50,11 +50,11 @@ def lab():
 
 def environment():
     """What every host's processes get: the test domain, subnet discovery, the shipped profile."""
-    return launcher.ros_environment(DOMAIN_ID, "subnet", dds.shipped_profile())
+    return ros_environment(DOMAIN_ID, "subnet", dds.shipped_profile())
 
 
 def start_node(processes, host, module, scenario, params=None, name=None):
-    return processes.start(host.command(launcher.node_command(module, scenario, params)),
+    return processes.start(host.command(node_command(module, scenario, params)),
                            name=name or module, env=environment())
 
 
@@ -92,7 +92,7 @@ def test_three_hosts_over_a_lossy_link_match_the_engine(lab, processes, tmp_path
     scenario = scenario_file(tmp_path, 0.5)
     out = tmp_path / "remote.mcap"
     start_node(processes, control, "pd_controller", scenario)
-    recorder = start_node(processes, logger, "recorder", scenario, launcher.recorder_params(out, scenario))
+    recorder = start_node(processes, logger, "recorder", scenario, recorder_params(out, scenario))
     run = start_run(processes, plant, scenario, "--external", "pd_controller,recorder")
     deviation, timeouts = counters(finished_run(run))
     assert deviation == 0.0 and timeouts == 0

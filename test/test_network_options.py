@@ -6,10 +6,9 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import ros_environment
 
-from pitch_sim import dds
+from pitch_sim.base import dds
 
 
 def run(argv, env=None):

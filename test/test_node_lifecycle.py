@@ -13,10 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import ros_environment, wait_for
 
-from pitch_sim.log_reader import read_log
+from pitch_sim.logs.reader import read_log
 
 ROOT = Path(__file__).resolve().parent.parent
 PD = ROOT / "config" / "pd.yaml"
@@ -167,8 +166,8 @@ def _recipe(tmp_path, order):
 
 @pytest.mark.parametrize("order", ["recorder,plant,pd_controller", "plant,pd_controller,recorder"])
 def test_recording_by_hand_keeps_every_state_in_any_start_order(tmp_path, order):
-    from pitch_sim.engine import simulate_scenario
-    from pitch_sim.scenario import Scenario
+    from pitch_sim.core.scenario import Scenario
+    from pitch_sim.sim.engine import simulate_scenario
 
     out, report = _recipe(tmp_path, order)
     states = read_log(out).columns("pitch/state")

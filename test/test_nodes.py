@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import DOMAIN_ID
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -117,8 +116,8 @@ def controlling_probe(ros):
 
 def offline(scenario_path=PD, controller=None, open_loop=False, **plant):
     """Offline engine run of a scenario with plant overrides (and an optional law object)."""
-    from pitch_sim.engine import simulate
-    from pitch_sim.scenario import Scenario, load_params
+    from pitch_sim.core.scenario import Scenario, load_params
+    from pitch_sim.sim.engine import simulate
 
     plant_values, controller_values = load_params(scenario_path)
     scenario = Scenario.from_params({**plant_values, **plant}, None if open_loop else controller_values)
@@ -153,8 +152,8 @@ def test_lockstep_pd_matches_offline_engine(processes, probe):
 
 def test_open_loop_step_steady_state_and_overshoot(processes):
     """Open-loop step U0 = 1 N·m, c = 2 (ζ = 0.707) for 20 s: θ → U0/k, overshoot = engine's metric."""
-    from pitch_sim.evaluation import evaluate
-    from pitch_sim.launcher import run_loop
+    from pitch_sim.response.evaluation import evaluate
+    from pitch_sim.runs.loop import run_loop
 
     scenario, ref = offline(ROOT / "config" / "step_c2.yaml", duration=20.0)
     result = run_loop(ROOT / "config" / "step_c2.yaml", domain_id=DOMAIN_ID, extra_plant_params={"duration": 20.0})
@@ -226,8 +225,8 @@ def _step_once(probe, value, timeout=10.0):
 
 def test_live_parameters_reset_and_pause(processes, controlling_probe):
     """The probe is the controller: every step is checked against Stepper.step with live values."""
-    from pitch_sim.integrator import Stepper
-    from pitch_sim.model import PitchPlant
+    from pitch_sim.core.integrator import Stepper
+    from pitch_sim.core.model import PitchPlant
 
     probe = controlling_probe
     processes.node("plant", params_file=PD, params={"theta0": 0.1, "duration": 0.0, "input.type": "none",
@@ -377,10 +376,10 @@ def test_pitch_sim_run_prints_metrics_and_exact_self_check(tmp_path):
 
 
 def test_parameter_declarations_follow_the_tables(ros):
-    """Descriptors carry unit, range and read-only from pitch_sim.parameters; bad values name the rule."""
-    from pitch_sim import parameters
+    """Descriptors carry unit, range and read-only from pitch_sim.core.parameters; bad values name the rule."""
+    from pitch_sim.base.validation import ParameterError
+    from pitch_sim.core import parameters
     from pitch_sim.nodes.ros_params import coerce, descriptor
-    from pitch_sim.validation import ParameterError
 
     table = {p.name: p for p in parameters.PLANT}
     d = descriptor(table["dt"])
@@ -411,7 +410,7 @@ def test_launch_file_compiles_and_declares_its_arguments():
 
 def test_realtime_mode_steps_on_the_schedule_without_gaps():
     """1 s at 1 kHz in real time: every step published once, stamps k·Δt, loop closed by the PD."""
-    from pitch_sim.launcher import run_loop
+    from pitch_sim.runs.loop import run_loop
 
     result = run_loop(PD, domain_id=DOMAIN_ID, extra_plant_params={"mode": "realtime", "duration": 1.0,
                                                                    "input.time": 0.2})
@@ -427,7 +426,7 @@ def test_realtime_mode_steps_on_the_schedule_without_gaps():
 
 
 def test_lockstep_paced_by_real_time_factor_stays_exact():
-    from pitch_sim.launcher import run_loop
+    from pitch_sim.runs.loop import run_loop
 
     result = run_loop(PD, domain_id=DOMAIN_ID, extra_plant_params={"real_time_factor": 4.0, "duration": 2.5})
     assert result.complete, result.logs

@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from pitch_sim import parameters
-from pitch_sim.command_gate import CommandGate
-from pitch_sim.engine import simulate
-from pitch_sim.inputs import Step
-from pitch_sim.model import PitchPlant
-from pitch_sim.simulation import PlantSimulation
-from pitch_sim.validation import ParameterError
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.core import parameters
+from pitch_sim.core.inputs import Step
+from pitch_sim.core.model import PitchPlant
+from pitch_sim.sim.command_gate import CommandGate
+from pitch_sim.sim.engine import simulate
+from pitch_sim.sim.plant import PlantSimulation
 
 
 def plant_values(**changes):

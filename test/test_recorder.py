@@ -8,12 +8,11 @@ import time
 import numpy as np
 import pytest
 import yaml
-
 from conftest import DOMAIN_ID, wait_for
 
-from pitch_sim import rosbag_schema
-from pitch_sim.log_reader import read_log
-from pitch_sim.validation import LogError
+from pitch_sim.base.validation import LogError
+from pitch_sim.logs import rosbag_schema
+from pitch_sim.logs.reader import read_log
 
 #: A test publisher process: JointState on pitch/state and Float64 on pitch/moment, message k
 #: carries position k, velocity -k, effort k/2, stamp = its wall publish time; optionally a
@@ -86,8 +85,8 @@ def written_counts(text):
 @pytest.fixture(scope="module")
 def lockstep_log(tmp_path_factory):
     """The PD scenario run in lockstep through plant + controller + recorder processes."""
-    from pitch_sim.launcher import run_loop
-    from pitch_sim.resources import config_path
+    from pitch_sim.base.resources import config_path
+    from pitch_sim.runs.loop import run_loop
     path = tmp_path_factory.mktemp("lockstep") / "pd.mcap"
     result = run_loop(config_path("pd"), record=path, domain_id=DOMAIN_ID)
     (path.parent / "logs.txt").write_text("\n".join(f"== {k}\n{v}" for k, v in result.logs.items()))
@@ -242,22 +241,24 @@ def test_sigkill_mid_run_leaves_a_log_analysed_like_a_complete_one(processes, tm
     import subprocess
     from datetime import datetime
 
-    from pitch_sim import launcher, mcap_records
-    from pitch_sim.engine import Trajectory, simulate_scenario
-    from pitch_sim.evaluation import evaluate
-    from pitch_sim.resources import config_path
-    from pitch_sim.scenario import Scenario
+    from pitch_sim.base.resources import config_path
+    from pitch_sim.core.scenario import Scenario
+    from pitch_sim.logs import mcap_records
+    from pitch_sim.response.evaluation import evaluate
+    from pitch_sim.runs.plan import node_command, recorder_params
+    from pitch_sim.sim.engine import simulate_scenario
+    from pitch_sim.sim.trajectory import Trajectory
 
     text = config_path("pd").read_text().replace("duration: 6.0", "duration: 30.0")
     assert "duration: 30.0" in text
     scenario_file = tmp_path / "pd_long.yaml"
     scenario_file.write_text(text)
     out = tmp_path / "killed.mcap"
-    recorder = {**launcher.recorder_params(out, scenario_file), "flush_interval": 0.2}
+    recorder = {**recorder_params(out, scenario_file), "flush_interval": 0.2}
     before = time.time()
-    processes.start(launcher.node_command("pd_controller", scenario_file), name="pd_controller")
-    rec = processes.start(launcher.node_command("recorder", scenario_file, recorder), name="recorder")
-    plant = processes.start(launcher.node_command("plant", scenario_file,
+    processes.start(node_command("pd_controller", scenario_file), name="pd_controller")
+    rec = processes.start(node_command("recorder", scenario_file, recorder), name="recorder")
+    plant = processes.start(node_command("plant", scenario_file,
                                                   {"state_subscribers": 2, "qos_depth": 30001}), name="plant")
     def states_in_file():
         try:

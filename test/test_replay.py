@@ -5,10 +5,9 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import wait_for
 
-from pitch_sim import rosbag_schema
+from pitch_sim.logs import rosbag_schema
 
 N = 200
 PERIOD_NS = 10_000_000  # 100 Hz for 2 s
@@ -137,8 +136,8 @@ def test_replayed_moment_stream_drives_a_plant_open_loop(processes, tmp_path):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    from pitch_sim.integrator import Stepper
-    from pitch_sim.model import PitchPlant
+    from pitch_sim.core.integrator import Stepper
+    from pitch_sim.core.model import PitchPlant
 
     commands = 0.5 + np.arange(1500) / 1000.0  # distinct values, 1 kHz for 1.5 s
     path = tmp_path / "moments.mcap"

@@ -15,10 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import DOMAIN_ID, wait_for
 
-from pitch_sim.log_reader import read_log
+from pitch_sim.logs.reader import read_log
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSING = [name for name, ok in (("ros2", shutil.which("ros2")), ("colcon", shutil.which("colcon")),
@@ -108,8 +107,8 @@ def ros2_seen(ws, text, *args, tries=10):
 
 
 def offline(name, **plant):
-    from pitch_sim.engine import simulate_scenario
-    from pitch_sim.scenario import Scenario, load_params
+    from pitch_sim.core.scenario import Scenario, load_params
+    from pitch_sim.sim.engine import simulate_scenario
 
     plant_values, controller_values = load_params(ROOT / "config" / f"{name}.yaml")
     return simulate_scenario(Scenario.from_params({**plant_values, **plant}, controller_values))

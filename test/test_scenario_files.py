@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from pitch_sim.scenario import Scenario, load_params
-from pitch_sim.validation import ParameterError
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.core.scenario import Scenario, load_params
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = sorted((ROOT / "config").glob("*.yaml"))
@@ -114,10 +114,10 @@ def test_written_scenarios_use_the_any_namespace_form_and_round_trip(tmp_path):
 def test_plant_process_in_a_namespace_runs_the_scenario(processes, ros):
     """``python -m pitch_sim.nodes.plant --ros-args -r __ns:=/uav1 --params-file config/pd.yaml``
     gets the file's parameters (open loop here, so it runs on its own) and publishes under /uav1."""
-    from rcl_interfaces.srv import GetParameters
-    from rclpy.parameter import parameter_value_to_python
     import rclpy
+    from rcl_interfaces.srv import GetParameters
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import parameter_value_to_python
     from sensor_msgs.msg import JointState
 
     from pitch_sim.nodes import topics
@@ -139,7 +139,7 @@ def test_plant_process_in_a_namespace_runs_the_scenario(processes, ros):
         assert spin_until(executor, lambda: len(states) >= 6001, 60), (len(states), plant.log_path.read_text())
         plant_values, _ = load_params(ROOT / "config" / "step_c0.5.yaml", "/uav1")
         offline = Scenario.from_params(plant_values)
-        from pitch_sim.engine import simulate_scenario
+        from pitch_sim.sim.engine import simulate_scenario
         theta = [s[1] for s in states[:6001]]
         assert theta == list(simulate_scenario(offline).theta)
     finally:
@@ -154,8 +154,8 @@ def test_two_namespaced_loops_with_one_clock_owner(processes, ros):
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
-    from pitch_sim.engine import simulate_scenario
     from pitch_sim.nodes import topics
+    from pitch_sim.sim.engine import simulate_scenario
 
     node = rclpy.create_node("fleet_probe", context=ros, start_parameter_services=False)
     executor = SingleThreadedExecutor(context=ros)

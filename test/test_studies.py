@@ -12,7 +12,7 @@ import pytest
 
 from pitch_sim import cli
 from pitch_sim.commands.study import run_studies
-from pitch_sim.model import PitchPlant
+from pitch_sim.core.model import PitchPlant
 from pitch_sim.studies import STUDIES, gains, report
 
 
@@ -121,7 +121,7 @@ def test_regimes_are_right(study):
 
 def test_control_rate_limit_is_the_exact_map_and_the_engine_agrees(study):
     """The stability limit of the sampled PD loop (exact map) and the engine beside it."""
-    from pitch_sim import closed_loop
+    from pitch_sim.core import closed_loop
 
     m = study[1]["control-rate"].metrics
     limit = m["stability_limit_m"]
@@ -225,6 +225,7 @@ def test_via_ros_metrics_equal_offline(tmp_path):
     from dataclasses import replace
 
     from conftest import DOMAIN_ID
+
     from pitch_sim.studies import step_vs_pd, via_ros
 
     label, scenario = step_vs_pd.scenarios()[1]

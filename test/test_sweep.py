@@ -5,15 +5,15 @@ import math
 import numpy as np
 import pytest
 
+from pitch_sim.base.resources import config_path
+from pitch_sim.base.validation import ParameterError
 from pitch_sim.cli import main
-from pitch_sim.resources import config_path
-from pitch_sim.scenario import Scenario
+from pitch_sim.core.inputs import Pulse
+from pitch_sim.core.scenario import Scenario
+from pitch_sim.response.final_value import model_final_value
 from pitch_sim.sweep import space
-from pitch_sim.final_value import model_final_value
-from pitch_sim.inputs import Pulse
 from pitch_sim.sweep.run import member_scenario, run_sweep, simulate_member
 from pitch_sim.sweep.spec import best, meets, parse_spec
-from pitch_sim.validation import ParameterError
 
 FIELDS = ("y_initial", "y_final", "step_size", "overshoot", "undershoot", "peak", "peak_time", "rise_time",
           "settling_time", "iae", "ise", "itae", "effort_abs", "effort_sq", "effort_max", "steady_state_error")

@@ -18,10 +18,10 @@ def add_arguments(parser):
 
 
 def _report(run):
-    from .. import analysis
+    from ..analysis import recorded_run
 
     counts = ", ".join(f"{k}: {v}" for k, v in sorted(run.counts.items()))
-    note = analysis.salvage_note(run)
+    note = recorded_run.salvage_note(run)
     if note:
         print(f"{run.path}: {note}; recovered {run.messages} messages ({counts})")
     else:
@@ -38,19 +38,19 @@ def _report(run):
 
 
 def main(args):
-    from .. import analysis
-    from ..tables import metrics_table
-    from ..validation import LogError, ParameterError
+    from ..analysis import recorded_run
+    from ..analysis.tables import metrics_table
+    from ..base.validation import LogError, ParameterError
 
     scenario = None
     if args.scenario:
-        from ..resources import config_path
-        from ..scenario import Scenario
+        from ..base.resources import config_path
+        from ..core.scenario import Scenario
         scenario = Scenario.from_yaml(config_path(args.scenario))
     paths = list(args.compare) if args.compare else args.logs
     if not paths:
         raise ParameterError("LOG.mcap", "", "give at least one log (or --compare A.mcap B.mcap)")
-    runs = [analysis.load_run(p, scenario=scenario, t_step=args.t_step) for p in paths]
+    runs = [recorded_run.load_run(p, scenario=scenario, t_step=args.t_step) for p in paths]
     labels = []
     for run in runs:
         label = run.name
@@ -61,9 +61,9 @@ def main(args):
     for label, run in zip(labels, runs):
         _report(run)
         try:
-            results[label] = analysis.run_metrics(run)
+            results[label] = recorded_run.run_metrics(run)
         except ParameterError as exc:  # e.g. a salvaged log that holds no step
-            note = analysis.salvage_note(run)
+            note = recorded_run.salvage_note(run)
             raise LogError(f"{run.path}: no step metrics from its states ({exc})"
                            + (f"; {note}" if note else "")) from None
     rows = {label: m.as_dict() for label, m in results.items()}
@@ -85,7 +85,7 @@ def main(args):
             indent=2, default=float))
         written.append(base / "compare.json")
         if not args.no_plots:
-            from .. import plots as figures
+            from ..analysis import plots as figures
             written += figures.save(figures.compare_figure(dict(zip(labels, runs))), base / "compare_response")
             sl = {label: figures.plot_slice(r.t.size) for label, r in zip(labels, runs)}
             written += figures.save(figures.phase_figure({l: (r.theta[sl[l]], r.q[sl[l]]) for l, r in zip(labels, runs)}),
@@ -97,15 +97,15 @@ def main(args):
 
 def write_run_outputs(run, metrics, out, plots=True):
     """metrics.json, series.csv and (optionally) response.png / phase.png into ``out``."""
-    from .. import analysis
+    from ..analysis import recorded_run
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(analysis.summary(run, metrics), indent=2, default=float))
+    (out / "metrics.json").write_text(json.dumps(recorded_run.summary(run, metrics), indent=2, default=float))
     run.write_csv(out / "series.csv")
     written = [out / "metrics.json", out / "series.csv"]
     if plots:
-        from .. import plots as figures
+        from ..analysis import plots as figures
         sl = figures.plot_slice(run.t.size)
         fig = figures.response_figure(run.t[sl], run.theta[sl], run.q[sl], run.moment[sl], metrics.as_dict(),
                                       run.t_step, title=f"{run.name} (recorded)")

@@ -17,9 +17,9 @@ def add_arguments(parser):
 
 
 def main(args):
-    from ..identification import UNITS, fit_figure, identify
-    from ..recorded_series import read_series
-    from ..validation import ParameterError
+    from ..analysis.identification import UNITS, fit_figure, identify
+    from ..analysis.recorded_series import read_series
+    from ..base.validation import ParameterError
 
     truth = None
     if args.true:
@@ -68,7 +68,7 @@ def main(args):
         Path(args.json).write_text(json.dumps(data, indent=2, default=float))
         print(f"wrote {args.json}")
     if args.plot:
-        from ..plots import save
+        from ..analysis.plots import save
 
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
         for path in save(fit_figure(series, result), args.plot, formats=("png", "svg")):

@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ..validation import ParameterError
+from ..base.validation import ParameterError
 
 #: The self-check line ``main`` prints (benchmarks and tests read their numbers with it).
 SELF_CHECK = re.compile(r"max \|θ_ros − θ_offline\| = (?P<deviation>\S+) rad over (?P<states>\d+) states; "
@@ -54,7 +54,7 @@ def write_params_file(args, path):
     """The scenario file with the command-line overrides applied, every plant parameter kept."""
     import yaml
 
-    from ..scenario import params_document
+    from ..core.scenario import params_document
     from .simulate import scenario_params
 
     _, plant_values, controller_values = scenario_params(args)
@@ -64,12 +64,13 @@ def write_params_file(args, path):
 def main(args):
     import numpy as np
 
-    from ..engine import simulate_scenario
-    from ..evaluation import evaluate
-    from ..integrator import check_dt
-    from .. import dds
-    from ..launcher import check_network, pick_domain_id, run_loop
-    from ..tables import metrics_table
+    from ..analysis.tables import metrics_table
+    from ..base import dds
+    from ..core.integrator import check_dt
+    from ..response.evaluation import evaluate
+    from ..runs.loop import run_loop
+    from ..runs.plan import check_network, pick_domain_id
+    from ..sim.engine import simulate_scenario
     from .simulate import load_scenario, write_outputs
 
     scenario = load_scenario(args)

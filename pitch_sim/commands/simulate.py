@@ -3,7 +3,7 @@
 import json
 from pathlib import Path
 
-from ..validation import ParameterError
+from ..base.validation import ParameterError
 
 #: Command-line overrides: flag -> (node, parameter).
 OVERRIDES = {
@@ -21,7 +21,7 @@ def add_scenario_arguments(parser):
     """Scenario file plus per-parameter overrides (shared with ``pitch-sim run``)."""
     parser.add_argument("scenario", nargs="?", default="pd",
                         help="scenario YAML (a path, or a name in config/: pd, step_c0.5, ...); default: pd")
-    from .. import parameters
+    from ..core import parameters
 
     tables = {"plant": {p.name: p for p in parameters.PLANT},
               "controller": {p.name: p for p in parameters.CONTROLLER}}
@@ -36,8 +36,8 @@ def add_scenario_arguments(parser):
 
 def scenario_params(args):
     """(path, plant values, controller values or None): the scenario file plus the overrides."""
-    from ..resources import config_path
-    from ..scenario import load_params
+    from ..base.resources import config_path
+    from ..core.scenario import load_params
 
     path = config_path(args.scenario)
     plant_values, controller_values = load_params(path)
@@ -57,7 +57,7 @@ def scenario_params(args):
 
 def load_scenario(args):
     """Scenario from ``args.scenario`` with the command-line overrides applied."""
-    from ..scenario import Scenario
+    from ..core.scenario import Scenario
 
     path, plant_values, controller_values = scenario_params(args)
     scenario = Scenario.from_params(plant_values, controller_values, name=Path(path).stem)
@@ -77,8 +77,8 @@ def add_arguments(parser):
 
 def write_outputs(scenario, trajectory, metrics, out, plots=True, label="offline"):
     """Write trajectory.csv, metrics.json and (optionally) response/phase PNGs into ``out``."""
-    from .. import plots as figures
-    from ..evaluation import scenario_step
+    from ..analysis import plots as figures
+    from ..response.evaluation import scenario_step
 
     out.mkdir(parents=True, exist_ok=True)
     trajectory.write_csv(out / "trajectory.csv")
@@ -101,10 +101,10 @@ def write_outputs(scenario, trajectory, metrics, out, plots=True, label="offline
 
 
 def main(args):
-    from ..engine import simulate_scenario
-    from ..evaluation import evaluate
-    from ..integrator import check_dt
-    from ..tables import metrics_table
+    from ..analysis.tables import metrics_table
+    from ..core.integrator import check_dt
+    from ..response.evaluation import evaluate
+    from ..sim.engine import simulate_scenario
 
     scenario = load_scenario(args)
     c = scenario.controller

@@ -31,8 +31,8 @@ def add_arguments(parser):
 
 
 def main(args):
-    from ..resources import config_path
-    from ..scenario import Scenario
+    from ..base.resources import config_path
+    from ..core.scenario import Scenario
     from ..sweep import report, space
     from ..sweep.run import recheck, run_sweep
     from ..sweep.spec import best, meets, metric_name, parse_spec, summary

@@ -1,1 +1,10 @@
-"""ROS 2 nodes of pitch_sim: plant, controllers, recorder and their shared topic contract."""
+"""nodes: the ROS 2 nodes and their executables (``ros2 run pitch_sim <name>``).
+
+Each node is a thin shell over named ROS-free parts: ``plant`` (over ``sim.plant``,
+``sim.command_gate``, ``sim.command_mux``, with the timing policies ``lockstep`` and
+``realtime``), ``pd_controller`` (over ``core.control``), ``recorder`` (over ``logs.writer`` and
+``logs.completeness``), ``replay`` (over ``logs.reader``), ``composed`` (the loop's nodes in one
+process) and ``collector`` (what pitch-sim run receives). ``topics`` is the topic contract,
+``ros_params`` declares the parameter tables of ``core.parameters``, ``spin``/``stop``/``entry``
+are the common main. May import ``base``, ``core``, ``response``, ``sim`` and ``logs``.
+"""

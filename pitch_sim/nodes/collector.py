@@ -17,9 +17,9 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
-from ..completeness import state_stamp
-from ..engine import Trajectory
-from ..cdr_layouts import joint_state_layout
+from ..logs.cdr_layouts import joint_state_layout
+from ..logs.completeness import state_stamp
+from ..sim.trajectory import Trajectory
 from . import topics
 from .plant_diagnostics import plant_values
 

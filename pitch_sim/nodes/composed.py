@@ -22,18 +22,17 @@ import time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from .. import parameters
-from ..log_writer import RecorderError
-from ..validation import ParameterError
+from ..base.validation import ParameterError
+from ..core import parameters
+from ..logs.writer import RecorderError
+from . import topics
+from .lockstep import Lockstep
 from .pd_controller import PDController
 from .plant import Plant
 from .recorder import Recorder
 from .spin import begin, help_text
 from .stop import ignore_from_now
-from . import topics
 from .topics import SAMPLE, STATE
-from .lockstep import Lockstep
-
 
 
 def node_args(ros_args):
@@ -115,38 +114,6 @@ class Composition:
         self.executor.shutdown()
         for node in self.nodes:
             node.destroy_node()
-
-
-def run_in_process(plan, record=None):
-    """``pitch-sim run --composed``: a launcher.RunPlan through a Composition in this process,
-    with a Collector peer; returns a launcher.LoopResult."""
-    from ..launcher import LoopResult, recorder_params, ros_args
-    from .collector import Collector
-
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=plan.domain)
-    for name in ("plant", "pd_controller", "recorder", "pitch_sim_collector"):
-        # as with separate processes, whose output pitch-sim shows only on failure: warnings and errors
-        rclpy.logging.set_logger_level(name, rclpy.logging.LoggingSeverity.WARN)
-    names = ["plant"] + (["pd_controller"] if plan.closed_loop else []) + (["recorder"] if record else [])
-    composition = None
-    try:
-        composition = Composition(
-            context, plant_args=ros_args(plan.scenario_path, plan.plant_params),
-            controller_args=ros_args(plan.scenario_path, remaps=plan.controller_remaps) if plan.closed_loop else None,
-            recorder_args=None if record is None else ros_args(
-                params=recorder_params(record, plan.scenario_path, plan.closed_loop)),
-            collector=lambda ctx: Collector(plan.depth, context=ctx, use_global_arguments=False))
-        composition.spin(timeout=plan.timeout)
-        collector = composition.collector
-        diagnostics = {k: str(v) for k, v in composition.plant.diagnostics().items()}
-        code = 0 if composition.plant.finished else 1
-    finally:
-        if composition is not None:
-            composition.close()
-        rclpy.try_shutdown(context=context)
-    return LoopResult(collector.trajectory(), diagnostics, {"composed": code}, plan.domain,
-                      collector.received() == plan.n_steps + 1, {"composed": "nodes: " + ", ".join(names)})
 
 
 def parse_args(argv):

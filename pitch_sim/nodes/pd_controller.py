@@ -14,9 +14,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from .. import parameters
-from ..control import PDController as Law
-from ..validation import ParameterError, finite
+from ..base.validation import ParameterError, finite
+from ..core import parameters
+from ..core.control import PDController as Law
 from . import topics
 from .ros_params import ParameterSet
 from .spin import spin_node

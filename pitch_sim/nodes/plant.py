@@ -2,7 +2,7 @@
 
 The named parts, each in its own module:
 
-* ``simulation.PlantSimulation`` (ROS-free): x_n = [θ_n, q_n], t_n, input(t_n), the step
+* ``sim.plant.PlantSimulation`` (ROS-free): x_n = [θ_n, q_n], t_n, input(t_n), the step
   function ``Stepper.step`` (the offline engine's), duration, control period;
 * ``command_gate.CommandGate`` (ROS-free): validation, limits, timeout policy, counters;
 * ``command_mux.CommandMux`` (ROS-free): the command inputs (``command_inputs``: topics by
@@ -35,10 +35,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 
-from .. import parameters
-from ..command_gate import CommandGate
-from ..command_mux import CommandMux
-from ..simulation import PlantSimulation
+from ..core import parameters
+from ..sim.command_gate import CommandGate
+from ..sim.command_mux import CommandMux
+from ..sim.plant import PlantSimulation
 from . import topics
 from .command_inputs import CommandInputs
 from .lockstep import Lockstep

@@ -1,7 +1,7 @@
 """recorder node: writes the loop's topics to an MCAP file that rosbag2 (Jazzy) plays.
 
-The parts: ``topic_finder`` (which topics, subscribed when), ``pitch_sim.log_writer`` (the file:
-layout, never overwriting, flushing) and ``pitch_sim.completeness`` (what the recording is
+The parts: ``topic_finder`` (which topics, subscribed when), ``pitch_sim.logs.writer`` (the file:
+layout, never overwriting, flushing) and ``pitch_sim.logs.completeness`` (what the recording is
 missing, from the publishers' sequence numbers and the states' steps). This node wires them:
 each raw message is accounted, then written unchanged (log_time = receive time [ns],
 publish_time = source timestamp [ns], sequence = the publisher's sequence number).
@@ -29,10 +29,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
-from .. import parameters
-from ..completeness import Completeness, state_stamp
-from ..log_writer import LogWriter, RecorderError
-from ..validation import ParameterError
+from ..base.validation import ParameterError
+from ..core import parameters
+from ..logs.completeness import Completeness, state_stamp
+from ..logs.writer import LogWriter, RecorderError
 from .plant_diagnostics import plant_values
 from .spin import begin
 from .stop import ignore_from_now
@@ -58,7 +58,7 @@ class Recorder(Node):
         from rclpy.clock import Clock, ClockType
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-        from ..scenario import load_params
+        from ..core.scenario import load_params
         from .ros_params import ParameterSet
         from .topic_finder import TopicFinder
 
@@ -119,7 +119,7 @@ class Recorder(Node):
 
     def _register(self, stats):
         """Channel of a topic, with the QoS and type hash of its publishers now in the graph."""
-        from .. import rosbag_schema
+        from ..logs import rosbag_schema
 
         infos = [i for i in self.get_publishers_info_by_topic(stats.topic) if i.topic_type == stats.type_name]
         qos = [rosbag_schema.qos_from_rclpy(i.qos_profile) for i in infos]

@@ -18,8 +18,8 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .. import parameters
-from ..validation import LogError, ParameterError
+from ..base.validation import LogError, ParameterError
+from ..core import parameters
 from .ros_params import ParameterSet
 from .spin import begin
 from .stop import ignore_from_now
@@ -46,10 +46,10 @@ def parse_remaps(entries):
 
 def load_messages(path, topics=(), publish_clock=True, start_offset=0.0):
     """(channels {topic: type}, [(log_time_ns, topic, bytes)] in log-time order, salvage note
-    or None) of a log, read by ``log_reader`` (a damaged or incomplete log gives what it
+    or None) of a log, read by ``logs.reader`` (a damaged or incomplete log gives what it
     still holds, and the note says what it lost; LogError when nothing can be read).
     Channels whose type is not installed here are left out unless asked for by name."""
-    from ..log_reader import Series, read_log
+    from ..logs.reader import Series, read_log
 
     wanted = {"/" + t.lstrip("/") for t in topics if t}
     log = read_log(path, raw=True)

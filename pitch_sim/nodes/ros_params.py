@@ -1,4 +1,4 @@
-"""ROS parameters declared from the ``pitch_sim.parameters`` tables, with validated live updates.
+"""ROS parameters declared from the ``pitch_sim.core.parameters`` tables, with validated live updates.
 
 ``ParameterSet(node, table, apply)`` declares every ``Param`` with a ParameterDescriptor
 (description with unit and rule, FloatingPointRange/IntegerRange when both bounds are finite,
@@ -16,11 +16,10 @@ a string) is refused with the spelling that works (``1.0e+6``).
 
 import math
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-from ..validation import ParameterError
+from ..base.validation import ParameterError
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,

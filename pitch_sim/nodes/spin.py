@@ -17,7 +17,8 @@
 import os
 import sys
 
-from .stop import ignore_from_now, install as install_stop
+from .stop import ignore_from_now
+from .stop import install as install_stop
 
 #: Longest time [s] the spin loop blocks before it looks at the stop request.
 POLL = 0.1
@@ -61,8 +62,8 @@ def begin(argv, name, summary, table):
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from .. import dds
-    from ..validation import ParameterError
+    from ..base import dds
+    from ..base.validation import ParameterError
 
     if help_requested(argv):
         print_help(help_text(name, summary, {"parameters": table}))
@@ -88,7 +89,7 @@ def spin_node(node_class, name, args=None, table=(), summary=""):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from ..validation import ParameterError
+    from ..base.validation import ParameterError
 
     stop = begin(list(sys.argv if args is None else args), name, summary, table)
     if stop is None:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model import PitchPlant
+from ..core.model import PitchPlant
 
 #: The study's airframe: I = 1 kg·m², k = 2 N·m/rad (c varies), step U0 = 1 N·m at t = 2 s.
 INERTIA = 1.0
@@ -163,7 +163,7 @@ class StudyResult:
 
 def save_figure(fig, out_dir, name):
     """Write out_dir/name.png and .svg; return 'name.png'."""
-    from .. import plots
+    from ..analysis import plots
 
     plots.save(fig, out_dir / name, formats=("png", "svg"))
     return f"{name}.png"
@@ -210,7 +210,7 @@ def theoretical_peak_time(plant):
 
 def exact_step_metrics(plant, moment=STEP_MOMENT, duration=200.0, dt=1e-3, **options):
     """Step metrics of the closed-form step response from rest (t_step = 0) on a fine grid."""
-    from ..metrics import step_metrics
+    from ..response.metrics import step_metrics
 
     t = np.arange(int(round(duration / dt)) + 1) * dt
     theta, _ = plant.step_response(t, moment, 0.0)

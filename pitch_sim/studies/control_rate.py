@@ -16,12 +16,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..closed_loop import loop_eigenvalues
-from ..engine import simulate_scenario
-from ..evaluation import evaluate
-from ..final_value import model_final_value
-from ..resources import config_path
-from ..scenario import Scenario
+from ..base.resources import config_path
+from ..core.closed_loop import loop_eigenvalues
+from ..core.scenario import Scenario
+from ..response.evaluation import evaluate
+from ..response.final_value import model_final_value
+from ..sim.engine import simulate_scenario
 from .common import StudyResult, Table, save_figure, theoretical_overshoot
 
 NAME = "control-rate"

@@ -6,7 +6,7 @@ log-log slope is the observed order (theory 4); the reference line is C·Δt⁴.
 
 import numpy as np
 
-from ..convergence import VALIDATION_PLANT, convergence_study
+from ..sim.convergence import VALIDATION_PLANT, convergence_study
 from .common import StudyResult, Table, save_figure
 
 NAME = "convergence"

@@ -14,15 +14,30 @@ window (60 s after the step) in which every case settles.
 
 import numpy as np
 
-from ..engine import sweep
-from ..final_value import model_final_value
-from ..inputs import Step
-from ..metrics import step_metrics_batch
-from ..scenario import Scenario
-from .common import (INERTIA, STEP_MOMENT, STEP_TIME, STIFFNESS, STUDY_DT, STUDY_DURATION,
-                     Discrepancy, StudyResult, Table, damping_set, exact_step_metrics,
-                     none_if_nan, save_figure, settling_cell, study_plant, theoretical_overshoot,
-                     theoretical_peak_time)
+from ..core.inputs import Step
+from ..core.scenario import Scenario
+from ..response.final_value import model_final_value
+from ..response.metrics import step_metrics_batch
+from ..sim.engine import sweep
+from .common import (
+    INERTIA,
+    STEP_MOMENT,
+    STEP_TIME,
+    STIFFNESS,
+    STUDY_DT,
+    STUDY_DURATION,
+    Discrepancy,
+    StudyResult,
+    Table,
+    damping_set,
+    exact_step_metrics,
+    none_if_nan,
+    save_figure,
+    settling_cell,
+    study_plant,
+    theoretical_overshoot,
+    theoretical_peak_time,
+)
 
 NAME = "damping"
 TITLE = "Damping: open-loop step response"

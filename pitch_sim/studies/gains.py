@@ -12,16 +12,15 @@ import math
 
 import numpy as np
 
-from ..control import PDController
-from ..engine import simulate_scenario
-from ..evaluation import evaluate
-from ..inputs import Step
-from ..scenario import Scenario
+from ..core.control import PDController
+from ..core.inputs import Step
+from ..core.scenario import Scenario
+from ..response.evaluation import evaluate
+from ..sim.engine import simulate_scenario
 from ..sweep.run import run_sweep
 from ..sweep.space import Axis
 from ..sweep.spec import best, meets, parse_spec
-from .common import (INERTIA, STEP_MOMENT, STEP_TIME, STIFFNESS, StudyResult, Table, save_figure,
-                     study_plant)
+from .common import INERTIA, STEP_MOMENT, STEP_TIME, STIFFNESS, StudyResult, Table, save_figure, study_plant
 
 NAME = "gains"
 TITLE = "PD gain maps"

@@ -7,10 +7,21 @@ Crossings = sign changes of θ − θ_eq (0 for ζ ≥ 1); distance = |(θ − �
 
 import numpy as np
 
-from ..engine import sweep
-from ..inputs import Step
-from .common import (INERTIA, STEP_MOMENT, STEP_TIME, STIFFNESS, STUDY_DURATION, Discrepancy,
-                     StudyResult, Table, damping_set, save_figure, study_plant)
+from ..core.inputs import Step
+from ..sim.engine import sweep
+from .common import (
+    INERTIA,
+    STEP_MOMENT,
+    STEP_TIME,
+    STIFFNESS,
+    STUDY_DURATION,
+    Discrepancy,
+    StudyResult,
+    Table,
+    damping_set,
+    save_figure,
+    study_plant,
+)
 
 NAME = "phase"
 TITLE = "Phase portraits"

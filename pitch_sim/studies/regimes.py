@@ -9,10 +9,19 @@ Since t_s·ω_n depends on ζ only, a 1-D scan in ζ gives the damping ratio of 
 
 import numpy as np
 
-from ..engine import sweep
-from ..inputs import Step
-from .common import (INERTIA, STEP_MOMENT, STIFFNESS, STUDY_DAMPINGS, Discrepancy, StudyResult, Table,
-                     save_figure, theoretical_overshoot)
+from ..core.inputs import Step
+from ..sim.engine import sweep
+from .common import (
+    INERTIA,
+    STEP_MOMENT,
+    STIFFNESS,
+    STUDY_DAMPINGS,
+    Discrepancy,
+    StudyResult,
+    Table,
+    save_figure,
+    theoretical_overshoot,
+)
 
 NAME = "regimes"
 TITLE = "Damping regimes over (c, k)"

@@ -7,10 +7,10 @@ against the final value of ``final_value`` (model → estimated → last sample)
 names it and its source.
 """
 
-from ..engine import simulate_scenario
-from ..evaluation import evaluate, scenario_step
-from ..resources import shipped_scenarios
-from ..scenario import Scenario
+from ..base.resources import shipped_scenarios
+from ..core.scenario import Scenario
+from ..response.evaluation import evaluate, scenario_step
+from ..sim.engine import simulate_scenario
 from .common import StudyResult, Table
 
 NAME = "scenarios"

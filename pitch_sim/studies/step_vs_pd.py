@@ -15,14 +15,13 @@ which is the final value every metric is judged against (``final_value``, source
 import math
 from dataclasses import replace
 
-from ..control import PDController
-from ..engine import simulate_scenario
-from ..evaluation import evaluate, scenario_step
-from ..final_value import model_final_value
-from ..resources import config_path
-from ..scenario import Scenario
-from .common import (Discrepancy, StudyResult, Table, save_figure, settling_cell,
-                     theoretical_overshoot)
+from ..base.resources import config_path
+from ..core.control import PDController
+from ..core.scenario import Scenario
+from ..response.evaluation import evaluate, scenario_step
+from ..response.final_value import model_final_value
+from ..sim.engine import simulate_scenario
+from .common import Discrepancy, StudyResult, Table, save_figure, settling_cell, theoretical_overshoot
 
 NAME = "step-vs-pd"
 TITLE = "Open-loop step vs PD control"

@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-from ..engine import simulate
-from ..integrator import max_stable_dt, rk4_amplification
+from ..core.integrator import max_stable_dt, rk4_amplification
+from ..sim.engine import simulate
 from .common import Discrepancy, StudyResult, Table, save_figure, study_plant
 
 NAME = "timestep"

@@ -1,7 +1,7 @@
 """``pitch-sim study --via-ros``: the damping and step-vs-PD scenarios through the real node loop.
 
 Each scenario runs through plant (and pd_controller) processes in lockstep via
-``launcher.run_loop`` with the recorder writing DIR/via_ros/<scenario>.mcap; the θ, q and step
+``runs.loop.run_loop`` with the recorder writing DIR/via_ros/<scenario>.mcap; the θ, q and step
 metrics received live and those read back from the log are compared with the offline engine's. The last sample's moment is not
 published by the node loop (it would act after the run), so both sides use moment[N] =
 moment[N-1] for the effort metrics. Scenarios without a config file are written with
@@ -15,10 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..engine import Trajectory, simulate_scenario
-from ..evaluation import evaluate
-from ..resources import config_path
-from ..scenario import Scenario
+from ..base.resources import config_path
+from ..core.scenario import Scenario
+from ..response.evaluation import evaluate
+from ..sim.engine import simulate_scenario
+from ..sim.trajectory import Trajectory
 from . import step_vs_pd
 from .common import critical_damping
 
@@ -73,7 +74,7 @@ def _metric_differences(m_off, m_other):
 
 def compare_log(path, scenario, offline, m_off):
     """The recorded MCAP log of a run against the offline run: samples, max |Δθ|, metrics."""
-    from ..analysis import load_run
+    from ..analysis.recorded_run import load_run
 
     try:
         run = load_run(path, scenario=scenario)
@@ -90,7 +91,7 @@ def compare_log(path, scenario, offline, m_off):
 
 def compare_one(label, path, scenario, domain_id=None, record=None, composed=False):
     """Offline vs node-loop comparison of one scenario (and of its log when ``record``)."""
-    from ..launcher import run_loop
+    from ..runs.loop import run_loop
 
     offline = simulate_scenario(scenario)
     result = run_loop(path, domain_id=domain_id, record=record, composed=composed)
@@ -121,10 +122,10 @@ def compare_one(label, path, scenario, domain_id=None, record=None, composed=Fal
 def compare(out_dir, domain_id=None, progress=print, composed=False):
     """Run every case through the node loop (separate processes, or ``composed`` in one
     process); {"cases": {label: row}, "all_equal", "layout", ...}."""
-    try:
-        from .. import launcher  # noqa: F401
-    except ImportError as exc:
-        return {"error": f"the node loop is not available ({exc})", "cases": {}, "all_equal": False}
+    import importlib.util
+
+    if importlib.util.find_spec("rclpy") is None:
+        return {"error": "the node loop is not available (no module named 'rclpy')", "cases": {}, "all_equal": False}
     rows = {}
     log_dir = Path(out_dir) / "via_ros"
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -157,8 +158,8 @@ NOISE_THETA, NOISE_Q, NOISE_SEED = 1e-3, 2e-3, 5
 def identify_recorded(path, scenario):
     """Identification on the recorded MCAP of the PD run, as recorded (the node loop has no
     sensor noise) and with seeded white noise (σ_θ = 1 mrad, σ_q = 2 mrad/s) added."""
-    from ..identification import Series, identify
-    from ..recorded_series import read_mcap
+    from ..analysis.identification import Series, identify
+    from ..analysis.recorded_series import read_mcap
 
     truth = {"inertia": scenario.plant.inertia, "damping": scenario.plant.damping,
              "stiffness": scenario.plant.stiffness}

@@ -3,4 +3,5 @@
 ``space`` (what varies), ``run`` (members, final values from ``final_value``, results),
 ``kernel`` (the loop, compiled) with ``running`` (its running metrics), ``scheduler`` (blocks
 on Dask), ``spec`` (acceptance, summary, best member) and ``report`` (tables, figures).
+ROS-free; may import ``base``, ``core``, ``response``, ``sim`` and ``analysis``.
 """

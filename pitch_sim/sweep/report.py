@@ -68,8 +68,9 @@ def _json(value):
 
 def figures(sweep, ok, best, out, conditions=()):
     """Heat maps of a 2-D grid, metric curves of a 1-D grid, histograms otherwise (Monte Carlo)."""
-    from .. import plots  # noqa: F401  (selects the Agg backend)
     import matplotlib.pyplot as plt
+
+    from ..analysis import plots  # noqa: F401  (selects the Agg backend)
 
     if len(sweep.grid) == 2 and not sweep.random:
         fig = _heat_maps(plt, sweep, ok, best)

@@ -13,13 +13,13 @@ import time
 
 import numpy as np
 
-from ..closed_loop import STABILITY_MARGIN
-from ..evaluation import scenario_step
-from ..final_value import MODEL_CASES, SATURATED, model_equilibrium
-from ..inputs import Zero
-from ..integrator import rk4_coefficients
-from ..metrics import ZERO_STEP_RTOL, step_window
-from ..validation import ParameterError
+from ..base.validation import ParameterError
+from ..core.closed_loop import STABILITY_MARGIN
+from ..core.inputs import Zero
+from ..core.integrator import rk4_coefficients
+from ..response.evaluation import scenario_step
+from ..response.final_value import MODEL_CASES, SATURATED, model_equilibrium
+from ..response.metrics import ZERO_STEP_RTOL, step_window
 from . import kernel, space
 from .scheduler import compute_blocks
 
@@ -217,8 +217,8 @@ def _judge_no_step(results, index, members, grid_args, controlled, y_final, targ
 
 def member_scenario(sweep, index):
     """The Scenario of one member (for ``engine.simulate``)."""
-    from ..control import PDController
-    from ..model import PitchPlant
+    from ..core.control import PDController
+    from ..core.model import PitchPlant
 
     m = {k: float(v[index]) for k, v in sweep.members.items()}
     base = sweep.scenario
@@ -235,8 +235,8 @@ def member_scenario(sweep, index):
 def simulate_member(sweep, index):
     """One member the way ``pitch-sim simulate`` runs it: engine.simulate, then
     evaluation.evaluate (final-value rule, step_metrics); the StepMetrics as a dict."""
-    from ..engine import simulate_scenario
-    from ..evaluation import evaluate
+    from ..response.evaluation import evaluate
+    from ..sim.engine import simulate_scenario
 
     scenario = member_scenario(sweep, index)
     return evaluate(scenario, simulate_scenario(scenario), **METRIC_OPTIONS).as_dict()

@@ -7,7 +7,7 @@ address ``tcp://host:port``, or a ``distributed.Client``. Progress: a tqdm bar t
 once the sweep runs longer than a second, or a callable(done, total).
 """
 
-from ..validation import ParameterError
+from ..base.validation import ParameterError
 from . import kernel
 
 

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import parameters
-from ..validation import ParameterError
+from ..base.validation import ParameterError
+from ..core import parameters
 
 #: name -> (flag, node table, parameter name in that table).
 PARAMETERS = {

@@ -14,7 +14,7 @@ import re
 
 import numpy as np
 
-from ..validation import ParameterError
+from ..base.validation import ParameterError
 
 #: The default spec: at most 5 % overshoot (and, as for every spec, stable and settled).
 DEFAULT_SPEC = "overshoot<=5"

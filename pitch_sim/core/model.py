@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .validation import ParameterError, finite, positive
+from ..base.validation import ParameterError, finite, positive
 
 #: |ζ − 1| at or below this counts as critically damped.
 CRITICAL_TOLERANCE = 1e-9

@@ -18,7 +18,7 @@ def share_dirs():
     except ImportError:
         pass
     dirs.append(Path(sys.prefix) / "share" / PACKAGE)
-    dirs.append(Path(__file__).resolve().parent.parent)
+    dirs.append(Path(__file__).resolve().parents[2])  # the source tree (pitch_sim/base/resources.py)
     return dirs
 
 

@@ -6,35 +6,16 @@ Sampling convention (shared with the plant node): t_n = n·Δt; the moment u_n a
 trajectory is the moment that would be applied at the final state.
 """
 
-import csv
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from .closed_loop import control_period_steps
-from .inputs import Zero
-from .integrator import BatchStepper, Stepper
-from .metrics import step_metrics_batch
-from .validation import ParameterError, positive
-
-
-@dataclass
-class Trajectory:
-    """Sampled run: t [s], theta [rad], q [rad/s], moment [N·m] (applied from t_n)."""
-
-    t: np.ndarray
-    theta: np.ndarray
-    q: np.ndarray
-    moment: np.ndarray
-
-    def write_csv(self, path):
-        """Write columns t,theta,q,moment with full float precision."""
-        with open(path, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["t", "theta", "q", "moment"])
-            for row in zip(self.t, self.theta, self.q, self.moment):
-                w.writerow([repr(float(v)) for v in row])
+from ..base.validation import ParameterError, positive
+from ..core.closed_loop import control_period_steps
+from ..core.inputs import Zero
+from ..core.integrator import BatchStepper, Stepper
+from ..response.metrics import step_metrics_batch
+from .trajectory import Trajectory
 
 
 def _count_steps(dt, duration):
@@ -122,7 +103,7 @@ def sweep(inertia=1.0, damping=0.5, stiffness=2.0, kp=0.0, kd=0.0, theta_ref=0.0
         t_step = float(getattr(inputs, "time", 0.0))
     bias = flat[6] * flat[5] + flat[3] * flat[5]
     if isinstance(final_value, str) or isinstance(reference, str):
-        from .final_value import model_equilibrium  # the one rule (NaN where the loop has no final value)
+        from ..response.final_value import model_equilibrium  # the one rule (NaN where the loop has no final value)
         theory = model_equilibrium(flat[0], flat[1], flat[2], dt, kp=flat[3], kd=flat[4], theta_ref=flat[5],
                                    feedforward_stiffness=flat[6], final_moment=float(u_in[-1]))["value"]
     else:

@@ -2,7 +2,7 @@
 
 ``read_log(path)`` maps the file, checks it can be a log (a file that cannot — missing, a
 directory, not a regular file, unreadable, empty, no MCAP magic — is a ``LogError`` naming
-it and what is wrong) and reads it with ``log_salvage`` (the salvage rules, every read
+it and what is wrong) and reads it with ``salvage`` (the salvage rules, every read
 bounds-checked by ``mcap_records``). The ``Log`` holds the channels, each channel's decoded
 ``Series`` (numpy columns of the fixed-layout types, raw CDR of the others, see
 ``cdr_layouts``), the metadata records, and ``problems``: one line per thing that was
@@ -13,10 +13,10 @@ import mmap
 import stat
 from pathlib import Path
 
+from ..base.validation import LogError
 from .cdr_layouts import CLOCK, FLOAT64, JOINT_STATE, GenericDecoder, Series
-from .log_salvage import ChannelInfo, Salvage
 from .mcap_records import MAGIC
-from .validation import LogError
+from .salvage import ChannelInfo, Salvage
 
 __all__ = ["CLOCK", "FLOAT64", "JOINT_STATE", "ChannelInfo", "Log", "LogError", "Series", "read_log"]
 

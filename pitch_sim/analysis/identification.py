@@ -24,8 +24,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .integrator import rk4_map
-from .validation import ParameterError
+from ..base.validation import ParameterError
+from ..core.integrator import rk4_map
 
 #: Relative tolerance on the uniformity of the sample times.
 UNIFORM_RTOL = 1e-6

@@ -30,12 +30,12 @@ from pathlib import Path
 
 import yaml
 
+from ..base.validation import ParameterError, positive
 from . import parameters
 from .closed_loop import control_period_steps
 from .control import PDController
 from .inputs import Zero, describe_input, make_input
 from .model import PitchPlant
-from .validation import ParameterError, positive
 
 PLANT_NODE = "plant"
 CONTROLLER_NODE = "pd_controller"

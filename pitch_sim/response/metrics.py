@@ -9,7 +9,7 @@ Definitions (one response y over sample times t, step at t_step):
   these. Its length is T = t[-1] − t_step [s].
 * y_initial defaults to y at t_step, linearly interpolated (the first sample when
   t_step ≤ t[0]); y_final is ``final_value``. The commands always supply it by the rule of
-  ``pitch_sim.final_value`` (model → estimated → last sample) through
+  ``pitch_sim.response.final_value`` (model → estimated → last sample) through
   ``evaluation.evaluate``/``judge``; called bare, y_final falls back to the last sample
   (StepMetrics.final_value_source = "last_sample", else "given"). Step size
   Δ = y_final − y_initial (signed), s = sign(Δ).
@@ -40,7 +40,7 @@ Definitions (one response y over sample times t, step at t_step):
   the window intervals): effort_abs = Σ|u_i|(t_{i+1} − t_i) [N·m·s],
   effort_sq = Σu_i²(t_{i+1} − t_i) [N²·m²·s], effort_max = max_window |u| [N·m].
 
-Bad input raises :class:`~pitch_sim.validation.ParameterError` naming the argument:
+Bad input raises :class:`~pitch_sim.base.validation.ParameterError` naming the argument:
 t not 1-D or not strictly increasing, shape mismatches, NaN/inf (with the first bad
 index), fewer than 3 window samples, t_step outside [t[0], t[-1]), a zero step size
 (|Δ| ≤ 1e-12·max(1, max|y|), naming the batch member), settling_band not in (0, 1),
@@ -62,7 +62,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .validation import ParameterError, finite
+from ..base.validation import ParameterError, finite
 
 #: Samples with t ≥ t_step − WINDOW_EPS are in the post-step window [s].
 WINDOW_EPS = 1e-9

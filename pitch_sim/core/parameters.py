@@ -9,8 +9,6 @@ drives ``ros2 run`` and the offline engine.
 import math
 from dataclasses import dataclass
 
-from .mcap_records import MAX_CHUNK_BYTES
-
 
 @dataclass(frozen=True)
 class Param:
@@ -105,6 +103,8 @@ CONTROLLER = (
 
 RECORDER_TOPICS = ["pitch/state", "pitch/moment", "pitch/reference", "/clock", "/diagnostics"]
 COMPRESSIONS = ("zstd", "lz4", "none")
+#: Largest ``chunk_size`` of the recorder [bytes] (a log reader accepts chunks up to 4× this).
+CHUNK_SIZE_MAX = 1 << 26
 IF_EXISTS = ("error", "suffix")
 
 RECORDER = (
@@ -116,7 +116,7 @@ RECORDER = (
     Param("flush_interval", 1.0, "s", "Write the open chunk and flush the file this often (a SIGKILL loses at "
           "most this)", 0.01, 3600.0, live=False),
     Param("compression", "zstd", "", "Chunk compression", choices=COMPRESSIONS, live=False),
-    Param("chunk_size", 1 << 20, "bytes", "Uncompressed chunk size that closes a chunk", 1024, MAX_CHUNK_BYTES // 4,
+    Param("chunk_size", 1 << 20, "bytes", "Uncompressed chunk size that closes a chunk", 1024, CHUNK_SIZE_MAX,
           live=False),
     Param("qos_depth", 100000, "messages", "Keep-last depth of the reliable subscriptions: the backlog the "
           "recorder may fall behind a fast (lockstep) loop without losing messages", 1, 10000000, live=False),

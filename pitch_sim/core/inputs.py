@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-from .validation import ParameterError, finite, non_negative, positive
+from ..base.validation import ParameterError, finite, non_negative, positive
 
 #: Times within this of a switching instant count as at or after it [s].
 TIME_EPS = 1e-9

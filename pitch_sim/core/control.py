@@ -10,7 +10,7 @@ in the direction of the error (conditional integration anti-windup).
 
 import math
 
-from .validation import ParameterError, finite, non_negative, positive_or_inf
+from ..base.validation import ParameterError, finite, non_negative, positive_or_inf
 
 
 class PDController:

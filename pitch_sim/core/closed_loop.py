@@ -24,7 +24,7 @@ back with shape (..., 3, 3). Units: SI, θ in rad, moments in N·m.
 
 import numpy as np
 
-from .validation import positive_int
+from ..base.validation import positive_int
 
 
 def control_period_steps(value):

@@ -1,4 +1,4 @@
-"""Reading a (possibly damaged) MCAP file into a ``log_reader.Log``: the salvage rules.
+"""Reading a (possibly damaged) MCAP file into a ``reader.Log``: the salvage rules.
 
 The top-level records are walked from the magic to the footer, every read bounds-checked by
 ``mcap_records``. Each chunk is decompressed once (bounded, CRC checked) and the message

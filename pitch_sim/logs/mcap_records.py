@@ -15,6 +15,8 @@ import zlib
 
 import numpy as np
 
+from ..core.parameters import CHUNK_SIZE_MAX
+
 MAGIC = b"\x89MCAP0\r\n"
 HEADER, FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK, MESSAGE_INDEX = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
 CHUNK_INDEX, ATTACHMENT, ATTACHMENT_INDEX, STATISTICS, METADATA = 0x08, 0x09, 0x0A, 0x0B, 0x0C
@@ -23,7 +25,7 @@ METADATA_INDEX, SUMMARY_OFFSET, DATA_END = 0x0D, 0x0E, 0x0F
 #: (0x00, 0x10–0x7F) cannot start a record.
 KNOWN_OPCODES = frozenset(range(0x01, 0x10))
 #: Largest uncompressed chunk accepted [bytes]: 4× the recorder's largest chunk_size.
-MAX_CHUNK_BYTES = 1 << 28
+MAX_CHUNK_BYTES = 4 * CHUNK_SIZE_MAX
 COMPRESSIONS = ("", "zstd", "lz4")
 #: Bytes of a Message record before its payload: opcode, length, channel u16, sequence
 #: u32, log_time u64, publish_time u64.

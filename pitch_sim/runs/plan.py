@@ -1,11 +1,12 @@
-"""Run a scenario through the real ROS nodes (plant, controller, optional recorder).
+"""The plan of one run of a scenario through the ROS nodes: what to start, with which
+arguments, and how to judge what came back (ROS-free).
 
-``run_loop(scenario_path)`` starts each node as its own process (``python -m
-pitch_sim.nodes.<node> --ros-args --params-file <scenario>``), collects every
-``pitch/state`` in this process (``nodes.collector``), stops the children cleanly (SIGINT,
-wait, then SIGKILL) and returns a ``LoopResult`` with the trajectory in the engine's
-convention. ``run_loop(..., composed=True)`` composes the same nodes in this process instead
-(``nodes.composed``).
+``plan_run`` reads the scenario file and makes a ``RunPlan``: the nodes (plant, pd_controller
+when the file has its section, the recorder when a log is wanted), their ROS arguments, the
+number of states the run must deliver, the keep-last depth that lets every state reach the
+collector and the wall-clock timeout. A layout executes it — ``runs.processes`` (one process
+per node) or ``runs.in_process`` (the nodes composed in this process) — and returns a
+``LoopResult``; ``RunPlan.complete`` says whether that result holds the whole run.
 
 Isolation: discovery is localhost-only unless ``discovery="subnet"`` (other hosts; their
 nodes, named in ``external``, are waited for but not started here); the domain is
@@ -16,17 +17,13 @@ shipped config/fastdds.xml: lost samples repaired within milliseconds).
 
 import math
 import os
-import signal
-import subprocess
 import sys
-import tempfile
-import time
 from dataclasses import dataclass, field
 
-from . import dds
-from .engine import Trajectory
-from .scenario import load_params
-from .validation import ParameterError
+from ..base import dds
+from ..base.validation import ParameterError
+from ..core.scenario import load_params
+from ..sim.trajectory import Trajectory
 
 #: pitch-sim run --discovery: ROS_AUTOMATIC_DISCOVERY_RANGE of the run's processes.
 DISCOVERY = {"localhost": "LOCALHOST", "subnet": "SUBNET"}
@@ -97,10 +94,14 @@ def ros_args(params_file=None, params=None, remaps=None):
     return args
 
 
+def node_module(module):
+    """argv start of a node executable run as ``python -m pitch_sim.nodes.<module> --ros-args``."""
+    return [sys.executable, "-m", f"pitch_sim.nodes.{module}", "--ros-args"]
+
+
 def node_command(module, params_file, params=None, remaps=None):
     """argv of one node process with a params file, ``-p`` overrides and ``-r`` remaps."""
-    return [sys.executable, "-m", f"pitch_sim.nodes.{module}", "--ros-args",
-            *ros_args(params_file, params, remaps)]
+    return [*node_module(module), *ros_args(params_file, params, remaps)]
 
 
 def recorder_params(record, params_file, closed_loop=True):
@@ -116,18 +117,6 @@ def controller_remaps(control_period):
     """The controller's remaps: at ``control_period`` > 1 it answers pitch/sample (the state at
     each control instant), not every pitch/state."""
     return {"pitch/state": "pitch/sample"} if int(control_period) > 1 else {}
-
-
-def stop_process(proc, sig=signal.SIGINT, timeout=10.0):
-    """Send ``sig`` to one child, wait ``timeout`` s, then SIGKILL it if still alive; its code."""
-    if proc.poll() is None:
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-    return proc.returncode
 
 
 @dataclass
@@ -146,6 +135,50 @@ class RunPlan:
     discovery: str = "localhost"  # a key of DISCOVERY
     profile: str = ""  # Fast DDS XML profile path ('': Fast DDS defaults)
     external: tuple = ()  # nodes of EXTERNAL_NODES started elsewhere (waited for, not started)
+    record: object = None  # MCAP log of the recorder (None: no recorder; '': its default name)
+
+    @property
+    def expected_states(self):
+        """States a complete run delivers: n_steps + 1 (t_0 … t_N)."""
+        return self.n_steps + 1
+
+    def recorder_here(self):
+        """True when this machine starts the recorder."""
+        return self.record is not None and "recorder" not in self.external
+
+    def controller_here(self):
+        """True when this machine starts pd_controller."""
+        return self.closed_loop and "pd_controller" not in self.external
+
+    def state_subscribers(self, observers=1):
+        """pitch/state subscribers the plant waits for: the controller and the recorder wherever
+        they run, plus ``observers`` (pitch-sim run's collector)."""
+        return observers + int(self.closed_loop) + int(self.record is not None)
+
+    def controller_args(self):
+        """ROS arguments of pd_controller."""
+        return ros_args(self.scenario_path, remaps=self.controller_remaps)
+
+    def recorder_args(self):
+        """ROS arguments of the recorder."""
+        return ros_args(params=recorder_params(self.record, self.scenario_path, self.closed_loop))
+
+    def plant_args(self, observers=1):
+        """ROS arguments of the plant (the scenario file, the overrides, the subscribers to wait for)."""
+        return ros_args(self.scenario_path, {**self.plant_params, "state_subscribers": self.state_subscribers(observers)})
+
+    def processes(self):
+        """[(name, argv)] of the node processes this machine starts, the plant first."""
+        out = [("plant", [*node_module("plant"), *self.plant_args()])]
+        if self.controller_here():
+            out.append(("pd_controller", [*node_module("pd_controller"), *self.controller_args()]))
+        if self.recorder_here():
+            out.append(("recorder", [*node_module("recorder"), *self.recorder_args()]))
+        return out
+
+    def complete(self, result):
+        """True when ``result`` (a LoopResult) holds every state of the run."""
+        return result.trajectory.t.size == self.expected_states
 
 
 def check_network(discovery, external, composed=False):
@@ -164,9 +197,9 @@ def check_network(discovery, external, composed=False):
 
 
 def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=None, controller=True,
-             discovery="localhost", profile=None, external=(), composed=False):
-    """The RunPlan of ``run_loop``'s arguments; this process gets the same discovery range and
-    Fast DDS profile (for the in-process collector)."""
+             discovery="localhost", profile=None, external=(), composed=False, record=None):
+    """The RunPlan of ``runs.loop.run_loop``'s arguments; this process gets the same discovery
+    range and Fast DDS profile (for the in-process collector)."""
     external = check_network(discovery, external, composed)
     profile = dds.resolve(profile)
     plant_values, controller_values = load_params(scenario_path)
@@ -195,95 +228,4 @@ def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=Non
         else:
             timeout = 30.0 + n_steps * 2e-3 + (duration / rtf if rtf > 0 else 0.0)
     return RunPlan(scenario_path, dt, n_steps, closed_loop, domain, plant_params, remaps, depth, timeout,
-                   discovery, profile, external)
-
-
-def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=None, record=None,
-             controller=True, verbose=False, composed=False, discovery="localhost", profile=None,
-             external=()):
-    """Run ``scenario_path`` (a ROS params file) through the plant and controller nodes.
-
-    Separate processes (default) or, with ``composed``, the nodes composed in this process.
-    extra_plant_params: {name: value} passed to the plant with ``-p``. timeout: wall seconds
-    before giving up (default: generous for the scenario's mode). controller: False runs
-    open loop even if the file has a pd_controller section. record: MCAP path of a recorder.
-    discovery: 'localhost' or 'subnet'; profile: Fast DDS XML (``dds.resolve``); external:
-    nodes started on other hosts (``EXTERNAL_NODES``), waited for by the plant.
-    Returns a LoopResult.
-    """
-    plan = plan_run(scenario_path, domain_id, extra_plant_params, timeout, controller, discovery, profile,
-                    external, composed)
-    if composed:
-        from .nodes.composed import run_in_process
-        return run_in_process(plan, record)
-    return _run_processes(plan, record, verbose)
-
-
-def _drain(executor, collector, count, idle=0.5):
-    """Take queued states until ``count`` arrived or none came for ``idle`` s."""
-    seen, since = collector.received(), time.monotonic()
-    while collector.received() < count and time.monotonic() - since < idle:
-        executor.spin_once(timeout_sec=0.05)
-        if collector.received() != seen:
-            seen, since = collector.received(), time.monotonic()
-
-
-def _run_processes(plan, record, verbose):
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    from .nodes.collector import Collector
-
-    processes = []
-    if plan.closed_loop and "pd_controller" not in plan.external:
-        processes.append(("pd_controller", node_command("pd_controller", plan.scenario_path,
-                                                        remaps=plan.controller_remaps)))
-    if record is not None and "recorder" not in plan.external:
-        processes.append(("recorder", node_command(
-            "recorder", plan.scenario_path, recorder_params(record, plan.scenario_path, plan.closed_loop))))
-    outside = sum(1 for name in plan.external if name == "recorder" or plan.closed_loop)
-    plant_params = {**plan.plant_params, "state_subscribers": 1 + len(processes) + outside}
-    processes.insert(0, ("plant", node_command("plant", plan.scenario_path, plant_params)))
-    env = ros_environment(plan.domain, plan.discovery, plan.profile)
-
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=plan.domain)
-    collector = Collector(plan.depth, context=context)
-    collector.create_timer(0.1, lambda: None)  # bounds spin_once() without a timer per call
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(collector)
-    children, outputs, logs = {}, {}, {}
-    try:
-        for name, argv in processes:
-            outputs[name] = tempfile.TemporaryFile()
-            children[name] = subprocess.Popen(argv, env=env, stdout=outputs[name], stderr=subprocess.STDOUT)
-            if verbose:
-                print(f"started {name} (pid {children[name].pid})", file=sys.stderr)
-        deadline = time.monotonic() + plan.timeout
-        last = None
-        while time.monotonic() < deadline:
-            executor.spin_once()
-            n = collector.last_step(plan.dt)
-            if n is not None and n >= plan.n_steps:
-                last = last or time.monotonic()
-                if collector.diagnostics.get("mode") == "finished" or time.monotonic() - last > 2.0:
-                    break
-            if any(p.poll() is not None for p in children.values()):
-                # The plant exits once every subscriber acknowledged its states: they are queued
-                # here, not necessarily taken yet.
-                _drain(executor, collector, plan.n_steps + 1)
-                break
-    finally:
-        returncodes = {}
-        # The recorder (started last) stops first: it drains its queues while the publishers
-        # are still alive, so nothing they sent is lost with them.
-        for name in reversed(list(children)):
-            returncodes[name] = stop_process(children[name])
-            outputs[name].seek(0)
-            logs[name] = outputs[name].read().decode(errors="replace")
-            outputs[name].close()
-        executor.shutdown()
-        collector.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return LoopResult(collector.trajectory(), collector.diagnostics, returncodes, plan.domain,
-                      collector.received() == plan.n_steps + 1, logs)
+                   discovery, profile, external, record)

@@ -22,7 +22,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from . import closed_loop, tail_fit
+from ..core import closed_loop
+from . import tail_fit
 
 SOURCES = ("model", "estimated", "last_sample")
 

@@ -33,7 +33,7 @@ ROS-free: the node passes sequence numbers, timestamps and wall times.
 import collections
 import math
 
-from .validation import ParameterError
+from ..base.validation import ParameterError
 
 #: The contract's command topic, the single input by default.
 DEFAULT_INPUT = "pitch/moment"

@@ -11,10 +11,10 @@ held in between.
 
 import numpy as np
 
-from .integrator import Stepper, check_dt
-from .model import PitchPlant
-from .scenario import input_from_params
-from .validation import ParameterError
+from ..base.validation import ParameterError
+from ..core.integrator import Stepper, check_dt
+from ..core.model import PitchPlant
+from ..core.scenario import input_from_params
 
 PHYSICS = ("inertia", "damping", "stiffness", "allow_unstable", "dt")
 #: Steps of input(t) evaluated at once on the time grid.

@@ -25,11 +25,11 @@ The scenario (plant, input, controller) comes from the log's ``pitch_sim`` metad
 same states) and t_n = n·Δt exactly when the stamps are on the Δt grid. Without it the step
 is at ``t_step`` if given, else at the first reference change, else at the first change of
 the moment; the reference is the last θ_ref received (if any). θ_final follows the rule of
-``pitch_sim.final_value``: the scenario's model when its law is the one that ran (the recorded
+``pitch_sim.response.final_value``: the scenario's model when its law is the one that ran (the recorded
 commands are checked against it), else estimated from the recorded tail, else the last sample.
 
 A damaged or incomplete log gives the states the reader could recover; ``Run.problems``
-lists what it skipped (``log_reader``) and the gaps in the states. A log that cannot give a
+lists what it skipped (``logs.reader``) and the gaps in the states. A log that cannot give a
 run (no states, non-finite values, an invalid recorded scenario, the step outside the
 states) is a LogError naming the file.
 """
@@ -41,8 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..logs.reader import FLOAT64, JOINT_STATE, LogError, read_log
 from .exact_csv import csv_rows
-from .log_reader import FLOAT64, JOINT_STATE, LogError, read_log
 
 STATE, MOMENT, REFERENCE = "/pitch/state", "/pitch/moment", "/pitch/reference"
 
@@ -71,7 +71,7 @@ class Run:
 
     def trajectory(self):
         """The series as an engine Trajectory."""
-        from .engine import Trajectory
+        from ..sim.trajectory import Trajectory
         return Trajectory(self.t, self.theta, self.q, self.moment)
 
     def write_csv(self, path):
@@ -88,8 +88,8 @@ class Run:
 def recorded_scenario(log):
     """The scenario in the log's ``pitch_sim`` metadata record (None without one), checked
     like a scenario file; a bad one is a LogError naming the log and the record."""
-    from .scenario import Scenario
-    from .validation import ParameterError
+    from ..base.validation import ParameterError
+    from ..core.scenario import Scenario
     record = log.metadata.get("pitch_sim", {})
     text = record.get("scenario_yaml")
     if not text:
@@ -212,7 +212,7 @@ def load_run(path, scenario=None, t_step=None, name=None):
 
     reference = None
     if scenario is not None:
-        from .evaluation import scenario_step
+        from ..response.evaluation import scenario_step
         step, reference = scenario_step(scenario)
     else:
         step = t_step
@@ -265,11 +265,11 @@ def run_metrics(run, **options):
     """StepMetrics of a run, judged against its final value (``evaluation`` module doc): with its
     scenario ``evaluate`` (the recorded commands checked against the scenario's law), else
     ``judge`` with θ_final estimated from the series."""
-    from .evaluation import evaluate, judge
+    from ..response.evaluation import evaluate, judge
     if run.scenario is not None:
         return evaluate(run.scenario, run.trajectory(), t_step=run.t_step, theta_ref=run.theta_ref,
                         recorded=True, **options)
-    from .final_value import final_value
+    from ..response.final_value import final_value
     final = final_value(None, run.t, run.theta, run.q, run.t_step)
     return judge(run.t, run.theta, run.t_step, final, u=run.moment, reference=run.reference, **options)
 

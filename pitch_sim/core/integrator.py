@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .validation import ParameterError, positive
+from ..base.validation import ParameterError, positive
 
 
 def rk4_step(f, t, x, u, dt):

@@ -1,7 +1,7 @@
 """A recorded θ, q, u series for identification, from an MCAP log or a CSV file.
 
 The file's kind is told by its first bytes (the MCAP magic), not its name. A log is read
-by ``analysis.load_run`` (so a damaged one is salvaged and ``Series.note`` says what it
+by ``recorded_run.load_run`` (so a damaged one is salvaged and ``Series.note`` says what it
 lost); a CSV must have the header ``CSV_COLUMNS`` (optionally ``CSV_OPTIONAL``) like the
 engine's trajectory.csv and analyze's series.csv, and anything else is a LogError naming
 the file, the line and the column.
@@ -12,10 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..base.validation import LogError
+from ..logs.reader import is_mcap, regular_file
 from .identification import Series
-from .log_reader import is_mcap, regular_file
-from .validation import LogError
-
 
 #: Columns of a series CSV: the engine's trajectory.csv has the first four, analyze's
 #: series.csv adds theta_ref (not used here).
@@ -69,9 +68,9 @@ def read_csv(path):
 
 
 def read_mcap(path):
-    """Series from a recorded MCAP log (via ``analysis.load_run``), with the salvage note of
+    """Series from a recorded MCAP log (via ``recorded_run.load_run``), with the salvage note of
     a damaged or incomplete log."""
-    from .analysis import load_run, salvage_note
+    from .recorded_run import load_run, salvage_note
 
     run = load_run(path)
     return Series(np.asarray(run.t, float), np.asarray(run.theta, float), np.asarray(run.q, float),

@@ -6,8 +6,8 @@ scales as Δt⁴, so the fitted log-log slope of error vs Δt should be ≈ 4.
 
 import numpy as np
 
+from ..core.model import PitchPlant
 from .engine import simulate
-from .model import PitchPlant
 
 VALIDATION_PLANT = PitchPlant(inertia=1.0, damping=0.5, stiffness=2.0)
 DEFAULT_DTS = (0.1, 0.05, 0.025, 0.0125, 0.00625)

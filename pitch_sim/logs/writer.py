@@ -8,7 +8,7 @@ given), the start time, the topics and a ``crc32`` of the record's other entries
 record is recognised. The data-section CRC is on (mcap's default is off), so readers also see
 damage to the bytes no chunk CRC covers (record headers, indexes, metadata). ``channel()`` registers a topic's channel (``cdr``,
 ``offered_qos_profiles``, ``topic_type_hash``) and, once per type, its ``ros2msg`` schema (full
-definition in rosbag2's layout, ``pitch_sim.rosbag_schema``). ``write()`` adds a message
+definition in rosbag2's layout, ``pitch_sim.logs.rosbag_schema``). ``write()`` adds a message
 (log_time = receive time, publish_time = source time [ns], sequence = the publisher's sequence
 number); ``flush()`` writes the open chunk and flushes to the OS; ``finish()`` writes the
 summary and footer. The mcap module is checked before the file is created, so a missing module
@@ -19,10 +19,10 @@ import os
 from datetime import datetime, timezone
 from pathlib import Path
 
+from ..base.validation import ParameterError
+from ..core.parameters import COMPRESSIONS
 from . import rosbag_schema
 from .mcap_records import metadata_crc
-from .parameters import COMPRESSIONS
-from .validation import ParameterError
 
 LIBRARY = "pitch_sim recorder (mcap python)"
 

@@ -27,8 +27,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..core.inputs import Zero, step_time
 from .final_value import final_value
-from .inputs import Zero, step_time
 from .metrics import check_signals, step_metrics, step_window, zero_step
 
 #: Fraction of steps whose command may differ from the law (command timeouts, a live reference change).

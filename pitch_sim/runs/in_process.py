@@ -1,0 +1,43 @@
+"""The in-process layout: the nodes of a ``RunPlan`` composed in this process
+(``nodes.composed.Composition``) with pitch-sim run's collector as one more peer; the plant
+serves its in-process peers inline, so a lockstep step costs no process hop."""
+
+from .plan import LoopResult
+
+
+def run(plan):
+    """Execute ``plan`` (a runs.plan.RunPlan) in this process; returns a LoopResult."""
+    import rclpy
+
+    from ..nodes.collector import Collector
+    from ..nodes.composed import Composition
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=plan.domain)
+    for name in ("plant", "pd_controller", "recorder", "pitch_sim_collector"):
+        # as with separate processes, whose output pitch-sim shows only on failure: warnings and errors
+        rclpy.logging.set_logger_level(name, rclpy.logging.LoggingSeverity.WARN)
+    names = ["plant"] + (["pd_controller"] if plan.closed_loop else []) + (["recorder"] if plan.record else [])
+    composition = None
+    try:
+        composition = Composition(
+            context, plant_args=ros_args_of(plan),
+            controller_args=plan.controller_args() if plan.closed_loop else None,
+            recorder_args=plan.recorder_args() if plan.record is not None else None,
+            collector=lambda ctx: Collector(plan.depth, context=ctx, use_global_arguments=False))
+        composition.spin(timeout=plan.timeout)
+        collector = composition.collector
+        diagnostics = {k: str(v) for k, v in composition.plant.diagnostics().items()}
+        code = 0 if composition.plant.finished else 1
+    finally:
+        if composition is not None:
+            composition.close()
+        rclpy.try_shutdown(context=context)
+    return LoopResult(collector.trajectory(), diagnostics, {"composed": code}, plan.domain,
+                      collector.received() == plan.expected_states, {"composed": "nodes: " + ", ".join(names)})
+
+
+def ros_args_of(plan):
+    """The plant's ROS arguments without state_subscribers (the Composition counts its peers)."""
+    from .plan import ros_args
+    return ros_args(plan.scenario_path, plan.plant_params)

@@ -1,0 +1,26 @@
+"""``run_loop``: a scenario file through the ROS nodes, planned by ``runs.plan`` and executed
+by one of the layouts, ``runs.processes`` (default) or ``runs.in_process`` (``composed``)."""
+
+from .plan import plan_run
+
+
+def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=None, record=None,
+             controller=True, verbose=False, composed=False, discovery="localhost", profile=None,
+             external=()):
+    """Run ``scenario_path`` (a ROS params file) through the plant and controller nodes.
+
+    Separate processes (default) or, with ``composed``, the nodes composed in this process.
+    extra_plant_params: {name: value} passed to the plant with ``-p``. timeout: wall seconds
+    before giving up (default: generous for the scenario's mode). controller: False runs
+    open loop even if the file has a pd_controller section. record: MCAP path of a recorder.
+    discovery: 'localhost' or 'subnet'; profile: Fast DDS XML (``dds.resolve``); external:
+    nodes started on other hosts (``plan.EXTERNAL_NODES``), waited for by the plant.
+    Returns a runs.plan.LoopResult.
+    """
+    plan = plan_run(scenario_path, domain_id, extra_plant_params, timeout, controller, discovery, profile,
+                    external, composed, record)
+    if composed:
+        from . import in_process
+        return in_process.run(plan)
+    from . import processes
+    return processes.run(plan, verbose)

@@ -1,0 +1,83 @@
+"""The separate-process layout: each node of a ``RunPlan`` as its own process, every
+``pitch/state`` collected in this process (``nodes.collector``), the children stopped cleanly
+(SIGINT, wait, then SIGKILL) in reverse order of their start."""
+
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+from .plan import LoopResult, ros_environment
+
+
+def stop_process(proc, sig=signal.SIGINT, timeout=10.0):
+    """Send ``sig`` to one child, wait ``timeout`` s, then SIGKILL it if still alive; its code."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    return proc.returncode
+
+
+def _drain(executor, collector, count, idle=0.5):
+    """Take queued states until ``count`` arrived or none came for ``idle`` s."""
+    seen, since = collector.received(), time.monotonic()
+    while collector.received() < count and time.monotonic() - since < idle:
+        executor.spin_once(timeout_sec=0.05)
+        if collector.received() != seen:
+            seen, since = collector.received(), time.monotonic()
+
+
+def run(plan, verbose=False):
+    """Execute ``plan`` (a runs.plan.RunPlan) as processes; returns a LoopResult."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from ..nodes.collector import Collector
+
+    env = ros_environment(plan.domain, plan.discovery, plan.profile)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=plan.domain)
+    collector = Collector(plan.depth, context=context)
+    collector.create_timer(0.1, lambda: None)  # bounds spin_once() without a timer per call
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(collector)
+    children, outputs, logs = {}, {}, {}
+    try:
+        for name, argv in plan.processes():
+            outputs[name] = tempfile.TemporaryFile()
+            children[name] = subprocess.Popen(argv, env=env, stdout=outputs[name], stderr=subprocess.STDOUT)
+            if verbose:
+                print(f"started {name} (pid {children[name].pid})", file=sys.stderr)
+        deadline = time.monotonic() + plan.timeout
+        last = None
+        while time.monotonic() < deadline:
+            executor.spin_once()
+            n = collector.last_step(plan.dt)
+            if n is not None and n >= plan.n_steps:
+                last = last or time.monotonic()
+                if collector.diagnostics.get("mode") == "finished" or time.monotonic() - last > 2.0:
+                    break
+            if any(p.poll() is not None for p in children.values()):
+                # The plant exits once every subscriber acknowledged its states: they are queued
+                # here, not necessarily taken yet.
+                _drain(executor, collector, plan.expected_states)
+                break
+    finally:
+        returncodes = {}
+        # The recorder (started last) stops first: it drains its queues while the publishers
+        # are still alive, so nothing they sent is lost with them.
+        for name in reversed(list(children)):
+            returncodes[name] = stop_process(children[name])
+            outputs[name].seek(0)
+            logs[name] = outputs[name].read().decode(errors="replace")
+            outputs[name].close()
+        executor.shutdown()
+        collector.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return LoopResult(collector.trajectory(), collector.diagnostics, returncodes, plan.domain,
+                      collector.received() == plan.expected_states, logs)
