@@ -178,10 +178,12 @@ def test_recording_by_hand_keeps_every_state_in_any_start_order(tmp_path, order)
 
 
 def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path):
-    """The README's old order without the recipe: the plant does not wait for the recorder."""
+    """A recorder that joins when the plant's writer history (qos_depth 2000 states) no longer
+    holds the start: the log says from which step it has data."""
     out = tmp_path / "late.mcap"
     env = ros_environment()
-    plant = subprocess.Popen(node_argv("plant", "--params-file", str(PD), "-p", "duration:=30.0"),
+    plant = subprocess.Popen(node_argv("plant", "--params-file", str(PD), "-p", "duration:=30.0",
+                                       "-p", "qos_depth:=2000"),
                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
     controller = subprocess.Popen(node_argv("pd_controller", "--params-file", str(PD)),
                                   stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)

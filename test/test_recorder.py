@@ -104,7 +104,7 @@ def test_lockstep_run_recorded_with_rosbag2_layout(lockstep_log):
     assert header.profile == "ros2"
     schemas = {s.name: s for s in summary.schemas.values()}
     assert set(schemas) == {"sensor_msgs/msg/JointState", "std_msgs/msg/Float64", "rosgraph_msgs/msg/Clock",
-                            "diagnostic_msgs/msg/DiagnosticArray"}
+                            "diagnostic_msgs/msg/DiagnosticArray", "std_msgs/msg/String"}
     for name, schema in schemas.items():
         assert schema.encoding == "ros2msg"
         assert schema.data.decode() == rosbag_schema.full_definition(name)
@@ -112,12 +112,13 @@ def test_lockstep_run_recorded_with_rosbag2_layout(lockstep_log):
     assert js.count("=" * 80 + "\nMSG: std_msgs/Header\n") == 1
     assert js.count("=" * 80 + "\nMSG: builtin_interfaces/Time\n") == 1
     channels = {c.topic: c for c in summary.channels.values()}
-    assert set(channels) == {"/pitch/state", "/pitch/moment", "/clock", "/diagnostics"}
+    assert set(channels) == {"/pitch/state", "/pitch/moment", "/clock", "/diagnostics", "/pitch/parameters"}
     for topic, ch in channels.items():
         assert ch.message_encoding == "cdr"
         qos = yaml.safe_load(ch.metadata["offered_qos_profiles"])
-        assert len(qos) == 1 or topic == "/diagnostics"  # one QoS entry per publisher
-        assert qos[0]["reliability"] == "reliable" and qos[0]["durability"] == "volatile"
+        assert len(qos) == 1 or topic in ("/diagnostics", "/pitch/parameters")  # one QoS entry per publisher
+        # the loop's writers are transient local: a recorder whose side matches late still gets everything
+        assert qos[0]["reliability"] == "reliable" and qos[0]["durability"] == "transient_local"
         assert qos[0]["deadline"] == {"sec": 9223372036, "nsec": 854775807}
         assert ch.metadata["topic_type_hash"].startswith("RIHS01_") and len(ch.metadata["topic_type_hash"]) == 71
     stats = summary.statistics

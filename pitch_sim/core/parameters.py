@@ -101,7 +101,7 @@ CONTROLLER = (
           "unacknowledged command", 1, 1000000, live=False),
 )
 
-RECORDER_TOPICS = ["pitch/state", "pitch/moment", "pitch/reference", "/clock", "/diagnostics"]
+RECORDER_TOPICS = ["pitch/state", "pitch/moment", "pitch/reference", "pitch/parameters", "/clock", "/diagnostics"]
 COMPRESSIONS = ("zstd", "lz4", "none")
 #: Largest ``chunk_size`` of the recorder [bytes] (a log reader accepts chunks up to 4× this).
 CHUNK_SIZE_MAX = 1 << 26
@@ -127,9 +127,10 @@ RECORDER = (
           "(a plant that waits for its state subscribers then starts only when these are recorded)", live=False),
     Param("gate_topic", "pitch/state", "", "Topic subscribed last, after wait_for_publishers", live=False),
     Param("gate_timeout", 10.0, "s", "Subscribe to gate_topic after this long anyway", 0.0, 3600.0, live=False),
-    Param("drain_idle", 3.5, "s", "On SIGINT/SIGTERM keep recording until no message sent before the signal "
-          "came for this long; more than one Fast DDS heartbeat period (3 s), so samples the transport "
-          "dropped under load are repaired before the file closes", 0.0, 600.0, live=False),
+    Param("drain_idle", 0.25, "s", "On SIGINT/SIGTERM keep recording until no message sent before the signal "
+          "came for this long: 25 heartbeat periods of the shipped Fast DDS profile (10 ms), so a sample "
+          "the transport dropped is repaired before the file closes (a publisher on Fast DDS's default 3 s "
+          "heartbeat needs more)", 0.0, 600.0, live=False),
 )
 
 REPLAY = (

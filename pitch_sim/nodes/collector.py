@@ -33,9 +33,9 @@ class Collector(Node):
         # plant counts its re-sends as states_resent)
         self.diagnostics = {}
         self.state_sub = self.create_subscription(JointState, topics.STATE, self._on_state,
-                                                  topics.qos(depth), raw=True)
+                                                  topics.observer_qos(depth), raw=True)
         self.diagnostics_sub = self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
-                                                        self._on_diagnostics, 10)
+                                                        self._on_diagnostics, topics.observer_qos(10))
         self._take_state = lambda data, info: self._on_state(data)
         self._decoded = None
 

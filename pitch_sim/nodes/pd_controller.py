@@ -18,7 +18,7 @@ from ..base.validation import ParameterError, finite
 from ..core import parameters
 from ..core.control import PDController as Law
 from . import topics
-from .ros_params import ParameterSet
+from .ros_params import Announcement, ParameterSet, params_files
 from .spin import spin_node
 
 #: Longest time [s] the fast path keeps the executor waiting (parameter services stay responsive).
@@ -34,16 +34,18 @@ class PDController(Node):
         super().__init__("pd_controller", **kwargs)
         self.fast_wait = fast_wait  # False in the composed layout: the plant serves us inline
         self.law = Law()
-        self.params = ParameterSet(self, parameters.CONTROLLER, self._apply)
+        self.announcement = Announcement(self, params_files(kwargs))
+        self.params = ParameterSet(self, parameters.CONTROLLER, self._apply, self.announcement.publish)
         qos = topics.qos(self.params["qos_depth"])
         self._previous_ns = None
         self._command = Float64()
-        self.moment_pub = self.create_publisher(Float64, topics.MOMENT, qos)
+        self.moment_pub = self.create_publisher(Float64, topics.MOMENT, topics.writer_qos(self.params["qos_depth"]))
         self.pacer = topics.AckPacer([self.moment_pub], self.params["qos_depth"])
         self.state_sub = self.create_subscription(JointState, topics.STATE, self._on_state, qos)
         self.reference_sub = self.create_subscription(Float64, topics.REFERENCE, self._on_reference, qos)
         self._fast = topics.FastWait(self, [self.state_sub, self.reference_sub])
         self._answer_taken = lambda msg, info: self._answer(msg)
+        self.announcement.publish(dict(self.params.values))
         self.get_logger().info(
             f"pd_controller ready: kp={self.law.kp}, kd={self.law.kd}, θ_ref={self.law.theta_ref} rad")
 

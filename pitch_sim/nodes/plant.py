@@ -44,7 +44,7 @@ from .command_inputs import CommandInputs
 from .lockstep import Lockstep
 from .plant_diagnostics import LatencyStats, diagnostic_array
 from .realtime import RealTime
-from .ros_params import ParameterSet
+from .ros_params import Announcement, ParameterSet, params_files
 from .spin import spin_node
 
 #: Time [s] the start condition must hold before the first state goes out. The plant sees only
@@ -67,7 +67,8 @@ class Plant(Node):
         self.mux = None
         self.timing = None
         self.published_ns = 0  # system-clock publish time of the newest state
-        self.params = ParameterSet(self, parameters.PLANT, self._apply)
+        self.announcement = Announcement(self, params_files(kwargs))
+        self.params = ParameterSet(self, parameters.PLANT, self._apply, self.announcement.publish)
         self.gate = CommandGate(self.params.values)
         self.latency = LatencyStats()
         self.started = self.finished = False
@@ -78,23 +79,25 @@ class Plant(Node):
         self._clock_subscribers = 0
         self._housekeeping_n = 0
 
-        qos = topics.qos(self.params["qos_depth"])
+        depth = self.params["qos_depth"]
+        out = topics.writer_qos(depth)
         self._state = topics.state_message()
         self._clock_msg = ClockMsg()
-        self.state_pub = self.create_publisher(type(self._state), topics.STATE, qos)
-        self.sample_pub = (self.create_publisher(type(self._state), topics.SAMPLE, qos)
+        self.state_pub = self.create_publisher(type(self._state), topics.STATE, out)
+        self.sample_pub = (self.create_publisher(type(self._state), topics.SAMPLE, out)
                            if self.sim.control_period > 1 else None)
-        self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos) if self.params["publish_clock"] else None
-        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, out) if self.params["publish_clock"] else None
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.writer_qos(10))
         self.pacer = (topics.AckPacer([self.state_pub, self.sample_pub, self.clock_pub], self.params["qos_depth"])
                       if self.params["mode"] == "lockstep" else None)
         self.create_service(Trigger, topics.RESET, self._on_reset)
         self.create_service(SetBool, topics.PAUSE, self._on_pause)
         self.timing = (RealTime if self.params["mode"] == "realtime" else Lockstep)(self)
-        self.inputs = CommandInputs(self, self.mux, self.timing.on_command, qos, self.gate.counts)
+        self.inputs = CommandInputs(self, self.mux, self.timing.on_command, topics.qos(depth), self.gate.counts)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(HOUSEKEEPING, self._housekeeping, clock=steady)
         self._start_timer = self.create_timer(0.01, self._try_start, clock=steady)
+        self.announcement.publish(dict(self.params.values))
         self.get_logger().info(
             f"plant ready: mode={self.params['mode']}, dt={self.params['dt']} s, "
             f"control_period={self.sim.control_period}, inputs {', '.join(i.topic for i in self.mux)}, "

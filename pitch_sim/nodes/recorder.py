@@ -12,11 +12,15 @@ the summary gives, per topic, received, written and missing (before the first, g
 state steps recorded and any missing tail (from the plant's final /diagnostics), and the same
 report goes into the log as the ``pitch_sim_completeness`` metadata record.
 
+Subscriptions follow ``topic_finder``: each topic once it has a publisher, transient local
+where its publishers offer it (the loop's writers do), so the log holds every message from
+the first whatever the start order.
+
 Durability: the open chunk is written and the file flushed every ``flush_interval`` s, so a
 SIGKILL loses at most that much; SIGINT/SIGTERM first drain the subscription queues (until
-no message sent before the signal came for ``drain_idle`` s, at most 8 s), then write the
-summary and footer. Stop the recorder before the publishers: what they still hold is
-delivered during the drain.
+no message sent before the signal came for ``drain_idle`` s, at most 8 s; a drain that lasts
+more than 0.5 s says so), then write the summary and footer: with nothing in flight the
+recorder closes within a second of Ctrl-C.
 """
 
 import json
@@ -39,6 +43,8 @@ from .stop import ignore_from_now
 
 #: Longest drain [s] after a stop request.
 DRAIN_TIMEOUT = 8.0
+#: A drain longer than this [s] says what it waits for.
+DRAIN_NOTICE = 0.5
 DIAGNOSTICS = "/diagnostics"
 
 
@@ -56,7 +62,6 @@ class Recorder(Node):
 
     def __init__(self, **kwargs):
         from rclpy.clock import Clock, ClockType
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         from ..core.scenario import load_params
         from .ros_params import ParameterSet
@@ -98,11 +103,10 @@ class Recorder(Node):
             self.get_logger().info(
                 f"recording {', '.join(self.wanted)} to {self.path.resolve()} "
                 f"(compression {p['compression']}, flush every {p['flush_interval']:g} s)")
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p["qos_depth"],
-                             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
             gate = self.resolve_topic_name(p["gate_topic"]) if p["gate_topic"] else ""
             wait_for = [self.resolve_topic_name(t) for t in p["wait_for_publishers"] if t]
-            self.finder = TopicFinder(self, self.wanted, qos, self._callback, gate, wait_for, p["gate_timeout"])
+            self.finder = TopicFinder(self, self.wanted, p["qos_depth"], self._callback, gate, wait_for,
+                                      p["gate_timeout"])
             self.discovery_timer = self.create_timer(p["discovery_period"], self._discover, clock=steady)
         except BaseException:  # e.g. a signal while starting: still leave a complete file
             self.finish()
@@ -222,23 +226,35 @@ class Recorder(Node):
 
 
 def spin_until_stopped(node, stop, drain_timeout=DRAIN_TIMEOUT):
-    """Spin until a stop request; then keep taking messages until none that was sent before
-    the request came for ``node.drain_idle`` s (or ``drain_timeout`` s passed), so everything
-    sent before the signal, including samples the transport repairs late, is written."""
+    """Take messages as a ``topics.Observer`` (all delivered messages at once, an executor turn
+    only for timers and services) until a stop request; then keep taking them until none that
+    was sent before the request came for ``node.drain_idle`` s (or ``drain_timeout`` s passed),
+    so everything sent before the signal, including samples the transport repairs late, is
+    written. A drain that lasts says what it waits for."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from . import topics
+
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    observer = topics.Observer(node, lambda: node.subs.values(), node.serve)
     while not stop.requested and rclpy.ok():
-        executor.spin_once(timeout_sec=0.1)
+        observer.spin(executor, 0.1)
     node.stop_ns = time.time_ns()
-    deadline = time.monotonic() + drain_timeout
-    idle_since, seen = time.monotonic(), node.sent_before_stop
+    start = time.monotonic()
+    deadline = start + drain_timeout
+    idle_since, seen, said = start, node.sent_before_stop, False
     while rclpy.ok() and time.monotonic() < deadline and time.monotonic() - idle_since < node.drain_idle:
-        executor.spin_once(timeout_sec=0.02)
+        observer.spin(executor, 0.02)
+        node.serve()
         if node.sent_before_stop != seen:
             idle_since, seen = time.monotonic(), node.sent_before_stop
+        if not said and time.monotonic() - start > DRAIN_NOTICE:
+            said = True
+            print(f"[recorder] stopping: still receiving messages sent before the stop ({seen} so far); "
+                  f"writing them until none comes for {node.drain_idle:g} s (at most {drain_timeout:g} s)",
+                  flush=True)
     executor.remove_node(node)
 
 

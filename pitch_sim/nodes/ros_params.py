@@ -2,10 +2,16 @@
 
 ``ParameterSet(node, table, apply)`` declares every ``Param`` with a ParameterDescriptor
 (description with unit and rule, FloatingPointRange/IntegerRange when both bounds are finite,
-read-only when the table says it is not live). Numbers accept integers or floats
-(``ros2 param set /plant inertia 2`` works). Every set request is checked against the
-table and then by ``apply(values, changed)``; a ``ParameterError`` from either becomes
-``SetParametersResult(successful=False, reason=...)`` and nothing changes.
+read-only when the table says it is not live). Parameters keep their declared type: an
+integer given for a real parameter (``ros2 param set /plant inertia 2``, ``inertia: 2`` in a
+params file) is stored as the double 2.0, so ``ros2 param describe`` keeps saying double.
+Every set request is checked against the table and then by ``apply(values, changed)``; a
+``ParameterError`` from either becomes ``SetParametersResult(successful=False, reason=...)``
+with the table's one format — ``inertia=-1.0 is invalid: must be in [1e-09, 1e+09] kg·m²`` —
+the node logs it, and nothing changes. rclpy's own checks (type, range) run before a node's
+set-callback and would answer first in their own words, so the table's rules are applied in
+the pre-set callback: a refused value is replaced there by the current one (which passes
+rclpy's checks) and the set-callback then refuses the request with the table's reason.
 
 Start values are checked the same way: rclpy's own refusals while declaring (a value out of
 the descriptor's range, a wrong type) become the table's ``ParameterError`` naming the
@@ -18,6 +24,7 @@ import math
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.parameter import Parameter
 
 from ..base.validation import ParameterError
 
@@ -90,12 +97,15 @@ def coerce(param, value):
 
 
 class ParameterSet:
-    """The node's table parameters: ``values`` holds the accepted ones (flat dotted names)."""
+    """The node's table parameters: ``values`` holds the accepted ones (flat dotted names);
+    ``on_change(values)`` is called after every accepted change."""
 
-    def __init__(self, node, table, apply):
+    def __init__(self, node, table, apply, on_change=None):
         self.node = node
         self.table = {p.name: p for p in table}
         self.apply = apply
+        self.on_change = on_change
+        self._refused = None  # the table's reason for the request being set (pre-set callback)
         for p in table:
             try:
                 node.declare_parameter(p.name, p.default, descriptor(p))
@@ -106,18 +116,50 @@ class ParameterSet:
                 coerce(p, value)
                 raise ParameterError(p.name, value, str(exc)) from None
         self.values = {}
+        retyped = []
         for name, p in self.table.items():
-            self.values[name] = coerce(p, node.get_parameter(name).value)
+            value = node.get_parameter(name).value
+            self.values[name] = coerce(p, value)
+            if type(value) is not type(self.values[name]) and type(p.default) is float:
+                retyped.append(Parameter(name, Parameter.Type.DOUBLE, self.values[name]))
         apply(dict(self.values), set(self.values))
+        if retyped:  # an integer start value (``inertia: 2``) is stored as the double it means
+            node.set_parameters(retyped)
+        node.add_pre_set_parameters_callback(self._pre_set)
         node.add_on_set_parameters_callback(self._on_set)
 
     def __getitem__(self, name):
         return self.values[name]
 
+    def _pre_set(self, params):
+        """Integers for real parameters become doubles; a value the table refuses is replaced by
+        the current one and its reason kept for ``_on_set`` (module doc)."""
+        self._refused = None
+        out = []
+        for p in params:
+            entry = self.table.get(p.name)
+            if entry is None:
+                out.append(p)
+                continue
+            try:
+                value = coerce(entry, p.value)
+            except ParameterError as exc:
+                self._refused = self._refused or str(exc)
+                out.append(Parameter(p.name, Parameter.Type.from_parameter_value(self.values[p.name]),
+                                     self.values[p.name]))
+                continue
+            if type(entry.default) is float and type(p.value) is not float:
+                out.append(Parameter(p.name, Parameter.Type.DOUBLE, value))
+            else:
+                out.append(p)
+        return out
+
     def _on_set(self, params):
         candidate = dict(self.values)
         changed = set()
         try:
+            if self._refused:
+                raise _Refused(self._refused)
             for p in params:
                 if p.name not in self.table:
                     continue
@@ -125,8 +167,51 @@ class ParameterSet:
                 changed.add(p.name)
             if changed:
                 self.apply(candidate, changed)
-        except ParameterError as exc:
+        except (ParameterError, _Refused) as exc:
+            self._refused = None
             self.node.get_logger().warning(f"parameter change refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
         self.values = candidate
+        if changed and self.on_change is not None:
+            self.on_change(dict(self.values))
         return SetParametersResult(successful=True)
+
+
+class _Refused(Exception):
+    """A request the pre-set callback found against the table (its text is the reason)."""
+
+
+def params_files(node_kwargs, argv=None):
+    """The ``--params-file`` paths a node was started with: its own ``cli_args`` and, unless it
+    ignores them, the process's ROS arguments (``sys.argv``)."""
+    import sys
+
+    args = list(node_kwargs.get("cli_args") or [])
+    if node_kwargs.get("use_global_arguments", True):
+        args += list(sys.argv if argv is None else argv)
+    return [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--params-file"]
+
+
+class Announcement:
+    """A loop node's current parameters on ``pitch/parameters`` (module ``topics``): one
+    std_msgs/String of JSON ``{"node": fully qualified name, "params_files": [...],
+    "parameters": {name: value}}`` (infinite limits as JSON ``Infinity``), transient local with
+    depth 1, so a recorder that comes later still gets the values in effect. Published at start
+    and after every accepted change; a log then holds the scenario that really ran, also when
+    the nodes were started by hand."""
+
+    def __init__(self, node, files=()):
+        from std_msgs.msg import String
+
+        from . import topics
+
+        self.node, self.files = node, list(files)
+        self._msg = String()
+        self.publisher = node.create_publisher(String, topics.PARAMETERS, topics.writer_qos(1))
+
+    def publish(self, values):
+        import json
+
+        name = self.node.get_fully_qualified_name()
+        self._msg.data = json.dumps({"node": name, "params_files": self.files, "parameters": values})
+        self.publisher.publish(self._msg)

@@ -10,14 +10,24 @@ Relative names, so ``--ros-args -r __ns:=/uav1`` or remaps move the whole loop:
 - ``pitch/reference`` std_msgs/Float64, θ_ref [rad] for the controller.
 - ``/clock``          rosgraph_msgs/Clock, the plant's simulation time.
 - ``/diagnostics``    diagnostic_msgs/DiagnosticArray from the plant (about 1 Hz).
+- ``pitch/parameters`` std_msgs/String, each loop node's current parameters as a params-file
+  section (YAML), published at start and after every accepted change (the scenario of a log).
 - services ``pitch/reset`` (std_srvs/Trigger) and ``pitch/pause`` (std_srvs/SetBool) on the plant.
 
 QoS: reliable (a lost state or command stalls a lockstep step until the timeout), keep-last
 with a configurable depth (bounded memory; the depth is the backlog a slow subscriber may fall
-behind, e.g. a recorder during an open-loop run), volatile. A keep-last writer overwrites the
-oldest sample when its history is full, acknowledged or not; ``AckPacer`` keeps a writer from
-doing so by waiting for its readers' acknowledgements first (flow control by the slowest
-reliable subscriber).
+behind, e.g. a recorder during an open-loop run). The loop's writers are **transient local**
+(``writer_qos``): two processes discover each other asymmetrically — the plant may have
+matched a reader whose side has not matched the plant yet, and a volatile reader drops
+what was sent before its own match, measured as 148 of 500 states lost by a recorder on a
+lossy link and 3,868 of 6,001 commands by a recorder started before the controller — so an
+observer (the recorder, pitch-sim run's collector, ``observer_qos``) subscribes transient
+local and receives every sample still in the writer's history, from the first, whenever its
+side matches. The loop's own inputs (the controller's states, the plant's commands:
+``qos``) stay volatile: a controller joining a running loop answers the next state, not
+the history. A keep-last writer overwrites the oldest sample when its history is full,
+acknowledged or not; ``AckPacer`` keeps a writer from doing so by waiting for its readers'
+acknowledgements first (flow control by the slowest reliable subscriber).
 """
 
 import time
@@ -33,6 +43,8 @@ MOMENT = "pitch/moment"
 REFERENCE = "pitch/reference"
 CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"
+#: Each loop node's current parameters (ros_params.Announcement).
+PARAMETERS = "pitch/parameters"
 RESET = "pitch/reset"
 PAUSE = "pitch/pause"
 JOINT = "pitch"
@@ -42,10 +54,22 @@ DEFAULT_DEPTH = 10
 ACK_TIMEOUT = 10.0
 
 
-def qos(depth=DEFAULT_DEPTH):
-    """QoS of every contract topic: reliable, keep-last ``depth``, volatile."""
+def qos(depth=DEFAULT_DEPTH, durability=DurabilityPolicy.VOLATILE):
+    """QoS of the loop's inputs (a controller's states, the plant's commands): reliable,
+    keep-last ``depth``, volatile unless ``durability`` says otherwise."""
     return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                      depth=int(depth), durability=DurabilityPolicy.VOLATILE)
+                      depth=int(depth), durability=durability)
+
+
+def writer_qos(depth=DEFAULT_DEPTH):
+    """QoS of the loop's writers: reliable, keep-last ``depth``, transient local (module doc)."""
+    return qos(depth, DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def observer_qos(depth=DEFAULT_DEPTH):
+    """QoS of a reader that must see every sample from the first (recorder, collector):
+    reliable, keep-last ``depth``, transient local."""
+    return qos(depth, DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def to_nanoseconds(t):
@@ -184,6 +208,16 @@ class FastWait:
                 return sub, taken[0], taken[1]
         return None
 
+    def wait(self, timeout):
+        """Block until a message is delivered to any of the subscriptions, at most ``timeout`` s;
+        True when one is (take it with ``serve``)."""
+        wait_set = self.wait_set
+        wait_set.clear_entities()
+        for sub in self.subscriptions:
+            wait_set.add_subscription(sub.handle)
+        wait_set.wait(int(max(0.0, timeout) * 1e9))
+        return bool(wait_set.get_ready_entities("subscription"))
+
     def take(self, deadline):
         """(subscription, message, info) of the next message before ``deadline`` (time.monotonic), or None."""
         wait_set = self.wait_set
@@ -202,3 +236,36 @@ class FastWait:
                     if taken is not None:
                         return sub, taken[0], taken[1]
         return None
+
+
+#: An observer that is woken by a message waits this long [s] for more before it takes them all:
+#: it is not in the loop, so a few milliseconds of latency cost nothing and save an executor
+#: turn (≈ 0.1–0.3 ms of Python) per message.
+BATCH = 0.002
+
+
+class Observer:
+    """How a node that only listens (recorder, collector) takes its messages: a private wait set
+    over its subscriptions, then every delivered message at once (``serve``), with an executor
+    turn only every ``turn`` s for its timers and services. ``subscriptions()`` gives the current
+    subscriptions (a recorder adds some as topics appear); ``serve()`` takes what was delivered."""
+
+    def __init__(self, node, subscriptions, serve, turn=0.05):
+        self.node, self.subscriptions, self.serve, self.turn = node, subscriptions, serve, turn
+        self._subs = None
+        self._fast = None
+
+    def spin(self, executor, timeout):
+        """One round: timers and services that are due, then messages for at most ``timeout`` s."""
+        executor.spin_once(timeout_sec=0.0)
+        subs = tuple(self.subscriptions())
+        if subs != self._subs:
+            self._subs, self._fast = subs, FastWait(self.node, subs) if subs else None
+        deadline = time.monotonic() + min(timeout, self.turn)
+        if self._fast is None:
+            executor.spin_once(timeout_sec=max(0.0, deadline - time.monotonic()))
+            return
+        while time.monotonic() < deadline and self.node.context.ok():
+            if self._fast.wait(deadline - time.monotonic()):
+                time.sleep(BATCH)
+                self.serve()

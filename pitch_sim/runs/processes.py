@@ -23,11 +23,11 @@ def stop_process(proc, sig=signal.SIGINT, timeout=10.0):
     return proc.returncode
 
 
-def _drain(executor, collector, count, idle=0.5):
+def _drain(observer, executor, collector, count, idle=0.5):
     """Take queued states until ``count`` arrived or none came for ``idle`` s."""
     seen, since = collector.received(), time.monotonic()
     while collector.received() < count and time.monotonic() - since < idle:
-        executor.spin_once(timeout_sec=0.05)
+        observer.spin(executor, 0.05)
         if collector.received() != seen:
             seen, since = collector.received(), time.monotonic()
 
@@ -37,15 +37,16 @@ def run(plan, verbose=False):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from ..nodes import topics
     from ..nodes.collector import Collector
 
     env = ros_environment(plan.domain, plan.discovery, plan.profile)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=plan.domain)
     collector = Collector(plan.depth, context=context)
-    collector.create_timer(0.1, lambda: None)  # bounds spin_once() without a timer per call
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(collector)
+    observer = topics.Observer(collector, lambda: (collector.state_sub,), collector.serve)
     children, outputs, logs = {}, {}, {}
     try:
         for name, argv in plan.processes():
@@ -56,7 +57,7 @@ def run(plan, verbose=False):
         deadline = time.monotonic() + plan.timeout
         last = None
         while time.monotonic() < deadline:
-            executor.spin_once()
+            observer.spin(executor, 0.05)
             n = collector.last_step(plan.dt)
             if n is not None and n >= plan.n_steps:
                 last = last or time.monotonic()
@@ -65,7 +66,7 @@ def run(plan, verbose=False):
             if any(p.poll() is not None for p in children.values()):
                 # The plant exits once every subscriber acknowledged its states: they are queued
                 # here, not necessarily taken yet.
-                _drain(executor, collector, plan.expected_states)
+                _drain(observer, executor, collector, plan.expected_states)
                 break
     finally:
         returncodes = {}
