@@ -1,8 +1,17 @@
 """Shared fixtures. Tests that start ROS processes isolate themselves: one ROS_DOMAIN_ID per
-test session (1–100, from the PID unless PITCH_SIM_TEST_DOMAIN is set) and localhost-only
-discovery. Only processes started here are ended, by PID."""
+test process — each pytest-xdist worker has its own, base + worker number, the base from
+PITCH_SIM_TEST_DOMAIN or else from the test run — and localhost-only discovery. Only
+processes started here are ended, by PID.
 
+What many tests read and is costly to make (the recorded runs, the quick study) is made once
+per test run, by the first worker that needs it (``shared``: a file lock, the others wait and
+load it)."""
+
+import fcntl
+import hashlib
 import os
+import pickle
+import shutil
 import subprocess
 import sys
 import time
@@ -13,7 +22,19 @@ from pitch_sim.runs import plan as run_plan
 from pitch_sim.runs.loop import run_loop
 from pitch_sim.runs.processes import stop_process
 
-DOMAIN_ID = int(os.environ.get("PITCH_SIM_TEST_DOMAIN", os.getpid() % 100 + 1))
+
+
+def _domain():
+    """This test process's ROS_DOMAIN_ID (module doc); at most 1 + 150 + workers ≤ 232."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    index = int(worker[2:]) if worker.startswith("gw") else 0
+    if os.environ.get("PITCH_SIM_TEST_DOMAIN"):
+        return int(os.environ["PITCH_SIM_TEST_DOMAIN"]) + index
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID") or str(os.getpid())
+    return 1 + int(hashlib.sha1(run.encode()).hexdigest(), 16) % 150 + index
+
+
+DOMAIN_ID = _domain()
 
 
 def ros_environment():
@@ -90,16 +111,58 @@ def wait_for(predicate, timeout=20.0, period=0.02):
     return value
 
 
+def shared(tmp_path_factory, key, build):
+    """``build(folder)``'s value (picklable), made once per test run in ``folder``: the first
+    worker that asks builds it under a lock, the others wait and load it. A build that failed
+    is tried again by the next one to ask (and fails there the same way)."""
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "shared"
+    root.mkdir(exist_ok=True)
+    folder, done = root / key, root / key / "value.pickle"
+    with open(root / f"{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if done.exists():
+            return pickle.loads(done.read_bytes())
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir()
+        value = build(folder)
+        done.write_bytes(pickle.dumps(value))
+        return value
+
+
+def recorded_run(tmp_path_factory, name):
+    """(log path, LoopResult) of scenario ``name`` run in lockstep through real plant, controller
+    and recorder processes (``runs.loop.run_loop``, as ``pitch-sim run`` does), once per test run."""
+    from pitch_sim.base.resources import config_path
+
+    def build(folder):
+        log = folder / f"{name}.mcap"
+        result = run_loop(config_path(name), record=log, domain_id=DOMAIN_ID)
+        (folder / "logs.txt").write_text("\n".join(f"== {k}\n{v}" for k, v in result.logs.items()))
+        assert result.complete and all(code == 0 for code in result.returncodes.values()), result.logs
+        return log, result
+
+    return shared(tmp_path_factory, f"recorded-{name}", build)
+
+
+@pytest.fixture(scope="session")
+def quick_study(tmp_path_factory):
+    """(out folder, {name: StudyResult}, metrics.json) of every study in quick mode, once per test run."""
+    import json
+
+    from pitch_sim.commands.study import run_studies
+    from pitch_sim.studies import report
+
+    def build(out):
+        results = run_studies([], out, quick=True, echo=lambda *a: None)
+        report.write(out, results, runtime=1.0, quick=True)
+        return out, {r.name: r for r in results}, json.loads((out / "metrics.json").read_text())
+
+    return shared(tmp_path_factory, "quick-study", build)
+
+
 @pytest.fixture(scope="session")
 def recorded(tmp_path_factory):
     """{scenario name: log path} of the ``pd`` and ``step_c0.5`` lockstep runs recorded
-    through real plant, controller and recorder processes (as ``pitch-sim run`` does), once
-    per session."""
-    from pitch_sim.base.resources import config_path
-    folder = tmp_path_factory.mktemp("runs")
-    logs = {}
-    for name in ("pd", "step_c0.5"):
-        logs[name] = folder / f"{name}.mcap"
-        result = run_loop(config_path(name), record=logs[name], domain_id=DOMAIN_ID)
-        assert result.complete and all(code == 0 for code in result.returncodes.values()), result.logs
-    return logs
+    through real plant, controller and recorder processes (``recorded_run``)."""
+    return {name: recorded_run(tmp_path_factory, name)[0] for name in ("pd", "step_c0.5")}

@@ -23,10 +23,8 @@ KEYS = ("overshoot", "peak_time", "settling_time")
 
 
 @pytest.fixture(scope="module")
-def study(tmp_path_factory):
-    out = tmp_path_factory.mktemp("study")
-    assert main(["study", "scenarios", "damping", "step-vs-pd", "--quick", "--out", str(out)]) == 0
-    return json.loads((out / "metrics.json").read_text())["studies"]
+def study(quick_study):
+    return quick_study[2]["studies"]
 
 
 def study_entries(study, name):

@@ -4,9 +4,7 @@ relay. Each host runs what a user types on that machine (``pitch-sim run --disco
 --external ...``, ``python -m pitch_sim.nodes.<node>``). Needs root and ``ip netns``; skipped
 with the reason elsewhere. A few seconds of simulated time each."""
 
-import json
 import os
-import signal
 import sys
 import time
 

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 import yaml
-from conftest import DOMAIN_ID, wait_for
+from conftest import recorded_run, wait_for
 
 from pitch_sim.base.validation import LogError
 from pitch_sim.logs import rosbag_schema
@@ -85,11 +85,7 @@ def written_counts(text):
 @pytest.fixture(scope="module")
 def lockstep_log(tmp_path_factory):
     """The PD scenario run in lockstep through plant + controller + recorder processes."""
-    from pitch_sim.base.resources import config_path
-    from pitch_sim.runs.loop import run_loop
-    path = tmp_path_factory.mktemp("lockstep") / "pd.mcap"
-    result = run_loop(config_path("pd"), record=path, domain_id=DOMAIN_ID)
-    (path.parent / "logs.txt").write_text("\n".join(f"== {k}\n{v}" for k, v in result.logs.items()))
+    path, result = recorded_run(tmp_path_factory, "pd")
     assert result.complete and result.returncodes == {"plant": 0, "pd_controller": 0, "recorder": 0}
     return path, result
 

@@ -11,17 +11,13 @@ import numpy as np
 import pytest
 
 from pitch_sim import cli
-from pitch_sim.commands.study import run_studies
 from pitch_sim.core.model import PitchPlant
-from pitch_sim.studies import STUDIES, gains, report
+from pitch_sim.studies import STUDIES, gains
 
 
 @pytest.fixture(scope="module")
-def study(tmp_path_factory):
-    out = tmp_path_factory.mktemp("study")
-    results = run_studies([], out, quick=True, echo=lambda *a: None)
-    report.write(out, results, runtime=1.0, quick=True)
-    return out, {r.name: r for r in results}, json.loads((out / "metrics.json").read_text())
+def study(quick_study):
+    return quick_study
 
 
 def test_every_study_ran_in_order(study):

@@ -101,6 +101,9 @@ def main(args):
                           composed=args.composed, discovery=args.discovery, external=external)
     if record is not None:
         print(f"recorded {record} (pitch-sim analyze {record})")
+        for line in result.logs.get("recorder", "").splitlines():  # its own account of what it wrote
+            if line.startswith("[recorder]"):
+                print(line)
     traj = result.trajectory
     codes = ", ".join(f"{k}={v}" for k, v in result.returncodes.items())
     if not result.complete:
