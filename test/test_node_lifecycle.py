@@ -177,11 +177,14 @@ def test_recording_by_hand_keeps_every_state_in_any_start_order(tmp_path, order)
     assert "/pitch/state run 1: steps 0..6000" in report
 
 
-def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path):
+def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path, ros):
     """A recorder that joins when the plant's writer history (qos_depth 2000 states) no longer
-    holds the start: the log says from which step it has data."""
+    holds the start (an observer saw t ≥ 4 s, step 4000): the log says from which step it has data."""
+    from test_nodes import Probe
+
     out = tmp_path / "late.mcap"
     env = ros_environment()
+    probe = Probe(ros, name="late_observer")
     plant = subprocess.Popen(node_argv("plant", "--params-file", str(PD), "-p", "duration:=30.0",
                                        "-p", "qos_depth:=2000"),
                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
@@ -190,11 +193,12 @@ def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path):
     log = open(tmp_path / "recorder.log", "wb")
     recorder = None
     try:
-        time.sleep(3.0)
+        assert probe.spin_until(lambda: probe.states and probe.states[-1][0] >= 4.0, timeout=60)
         recorder = subprocess.Popen(node_argv("recorder", "-p", f"output:={out}"), stdout=log,
                                     stderr=subprocess.STDOUT, env=env)
-        assert plant.wait(120) == 0
+        assert probe.spin_until(lambda: plant.poll() is not None, timeout=120) and plant.returncode == 0
     finally:
+        probe.close()
         for proc in (recorder, controller, plant):
             if proc is not None and proc.poll() is None:
                 proc.send_signal(signal.SIGINT)

@@ -18,7 +18,7 @@ the first whatever the start order.
 
 Durability: the open chunk is written and the file flushed every ``flush_interval`` s, so a
 SIGKILL loses at most that much; SIGINT/SIGTERM first drain the subscription queues (until
-no message sent before the signal came for ``drain_idle`` s, at most 8 s; a drain that lasts
+no message sent before the signal came for ``drain_idle`` s, at most 4 s; a drain that lasts
 more than 0.5 s says so), then write the summary and footer: with nothing in flight the
 recorder closes within a second of Ctrl-C.
 """
@@ -41,8 +41,9 @@ from .plant_diagnostics import plant_values
 from .spin import begin
 from .stop import ignore_from_now
 
-#: Longest drain [s] after a stop request.
-DRAIN_TIMEOUT = 8.0
+#: Longest drain [s] after a stop request: less than the 5 s after which ros2 launch escalates
+#: SIGINT to SIGTERM (and then to SIGKILL).
+DRAIN_TIMEOUT = 4.0
 #: A drain longer than this [s] says what it waits for.
 DRAIN_NOTICE = 0.5
 DIAGNOSTICS = "/diagnostics"
