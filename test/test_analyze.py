@@ -127,11 +127,15 @@ def test_truncated_log_is_salvaged_chunk_by_chunk(tmp_path):
     expected = evaluate(scenario, head).as_dict()
     assert summary["metrics"]["overshoot"] == pytest.approx(expected["overshoot"], rel=1e-12)
     assert summary["metrics"]["iae"] == pytest.approx(expected["iae"], rel=1e-12)
-    # Cut before the step: a named error, not a crash.
+    # Cut before the step: analysed, and the table says which metrics do not apply.
     early = tmp_path / "early.mcap"
     early.write_bytes(full.read_bytes()[:chunks[1].chunk_start_offset])
     done = analyze(early, "--no-plots", "--out", tmp_path / "early")
-    assert done.returncode == 2 and "does not contain the step at 2 s" in done.stderr and "file incomplete" in done.stderr
+    assert done.returncode == 0 and "file incomplete" in done.stdout, done.stdout + done.stderr
+    assert "before the step at 2 s: overshoot, undershoot, peak, rise, settling" in done.stdout
+    m = json.loads((tmp_path / "early" / "metrics.json").read_text())["metrics"]
+    assert m["overshoot"] is None and m["settling_time"] is None and "do not apply" in m["not_applicable"]
+    assert m["y_final"] == pytest.approx(1 / 6) and m["final_value_source"] == "model"
 
 
 def test_log_without_scenario_gets_an_estimated_final_value(tmp_path):
@@ -171,7 +175,7 @@ def test_empty_foreign_and_topicless_inputs_get_named_errors(tmp_path):
     write_log(other, [("/chatter", "std_msgs/msg/Float64", [float_cdr(1.0)])])
     done = analyze(other)
     assert done.returncode == 2
-    assert "no /pitch/state (sensor_msgs/msg/JointState)" in done.stderr and "/chatter" in done.stderr
+    assert "no pitch/state (sensor_msgs/msg/JointState) channel in the log, in any namespace" in done.stderr and "/chatter" in done.stderr
     done = analyze(tmp_path / "missing.mcap")
     assert done.returncode == 2 and "no such file" in done.stderr
 
@@ -249,7 +253,7 @@ def test_fast_decoder_ignores_cdr_padding_bytes(tmp_path):
     payloads = []
     for k in range(500):
         data = bytearray(joint_cdr(k, frame_id="base_link"))
-        _, padding = joint_state_layout(bytes(data))
+        _, padding, _ = joint_state_layout(bytes(data))
         for start, end in padding:
             data[start:end] = bytes((k * 37 + i) % 256 for i in range(start, end))
         payloads.append(bytes(data))

@@ -136,7 +136,7 @@ FOREIGN = {
     "under a file": (None, "cannot be read (Not a directory)"),
     "dangling symlink": (lambda p: p.symlink_to(p.with_name("nowhere")), "no such file"),
     "other topics": (lambda p: foreign_log(p, [("/chatter", "std_msgs/msg/String", None, [b"\0\1\0\0\3\0\0\0hi\0"])]),
-                     "no /pitch/state (sensor_msgs/msg/JointState) channel in the log; topics present: /chatter"),
+                     "no pitch/state (sensor_msgs/msg/JointState) channel in the log, in any namespace; topics present: /chatter"),
     "state of another type": (lambda p: foreign_log(p, [("/pitch/state", "std_msgs/msg/String", None,
                                                            [b"\0\1\0\0\3\0\0\0hi\0"] * 5)]),
                               "/pitch/state has type std_msgs/msg/String"),

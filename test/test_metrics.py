@@ -205,7 +205,7 @@ def _same(a, b):
 def test_single_equals_batch_member_by_member():
     t, y, u, theory = _batch_inputs()
     batch = step_metrics_batch(t, y, T_STEP, u=u, reference=theory)
-    record = {"step", "final_value_source", "final_value_uncertainty", "final_value_note"}
+    record = {"step", "final_value_source", "final_value_uncertainty", "final_value_note", "not_applicable"}
     assert set(batch) == set(StepMetrics.__dataclass_fields__) - record
     assert all(v.shape == (5,) for v in batch.values())
     assert batch["settled"].dtype == bool

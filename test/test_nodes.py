@@ -330,9 +330,10 @@ def test_command_timeout_policy_and_recovery(processes, probe):
     assert probe.spin_until(lambda: len(probe.states) >= 500, timeout=60), plant.log_path.read_text()
     processes.stop(controller, signal.SIGKILL)
     assert probe.spin_until(lambda: int(probe.diagnostics.get("command_timeouts", 0)) >= 5, timeout=30)
+    # While no controller answers, the moment is the policy's zero plus the input profile (the
+    # probe may still be taking states from before the kill: wait for the policy's).
+    assert probe.spin_until(lambda: probe.states[-1][3] == 0.25, timeout=30), probe.states[-1]
     n_dead = len(probe.states)
-    # While no controller answers, the moment is the policy's zero plus the input profile.
-    assert probe.states[-1][3] == 0.25
     processes.node("pd_controller", params_file=PD, name="pd_controller_2")
     assert probe.spin_until(lambda: len(probe.states) >= n_dead + 2000, timeout=60)
     timeouts = int(probe.diagnostics["command_timeouts"])

@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..base.validation import ParameterError
+from ..base.validation import ParameterError, shown
 from ..core.integrator import rk4_map
 
 #: Relative tolerance on the uniformity of the sample times.
@@ -110,8 +110,8 @@ def check_series(series, t_start=None, t_end=None):
     off_grid = np.abs(ratio - np.rint(ratio)) > UNIFORM_RTOL * np.maximum(1.0, ratio) + 1e-9
     if dt <= 0 or (np.rint(ratio) < 1).any() or off_grid.any():
         worst = int(np.argmax(off_grid | (np.rint(ratio) < 1)))
-        raise ParameterError("t", f"step {steps[worst]!r} at sample {worst} of {series.source}",
-                             f"must be a whole multiple of the median Δt = {dt!r} s (uniform sampling)")
+        raise ParameterError("t", f"step {shown(steps[worst])} at sample {worst} of {series.source}",
+                             f"must be a whole multiple of the median Δt = {shown(dt)} s (uniform sampling)")
     return Series(t, theta, q, moment, series.source)
 
 

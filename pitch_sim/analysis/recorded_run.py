@@ -1,14 +1,14 @@
 """Offline analysis of recorded runs: MCAP log -> time series -> step metrics, comparison.
 
-Series of a run (``Run``), rebuilt from ``pitch/state`` (sensor_msgs/JointState):
+A log may hold several loops (one per namespace, ``analysis.loops``); ``load_runs`` reads a log
+once and gives a ``Run`` per loop, ``load_run`` the one run of a log (or of ``namespace``).
+Series of a run, rebuilt from the loop's ``pitch/state`` (``analysis.state_series``: the last
+run of the log, re-sent copies counted once, stamps that go backwards and values that are not
+finite or beyond ±1e100 refused), or from ``pitch/truth`` when the plant published the true
+state beside a measured one (the sensor model is on): then θ, q are the truth and
+``theta_measured``/``q_measured`` what the controller saw.
 
-* t_n [s] from header.stamp (simulation time), θ_n = position [rad], q_n = velocity [rad/s];
-  states are sorted by stamp and a repeated stamp keeps its first message. A lockstep plant
-  publishes its first state again while its answer is overdue: such copies (the previous
-  state's stamp) are counted once, and ``Run.notes`` says how many. A log of a plant that
-  was restarted under a running recorder holds several runs (the stamps go back to the
-  first state's stamp after another state): the last run is analysed and the note says which
-  states of the log it is.
+* t_n [s] from header.stamp (simulation time), θ_n = position [rad], q_n = velocity [rad/s].
 * moment[n] [N·m] = the moment applied over [t_n, t_{n+1}) = effort of state n+1 (the plant
   publishes the moment that produced a state with it). The last moment[N] is the last
   recorded ``pitch/moment`` command plus the input profile at t_N (the engine's convention)
@@ -16,22 +16,22 @@ Series of a run (``Run``), rebuilt from ``pitch/state`` (sensor_msgs/JointState)
   profile at t_N), else it repeats moment[N-1]. It is never applied, so θ and q do not
   depend on it. Before a gap (states missing from a damaged log) moment[n] repeats
   moment[n-1]: the state that carried it is lost.
-* θ_ref(t_n) [rad]: the last ``pitch/reference`` value received before state n (by receive
+* θ_ref(t_n) [rad]: the last ``pitch/reference`` value published before state n (by source
   time), or the scenario's θ_ref.
 
-The scenario (plant, input, controller) comes from the log's ``pitch_sim`` metadata record
-(the params file the recorder was given) or from ``scenario=``; with it the metrics are
-``evaluation.evaluate(scenario, trajectory)`` (identical to the offline engine's for the
-same states) and t_n = n·Δt exactly when the stamps are on the Δt grid. Without it the step
-is at ``t_step`` if given, else at the first reference change, else at the first change of
-the moment; the reference is the last θ_ref received (if any). θ_final follows the rule of
-``pitch_sim.response.final_value``: the scenario's model when its law is the one that ran (the recorded
-commands are checked against it), else estimated from the recorded tail, else the last sample.
+The scenario (plant, input, controller) is ``scenario=`` when given, else what the nodes
+announced on ``pitch/parameters``, else the params file in the log's ``pitch_sim`` metadata
+record (``analysis.recorded_scenario``); with it the metrics are
+``evaluation.evaluate(scenario, trajectory, recorded=True)`` (identical to the offline engine's
+for the same states; the scenario's plant and law are checked against the recorded series
+before its model gives θ_final) and t_n = n·Δt exactly when the stamps are on the Δt grid.
+Without it the step is at ``t_step`` if given, else at the first reference change, else at
+the first change of the moment; the reference is the last θ_ref received (if any).
 
 A damaged or incomplete log gives the states the reader could recover; ``Run.problems``
 lists what it skipped (``logs.reader``) and the gaps in the states. A log that cannot give a
-run (no states, non-finite values, an invalid recorded scenario, the step outside the
-states) is a LogError naming the file.
+run (no states, values refused above, an invalid recorded scenario) is a LogError naming the
+file; a run that ends at or before the step is analysed and its metrics say what does not apply.
 """
 
 import json
@@ -41,10 +41,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..logs.reader import FLOAT64, JOINT_STATE, LogError, read_log
+from ..logs import loops as loop_topics
+from ..logs.reader import FLOAT64, LogError, read_log
 from .exact_csv import csv_rows
-
-STATE, MOMENT, REFERENCE = "/pitch/state", "/pitch/moment", "/pitch/reference"
+from .recorded_scenario import scenario_of
+from .state_series import read_states
 
 
 @dataclass
@@ -68,6 +69,10 @@ class Run:
     problems: list = field(default_factory=list)  # what the reader skipped and where, state gaps
     recording: dict | None = None  # the recorder's own accounting of what it missed (completeness)
     notes: list = field(default_factory=list)  # how the series was read: runs in the log, re-sent states
+    namespace: str = "/"  # the loop's namespace in the log
+    scenario_source: str = ""  # where the scenario came from
+    theta_measured: np.ndarray | None = None  # what the controller saw (pitch/state) when pitch/truth is logged
+    q_measured: np.ndarray | None = None
 
     def trajectory(self):
         """The series as an engine Trajectory."""
@@ -75,53 +80,19 @@ class Run:
         return Trajectory(self.t, self.theta, self.q, self.moment)
 
     def write_csv(self, path):
-        """Columns t, theta, q, moment, theta_ref (nan when unknown); see ``csv_rows``."""
+        """Columns t, theta, q, moment, theta_ref (nan when unknown), and theta_measured,
+        q_measured when the log holds a measured state beside the truth; see ``csv_rows``."""
         ref = self.theta_ref if self.theta_ref is not None else np.full(self.t.shape, np.nan)
-        columns = (self.t, self.theta, self.q, self.moment, ref)
+        names = ["t", "theta", "q", "moment", "theta_ref"]
+        columns = [self.t, self.theta, self.q, self.moment, ref]
+        if self.theta_measured is not None:
+            names += ["theta_measured", "q_measured"]
+            columns += [self.theta_measured, self.q_measured]
         block = 200_000
         with open(path, "wb") as fh:
-            fh.write(b"t,theta,q,moment,theta_ref\n")
+            fh.write((",".join(names) + "\n").encode())
             for start in range(0, self.t.size, block):
                 fh.write(csv_rows([c[start:start + block] for c in columns]))
-
-
-def recorded_scenario(log):
-    """The scenario in the log's ``pitch_sim`` metadata record (None without one), checked
-    like a scenario file; a bad one is a LogError naming the log and the record."""
-    from ..base.validation import ParameterError
-    from ..core.scenario import Scenario
-    record = log.metadata.get("pitch_sim", {})
-    text = record.get("scenario_yaml")
-    if not text:
-        return None
-    source = f"{log.path} (its pitch_sim metadata record)"
-    try:
-        return Scenario.from_text(text, Path(record.get("scenario_file", "recorded")).stem, source)
-    except ParameterError as exc:
-        raise LogError(f"{log.path}: the scenario recorded in the log is invalid ({exc}); "
-                       "give one with --scenario") from None
-
-
-def _state(log):
-    """' (file incomplete: …)' / ' (file damaged: …)' for error messages, '' for a sound log."""
-    if not log.problems:
-        return ""
-    return f" (file {'damaged' if log.complete else 'incomplete'}: {log.note()})"
-
-
-def _require(log, topic, type_name):
-    info = log.channel(topic)
-    present = ", ".join(f"{k} [{v[0]}]" for k, v in sorted(log.topics().items())) or "none"
-    if info is None:
-        raise LogError(f"{log.path}: no {topic} ({type_name}) channel in the log; topics present: {present}"
-                       + _state(log))
-    if info.schema_name != type_name or info.message_encoding != "cdr":
-        raise LogError(f"{log.path}: {topic} has type {info.schema_name} ({info.message_encoding}), "
-                       f"expected {type_name} (cdr)")
-    cols = log.columns(topic)
-    if not cols or len(cols.get("log_time", ())) == 0:
-        raise LogError(f"{log.path}: {topic} has no readable {type_name} messages" + _state(log))
-    return cols
 
 
 def _gaps(t, dt):
@@ -136,51 +107,54 @@ def _gaps(t, dt):
                    + (", …" if holes.size > 3 else "") + ")")
 
 
-def load_run(path, scenario=None, t_step=None, name=None):
-    """Read a log into a ``Run`` (see module doc). ``scenario`` overrides the recorded one."""
+def load_runs(path, scenario=None, t_step=None, name=None, namespace=None):
+    """Every loop of a log (or the one of ``namespace``) as a ``Run`` (module doc); the log is read once.
+    ``scenario`` replaces the recorded one (for every loop)."""
     log = read_log(path)
-    states = _require(log, STATE, JOINT_STATE)
-    stamp = states["sec"].astype(np.int64) * 1_000_000_000 + states["nanosec"].astype(np.int64)
-    received = np.argsort(states["log_time"], kind="stable")  # (the recorder's order)
-    in_received = stamp[received]
-    resent = np.concatenate([[False], in_received[1:] == in_received[:-1]])
-    starts = np.flatnonzero((in_received == in_received[0]) & ~resent)
-    notes = []
-    if starts.size > 1:
-        notes.append(f"{STATE}: {starts.size} runs in the log (the stamps go back to t = {in_received[0] / 1e9:g} s: "
-                     f"a restarted plant); analyzing the last, states {int(starts[-1])}..{stamp.size - 1} "
-                     "in the order received")
-    if resent[starts[-1]:].any():
-        notes.append(f"{STATE}: {int(resent[starts[-1]:].sum())} re-sent state(s) (the previous state's stamp) "
-                     "counted once")
-    run_states = received[starts[-1]:]
-    order = run_states[np.argsort(stamp[run_states], kind="stable")]
-    stamp = stamp[order]
-    keep = np.ones(stamp.size, bool)
-    keep[1:] = stamp[1:] != stamp[:-1]
-    idx = order[keep]
-    stamp = stamp[keep]
-    if stamp.size < 3:
-        raise LogError(f"{log.path}: only {stamp.size} {STATE} message(s); the metrics need at least 3")
-    theta = states["position"][idx]
-    q = states["velocity"][idx]
-    effort = states["effort"][idx]
-    state_log_time = states["log_time"][idx]
-    for label, values in (("position θ", theta), ("velocity q", q), ("effort u", effort)):
-        bad = np.flatnonzero(~np.isfinite(values))
-        if bad.size:
-            raise LogError(f"{log.path}: {STATE} state {int(bad[0])} (t = {stamp[bad[0]] / 1e9:g} s) has "
-                           f"{label} = {values[bad[0]]!r}; the metrics need finite values")
+    loops = loop_topics.select(log, namespace)
+    several = len(loops) > 1
+    base = name or Path(path).stem
+    return [_run(log, loop, scenario, t_step, base + ("_" + loop.namespace.strip("/").replace("/", "_")
+                                                        if several else "")) for loop in loops]
 
+
+def load_run(path, scenario=None, t_step=None, name=None, namespace=None):
+    """The run of a log with one loop, or of its loop in ``namespace``; a log with several loops
+    and no ``namespace`` is a LogError that lists them."""
+    log = read_log(path)
+    loops = loop_topics.select(log, namespace)
+    if len(loops) > 1:
+        raise LogError(f"{log.path}: the log holds {len(loops)} loops, in "
+                       + ", ".join(loop.namespace for loop in loops) + ": choose one with --namespace NS")
+    return _run(log, loops[0], scenario, t_step, name or Path(path).stem)
+
+
+def _run(log, loop, scenario, t_step, name):
+    truth = log.channel(loop.truth) is not None
+    states = read_states(log, loop.truth if truth else loop.state)
+    stamp, theta, q, effort = states.stamp, states.theta, states.q, states.effort
+    notes = list(states.notes)
+    measured_theta = measured_q = None
+    if truth:
+        measured = read_states(log, loop.state, minimum=1)
+        where = np.searchsorted(measured.stamp, stamp)
+        found = (where < measured.stamp.size) & (measured.stamp[np.minimum(where, measured.stamp.size - 1)] == stamp)
+        measured_theta = np.where(found, measured.theta[np.minimum(where, measured.stamp.size - 1)], np.nan)
+        measured_q = np.where(found, measured.q[np.minimum(where, measured.stamp.size - 1)], np.nan)
+        notes.append(f"θ, q from {loop.truth} (the true state); {loop.state} (measured) in theta_measured, "
+                     f"q_measured ({int(found.sum())} of {stamp.size} states)")
+    source = "given" if scenario is not None else ""
     if scenario is None:
-        scenario = recorded_scenario(log)
+        scenario, source, more = scenario_of(log, loop, int(states.publish_time[0]))
+        notes += more
     t = stamp / 1e9
     if scenario is not None:
         n = np.rint(stamp / (scenario.dt * 1e9)).astype(np.int64)
         if np.all(np.abs(n * scenario.dt * 1e9 - stamp) <= 1.0):
             t = n.astype(float) * scenario.dt
 
-    moments = log.columns(MOMENT) if (log.channel(MOMENT) and log.channel(MOMENT).schema_name == FLOAT64) else {}
+    moment_info = log.channel(loop.moment)
+    moments = log.columns(loop.moment) if (moment_info and moment_info.schema_name == FLOAT64) else {}
     moment = np.empty_like(theta)
     moment[:-1] = effort[1:]
     holes, gaps = _gaps(t, scenario.dt if scenario is not None else float(np.median(np.diff(t))))
@@ -199,12 +173,13 @@ def load_run(path, scenario=None, t_step=None, name=None):
     else:
         moment[-1] = moment[-2]
 
-    refs = log.columns(REFERENCE) if (log.channel(REFERENCE) and log.channel(REFERENCE).schema_name == FLOAT64) else {}
+    ref_info = log.channel(loop.reference)
+    refs = log.columns(loop.reference) if (ref_info and ref_info.schema_name == FLOAT64) else {}
     theta_ref = None
     if refs and len(refs["data"]):
-        ro = np.argsort(refs["log_time"], kind="stable")
-        r_time, r_val = refs["log_time"][ro], refs["data"][ro]
-        k = np.searchsorted(r_time, state_log_time, side="right") - 1
+        ro = np.argsort(refs["publish_time"], kind="stable")
+        r_time, r_val = refs["publish_time"][ro], refs["data"][ro]
+        k = np.searchsorted(r_time, states.publish_time, side="right") - 1
         initial = scenario.controller.theta_ref if (scenario is not None and scenario.controller) else math.nan
         theta_ref = np.where(k >= 0, r_val[np.clip(k, 0, None)], initial)
     elif scenario is not None and scenario.controller is not None:
@@ -227,14 +202,12 @@ def load_run(path, scenario=None, t_step=None, name=None):
             step = float(t[max(change[0] - 1, 0)] if change.size and change[0] > 0 else t[0])
     if t_step is not None:
         step = t_step
-    if not t[0] <= step < t[-1]:
-        raise LogError(f"{log.path}: the states span t = {t[0]:g} … {t[-1]:g} s, which does not contain "
-                       f"the step at {step:g} s" + _state(log))
     counts = {topic: n for topic, (_, n) in log.topics().items()}
-    problems = ([f"{STATE}: {gaps}"] if gaps else []) + log.problems
-    return Run(name or Path(path).stem, Path(path), t, theta, q, moment, theta_ref, scenario,
+    problems = ([f"{loop.state}: {gaps}"] if gaps else []) + log.problems
+    return Run(name, log.path, t, theta, q, moment, theta_ref, scenario,
                float(step), reference, log.complete, "; ".join(problems) or None, log.message_count(), counts,
-               problems=problems, recording=recorder_accounting(log), notes=notes)
+               problems=problems, recording=recorder_accounting(log), notes=notes, namespace=loop.namespace,
+               scenario_source=source, theta_measured=measured_theta, q_measured=measured_q)
 
 
 def recorder_accounting(log):
@@ -281,6 +254,7 @@ def summary(run, metrics):
             "messages_recovered": run.messages, "messages_per_topic": run.counts,
             "samples": int(run.t.size), "t_start": float(run.t[0]), "t_end": float(run.t[-1]),
             "t_step": run.t_step, "reference": run.reference,
+            "namespace": run.namespace, "scenario_source": run.scenario_source,
             "scenario": None if s is None else {"name": s.name, "plant": s.plant_params(),
                                                 "controller": s.controller_params()},
             "recorder_missed": None if run.recording is None else run.recording["report"],

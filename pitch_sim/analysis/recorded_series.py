@@ -67,16 +67,17 @@ def read_csv(path):
     return Series(cols["t"], cols["theta"], cols["q"], cols["moment"], str(path))
 
 
-def read_mcap(path):
-    """Series from a recorded MCAP log (via ``recorded_run.load_run``), with the salvage note of
+def read_mcap(path, namespace=None):
+    """Series from a recorded MCAP log (via ``recorded_run.load_run``; the loop of ``namespace``
+    when it holds several), with the salvage note of
     a damaged or incomplete log."""
     from .recorded_run import load_run, salvage_note
 
-    run = load_run(path)
+    run = load_run(path, namespace=namespace)
     return Series(np.asarray(run.t, float), np.asarray(run.theta, float), np.asarray(run.q, float),
                   np.asarray(run.moment, float), str(path), salvage_note(run))
 
 
-def read_series(path):
+def read_series(path, namespace=None):
     """Series from ``path``: an MCAP log (by its magic bytes) via the log reader, else a CSV."""
-    return read_mcap(path) if is_mcap(Path(path)) else read_csv(path)
+    return read_mcap(path, namespace) if is_mcap(Path(path)) else read_csv(path)

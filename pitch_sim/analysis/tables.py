@@ -45,7 +45,7 @@ def metrics_table(rows, columns=COLUMNS):
         line = [str(name)]
         for key, _, fmt in columns:
             value = m.get(key)
-            if key == "settling_time" and value is None and m.get("settled") is False:
+            if key == "settling_time" and value is None and m.get("settled") is False and not m.get("not_applicable"):
                 line.append("not settled")
             elif key == "final_value_source":
                 line.append(source_cell(m))
@@ -54,7 +54,9 @@ def metrics_table(rows, columns=COLUMNS):
         body.append(line)
         if m.get("final_value_source") in ("estimated", "last_sample"):
             notes.append(f"{name}: θ_final {source_cell(m)}: {m.get('final_value_note', '')}")
-        if m.get("step") is False:
+        if m.get("not_applicable"):
+            notes.append(f"{name}: {m['not_applicable']}")
+        elif m.get("step") is False:
             notes.append(f"{name}: no step (θ_final = θ at the step): OS, rise n/a; t_peak is the largest "
                          "deviation from θ_final, the band is ±2 % of it")
     widths = [max(len(r[i]) for r in [header] + body) for i in range(len(header))]

@@ -9,6 +9,20 @@ class LogError(ValueError):
     wrong and where."""
 
 
+def shown(value):
+    """``repr`` of a value for a message, numpy scalars and arrays as the Python numbers and
+    lists they hold (``2.0``, not ``np.float64(2.0)``); long sequences are cut."""
+    if hasattr(value, "tolist") and callable(value.tolist):  # numpy scalar or array
+        value = value.tolist()
+    if isinstance(value, (list, tuple)) and len(value) > 8:
+        head = ", ".join(shown(v) for v in value[:6])
+        return f"[{head}, … ({len(value)} values)]"
+    if isinstance(value, list):
+        return "[" + ", ".join(shown(v) for v in value) + "]"
+    text = repr(value)
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
 class ParameterError(ValueError):
     """A parameter value that breaks a stated rule."""
 
@@ -16,7 +30,7 @@ class ParameterError(ValueError):
         self.name = name
         self.value = value
         self.rule = rule
-        super().__init__(f"{name}={value!r} is invalid: {rule}")
+        super().__init__(f"{name}={shown(value)} is invalid: {rule}")
 
 
 def finite(name, value):

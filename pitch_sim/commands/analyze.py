@@ -13,6 +13,9 @@ def add_arguments(parser):
     parser.add_argument("--t-step", dest="t_step", type=float, default=None,
                         help="step instant [s] (default: from the scenario, else the first reference "
                              "or moment change)")
+    parser.add_argument("--namespace", default=None, metavar="NS",
+                        help="the loop of this namespace (e.g. /uav1); default: every loop in the log, each "
+                             "in its own row and folder")
     parser.add_argument("--out", default=None, help="output folder (default: out/<log name>)")
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
 
@@ -26,8 +29,10 @@ def _report(run):
         print(f"{run.path}: {note}; recovered {run.messages} messages ({counts})")
     else:
         print(f"{run.path}: {run.messages} messages ({counts})")
-    source = f"scenario {run.scenario.name}" if run.scenario is not None else "no scenario (step found from the data)"
-    print(f"  {run.t.size} states, t = {run.t[0]:g} … {run.t[-1]:g} s, step at {run.t_step:g} s, {source}")
+    source = (f"scenario {run.scenario.name} ({run.scenario_source})" if run.scenario is not None
+              else "no scenario (step found from the data)")
+    where = "" if run.namespace == "/" else f"loop {run.namespace}: "
+    print(f"  {where}{run.t.size} states, t = {run.t[0]:g} … {run.t[-1]:g} s, step at {run.t_step:g} s, {source}")
     for line in run.notes:
         print(f"  {line}")
     recording = run.recording
@@ -50,7 +55,12 @@ def main(args):
     paths = list(args.compare) if args.compare else args.logs
     if not paths:
         raise ParameterError("LOG.mcap", "", "give at least one log (or --compare A.mcap B.mcap)")
-    runs = [recorded_run.load_run(p, scenario=scenario, t_step=args.t_step) for p in paths]
+    if args.compare:
+        runs = [recorded_run.load_run(p, scenario=scenario, t_step=args.t_step, namespace=args.namespace)
+                for p in paths]
+    else:
+        runs = [run for p in paths for run in recorded_run.load_runs(p, scenario=scenario, t_step=args.t_step,
+                                                                     namespace=args.namespace)]
     labels = []
     for run in runs:
         label = run.name

@@ -7,6 +7,8 @@ from pathlib import Path
 def add_arguments(parser):
     parser.add_argument("log", help="recorded run: an MCAP log (.mcap) or a CSV with columns t,theta,q,moment "
                                     "(the engine's trajectory.csv)")
+    parser.add_argument("--namespace", default=None, metavar="NS",
+                        help="the loop of this namespace in a log that holds several (e.g. /uav1)")
     parser.add_argument("--no-bias", action="store_true", help="fix the moment bias b at 0")
     parser.add_argument("--t-start", type=float, default=None, help="use samples from this time [s]")
     parser.add_argument("--t-end", type=float, default=None, help="use samples up to this time [s]")
@@ -30,7 +32,7 @@ def main(args):
         if len(values) not in (3, 4):
             raise ParameterError("--true", args.true, "must have 3 or 4 values: I,c,k[,b]")
         truth = dict(zip(("inertia", "damping", "stiffness", "bias"), values + [0.0] * (4 - len(values))))
-    series = read_series(args.log)
+    series = read_series(args.log, args.namespace)
     result = identify(series, fit_bias=not args.no_bias, t_start=args.t_start, t_end=args.t_end)
     print(f"log {args.log}: {result.samples} samples, Δt = {result.dt:g} s, "
           f"noise σ_θ = {result.noise['theta']:.3g} rad, σ_q = {result.noise['q']:.3g} rad/s")

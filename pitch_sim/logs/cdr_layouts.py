@@ -1,9 +1,11 @@
 """Decoding of recorded CDR messages: fixed byte layouts with numpy, mcap_ros2 for the rest.
 
-* ``sensor_msgs/msg/JointState`` with one position, velocity and effort value: the byte
-  layout depends on frame_id and the joint names, so it is detected from the channel's first
-  message; a message of another size, or whose non-numeric bytes differ from the first
-  message's, is decoded by mcap_ros2's generic decoder instead.
+* ``sensor_msgs/msg/JointState`` of the contract's one joint ``pitch`` (JOINT) with one
+  position, velocity and effort value: the byte layout depends on frame_id and the joint
+  name, so it is detected from the channel's first message; a message of another size, or
+  whose non-numeric bytes differ from the first message's (another joint name among them), is
+  decoded by mcap_ros2's generic decoder instead, which takes the values of the joint named
+  ``pitch`` wherever it is in the message, and leaves out a message without one.
 * ``std_msgs/msg/Float64`` and ``rosgraph_msgs/msg/Clock``: 12-byte little-endian CDR.
 * Other types are kept as raw CDR bytes and decoded on demand with mcap_ros2.
 
@@ -24,6 +26,8 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64 = "std_msgs/msg/Float64"
 CLOCK = "rosgraph_msgs/msg/Clock"
 FIXED_TYPES = (JOINT_STATE, FLOAT64, CLOCK)
+#: The joint of the contract's JointState (topic ``pitch/state``).
+JOINT = "pitch"
 
 
 @dataclass
@@ -34,6 +38,8 @@ class Series:
     raw: list = field(default_factory=list)  # (log_time, publish_time, bytes) kept undecoded
     fallback: int = 0  # messages decoded by the generic decoder
     undecodable: int = 0  # messages neither decoder could read (dropped)
+    unusable: int = 0  # decoded, but without the fields the contract needs (e.g. no joint 'pitch'; dropped)
+    unusable_example: str = ""  # what one of them held instead
 
     def __len__(self):
         lt = self.columns.get("log_time")
@@ -45,9 +51,9 @@ def _cdr_le(data):
 
 
 def joint_state_layout(data):
-    """(offsets {sec, nanosec, position, velocity, effort}, padding [(start, end)]) of a
-    one-joint JointState CDR payload (little endian), or None when the message is not of that
-    shape. Padding bytes are whatever the serializer left in memory: never compare them."""
+    """(offsets {sec, nanosec, position, velocity, effort}, padding [(start, end)], joint names)
+    of a one-joint JointState CDR payload (little endian), or None when the message is not of
+    that shape. Padding bytes are whatever the serializer left in memory: never compare them."""
     if not _cdr_le(data):
         return None
     padding = []
@@ -66,13 +72,18 @@ def joint_state_layout(data):
     if flen is None:
         return None
     pos = align(pos + 4 + flen, 4)
-    names = u32(pos)
-    if names is None or names > len(data):
+    count = u32(pos)
+    if count is None or count > len(data):
         return None
     pos += 4
-    for _ in range(names):
+    names = []
+    for _ in range(count):
         slen = u32(pos)
-        if slen is None:
+        if slen is None or slen < 1 or pos + 4 + slen > len(data):
+            return None
+        try:
+            names.append(bytes(data[pos + 4:pos + 4 + slen - 1]).decode("utf-8"))
+        except UnicodeDecodeError:
             return None
         pos = align(pos + 4 + slen, 4)
     offsets = {"sec": 4, "nanosec": 8}
@@ -83,7 +94,7 @@ def joint_state_layout(data):
         pos = align(pos + 4, 8)
         offsets[name] = pos
         pos += 8
-    return (offsets, padding) if pos == len(data) else None
+    return (offsets, padding, names) if pos == len(data) else None
 
 
 def keep_raw(buf, offsets, series):
@@ -110,9 +121,9 @@ class FixedDecoder:
         padding = []
         if self.schema_name == JOINT_STATE:
             layout = joint_state_layout(payload)
-            if layout is None:
+            if layout is None or layout[2] != [JOINT]:
                 return False
-            off, padding = layout
+            off, padding, _ = layout
             self.fields = {"sec": (off["sec"], "<i4"), "nanosec": (off["nanosec"], "<u4"),
                            "position": (off["position"], "<f8"), "velocity": (off["velocity"], "<f8"),
                            "effort": (off["effort"], "<f8")}
@@ -171,17 +182,29 @@ class FixedDecoder:
 
 
 def fields_of(schema_name, msg):
-    """The fixed-layout columns of a generically decoded message, or None if it lacks them."""
+    """The fixed-layout columns of a generically decoded message, or None if it lacks them (a
+    JointState without a joint named JOINT, or without its position, velocity and effort)."""
     if schema_name == JOINT_STATE:
-        if not (len(msg.position) and len(msg.velocity) and len(msg.effort)):
+        names = list(msg.name)
+        if JOINT not in names:
+            return None
+        i = names.index(JOINT)
+        if not (len(msg.position) > i and len(msg.velocity) > i and len(msg.effort) > i):
             return None
         return {"sec": msg.header.stamp.sec, "nanosec": msg.header.stamp.nanosec,
-                "position": msg.position[0], "velocity": msg.velocity[0], "effort": msg.effort[0]}
+                "position": msg.position[i], "velocity": msg.velocity[i], "effort": msg.effort[i]}
     if schema_name == FLOAT64:
         return {"data": msg.data}
     if schema_name == CLOCK:
         return {"sec": msg.clock.sec, "nanosec": msg.clock.nanosec}
     return None
+
+
+def describe(schema_name, msg):
+    """What a message that ``fields_of`` cannot use holds instead (for the problem line)."""
+    if schema_name == JOINT_STATE:
+        return f"joints {list(msg.name)[:4]}"
+    return type(msg).__name__
 
 
 class GenericDecoder:

@@ -91,6 +91,7 @@ class StepAccount:
     ranges: list = field(default_factory=list)  # (run, first missing step, last missing step)
     final_t: float = None  # the plant's t at "finished" (from /diagnostics)
     repeated: int = 0  # states with the previous one's stamp (a lockstep plant's re-sent first state)
+    off_grid: int = 0  # states whose stamp is not n·Δt (not a pitch_sim plant's): not step-accounted
     _last_ns: int = None  # stamp of the previous state [ns]
     _pending: list = field(default_factory=list)  # stamps before Δt is known
 
@@ -108,8 +109,15 @@ class StepAccount:
             return sum(self._add(t, new) for t, new in pending)
         return self._add(t_ns, new_publisher)
 
+    #: |t/Δt − n| above this: the stamp is not on the Δt grid.
+    GRID_TOLERANCE = 1e-3
+
     def _add(self, t_ns, new_publisher):
-        n = self.step(t_ns)
+        x = t_ns * 1e-9 / self.dt
+        n = round(x)
+        if abs(x - n) > self.GRID_TOLERANCE:
+            self.off_grid += 1
+            return 0
         repeated, self._last_ns = self.runs and not new_publisher and t_ns == self._last_ns, t_ns
         if repeated:
             self.repeated += 1  # the same state again, counted once
@@ -137,6 +145,7 @@ class StepAccount:
             return {"dt": self.dt, "runs": []}
         return {"dt": self.dt, "runs": [{"first_step": a, "last_step": b, "missing_inside": m}
                                         for a, b, m in self.runs], "repeated": self.repeated,
+                "off_grid": self.off_grid,
                 "missing_ranges": [{"run": r, "from_step": a, "to_step": b} for r, a, b in self.ranges],
                 "missing_tail": self.tail()}
 
@@ -192,6 +201,9 @@ class Completeness:
             if i == 0 and first > 0:
                 text += f"; recording starts at step {first}, steps 0..{first - 1} were not recorded"
             out.append(text)
+        if s.off_grid:
+            out.append(f"{self.state_topic}: {s.off_grid} state(s) with stamps off the Δt = {s.dt:g} s grid (not "
+                       "t_n = n·Δt: not a pitch_sim plant's?); not accounted by step")
         if s.repeated:
             out.append(f"{self.state_topic}: {s.repeated} state(s) with the previous one's stamp again "
                        "(re-sent), counted once")

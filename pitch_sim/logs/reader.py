@@ -86,6 +86,12 @@ class Log:
         """All problems joined ('; '), or None."""
         return "; ".join(self.problems) if self.problems else None
 
+    def condition(self):
+        """' (file incomplete: …)' / ' (file damaged: …)' to end an error message, '' for a sound log."""
+        if not self.problems:
+            return ""
+        return f" (file {'damaged' if self.complete else 'incomplete'}: {self.note()})"
+
     def note(self, limit=3):
         """One line: the first ``limit`` problems and how many more there are."""
         shown = "; ".join(self.problems[:limit])

@@ -33,7 +33,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import mcap_records as rec
-from .cdr_layouts import FIXED_TYPES, FixedDecoder, Series, fields_of, keep_raw
+from .cdr_layouts import (
+    FIXED_TYPES,
+    FixedDecoder,
+    Series,
+    describe,
+    fields_of,
+    keep_raw,
+)
 from .mcap_records import MAGIC, Malformed
 
 #: The chunks of a file decompress to at most INFLATE_BUDGET + INFLATE_RATIO × its size
@@ -318,7 +325,7 @@ class Salvage:
         missing = {}
         for channel_id, expected in (self._statistics or {}).items():
             info, series = self.log.channels.get(channel_id), self.log.series.get(channel_id, Series())
-            got = len(series) + series.undecodable
+            got = len(series) + series.undecodable + series.unusable
             if info is not None and got < expected:
                 missing[info.topic] = expected - got
         if missing:
@@ -332,9 +339,13 @@ class Salvage:
         extra = {k: [] for k in ("log_time", "publish_time")}
         for log_time, publish_time, data in series.raw:
             msg = decode(data) if decode else None
-            values = None if msg is None else fields_of(info.schema_name, msg)
-            if values is None:
+            if msg is None:
                 series.undecodable += 1
+                continue
+            values = fields_of(info.schema_name, msg)
+            if values is None:
+                series.unusable += 1
+                series.unusable_example = series.unusable_example or describe(info.schema_name, msg)
                 continue
             extra["log_time"].append(log_time)
             extra["publish_time"].append(publish_time)
@@ -346,6 +357,10 @@ class Salvage:
             reason = self.log.decoder_failure(info) or "bytes not of its type"
             self.log.problems.append(f"{info.topic}: {series.undecodable} message(s) could not be decoded ({reason}); "
                                  "dropped")
+        if series.unusable:
+            self.log.problems.append(f"{info.topic}: {series.unusable} message(s) lack what the topic contract needs "
+                                     f"(e.g. {series.unusable_example}; a pitch state has a joint named "
+                                     f"'pitch' with position, velocity and effort); dropped")
         if not series.fallback:
             return
         cols = series.columns

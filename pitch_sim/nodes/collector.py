@@ -53,6 +53,7 @@ class Collector(Node):
             return self._decoded
         states = self.states
         layout = joint_state_layout(states[0]) if states else None
+        layout = layout if layout is not None and layout[2] == [topics.JOINT] else None
         size = len(states[0]) if states else 0
         if layout is not None and all(len(d) == size for d in states):
             rows = np.frombuffer(b"".join(states), np.uint8).reshape(len(states), size)

@@ -9,6 +9,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from std_msgs.msg import Float64
 
 from . import topics
+from .log_rate import RateLimited
 
 
 class CommandInputs:
@@ -16,6 +17,7 @@ class CommandInputs:
 
     def __init__(self, node, mux, on_command, qos, counts):
         self.node, self.mux, self.counts = node, mux, counts
+        self._lost_log = RateLimited(node.get_logger(), 5.0)
         self.subscriptions = []
         self._by_handle = {}
         for source in mux:
@@ -29,8 +31,7 @@ class CommandInputs:
 
     def _lost(self, source, info):
         self.counts["commands_lost"] += info.total_count_change
-        self.node.get_logger().warning(f"{info.total_count_change} command(s) on {source.topic} lost by DDS",
-                                       throttle_duration_sec=5.0)
+        self._lost_log.warning(f"{info.total_count_change} command(s) on {source.topic} lost by DDS")
 
     def _tagged(self, taken):
         return None if taken is None else (self._by_handle[taken[0].handle.pointer], taken[1], taken[2])

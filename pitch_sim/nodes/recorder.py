@@ -37,6 +37,7 @@ from ..base.validation import ParameterError
 from ..core import parameters
 from ..logs.completeness import Completeness, state_stamp
 from ..logs.writer import LogWriter, RecorderError
+from .log_rate import RateLimited
 from .plant_diagnostics import plant_values
 from .spin import begin
 from .stop import ignore_from_now
@@ -72,6 +73,7 @@ class Recorder(Node):
         p = ParameterSet(self, parameters.RECORDER, lambda values, changed: None).values
         self.drain_idle = p["drain_idle"]
         self.stop_ns = None
+        self._gap_log = RateLimited(self.get_logger(), 1.0)
         self.sent_before_stop = 0
         names = [t for t in p["topics"] if t]
         if not names:
@@ -163,7 +165,7 @@ class Recorder(Node):
                         f"restarted, or a second one)" + (f"; its {missing} messages before were not received"
                                                           if missing else ""))
         else:
-            log.warning(f"{topic}: {missing} message(s) lost before #{sequence}{where}", throttle_duration_sec=1.0)
+            self._gap_log.warning(f"{topic}: {missing} message(s) lost before #{sequence}{where}")
 
     def _plant_status(self, data):
         """The plant's final t from its /diagnostics (mode finished), for the missing tail."""

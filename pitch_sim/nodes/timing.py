@@ -12,6 +12,8 @@ import time
 
 from rclpy.clock import Clock, ClockType
 
+from .log_rate import RateLimited
+
 #: Longest time [s] a fast path keeps the executor waiting (services stay responsive).
 FAST_TURN = 0.02
 
@@ -27,6 +29,8 @@ class Policy:
         self.params = node.params
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.paused = False
+        self._timeout_log = RateLimited(node.get_logger(), 5.0)
+        self._problem_log = RateLimited(node.get_logger(), 5.0)
         self.wall0_ns = 0
         self.k = 0
         self.n0 = 0
@@ -61,13 +65,12 @@ class Policy:
 
     def warn_timeout(self, source, timeout):
         where = f" on {source.topic}" if source is not None else " (no command input present)"
-        self.node.get_logger().warning(
-            f"no command{where} within {timeout} s at t={self.sim.t:.6g} s; "
-            f"applying policy '{self.params['timeout_policy']}'", throttle_duration_sec=5.0)
+        self._timeout_log.warning(f"no command{where} within {timeout} s at t={self.sim.t:.6g} s; "
+                                  f"applying policy '{self.params['timeout_policy']}'")
 
     def log_problem(self, problem):
         if problem:
-            self.node.get_logger().warning(problem, throttle_duration_sec=5.0)
+            self._problem_log.warning(problem)
 
     def diagnostics(self):
         """Policy-specific /diagnostics values."""

@@ -36,6 +36,8 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from ..logs.cdr_layouts import JOINT
+
 STATE = "pitch/state"
 #: The states of the control instants when control_period > 1 (the controller's input then).
 SAMPLE = "pitch/sample"
@@ -47,7 +49,6 @@ DIAGNOSTICS = "/diagnostics"
 PARAMETERS = "pitch/parameters"
 RESET = "pitch/reset"
 PAUSE = "pitch/pause"
-JOINT = "pitch"
 
 DEFAULT_DEPTH = 10
 #: Longest wait [s] for acknowledgements before a writer goes on (a reader that stopped).
@@ -105,7 +106,7 @@ def fill_state(msg, nanoseconds, theta, q, moment):
 def from_state(msg):
     """(t [s], θ [rad], q [rad/s], u [N·m]) of a contract JointState; u is NaN if absent."""
     try:
-        i = list(msg.name).index(JOINT) if len(msg.name) > 1 else 0
+        i = list(msg.name).index(JOINT)
     except ValueError:
         raise ValueError(f"JointState has no joint named {JOINT!r}: {list(msg.name)}") from None
     effort = msg.effort[i] if len(msg.effort) > i else float("nan")

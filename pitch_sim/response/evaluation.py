@@ -16,10 +16,17 @@ Every command calls ``evaluate`` (a run under a scenario) or ``judge`` (any seri
   overshoot, undershoot and rise time are n/a (None) and ``step`` is False; peak and
   peak_time are the largest deviation from θ_final, the settling band is ±settling_band
   of that deviation, the error integrals and effort are as for a step.
-* A recorded run under a PD scenario (``recorded=True``) is first checked against the law:
-  if the applied commands (moment − input) differ from pd_controller's law on the recorded
-  states at more than LAW_TOLERANCE of the steps, an external controller (or changed gains,
-  or many command timeouts) closed the loop, so θ_final is estimated and the note says why.
+* A recorded run (``recorded=True``) is first checked against its scenario: the scenario's
+  plant must reproduce the recorded states — one RK4 step of (I, c, k, Δt) from each recorded
+  state with the recorded moment gives the next recorded state, to PLANT_RTOL of the states'
+  scale (``plant_deviation``; a log flown with k = 2 analysed under a file that says k = 5
+  fails by far) — and under a PD scenario the applied commands (moment − input) must follow
+  pd_controller's law on the recorded states at all but LAW_TOLERANCE of the steps (else an
+  external controller, changed gains or many command timeouts closed the loop). When either
+  fails the model does not describe the run: θ_final is estimated and the note says why.
+* A run whose data end at or before the step (or begin after it) has no post-step window:
+  the StepMetrics holds θ_final and the steady-state error where the model gives them, the
+  rest is None, and ``not_applicable`` says which metrics do not apply and why.
 """
 
 import copy
@@ -28,13 +35,20 @@ from dataclasses import replace
 import numpy as np
 
 from ..core.inputs import Zero, step_time
+from ..core.integrator import Stepper
 from .final_value import final_value
-from .metrics import check_signals, step_metrics, step_window, zero_step
+from .metrics import WINDOW_EPS, StepMetrics, check_signals, step_metrics, step_window, zero_step
 
 #: Fraction of steps whose command may differ from the law (command timeouts, a live reference change).
 LAW_TOLERANCE = 0.01
 #: |command − law| ≤ LAW_RTOL·(1 + |law|) counts as the law's command [N·m].
 LAW_RTOL = 1e-9
+#: A scenario's plant reproduces a recorded run when its one-step prediction errors are at most
+#: this fraction of the states' scale (recorded float64 states of the same plant: ~1e-16).
+PLANT_RTOL = 1e-6
+#: Metrics that need a post-step window.
+WINDOW_METRICS = ("overshoot", "undershoot", "peak", "peak_time", "rise_time", "settling_time", "iae", "ise",
+                  "itae", "effort_abs", "effort_sq", "effort_max")
 
 
 def scenario_step(scenario):
@@ -44,8 +58,30 @@ def scenario_step(scenario):
     return t_step, reference
 
 
+def no_window(t, theta, t_step, final, reference=None):
+    """The StepMetrics of data without a post-step window (module doc), or None when there is one."""
+    t = np.asarray(t, float)
+    if t.size and t[0] <= t_step and np.count_nonzero(t >= t_step - WINDOW_EPS) >= 3:
+        return None
+    where = (f"the data end at t = {t[-1]:g} s, at or before the step at {t_step:g} s" if t.size and t_step >= t[0]
+             else f"the data begin at t = {t[0]:g} s, after the step at {t_step:g} s" if t.size else "there are no data")
+    why = (f"{where}: overshoot, undershoot, peak, rise, settling, the error integrals and the effort after "
+           "the step do not apply")
+    y0 = float(np.interp(t_step, t, theta)) if t.size else float("nan")
+    return StepMetrics(y_initial=y0, y_final=final.value, step_size=final.value - y0,
+                       steady_state_error=None if reference is None else reference - final.value,
+                       overshoot=None, undershoot=None, peak=None, peak_time=None, rise_time=None,
+                       settling_time=None, settled=False, iae=None, ise=None, itae=None, effort_abs=None,
+                       effort_sq=None, effort_max=None, step=False, final_value_source=final.source,
+                       final_value_uncertainty=final.uncertainty, final_value_note=final.note,
+                       not_applicable=why)
+
+
 def judge(t, theta, t_step, final, *, u=None, reference=None, **options):
     """StepMetrics of θ(t) stepped at t_step [s] against ``final`` (a FinalValue); module doc."""
+    empty = no_window(t, theta, t_step, final, reference)
+    if empty is not None:
+        return empty
     t, theta, _, t_step = check_signals(t, theta, u, t_step)
     record = dict(final_value_source=final.source, final_value_uncertainty=final.uncertainty,
                   final_value_note=final.note)
@@ -99,17 +135,45 @@ def law_deviation(scenario, trajectory, theta_ref=None):
             "another controller closed the loop")
 
 
+def plant_deviation(scenario, trajectory):
+    """None if the scenario's plant reproduces the run's states, else a one-line note (module doc):
+    x̂_{n+1} = Φ x_n + Γ u_n with the scenario's RK4 map, u_n the recorded moment applied over
+    [t_n, t_{n+1}); steps across a gap in the states (Δt ≠ the scenario's) are left out."""
+    t = np.asarray(trajectory.t, float)
+    theta, q, u = (np.asarray(v, float) for v in (trajectory.theta, trajectory.q, trajectory.moment))
+    if t.size < 3:
+        return None
+    step = Stepper(scenario.plant, scenario.dt)
+    th_next, q_next = step.step(theta[:-1], q[:-1], u[:-1])
+    on_grid = np.abs(np.diff(t) - scenario.dt) <= 1e-6 * scenario.dt
+    if not on_grid.any():
+        return (f"the recorded states are not on the scenario's Δt = {scenario.dt:g} s grid: its plant cannot "
+                "be checked against them")
+    scale = max(float(np.max(np.abs(theta))), float(np.max(np.abs(q))) * scenario.dt, 1e-12)
+    error = np.maximum(np.abs(th_next - theta[1:]), np.abs(q_next - q[1:]) * scenario.dt)[on_grid]
+    worst = float(np.max(error))
+    if worst <= PLANT_RTOL * scale:
+        return None
+    p = scenario.plant
+    k = int(np.flatnonzero(on_grid)[np.argmax(error)])
+    return (f"the scenario's plant (I={p.inertia:g}, c={p.damping:g}, k={p.stiffness:g}, Δt={scenario.dt:g} s) does "
+            f"not reproduce the recorded states: one RK4 step from the state at t = {t[k]:g} s misses the next by "
+            f"{worst / scale:.2g} of their scale (tolerance {PLANT_RTOL:g}); another plant flew this run")
+
+
 def evaluate(scenario, trajectory, *, t_step=None, theta_ref=None, recorded=False, **options):
     """StepMetrics of θ(t) for ``trajectory`` run under ``scenario`` (module doc).
 
-    t_step [s] defaults to the scenario's step; ``recorded`` checks a recorded run's commands
-    against the scenario's PD law (``theta_ref`` per sample, if recorded) before using the model."""
+    t_step [s] defaults to the scenario's step; ``recorded`` checks a recorded run against the
+    scenario's plant and PD law (``theta_ref`` per sample, if recorded) before using the model."""
     default_step, reference = scenario_step(scenario)
     t_step = default_step if t_step is None else t_step
     closed = scenario.controller is not None or scenario.external_controller
     effort = trajectory.moment - scenario.inputs(trajectory.t) if closed else trajectory.moment
     why = ""
-    if recorded and scenario.controller is not None:
+    if recorded:
+        why = plant_deviation(scenario, trajectory) or ""
+    if recorded and not why and scenario.controller is not None:
         why = law_deviation(scenario, trajectory, theta_ref) or ""
     final = final_value(scenario, trajectory.t, trajectory.theta, trajectory.q, t_step, model=not why, why=why)
     return judge(trajectory.t, trajectory.theta, t_step, final, u=effort, reference=reference, **options)

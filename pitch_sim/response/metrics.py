@@ -62,7 +62,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..base.validation import ParameterError, finite
+from ..base.validation import ParameterError, finite, shown
 
 #: Samples with t ≥ t_step − WINDOW_EPS are in the post-step window [s].
 WINDOW_EPS = 1e-9
@@ -97,6 +97,9 @@ class StepMetrics:
     final_value_source: str = "given"
     final_value_uncertainty: float | None = None
     final_value_note: str = ""
+    #: Why the step metrics (overshoot … settling, the error integrals) do not apply, e.g. the
+    #: data end at or before the step; '' when they do.
+    not_applicable: str = ""
 
     def as_dict(self):
         """The fields as a plain dict."""
@@ -169,7 +172,7 @@ def step_metrics_batch(t, y, t_step=0.0, *, u=None, y_initial=None, final_value=
     if zero.any():
         k = int(np.argmax(zero))
         raise ParameterError("y", f"member {_member_index(k, batch_shape)}",
-                             f"step size is zero (y_final - y_initial = {delta[k]!r})")
+                             f"step size is zero (y_final - y_initial = {shown(delta[k])})")
     sign = np.sign(delta)
     size = np.abs(delta)
     col = (slice(None), np.newaxis)
@@ -240,7 +243,7 @@ def check_signals(t, y, u, t_step):
     steps = np.diff(t)
     if (steps <= 0).any():
         i = int(np.argmax(steps <= 0))
-        raise ParameterError("t", f"t[{i + 1}]={t[i + 1]!r} after t[{i}]={t[i]!r}",
+        raise ParameterError("t", f"t[{i + 1}]={shown(t[i + 1])} after t[{i}]={shown(t[i])}",
                              "must be strictly increasing")
     y = np.asarray(y, dtype=float)
     if y.ndim == 0 or y.shape[-1] != t.size:
@@ -262,7 +265,7 @@ def check_signals(t, y, u, t_step):
         _check_finite("u", u)
     t_step = finite("t_step", t_step)
     if t.size == 0 or not t[0] <= t_step < t[-1]:
-        span = f"[{t[0]!r}, {t[-1]!r})" if t.size else "[] (t is empty)"
+        span = f"[{shown(t[0])}, {shown(t[-1])})" if t.size else "[] (t is empty)"
         raise ParameterError("t_step", t_step, f"must lie in [t[0], t[-1]) = {span}")
     return t, y, u, t_step
 

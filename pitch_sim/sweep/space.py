@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base.validation import ParameterError
+from ..base.validation import ParameterError, shown
 from ..core import parameters
 
 #: name -> (flag, node table, parameter name in that table).
@@ -140,4 +140,4 @@ def _check_range(axis, values):
     if bad.any():
         raise ParameterError(flag, axis.describe(),
                              f"{int(bad.sum())} of {values.size} members fall outside "
-                             f"[{p.low:g}, {p.high:g}] {p.unit} (first: {values[np.argmax(bad)]!r})")
+                             f"[{p.low:g}, {p.high:g}] {p.unit} (first: {shown(values[np.argmax(bad)])})")

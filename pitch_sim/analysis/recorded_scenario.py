@@ -1,0 +1,118 @@
+"""The scenario of a recorded loop: what the nodes announced, else the file the recorder was given.
+
+1. **Announced** — the plant and pd_controller publish their parameters on ``pitch/parameters``
+   (``nodes.ros_params.Announcement``: JSON ``{"node", "params_files", "parameters"}``), so a
+   log recorded by hand holds the scenario that really ran, command-line overrides included.
+   For each node the announcement in effect when the run's first state was published is used
+   (the latest one published before it, else the first); an announcement published later
+   (a live ``ros2 param set``) is listed in the notes.
+2. **Recorded file** — the params file in the log's ``pitch_sim`` metadata record (the
+   recorder's ``scenario`` parameter, which ``pitch-sim run`` and the launch file set).
+
+Node by node, an announcement replaces the file's section (a log that lost one node's
+announcement still has the file's section for it). A loop whose plant waits for command
+publishers with neither a pd_controller announcement nor a section was closed by another
+controller.
+
+Both are checked like a scenario file; an invalid one is a LogError naming the log.
+"""
+
+import json
+from pathlib import Path
+
+from ..base.validation import LogError, ParameterError
+from ..core.scenario import Scenario
+
+STRING = "std_msgs/msg/String"
+
+
+def announcements(log, loop):
+    """[(publish_time [ns], node, params_files, {name: value})] of the loop's ``pitch/parameters``
+    channel in publication order; messages that are not such JSON are left out."""
+    info = log.channel(loop.parameters)
+    if info is None or info.schema_name != STRING:
+        return []
+    out = []
+    for _, publish_time, msg in log.decoded(loop.parameters):
+        try:
+            data = json.loads(msg.data)
+            node, values = str(data["node"]), dict(data["parameters"])
+            files = [str(f) for f in data.get("params_files", [])]
+        except (ValueError, TypeError, KeyError, AttributeError):
+            continue
+        out.append((int(publish_time), node, files, values))
+    out.sort(key=lambda a: a[0])
+    return out
+
+
+def _in_effect(entries, start_ns):
+    """The entry in effect at ``start_ns`` (latest published at or before it, else the first) and the later ones."""
+    before = [e for e in entries if e[0] <= start_ns]
+    chosen = before[-1] if before else entries[0]
+    return chosen, [e for e in entries if e[0] > chosen[0]]
+
+
+def _changes(chosen, later, t0_ns):
+    """'name a → b at +s' for the values a later announcement changed."""
+    out = []
+    previous = chosen[3]
+    for when, _, _, values in later:
+        changed = [f"{k} {previous.get(k)!r} → {v!r}" for k, v in values.items() if previous.get(k) != v]
+        if changed:
+            out.append(f"{', '.join(changed[:4])} at {(when - t0_ns) / 1e9:+.3f} s")
+        previous = values
+    return out
+
+
+def recorded_file(log):
+    """(plant values, controller values or None, name) of the params file in the log's
+    ``pitch_sim`` metadata record, or None without one; LogError when it is invalid."""
+    from ..core.scenario import params_from_text
+
+    record = log.metadata.get("pitch_sim", {})
+    text = record.get("scenario_yaml")
+    if not text:
+        return None
+    try:
+        plant, controller = params_from_text(text, f"{log.path} (its pitch_sim metadata record)")
+    except ParameterError as exc:
+        raise LogError(f"{log.path}: the scenario recorded in the log is invalid ({exc}); "
+                       "give one with --scenario") from None
+    return plant, controller, Path(record.get("scenario_file", "recorded")).stem
+
+
+def scenario_of(log, loop, first_state_publish_ns):
+    """(Scenario or None, source text, notes) of ``loop`` in ``log`` (module doc)."""
+    entries = announcements(log, loop)
+    notes, chosen = [], {}
+    for who, node in (("plant", loop.plant_node()), ("pd_controller", loop.controller_node())):
+        mine = [e for e in entries if e[1] == node]
+        if mine:
+            chosen[who], later = _in_effect(mine, first_state_publish_ns)
+            notes += [f"{who} parameters changed during the recording: {c}"
+                      for c in _changes(chosen[who], later, first_state_publish_ns)]
+    filed = recorded_file(log)
+    if not chosen and filed is None:
+        return None, "", notes
+    plant_values, controller_values, name = filed if filed is not None else ({}, None, "announced")
+    parts = []
+    for who in ("plant", "pd_controller"):
+        if who in chosen:
+            values = {k: v for k, v in chosen[who][3].items() if k != "use_sim_time"}
+            if who == "plant":
+                plant_values = values
+            else:
+                controller_values = values
+            files = chosen[who][2]
+            name = Path(files[0]).stem if files and filed is None else name
+            parts.append(f"{who} announced")
+        elif filed is not None and (who == "plant" or controller_values is not None):
+            parts.append(f"{who} from the recorded file")
+    if "plant" not in chosen and filed is None:
+        return None, "", notes + [f"{loop.parameters}: a pd_controller announcement but none of the plant: no scenario"]
+    source = f"{name}: " + ", ".join(parts)
+    try:
+        return Scenario.from_params(plant_values, controller_values, name=name), source, notes
+    except ParameterError as exc:
+        raise LogError(f"{log.path}: the scenario recorded in the log is invalid ({exc}; {source}); "
+                       "give one with --scenario") from None
