@@ -5,6 +5,8 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 SCENARIO ?= pd
+# pytest-xdist workers: the ROS tests wait on DDS as much as they compute, so 4 workers keep 2 cores busy.
+TEST_WORKERS ?= 4
 export AMENT_PREFIX_PATH ?= $(abspath $(VENV))
 
 .PHONY: setup run simulate study test bench clean
@@ -30,7 +32,7 @@ study: setup
 	$(VENV)/bin/pitch-sim study --out out/study
 
 test: setup
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q -n $(TEST_WORKERS) test
 
 bench: setup
 	$(PY) bench/engine.py --write bench/results/engine.md
