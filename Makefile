@@ -32,7 +32,7 @@ study: setup
 	$(VENV)/bin/pitch-sim study --out out/study
 
 test: setup
-	$(PY) -m pytest -q -n $(TEST_WORKERS) test
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal test
 
 bench: setup
 	$(PY) bench/engine.py --write bench/results/engine.md

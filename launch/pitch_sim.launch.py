@@ -68,7 +68,8 @@ def _loop(context):
     closed = controller != "none"
     plant_overrides = {"command_publishers": 1 if closed else 0,
                        "state_subscribers": int(closed) + int(record),
-                       "stay_up": stay_up, "publish_clock": _flag(context, "publish_clock")}
+                       "stay_up": stay_up, "publish_clock": _flag(context, "publish_clock"),
+                       "linger": 0.0}  # the launch starts every subscriber it waits for
     if arg["mode"]:
         plant_overrides["mode"] = arg["mode"]
     common = {"namespace": namespace, "output": "screen", "emulate_tty": True}
@@ -90,7 +91,10 @@ def _loop(context):
 
 
 def _plant_exited(event, context):
-    """The plant ended (a finite scenario, or an error): stop the other nodes, say why."""
+    """The plant ended (a finite scenario, an error, or the launch is stopping): stop the other
+    nodes and say why."""
+    if context.is_shutdown:  # Ctrl-C (or another shutdown) came first: the plant was stopped
+        return [LogInfo(msg="pitch_sim: the plant stopped with the launch")]
     if event.returncode == 0:
         text = "the plant finished the scenario; stopping the other nodes (stay_up:=true keeps them up)"
     else:

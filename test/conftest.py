@@ -19,7 +19,6 @@ import time
 import pytest
 
 from pitch_sim.runs import plan as run_plan
-from pitch_sim.runs.loop import run_loop
 from pitch_sim.runs.processes import stop_process
 
 
@@ -130,17 +129,35 @@ def shared(tmp_path_factory, key, build):
         return value
 
 
+class CliRun:
+    """What ``pitch-sim run NAME --record LOG --out DIR --no-plots`` gave: its exit code, output
+    and files (``log``: the recording, ``out``: trajectory.csv and metrics.json)."""
+
+    def __init__(self, folder, name, done):
+        self.log, self.out = folder / f"{name}.mcap", folder / "out"
+        self.returncode, self.stdout, self.stderr = done.returncode, done.stdout, done.stderr
+
+    def trajectory(self):
+        """The states pitch-sim run's collector received (its trajectory.csv: every float exact)."""
+        import numpy as np
+
+        from pitch_sim.sim.trajectory import Trajectory
+
+        data = np.loadtxt(self.out / "trajectory.csv", delimiter=",", skiprows=1)
+        return Trajectory(*data.T)
+
+
 def recorded_run(tmp_path_factory, name):
-    """(log path, LoopResult) of scenario ``name`` run in lockstep through real plant, controller
-    and recorder processes (``runs.loop.run_loop``, as ``pitch-sim run`` does), once per test run."""
-    from pitch_sim.base.resources import config_path
+    """``pitch-sim run NAME`` (real plant, controller and recorder processes in lockstep, over
+    DDS) with its recording, as a CliRun, once per test run."""
 
     def build(folder):
-        log = folder / f"{name}.mcap"
-        result = run_loop(config_path(name), record=log, domain_id=DOMAIN_ID)
-        (folder / "logs.txt").write_text("\n".join(f"== {k}\n{v}" for k, v in result.logs.items()))
-        assert result.complete and all(code == 0 for code in result.returncodes.values()), result.logs
-        return log, result
+        done = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", name, "--record",
+                               str(folder / f"{name}.mcap"), "--out", str(folder / "out"), "--no-plots",
+                               "--domain", str(DOMAIN_ID)], capture_output=True, text=True, timeout=240,
+                              env=ros_environment(), cwd=folder)
+        assert done.returncode == 0, done.stdout + done.stderr
+        return CliRun(folder, name, done)
 
     return shared(tmp_path_factory, f"recorded-{name}", build)
 
@@ -165,4 +182,4 @@ def quick_study(tmp_path_factory):
 def recorded(tmp_path_factory):
     """{scenario name: log path} of the ``pd`` and ``step_c0.5`` lockstep runs recorded
     through real plant, controller and recorder processes (``recorded_run``)."""
-    return {name: recorded_run(tmp_path_factory, name)[0] for name in ("pd", "step_c0.5")}
+    return {name: recorded_run(tmp_path_factory, name).log for name in ("pd", "step_c0.5")}

@@ -62,7 +62,24 @@ def test_topic_account_events():
     a = TopicAccount("/x")
     assert [a.add(s) for s in (3, 4, 7, 2)] == [("first", 2), (None, 0), ("gap", 2), ("restart", 1)]
     assert a.summary() == {"received": 4, "missing": 5, "before_first": 3, "gaps": 2, "publishers": 2,
-                           "unnumbered": 0}
+                           "concurrent_publishers": 2, "unnumbered": 0}
+
+
+def test_topic_account_is_per_publisher():
+    """Two publishers on one topic at once (two pd_controllers, two vehicles' plants on
+    /diagnostics): each writer's numbers are followed on their own; a new writer when the only
+    one went away (publishers = 1) replaces it."""
+    a = TopicAccount("/pitch/moment")
+    seqs = [s for k in range(1, 2001) for s in (3000 + k, k)]  # A from #3001, B from #1, interleaved
+    events = [a.add(s, publishers=2) for s in seqs]
+    assert events[0] == ("first", 3000) and events[1] == ("restart", 0)
+    assert all(e == (None, 0) for e in events[2:])
+    assert (a.gaps, a.before_first, a.segments, a.concurrent) == (0, 3000, 2, 2)
+    assert a.add(2005, publishers=2) == ("gap", 4)  # B lost 2001..2004
+    b = TopicAccount("/pitch/state")
+    assert [b.add(s, publishers=1) for s in (1, 2, 3, 1, 2, 3, 4)] == [
+        ("first", 0), (None, 0), (None, 0), ("restart", 0), (None, 0), (None, 0), (None, 0)]
+    assert (b.segments, b.concurrent, b.missing) == (2, 1, 0)
 
 
 def test_the_same_accounting_from_a_written_log(tmp_path):

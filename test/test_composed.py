@@ -31,7 +31,7 @@ def test_composed_executable_keeps_node_names_topics_and_exactness(processes, ro
     probe = Probe(ros, name="outside_probe")
     try:
         proc = composed(processes, "--record", str(log), "--outside-subscribers", "1",
-                        params={"qos_depth": 7000, "start_timeout": 30.0})
+                        params={"qos_depth": 7000, "start_timeout": 30.0, "linger": 0.0})
         assert probe.spin_until(lambda: {"plant", "pd_controller", "recorder"} <= set(probe.node.get_node_names()),
                                 timeout=30), probe.node.get_node_names()
         assert probe.spin_until(lambda: len(probe.states) >= 6001, timeout=60), (len(probe.states), proc.log_path.read_text())

@@ -47,7 +47,7 @@ def scenario_file(tmp_path, duration, **plant):
 
 
 @pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGKILL], ids=["stopped", "killed"])
-def test_plant_restarted_under_a_running_controller_and_recorder(processes, tmp_path, stop):
+def test_plant_restarted_under_a_running_controller_and_recorder(processes, ros, tmp_path, stop):
     """Stop (SIGINT) or kill (SIGKILL) the plant mid-run and start a new one: the controller
     (law reset on the stamp going back) and the recorder (same file) carry on. The new run
     has every state; after a clean stop it is exact. After a kill, Fast DDS's shared-memory
@@ -59,9 +59,13 @@ def test_plant_restarted_under_a_running_controller_and_recorder(processes, tmp_
     processes.node("pd_controller", params_file=scenario)
     recorder = processes.start(node_command(
         "recorder", scenario, recorder_params(out, scenario)), name="recorder")
-    first = processes.node("plant", params_file=scenario, name="plant_1")
-    assert wait_for(lambda: "starting:" in first.log_path.read_text(), timeout=30), first.log_path.read_text()
-    time.sleep(0.3)  # about 300 of 800 steps (paced at real time)
+    probe = Probe(ros, name="restart_observer")
+    try:
+        first = processes.node("plant", params_file=scenario, name="plant_1", params={"state_subscribers": 3})
+        # about 300 of 800 steps (paced at real time) seen by an observer, then stop or kill it
+        assert probe.spin_until(lambda: len(probe.states) >= 300, timeout=60), first.log_path.read_text()
+    finally:
+        probe.close()
     processes.stop(first, stop)
     second = processes.node("plant", params_file=scenario, name="plant_2")
     assert wait_for(lambda: "finished at" in second.log_path.read_text(), timeout=30), second.log_path.read_text()

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 import yaml
-from conftest import ros_environment, wait_for
+from conftest import recorded_run, ros_environment, wait_for
 from test_nodes import EXTERNAL_CONTROLLER, SaturatingLaw
 
 from pitch_sim.base.resources import config_path, shipped_scenarios
@@ -48,16 +48,13 @@ def same(a, b, tol=1e-9):
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_every_command_reports_the_same_metrics(name, study, tmp_path):
+def test_every_command_reports_the_same_metrics(name, study, tmp_path, tmp_path_factory):
     assert main(["simulate", name, "--no-plots", "--out", str(tmp_path / "simulate")]) == 0
-    log = tmp_path / f"{name}.mcap"
-    done = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", name, "--record", str(log),
-                           "--out", str(tmp_path / "run"), "--no-plots"],
-                          capture_output=True, text=True, env=ros_environment(), timeout=240, cwd=tmp_path)
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert main(["analyze", str(log), "--no-plots", "--out", str(tmp_path / "analyze")]) == 0
-    reported = {cmd: json.loads((tmp_path / cmd / "metrics.json").read_text())["metrics"]
-                for cmd in ("simulate", "run", "analyze")}
+    done = recorded_run(tmp_path_factory, name)  # pitch-sim run NAME --record LOG --out DIR
+    assert main(["analyze", str(done.log), "--no-plots", "--out", str(tmp_path / "analyze")]) == 0
+    reported = {cmd: json.loads((folder / "metrics.json").read_text())["metrics"]
+                for cmd, folder in (("simulate", tmp_path / "simulate"), ("run", done.out),
+                                    ("analyze", tmp_path / "analyze"))}
     reported.update(study_entries(study, name))
     assert len(reported) >= 4
     base = reported["simulate"]

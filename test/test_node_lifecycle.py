@@ -139,13 +139,13 @@ def test_replay_and_composed_end_cleanly_on_group_sigint(group, tmp_path):
     assert group.wait() == {"composed": 0} and "Traceback" not in group.log("composed")
 
 
-def _recipe(tmp_path, order):
-    """The by-hand recipe (doc/recorder.md): recorder, plant with state_subscribers:=2, controller,
-    started in ``order`` with pauses a person would take; returns (log path, recorder output)."""
+def _by_hand(tmp_path, order):
+    """Recording by hand with every default (README): the recorder with only ``output:=``, the
+    plant and pd_controller with the scenario file, started in ``order`` with the pauses a person
+    takes between terminals; returns (log path, recorder output)."""
     out = tmp_path / f"{order}.mcap"
     argv = {"recorder": node_argv("recorder", "-p", f"output:={out}"),
-            "plant": node_argv("plant", "--params-file", str(PD), "-p", "state_subscribers:=2",
-                               "-p", "start_timeout:=.inf"),
+            "plant": node_argv("plant", "--params-file", str(PD)),
             "pd_controller": node_argv("pd_controller", "--params-file", str(PD))}
     procs = {}
     for name in order.split(","):
@@ -153,7 +153,8 @@ def _recipe(tmp_path, order):
                                        stderr=subprocess.STDOUT, env=ros_environment())
         time.sleep(1.5)
     try:
-        assert procs["plant"].wait(90) == 0  # it exits once every subscriber acknowledged the run
+        # it exits once linger (5 s) passed and every subscriber acknowledged the run
+        assert procs["plant"].wait(90) == 0
         for name in ("recorder", "pd_controller"):
             procs[name].send_signal(signal.SIGINT)
             assert procs[name].wait(30) == 0
@@ -165,16 +166,38 @@ def _recipe(tmp_path, order):
 
 
 @pytest.mark.parametrize("order", ["recorder,plant,pd_controller", "plant,pd_controller,recorder"])
-def test_recording_by_hand_keeps_every_state_in_any_start_order(tmp_path, order):
+def test_recording_by_hand_with_defaults_equals_a_pitch_sim_run_recording(tmp_path, order, recorded, capsys):
+    """Either start order, default parameters: every state, moment, clock and diagnostics message
+    from the first, the scenario the nodes ran in the log, and analyze prints what it prints for
+    the log ``pitch-sim run`` records of the same scenario."""
+    import json
+
+    from pitch_sim.cli import main
     from pitch_sim.core.scenario import Scenario
     from pitch_sim.sim.engine import simulate_scenario
 
-    out, report = _recipe(tmp_path, order)
-    states = read_log(out).columns("pitch/state")
+
+    out, report = _by_hand(tmp_path, order)
+    log = read_log(out)
     ref = simulate_scenario(Scenario.from_yaml(PD))
-    np.testing.assert_array_equal(states["position"], ref.theta)  # all 6001, in order, exact
-    assert "/pitch/state: received 6001, written 6001, dropped 0, missing 0" in report
+    np.testing.assert_array_equal(log.columns("pitch/state")["position"], ref.theta)  # all 6001, in order, exact
+    np.testing.assert_array_equal(log.columns("pitch/moment")["data"] + 1.0 * (ref.t >= 2.0), ref.moment)
+    assert len(log.columns("/clock")["sec"]) == 6001
+    for topic in ("/pitch/state", "/pitch/moment", "/clock", "/diagnostics", "/pitch/parameters"):
+        line = next(x for x in report.splitlines() if x.startswith(f"[recorder] {topic}: received"))
+        assert line.endswith("dropped 0, missing 0 (before the first 0, gaps 0)"), line
     assert "/pitch/state run 1: steps 0..6000" in report
+    printed = {}
+    for name, path in (("by hand", out), ("pitch-sim run", recorded["pd"])):
+        assert main(["analyze", str(path), "--no-plots", "--out", str(tmp_path / name)]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        printed[name] = [line.split(None, 1)[1] for line in lines if line.startswith((out.stem, "pd "))]
+        printed[name + " scenario"] = next(line for line in lines if "states, t = 0 … 6 s" in line)
+        printed[name + " metrics"] = json.loads((tmp_path / name / "metrics.json").read_text())["metrics"]
+    assert printed["by hand"] == printed["pitch-sim run"] and printed["by hand"]
+    assert printed["by hand scenario"] == printed["pitch-sim run scenario"]
+    assert "scenario pd (pd: plant announced, pd_controller announced)" in printed["by hand scenario"]
+    assert printed["by hand metrics"] == printed["pitch-sim run metrics"]
 
 
 def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path, ros):
@@ -185,8 +208,8 @@ def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path, ros):
     out = tmp_path / "late.mcap"
     env = ros_environment()
     probe = Probe(ros, name="late_observer")
-    plant = subprocess.Popen(node_argv("plant", "--params-file", str(PD), "-p", "duration:=30.0",
-                                       "-p", "qos_depth:=2000"),
+    plant = subprocess.Popen(node_argv("plant", "--params-file", str(PD), "-p", "duration:=8.0",
+                                       "-p", "qos_depth:=2000", "-p", "linger:=0.0"),
                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
     controller = subprocess.Popen(node_argv("pd_controller", "--params-file", str(PD)),
                                   stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)

@@ -39,7 +39,7 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.states, self.diagnostics, self.status = [], {}, None
-        self.node.create_subscription(JointState, topics.STATE, self._on_state, topics.qos(100000))
+        self.node.create_subscription(JointState, topics.STATE, self._on_state, topics.observer_qos(100000))
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, 10)
         self.command = self.node.create_publisher(Float64, topics.MOMENT, topics.qos()) if command else None
         self.Float64 = Float64

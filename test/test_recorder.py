@@ -84,10 +84,11 @@ def written_counts(text):
 
 @pytest.fixture(scope="module")
 def lockstep_log(tmp_path_factory):
-    """The PD scenario run in lockstep through plant + controller + recorder processes."""
-    path, result = recorded_run(tmp_path_factory, "pd")
-    assert result.complete and result.returncodes == {"plant": 0, "pd_controller": 0, "recorder": 0}
-    return path, result
+    """The PD scenario run in lockstep through plant + controller + recorder processes
+    (``pitch-sim run pd``, which prints the recorder's own report)."""
+    run = recorded_run(tmp_path_factory, "pd")
+    assert "exit codes recorder=0, pd_controller=0, plant=0" in run.stdout, run.stdout
+    return run.log, run
 
 
 def test_lockstep_run_recorded_with_rosbag2_layout(lockstep_log):
@@ -125,7 +126,7 @@ def test_lockstep_run_recorded_with_rosbag2_layout(lockstep_log):
         assert sum(1 for _ in make_reader(fh, validate_crcs=True).iter_messages(log_time_order=False)) == stats.message_count
     assert all(ci.message_index_length > 0 for ci in summary.chunk_indexes)
     # The recorder's report: nothing dropped.
-    report = written_counts(result.logs["recorder"])
+    report = written_counts(result.stdout)
     assert report["/pitch/state"] == (6001, 6001) and report["/pitch/moment"] == (6001, 6001)
 
 
@@ -135,7 +136,7 @@ def test_recorded_values_equal_published_by_three_decoders(lockstep_log):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     path, result = lockstep_log
-    published = result.trajectory  # what the in-process collector received from the plant
+    published = result.trajectory()  # what pitch-sim run's collector received from the plant
     log = read_log(path)
     fixed = log.columns("pitch/state")
     assert log.complete and log.series[log.channel("pitch/state").id].fallback == 0

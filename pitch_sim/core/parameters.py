@@ -78,7 +78,10 @@ PLANT = (
     Param("start_timeout", 10.0, "s", "Wall time to wait for those before starting anyway (.inf: wait until they are there)",
           0.0, math.inf, live=False),
     Param("stay_up", False, "", "Keep running after a finite duration (pitch/reset starts the run again); "
-          "false: exit once every subscriber acknowledged the last state"),
+          "false: exit once every subscriber acknowledged the last state and linger passed"),
+    Param("linger", 5.0, "s", "After a finite run, stay this long for a late subscriber: a recorder started "
+          "after the run still receives every message from the writers' history (launch and pitch-sim run "
+          "set 0)", 0.0, 3600.0),
     Param("command_inputs", ["pitch/moment"], "", "Command input topics, highest priority first; "
           "TOPIC@TIMEOUT_S gives one its own timeout (else command_timeout)", live=False),
     Param("allowed_controllers", [""], "", "Node names whose commands are accepted on every input; [''] = any"),

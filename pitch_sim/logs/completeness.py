@@ -8,10 +8,15 @@ message's ``sequence`` field, 32 bits). Per topic:
   sent earlier were not recorded (recorder started or subscribed late);
 * **gaps**: a jump from s to s' > s + 1 means s' − s − 1 messages lost in between (a
   keep-last writer or reader history overwrote them, or a link dropped them for good);
-* **new publisher**: s' ≤ s means the sequence restarted, i.e. another writer (the plant
-  was restarted): a new segment starts, and its own "before first" is counted.
-  rclpy gives no publisher id, so with several publishers on one topic at once the segments
-  are not meaningful; the report then says so (``publishers`` > 1).
+* **per publisher**: rclpy gives no publisher id, so each writer's messages are told apart by
+  their sequence: a message continues the segment whose last number is s − 1 (the most
+  recently active one on a tie), else it is a gap of the segment with the largest last number
+  below s, else (s is at or below every segment's last) it comes from a new writer — a
+  restarted plant, or a second publisher: a new segment with its own "before first". With
+  ``publishers`` (the matched publisher count, when the caller knows it) at most that many
+  segments are open: a new writer then replaces the least recently active one (a restart),
+  so two pd_controllers on one topic, or two vehicles' plants on /diagnostics, are two
+  segments, not a sequence restarting every message.
 
 For ``pitch/state`` the same events are also labelled by simulation step: the stamp is
 t_n = n·Δt, so n = round(t/Δt) with the scenario's Δt (else the smallest positive stamp
@@ -39,19 +44,26 @@ def state_stamp(cdr):
 
 @dataclass
 class TopicAccount:
-    """Sequence-number accounting of one topic (module doc)."""
+    """Sequence-number accounting of one topic, per publisher (module doc)."""
 
     topic: str
     received: int = 0
     before_first: int = 0
     gaps: int = 0
-    segments: int = 0  # writers seen one after the other (1 = one publisher throughout)
+    segments: int = 0  # writers seen (one after the other, or at once)
     unnumbered: int = 0  # messages without a sequence number (RMW does not fill it)
-    last: int = None
+    concurrent: int = 0  # most segments open at once
+    open: list = field(default_factory=list)  # [last sequence, last message index] per open segment
     ranges: list = field(default_factory=list)  # (first missing s, last missing s) of each gap
 
-    def add(self, sequence):
-        """Count one message with publisher sequence number ``sequence`` (None/0: unknown).
+    @property
+    def last(self):
+        """The last sequence number of the most recently active segment (None before the first)."""
+        return max(self.open, key=lambda seg: seg[1])[0] if self.open else None
+
+    def add(self, sequence, publishers=None):
+        """Count one message with publisher sequence number ``sequence`` (None/0: unknown);
+        ``publishers``: the matched publishers now, if known.
 
         Returns (event, missing): event ``"first"``, ``"restart"`` (a new writer), ``"gap"`` or
         None, and the number of messages found missing just before this one."""
@@ -59,18 +71,29 @@ class TopicAccount:
         if not sequence:
             self.unnumbered += 1
             return None, 0
-        event, missing = None, 0
-        if self.last is None or sequence <= self.last:
-            event = "first" if self.last is None else "restart"
-            self.segments += 1
-            missing = sequence - 1
-            self.before_first += missing
-        elif sequence > self.last + 1:
-            event, missing = "gap", sequence - self.last - 1
+        index = self.received
+        follows = [seg for seg in self.open if seg[0] == sequence - 1]
+        if follows:
+            seg = max(follows, key=lambda seg: seg[1])
+            seg[0], seg[1] = sequence, index
+            return None, 0
+        below = [seg for seg in self.open if seg[0] < sequence]
+        if below:
+            seg = max(below, key=lambda seg: seg[0])
+            missing = sequence - seg[0] - 1
             self.gaps += missing
             if len(self.ranges) < MAX_RANGES:
-                self.ranges.append((self.last + 1, sequence - 1))
-        self.last = sequence
+                self.ranges.append((seg[0] + 1, sequence - 1))
+            seg[0], seg[1] = sequence, index
+            return "gap", missing
+        event = "first" if not self.open else "restart"
+        if publishers is not None and self.open and len(self.open) >= max(1, publishers):
+            self.open.remove(min(self.open, key=lambda seg: seg[1]))  # the writer that went away
+        self.open.append([sequence, index])
+        self.segments += 1
+        self.concurrent = max(self.concurrent, len(self.open))
+        missing = sequence - 1
+        self.before_first += missing
         return event, missing
 
     @property
@@ -79,7 +102,8 @@ class TopicAccount:
 
     def summary(self):
         return {"received": self.received, "missing": self.missing, "before_first": self.before_first,
-                "gaps": self.gaps, "publishers": self.segments, "unnumbered": self.unnumbered}
+                "gaps": self.gaps, "publishers": self.segments, "concurrent_publishers": self.concurrent,
+                "unnumbered": self.unnumbered}
 
 
 @dataclass
@@ -158,14 +182,15 @@ class Completeness:
         self.topics = {}
         self.steps = StepAccount(dt)
 
-    def add(self, topic, sequence, stamp_ns=None):
-        """One message; ``stamp_ns`` is the state's header stamp for ``state_topic``. Returns
-        (event, messages missing before it by sequence, steps missing before it by stamp);
-        event as ``TopicAccount.add`` (``"gap"`` also for a stamp jump without a sequence gap)."""
+    def add(self, topic, sequence, stamp_ns=None, publishers=None):
+        """One message; ``stamp_ns`` is the state's header stamp for ``state_topic``, ``publishers``
+        the topic's matched publishers if known. Returns (event, messages missing before it by
+        sequence, steps missing before it by stamp); event as ``TopicAccount.add`` (``"gap"``
+        also for a stamp jump without a sequence gap)."""
         account = self.topics.get(topic)
         if account is None:
             account = self.topics[topic] = TopicAccount(topic)
-        event, missing = account.add(sequence)
+        event, missing = account.add(sequence, publishers)
         steps = 0
         if topic == self.state_topic and stamp_ns is not None:
             steps = self.steps.add(stamp_ns, new_publisher=event == "restart")
@@ -189,8 +214,8 @@ class Completeness:
         for topic, a in self.topics.items():
             text = (f"{topic}: missing {a.missing} (before the first {a.before_first}, gaps {a.gaps})")
             if a.segments > 1:
-                text += (f", sequence restarted {a.segments - 1}x (a new publisher, e.g. the plant "
-                         f"restarted, or several at once)")
+                text += (f", {a.segments} publishers seen ({a.concurrent} at once at most; a restarted plant is a "
+                         "new one), each accounted on its own")
             if a.unnumbered:
                 text += f", {a.unnumbered} without sequence numbers"
             out.append(text)

@@ -38,6 +38,8 @@ class Collector(Node):
                                                         self._on_diagnostics, topics.observer_qos(10))
         self._take_state = lambda data, info: self._on_state(data)
         self._decoded = None
+        ns = self.get_namespace().rstrip("/")
+        self.plant_node = f"{ns}/plant"
 
     def _on_state(self, data):
         if not (self.states and data[4:12] == self.states[-1][4:12]):  # not the same header.stamp again
@@ -71,7 +73,7 @@ class Collector(Node):
         return self._decoded
 
     def _on_diagnostics(self, msg):
-        values = plant_values(msg)
+        values = plant_values(msg, self.plant_node)
         if values is not None:
             self.diagnostics = values
 

@@ -4,11 +4,17 @@ needs (matched publishers, their node names against ``allowed_controllers``) and
 sample-lost events (counted as ``commands_lost``)."""
 
 import functools
+import time
 
 from rclpy.event_handler import SubscriptionEventCallbacks
 from std_msgs.msg import Float64
 
 from . import topics
+
+#: rmw's node name of an endpoint whose node is not known yet.
+UNKNOWN = "_NODE_NAME_UNKNOWN_"
+#: Longest time [s] an input waits for the names of its publishers before judging them.
+UNKNOWN_WAIT = 5.0
 from .log_rate import RateLimited
 
 
@@ -28,6 +34,7 @@ class CommandInputs:
             self._by_handle[sub.handle.pointer] = source
         self.fast = topics.FastWait(node, self.subscriptions)
         self._several = {}
+        self._unknown_since = {}
 
     def _lost(self, source, info):
         self.counts["commands_lost"] += info.total_count_change
@@ -56,14 +63,25 @@ class CommandInputs:
 
     def check_graph(self, allowed):
         """Publisher names per input against ``allowed`` (node names; empty = any): block or
-        unblock inputs, warn about several publishers on one input."""
+        unblock inputs, warn about several publishers on one input. A publisher whose node the
+        graph does not know by name yet (rmw's ``_NODE_NAME_UNKNOWN_``, for a moment after it
+        appears) leaves that input as it was until its name is known, for at most UNKNOWN_WAIT s."""
         logger = self.node.get_logger()
+        now = time.monotonic()
         for source, sub in zip(self.mux, self.subscriptions):
             count = sub.get_publisher_count()
-            names = ([i.node_name for i in self.node.get_publishers_info_by_topic(sub.topic_name)]
-                     if count and (allowed or count > 1) else [])
+            infos = self.node.get_publishers_info_by_topic(sub.topic_name) if count and (allowed or count > 1) else []
+            names = [i.node_name for i in infos]
+            if UNKNOWN in names:
+                since = self._unknown_since.setdefault(sub.topic_name, now)
+                if now - since < UNKNOWN_WAIT:
+                    continue
+                names = [n if n != UNKNOWN else "a node not known by name" for n in names]
+            self._unknown_since.pop(sub.topic_name, None)
             if count > 1 and count != self._several.get(sub.topic_name):
-                logger.warning(f"{count} publishers on {sub.topic_name}: {', '.join(names)}")
+                shown = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" if i.node_name != UNKNOWN
+                               else "a node not known by name" for i in infos)
+                logger.warning(f"{count} publishers on {sub.topic_name}: {', '.join(shown)}")
             self._several[sub.topic_name] = count
             changed = self.mux.set_graph(source, count, names, allowed)
             if changed:

@@ -42,7 +42,7 @@ from ..sim.plant import PlantSimulation
 from . import topics
 from .command_inputs import CommandInputs
 from .lockstep import Lockstep
-from .plant_diagnostics import LatencyStats, diagnostic_array
+from .plant_diagnostics import LatencyStats, diagnostic_array, status_name
 from .realtime import RealTime
 from .ros_params import Announcement, ParameterSet, params_files
 from .spin import spin_node
@@ -72,11 +72,11 @@ class Plant(Node):
         self.gate = CommandGate(self.params.values)
         self.latency = LatencyStats()
         self.started = self.finished = False
+        self.finished_mono = None
         self.start_settle = start_settle
         self.start_mono = self._run_mono = time.monotonic()
         self._ready_since = None
         self._run_wall = None
-        self._clock_subscribers = 0
         self._housekeeping_n = 0
 
         depth = self.params["qos_depth"]
@@ -117,10 +117,10 @@ class Plant(Node):
 
     # stepping --------------------------------------------------------------------------------
     def publish_state(self):
-        """Publish /clock (if subscribed) and the current state (and sample at a control instant)."""
+        """Publish /clock and the current state (and sample at a control instant)."""
         sim = self.sim
         t_ns = topics.to_nanoseconds(sim.t)
-        if self._clock_subscribers:
+        if self.clock_pub is not None:  # every step, also before a subscriber: its history is the log's clock
             topics.set_stamp(self._clock_msg.clock, t_ns)
             self.clock_pub.publish(self._clock_msg)
         topics.fill_state(self._state, t_ns, sim.theta, sim.q, sim.last_moment)
@@ -156,15 +156,22 @@ class Plant(Node):
     def _finish(self):
         self._run_wall = time.monotonic() - self._run_mono
         self.finished = True
+        self.finished_mono = time.monotonic()
         self.timing.finish()
         c = self.gate.counts
+        linger = self.params.values["linger"]
+        stays = (" (stay_up: staying up)" if self.params.values["stay_up"] else
+                 f"; staying {linger:g} s for a late subscriber (linger; Ctrl-C ends it)" if linger > 0 else "")
         self.get_logger().info(f"finished at t={self.sim.t:.6g} s after {self.sim.steps} steps "
-                               f"(timeouts {c['timeouts']}, rejected {c['rejected']})")
+                               f"(timeouts {c['timeouts']}, rejected {c['rejected']}){stays}")
         self._publish_diagnostics()
 
     def done(self):
-        """True once a finite run is finished and ``stay_up`` is false: the process may end."""
-        return self.finished and not self.params.values["stay_up"]
+        """True once a finite run is finished, ``linger`` s have passed since and ``stay_up`` is
+        false: the process may end."""
+        values = self.params.values
+        return (self.finished and not values["stay_up"]
+                and time.monotonic() - self.finished_mono >= values["linger"])
 
     def close(self, interrupted=False):
         """Before the process ends: wait until every subscriber acknowledged what was published."""
@@ -239,8 +246,7 @@ class Plant(Node):
             self._publish_diagnostics()
 
     def _check_graph(self):
-        """Clock subscribers; per input: several publishers, publishers not in allowed_controllers."""
-        self._clock_subscribers = self.clock_pub.get_subscription_count() if self.clock_pub else 0
+        """Per input: several publishers, publishers not in allowed_controllers."""
         self.inputs.check_graph([a for a in self.params.values["allowed_controllers"] if a])
 
     def diagnostics(self):
@@ -281,7 +287,7 @@ class Plant(Node):
         problems = [f"{n} publishers on {topic}" for topic, n in self.inputs.several()]
         if values["blocked_publishers"]:
             problems.append(f"not allowed: {values['blocked_publishers']}")
-        self.diag_pub.publish(diagnostic_array(f"{self.get_name()}: pitch plant", values, problems,
+        self.diag_pub.publish(diagnostic_array(status_name(self.get_fully_qualified_name()), values, problems,
                                                self.get_clock().now().to_msg()))
 
 

@@ -14,11 +14,17 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 HARDWARE_ID = "pitch_sim"
 
 
-def plant_values(msg):
-    """{key: value} of the plant's status (hardware_id HARDWARE_ID) in a DiagnosticArray (or a
-    decoded one from a log), None when the message has none."""
+def status_name(node_fqn):
+    """The DiagnosticStatus name of the plant node ``node_fqn`` (``/uav1/plant: pitch plant``)."""
+    return f"{node_fqn}: pitch plant"
+
+
+def plant_values(msg, node=None):
+    """{key: value} of a plant's status (hardware_id HARDWARE_ID) in a DiagnosticArray (or a
+    decoded one from a log) — of the plant node ``node`` (fully qualified name) when given: with
+    several vehicles /diagnostics carries every plant's status — None when the message has none."""
     for status in msg.status:
-        if status.hardware_id == HARDWARE_ID:
+        if status.hardware_id == HARDWARE_ID and (node is None or status.name == status_name(node)):
             return {kv.key: kv.value for kv in status.values}
     return None
 

@@ -93,6 +93,7 @@ class Recorder(Node):
         if scenario_text:
             meta.update(scenario_file=str(p["scenario"]), scenario_yaml=scenario_text)
         self.state_topic = self.resolve_topic_name("pitch/state")
+        self.plant_node = self.state_topic[:-len("/pitch/state")] + "/plant"  # the plant of this namespace
         self.diagnostics_topic = self.resolve_topic_name(DIAGNOSTICS)
         self.completeness = Completeness(self.state_topic, dt)
         self.stats = {}
@@ -142,7 +143,9 @@ class Recorder(Node):
         stamp = None
         if topic == self.state_topic:
             stamp = state_stamp(data)
-        event, missing, steps = self.completeness.add(topic, sequence, stamp)
+        sub = self.finder.subs.get(topic)
+        event, missing, steps = self.completeness.add(topic, sequence, stamp,
+                                                      sub.get_publisher_count() if sub is not None else None)
         if event is not None:
             self._report(topic, event, sequence, max(missing, steps), stamp)
         if topic == self.diagnostics_topic:
@@ -161,9 +164,9 @@ class Recorder(Node):
             log.warning(f"{topic}: recording from the publisher's message #{sequence}{where}; the {missing} "
                         f"it sent before were not received")
         elif event == "restart":
-            log.warning(f"{topic}: sequence restarted at #{sequence}{where}: a new publisher (e.g. the plant "
-                        f"restarted, or a second one)" + (f"; its {missing} messages before were not received"
-                                                          if missing else ""))
+            log.warning(f"{topic}: a new publisher from its message #{sequence}{where} (a restarted plant, or "
+                        f"another publisher)" + (f"; its {missing} messages before were not received"
+                                                 if missing else ""))
         else:
             self._gap_log.warning(f"{topic}: {missing} message(s) lost before #{sequence}{where}")
 
@@ -173,7 +176,7 @@ class Recorder(Node):
             msg = deserialize_message(data, DiagnosticArray)
         except Exception:  # noqa: BLE001 - not ours to judge; it is recorded as it came
             return
-        values = plant_values(msg)
+        values = plant_values(msg, self.plant_node)
         if values is not None:
             self.completeness.steps.final_t = float(values["t"]) if values.get("mode") == "finished" else None
 

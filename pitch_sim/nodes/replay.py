@@ -94,8 +94,8 @@ class Replay(Node):
         channels, self.messages, note = load_messages(p["path"], p["topics"], p["publish_clock"], p["start_offset"])
         if note:
             self.get_logger().warning(f"{p['path']}: {note}")
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,  # like the loop's writers (nodes.topics)
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.publishers_by_topic = {}
         for topic, type_name in channels.items():
             out = self.remaps.get(topic, topic)

@@ -23,9 +23,11 @@ what was sent before its own match, measured as 148 of 500 states lost by a reco
 lossy link and 3,868 of 6,001 commands by a recorder started before the controller — so an
 observer (the recorder, pitch-sim run's collector, ``observer_qos``) subscribes transient
 local and receives every sample still in the writer's history, from the first, whenever its
-side matches. The loop's own inputs (the controller's states, the plant's commands:
-``qos``) stay volatile: a controller joining a running loop answers the next state, not
-the history. A keep-last writer overwrites the oldest sample when its history is full,
+side matches. The loop's inputs (a controller's states, the plant's commands: ``qos``) stay
+volatile: a controller answers every state it receives — the plant's lockstep accounting of
+which state an answer belongs to relies on it (``sim.command_mux``) — and a controller joining a
+running loop must answer the next state, not a history. The one state a late match can cost a
+controller, the run's first, the plant publishes again (``nodes.lockstep``). A keep-last writer overwrites the oldest sample when its history is full,
 acknowledged or not; ``AckPacer`` keeps a writer from doing so by waiting for its readers'
 acknowledgements first (flow control by the slowest reliable subscriber).
 """

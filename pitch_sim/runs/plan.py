@@ -220,6 +220,7 @@ def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=Non
     # Every state must reach the collector (and recorder) even when they lag: depth = run length.
     depth = max(10, min(n_steps + 1, 1_000_000))
     plant_params.setdefault("qos_depth", depth)
+    plant_params.setdefault("linger", 0.0)  # every subscriber is known: end when the run does
     remaps = controller_remaps(plant_values.get("control_period", 1))
     if timeout is None:
         rtf = float(plant_values.get("real_time_factor", 0.0))
