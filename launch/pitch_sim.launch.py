@@ -5,6 +5,7 @@
     ros2 launch pitch_sim pitch_sim.launch.py scenario:=/path/to/my.yaml mode:=realtime
     ros2 launch pitch_sim pitch_sim.launch.py namespace:=uav1 record:=true output:=uav1.mcap
     ros2 launch pitch_sim pitch_sim.launch.py controller:=external           # your controller closes the loop
+    ros2 launch pitch_sim pitch_sim.launch.py mode:=realtime stay_up:=true   # live tuning: steps until Ctrl-C
 
 ``scenario`` is a path or the name of a shipped scenario (share/pitch_sim/config/NAME.yaml); a
 scenario that does not exist or has no plant section stops the launch with an error naming it.
@@ -34,7 +35,11 @@ ARGUMENTS = (
     ("output", "", "Recorder output .mcap ('' = pitch_sim_<UTC time>.mcap in the working folder)"),
     ("use_sim_time", "false", "Controller follows the /clock published by the plant"),
     ("publish_clock", "true", "Plant publishes /clock (with several loops: only one of them)"),
-    ("stay_up", "false", "Keep the nodes up after the plant finished a finite scenario"),
+    ("stay_up", "false", "Keep the nodes up after the plant finished a finite scenario; in realtime "
+                         "mode without a duration: step until stopped (live tuning)"),
+    ("duration", "", "Simulated time to run [s]: '' = the scenario's, 0 = until stopped"),
+    ("end_with_plant", "true", "Stop every node when the plant ends (the fleet launch sets false and ends when "
+                               "every vehicle's plant ended)"),
 )
 
 
@@ -72,11 +77,24 @@ def _loop(context):
                        "linger": 0.0}  # the launch starts every subscriber it waits for
     if arg["mode"]:
         plant_overrides["mode"] = arg["mode"]
+    mode = plant_overrides.get("mode", plant_values.get("mode", "lockstep"))
+    if arg["duration"]:
+        try:
+            duration = float(arg["duration"])
+        except ValueError:
+            duration = float("nan")
+        if not 0.0 <= duration <= 1e9:
+            raise RuntimeError(f"duration:={arg['duration']!r} is invalid: must be a number of seconds in "
+                               "[0, 1e9] (0 = until stopped)")
+        plant_overrides["duration"] = duration
+    elif stay_up and mode == "realtime":
+        plant_overrides["duration"] = 0.0  # live tuning: the scenario's inputs, stepping until stopped
     common = {"namespace": namespace, "output": "screen", "emulate_tty": True}
     plant = Node(package="pitch_sim", executable="plant", name="plant",
                  parameters=[str(path), plant_overrides], **common)
-    actions = [LogInfo(msg=f"pitch_sim: scenario {path}, controller {controller}, "
-                           f"mode {plant_overrides.get('mode', plant_values.get('mode', 'lockstep'))}"
+    until = plant_overrides.get("duration", plant_values.get("duration", 0.0))
+    actions = [LogInfo(msg=f"pitch_sim: scenario {path}, controller {controller}, mode {mode}, "
+                           + (f"duration {until:g} s" if until else "running until stopped")
                            + (f", namespace {namespace}" if namespace else "")), plant]
     if controller == "pd":
         remaps = list(controller_remaps(plant_values.get("control_period", 1)).items())
@@ -86,7 +104,8 @@ def _loop(context):
     if record:
         actions.append(Node(package="pitch_sim", executable="recorder", name="recorder",
                             parameters=[recorder_params(arg["output"], path, closed)], **common))
-    actions.append(RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=_plant_exited)))
+    if _flag(context, "end_with_plant"):
+        actions.append(RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=_plant_exited)))
     return actions
 
 

@@ -374,4 +374,7 @@ def test_amplitude_scaling(data, gain, direction, offset):
     assert _close(gain * gain * base.ise, scaled.ise)
     assert _close(gain * base.itae, scaled.itae)
     if base.overshoot > 1e-3:
-        assert _close(base.peak_time, scaled.peak_time)
+        # the parabola through the peak samples works on differences of θ: an offset much larger
+        # than the step costs digits (float64 holds ~16 of them), so the tolerance scales with it
+        conditioning = max(1.0, abs(offset) / abs(scaled.step_size))
+        assert _close(base.peak_time, scaled.peak_time, 1e-9 * conditioning)

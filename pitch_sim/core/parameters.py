@@ -52,7 +52,8 @@ PLANT = (
     Param("inertia", 1.0, "kg·m²", "Moment of inertia I_yy about the pitch axis", 1e-9, 1e9),
     Param("damping", 0.5, "N·m·s/rad", "Damping coefficient c (negative only with allow_unstable)", -1e9, 1e9),
     Param("stiffness", 2.0, "N·m/rad", "Aerodynamic stiffness k (negative only with allow_unstable)", -1e9, 1e9),
-    Param("allow_unstable", False, "", "Accept c < 0 or k < 0 (unstable airframe)"),
+    Param("allow_unstable", False, "", "Accept c < 0 or k < 0 (unstable airframe), and a live change of the "
+          "plant that makes the loop with the announced pd_controller unstable"),
     Param("dt", 0.001, "s", "RK4 integration step", 1e-7, 1.0),
     Param("theta0", 0.0, "rad", "Initial pitch angle θ(0)", -1e3, 1e3),
     Param("q0", 0.0, "rad/s", "Initial pitch rate q(0)", -1e3, 1e3),
@@ -99,6 +100,8 @@ CONTROLLER = (
     Param("feedforward_stiffness", 0.0, "N·m/rad", "Feed-forward k_ff·θ_ref; set to k to remove the PD offset", -1e9, 1e9),
     Param("ki", 0.0, "N·m/(rad·s)", "Integral gain Ki (0 = plain PD)", 0.0, 1e9),
     Param("integral_limit", math.inf, "N·m", "Anti-windup bound on |Ki·∫e dt|", 1e-12, math.inf),
+    Param("allow_unstable", False, "", "Accept a live gain change that makes the loop with the announced plant "
+          "unstable (refused otherwise, with the spectral radius)"),
     Param("qos_depth", 100000, "messages", "Keep-last depth of the reliable topics: the backlog a slow subscriber "
           "may fall behind; the controller waits for acknowledgements rather than overwrite an "
           "unacknowledged command", 1, 1000000, live=False),

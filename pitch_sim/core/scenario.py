@@ -31,11 +31,12 @@ from pathlib import Path
 import yaml
 
 from ..base.validation import ParameterError, positive
-from . import parameters
+from . import parameters, params_yaml
 from .closed_loop import control_period_steps
 from .control import PDController
 from .inputs import Zero, describe_input, make_input
 from .model import PitchPlant
+from .params_yaml import Quoted
 
 PLANT_NODE = "plant"
 CONTROLLER_NODE = "pd_controller"
@@ -75,6 +76,9 @@ def _check_values(node, values, table):
         if p.name not in values:
             continue
         value, name = values[p.name], f"{node}.{p.name}"
+        if isinstance(value, Quoted) and not isinstance(p.default, str):
+            raise ParameterError(name, str(value), f"is quoted (line {value.line}): ROS reads a quoted value as text; "
+                                                   "write it without quotes")
         if isinstance(p.default, bool):
             if not isinstance(value, bool):
                 raise ParameterError(name, value, "must be true or false")
@@ -84,18 +88,23 @@ def _check_values(node, values, table):
         elif isinstance(p.default, list):
             if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
                 raise ParameterError(name, value, "must be a list of strings")
+        elif isinstance(p.default, str):
+            if not isinstance(value, str):
+                raise ParameterError(name, value, "must be text")
         else:
             number = _number(value)
             if number is None:
                 raise ParameterError(name, value, f"must be a number ({p.unit or 'no unit'})")
+            if isinstance(p.default, int) and not isinstance(value, int):
+                raise ParameterError(name, value, "must be a whole number (an integer parameter)")
             if not p.low <= number <= p.high:
                 raise ParameterError(name, value, f"must be in [{p.low:g}, {p.high:g}] {p.unit}".rstrip())
 
 
 def _number(value):
-    """float of a number or numeric text (PyYAML reads 1e-3 as text, ROS as a double); None
-    for anything else and NaN."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+    """float of a number (``params_yaml`` reads 1e-3 as a double, as ROS does); None for anything
+    else (text, a quoted number) and NaN."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
         return None
     try:
         number = float(value)
@@ -215,15 +224,7 @@ def load_params(path, namespace="/"):
 
 def params_from_text(text, source, namespace="/"):
     """``load_params`` of a params file's text; ``source`` names it in the errors."""
-    try:
-        data = yaml.safe_load(text) or {}
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ParameterError("scenario", source, f"is not valid YAML{where}: {what}") from None
-    except RecursionError:
-        raise ParameterError("scenario", source, "is not valid YAML: nested too deeply") from None
+    data = params_yaml.load(text, source)
     sections = list(_sections(_mapping(data, "the file", source), source))
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
 
@@ -273,6 +274,7 @@ class Scenario:
             _check_values(CONTROLLER_NODE, controller_values, parameters.CONTROLLER)
             cv = {**parameters.defaults(parameters.CONTROLLER), **controller_values}
             cv.pop("qos_depth")
+            cv.pop("allow_unstable")  # (a node's guard on live changes, not part of the law)
             controller = PDController(**cv)
         duration = float(v["duration"])
         return cls(plant=plant, inputs=input_from_params(v), controller=controller,

@@ -16,15 +16,16 @@ from std_msgs.msg import Float64
 
 from ..base.validation import ParameterError, finite
 from ..core import parameters
+from ..core.closed_loop import instability
 from ..core.control import PDController as Law
 from . import topics
-from .ros_params import Announcement, ParameterSet, params_files
+from .ros_params import Announcement, LoopPeers, ParameterSet, params_files
 from .spin import spin_node
 
 #: Longest time [s] the fast path keeps the executor waiting (parameter services stay responsive).
 FAST_TURN = 0.02
 
-LAW_PARAMS = tuple(p.name for p in parameters.CONTROLLER if p.name != "qos_depth")
+LAW_PARAMS = tuple(p.name for p in parameters.CONTROLLER if p.name not in ("qos_depth", "allow_unstable"))
 
 
 class PDController(Node):
@@ -46,12 +47,28 @@ class PDController(Node):
         self._fast = topics.FastWait(self, [self.state_sub, self.reference_sub])
         self._answer_taken = lambda msg, info: self._answer(msg)
         self.announcement.publish(dict(self.params.values))
+        self.plant = LoopPeers(self, "plant", self._plant_announced)
         self.get_logger().info(
             f"pd_controller ready: kp={self.law.kp}, kd={self.law.kd}, θ_ref={self.law.theta_ref} rad")
 
     def _apply(self, values, changed):
-        """Gains and limits, validated all-or-nothing by the core law."""
+        """Gains and limits, validated all-or-nothing by the core law; a live change that makes the
+        loop with the announced plant unstable is refused unless allow_unstable."""
+        plant = getattr(self, "plant", None)
+        if plant is not None and plant.values is not None and changed != set(values):
+            why = instability(plant.values, values, plant.values.get("control_period", 1))
+            if why and not values["allow_unstable"]:
+                name = sorted(changed)[0]
+                raise ParameterError(name, values[name], f"{why} (set allow_unstable:=true to allow it)")
+            if why:
+                self.get_logger().warning(f"allow_unstable: {why}")
         self.law.configure(**{name: values[name] for name in changed if name in LAW_PARAMS})
+
+    def _plant_announced(self, plant):
+        """The plant's parameters arrived (or changed): warn when the loop is unstable with them."""
+        why = instability(plant, self.params.values, plant.get("control_period", 1))
+        if why:
+            self.get_logger().warning(f"with the plant's parameters {why}")
 
     def _on_state(self, msg):
         """Answer this state, then the ones that follow within FAST_TURN s (see topics.FastWait)."""

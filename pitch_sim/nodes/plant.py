@@ -36,6 +36,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 
 from ..core import parameters
+from ..base.validation import ParameterError
+from ..core.closed_loop import instability
 from ..sim.command_gate import CommandGate
 from ..sim.command_mux import CommandMux
 from ..sim.plant import PlantSimulation
@@ -44,7 +46,7 @@ from .command_inputs import CommandInputs
 from .lockstep import Lockstep
 from .plant_diagnostics import LatencyStats, diagnostic_array, status_name
 from .realtime import RealTime
-from .ros_params import Announcement, ParameterSet, params_files
+from .ros_params import Announcement, LoopPeers, ParameterSet, params_files
 from .spin import spin_node
 
 #: Time [s] the start condition must hold before the first state goes out. The plant sees only
@@ -65,6 +67,7 @@ class Plant(Node):
         super().__init__("plant", **kwargs)
         self.sim = None
         self.mux = None
+        self.controller = None
         self.timing = None
         self.published_ns = 0  # system-clock publish time of the newest state
         self.announcement = Announcement(self, params_files(kwargs))
@@ -98,6 +101,7 @@ class Plant(Node):
         self.create_timer(HOUSEKEEPING, self._housekeeping, clock=steady)
         self._start_timer = self.create_timer(0.01, self._try_start, clock=steady)
         self.announcement.publish(dict(self.params.values))
+        self.controller = LoopPeers(self, "pd_controller", self._controller_announced)
         self.get_logger().info(
             f"plant ready: mode={self.params['mode']}, dt={self.params['dt']} s, "
             f"control_period={self.sim.control_period}, inputs {', '.join(i.topic for i in self.mux)}, "
@@ -110,10 +114,24 @@ class Plant(Node):
             self.sim = PlantSimulation(values)
             self.mux = CommandMux(values["command_inputs"], values["command_timeout"], values["qos_depth"])
             return
+        controller = self.controller.values if self.controller is not None else None
+        if controller is not None and changed & {"inertia", "damping", "stiffness", "dt"}:
+            why = instability(values, controller, self.sim.control_period)
+            if why and not values["allow_unstable"]:
+                name = sorted(changed & {"inertia", "damping", "stiffness", "dt"})[0]
+                raise ParameterError(name, values[name], f"{why} (set allow_unstable:=true to allow it)")
+            if why:
+                self.get_logger().warning(f"allow_unstable: {why}")
         self.sim.configure(values, changed)
         self.gate.configure(values)
         self.mux.configure(values["command_timeout"])
         self.timing.configure(changed)
+
+    def _controller_announced(self, controller):
+        """pd_controller's gains arrived (or changed): warn when the loop is unstable with them."""
+        why = instability(self.params.values, controller, self.sim.control_period)
+        if why:
+            self.get_logger().warning(f"with pd_controller's gains {why}")
 
     # stepping --------------------------------------------------------------------------------
     def publish_state(self):

@@ -51,6 +51,7 @@ class RealTime(Policy):
 
     def reset(self):
         self._sent.clear()
+        self._arm_inputs()  # the inputs' timeouts count from the reset (the controller had no state to answer)
         self.rebase()
         self.node.publish_state()
         if self._tick is not None and self._tick.is_canceled():
@@ -94,7 +95,7 @@ class RealTime(Policy):
             if not self.outage:
                 self.outage = True
                 self._sent.clear()
-                self.warn_timeout(None, self.params["command_timeout"])
+                self.warn_timeout(self.mux.awaited(), self.params["command_timeout"])
                 return self.gate.timeout()
             return self.gate.policy_moment()
         self.outage = False

@@ -215,3 +215,32 @@ class Announcement:
         name = self.node.get_fully_qualified_name()
         self._msg.data = json.dumps({"node": name, "params_files": self.files, "parameters": values})
         self.publisher.publish(self._msg)
+
+
+class LoopPeers:
+    """The parameters the other node of the loop announced (``Announcement``): the plant for the
+    controller, pd_controller for the plant, in the node's namespace. ``values`` is None until
+    one arrives; ``on_change(values)`` is called with each new one."""
+
+    def __init__(self, node, peer, on_change=None):
+        from std_msgs.msg import String
+
+        from . import topics
+
+        ns = node.get_namespace().rstrip("/")
+        self.peer, self.values, self.on_change = f"{ns}/{peer}", None, on_change
+        node.create_subscription(String, topics.PARAMETERS, self._on_message, topics.observer_qos(10))
+
+    def _on_message(self, msg):
+        import json
+
+        try:
+            data = json.loads(msg.data)
+            if data.get("node") != self.peer:
+                return
+            values = dict(data["parameters"])
+        except (ValueError, TypeError, KeyError, AttributeError):
+            return
+        self.values = values
+        if self.on_change is not None:
+            self.on_change(values)

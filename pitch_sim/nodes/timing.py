@@ -64,7 +64,7 @@ class Policy:
         return self.timer(self.period(), callback, autostart=running)
 
     def warn_timeout(self, source, timeout):
-        where = f" on {source.topic}" if source is not None else " (no command input present)"
+        where = f" on {source.topic}" if source is not None else " (no command input has a publisher)"
         self._timeout_log.warning(f"no command{where} within {timeout} s at t={self.sim.t:.6g} s; "
                                   f"applying policy '{self.params['timeout_policy']}'")
 
