@@ -9,6 +9,8 @@ import importlib
 import signal
 import sys
 
+from .base.budget import human, memory_budget
+from .base.outputs import OutputError, reason
 from .base.validation import LogError, ParameterError
 
 COMMANDS = {
@@ -40,9 +42,24 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         return int(args._main(args) or 0)
-    except (ParameterError, LogError) as exc:
-        print(f"pitch-sim {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    except (ParameterError, LogError, OutputError) as exc:
+        return _error(args.command, exc)
+    except OSError as exc:  # the one place an I/O error becomes a line (a path in a message, ENOSPC, …)
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        return _error(args.command, f"{where}{reason(exc)}")
+    except MemoryError:
+        budget, source = memory_budget()
+        return _error(args.command, f"out of memory: the request needs more than this machine could give "
+                                    f"(the budget checked up front is {human(budget)}, {source})")
+
+
+def _error(command, text):
+    """One line ``pitch-sim COMMAND: error: …`` on stderr; exit status 2."""
+    try:
+        print(f"pitch-sim {command}: error: {text}", file=sys.stderr, flush=True)
+    except OSError:
+        pass
+    return 2
 
 
 if __name__ == "__main__":

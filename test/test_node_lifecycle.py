@@ -69,7 +69,7 @@ def test_recorder_without_the_mcap_module_says_so_and_leaves_no_file(tmp_path):
     (hide / "mcap" / "__init__.py").write_text("raise ImportError('hidden by the test')\n")
     out = run(node_argv("recorder", "-p", "output:=run.mcap"), tmp_path,
               env={"PYTHONPATH": f"{hide}{os.pathsep}{ROOT}"})
-    assert out.returncode == 1
+    assert out.returncode == 2
     assert "the Python module 'mcap' is not installed" in out.stderr and "Traceback" not in out.stderr
     assert not (tmp_path / "run.mcap").exists()
 
@@ -97,7 +97,11 @@ class Group:
             time.sleep(0.05)
 
     def wait(self, timeout=30):
-        return {name: proc.wait(timeout) for name, proc in self.procs.items()}
+        try:
+            return {name: proc.wait(timeout) for name, proc in self.procs.items()}
+        except subprocess.TimeoutExpired as exc:
+            logs = "\n".join(f"--- {name} ---\n{self.log(name)}" for name in self.procs)
+            raise AssertionError(f"{exc}\n{logs}") from None
 
     def kill(self):
         for proc in self.procs.values():

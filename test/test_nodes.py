@@ -406,7 +406,8 @@ def test_launch_file_compiles_and_declares_its_arguments():
                      and getattr(node.targets[0], "id", None) == "ARGUMENTS")
     defaults = {name: default for name, default, _ in arguments}
     assert defaults == {"scenario": "pd", "controller": "auto", "mode": "", "namespace": "", "record": "false",
-                        "output": "", "use_sim_time": "false", "publish_clock": "true", "stay_up": "false"}
+                        "output": "", "use_sim_time": "false", "publish_clock": "true", "stay_up": "false",
+                        "duration": "", "end_with_plant": "true"}
 
 
 def test_realtime_mode_steps_on_the_schedule_without_gaps():

@@ -190,7 +190,7 @@ def test_existing_output_is_an_error_or_gets_a_suffix(processes, tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
     rec = processes.node("recorder", params={"output": str(blocker / "x.mcap")}, name="rec_bad")
-    assert rec.wait(30) == 1
+    assert rec.wait(30) == 2  # an I/O error: one line, exit 2
     assert f"cannot create folder {blocker}" in log_text(rec)
 
 

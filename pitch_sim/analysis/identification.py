@@ -31,6 +31,8 @@ from ..core.integrator import rk4_map
 UNIFORM_RTOL = 1e-6
 #: Shortest run of consecutive samples used from a log with missing samples.
 MIN_SEGMENT = 10
+#: Largest |value| of a series sample (the analysis of logs refuses beyond it too).
+MAX_ABS = 1e100
 NAMES = ("inertia", "damping", "stiffness", "bias")
 UNITS = {"inertia": "kg·m²", "damping": "N·m·s/rad", "stiffness": "N·m/rad", "bias": "N·m",
          "theta0": "rad", "q0": "rad/s"}
@@ -104,7 +106,16 @@ def check_series(series, t_start=None, t_end=None):
         if bad.any():
             raise ParameterError(name, float(values[np.argmax(bad)]),
                                  f"must be finite (first bad sample {int(np.argmax(bad))} of {series.source})")
+        big = np.abs(values) > MAX_ABS
+        if big.any():
+            raise ParameterError(name, float(values[np.argmax(big)]),
+                                 f"must be within ±{MAX_ABS:g} (sample {int(np.argmax(big))} of {series.source}: "
+                                 "a diverged or damaged series)")
     steps = np.diff(t)
+    if (steps <= 0).any():
+        k = int(np.argmax(steps <= 0))
+        raise ParameterError("t", f"{shown(t[k + 1])} after {shown(t[k])} at sample {k + 1} of {series.source}",
+                             "must increase from sample to sample (time does not go backwards)")
     dt = float(np.median(steps))
     ratio = steps / dt if dt > 0 else steps
     off_grid = np.abs(ratio - np.rint(ratio)) > UNIFORM_RTOL * np.maximum(1.0, ratio) + 1e-9
@@ -225,7 +236,11 @@ def identify(series, fit_bias=True, t_start=None, t_end=None):
     longest = max(parts, key=lambda p: p.t.size)
     start = equation_error(longest, fit_bias) if longest.t.size >= 60 else {
         "inertia": 1.0, "damping": 0.5, "stiffness": 2.0, "bias": 0.0}
-    if not (start["inertia"] > 0 and math.isfinite(start["inertia"])):
+    defaults = {"inertia": 1.0, "damping": 0.5, "stiffness": 2.0, "bias": 0.0}
+    for name, value in defaults.items():  # a regression that failed starts from the study's plant
+        if not math.isfinite(start.get(name, math.nan)):
+            start[name] = value
+    if not start["inertia"] > 1e-9:  # (the fit keeps I ≥ 1e-12)
         start["inertia"] = 1.0
     n_global = 4 if fit_bias else 3
     x0 = [start["inertia"], start["damping"], start["stiffness"]] + ([start["bias"]] if fit_bias else [])

@@ -56,13 +56,18 @@ def phase_figure(curves, title="Phase portrait"):
 
 
 def save(fig, path, formats=("png",)):
-    """Save ``fig`` as path.<fmt> for each format; return the written paths."""
+    """Save ``fig`` as path.<fmt> for each format, each whole or not at all
+    (``base.outputs``); return the written paths."""
+    from ..base.outputs import save_figure
+
     written = []
-    for fmt in formats:
-        out = f"{path}.{fmt}"
-        fig.savefig(out, dpi=120)
-        written.append(out)
-    plt.close(fig)
+    try:
+        for fmt in formats:
+            out = f"{path}.{fmt}"
+            save_figure(fig, out, fmt)
+            written.append(out)
+    finally:
+        plt.close(fig)
     return written
 
 

@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..base.outputs import replaced
 from ..logs import loops as loop_topics
 from ..logs.reader import FLOAT64, LogError, read_log
 from .exact_csv import csv_rows
@@ -89,7 +90,7 @@ class Run:
             names += ["theta_measured", "q_measured"]
             columns += [self.theta_measured, self.q_measured]
         block = 200_000
-        with open(path, "wb") as fh:
+        with replaced(path, "wb") as fh:
             fh.write((",".join(names) + "\n").encode())
             for start in range(0, self.t.size, block):
                 fh.write(csv_rows([c[start:start + block] for c in columns]))

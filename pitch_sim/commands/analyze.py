@@ -3,6 +3,8 @@
 import json
 from pathlib import Path
 
+from ..base import outputs
+
 
 def add_arguments(parser):
     parser.add_argument("logs", nargs="*", metavar="LOG.mcap", help="recorded log(s) to analyze")
@@ -89,8 +91,8 @@ def main(args):
         written += write_run_outputs(run, results[label], folder, plots=not args.no_plots)
     if args.compare:
         a, b = labels
-        base.mkdir(parents=True, exist_ok=True)
-        (base / "compare.json").write_text(json.dumps(
+        outputs.folder(base)
+        outputs.write_text(base / "compare.json", json.dumps(
             {"a": a, "b": b, "metrics": {a: rows[a], b: rows[b]}, "difference_b_minus_a": rows[f"{b} − {a}"]},
             indent=2, default=float))
         written.append(base / "compare.json")
@@ -110,8 +112,8 @@ def write_run_outputs(run, metrics, out, plots=True):
     from ..analysis import recorded_run
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(recorded_run.summary(run, metrics), indent=2, default=float))
+    outputs.folder(out)
+    outputs.write_text(out / "metrics.json", json.dumps(recorded_run.summary(run, metrics), indent=2, default=float))
     run.write_csv(out / "series.csv")
     written = [out / "metrics.json", out / "series.csv"]
     if plots:

@@ -3,6 +3,8 @@
 import json
 from pathlib import Path
 
+from ..base import outputs
+
 
 def add_arguments(parser):
     parser.add_argument("log", help="recorded run: an MCAP log (.mcap) or a CSV with columns t,theta,q,moment "
@@ -32,6 +34,11 @@ def main(args):
         if len(values) not in (3, 4):
             raise ParameterError("--true", args.true, "must have 3 or 4 values: I,c,k[,b]")
         truth = dict(zip(("inertia", "damping", "stiffness", "bias"), values + [0.0] * (4 - len(values))))
+    for option, path in (("--json", args.json), ("--plot", args.plot)):  # outputs checked before the fit
+        if path and Path(path).is_dir():
+            raise ParameterError(option, path, "is a folder; give a file name")
+        if path:
+            outputs.folder(Path(path).parent)
     series = read_series(args.log, args.namespace)
     result = identify(series, fit_bias=not args.no_bias, t_start=args.t_start, t_end=args.t_end)
     print(f"log {args.log}: {result.samples} samples, Δt = {result.dt:g} s, "
@@ -66,13 +73,12 @@ def main(args):
         data = {**result.as_dict(), "derived": d}
         if truth:
             data["true"] = truth
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(data, indent=2, default=float))
+        outputs.write_text(args.json, json.dumps(data, indent=2, default=float))
         print(f"wrote {args.json}")
     if args.plot:
         from ..analysis.plots import save
 
-        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+        outputs.folder(Path(args.plot).parent)
         for path in save(fit_figure(series, result), args.plot, formats=("png", "svg")):
             print(f"wrote {path}")
     return 0

@@ -61,21 +61,41 @@ def write_params_file(args, path):
     path.write_text(yaml.safe_dump(params_document(plant_values, controller_values), sort_keys=False))
 
 
+def check_options(args):
+    """The options that need no scenario, checked before anything starts (one line, exit 2)."""
+    if args.no_record and args.record:
+        raise ParameterError("--record", args.record, "cannot be used with --no-record (record, or do not)")
+    if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise ParameterError("--timeout", args.timeout, "must be a number of wall seconds > 0")
+    if args.real_time_factor is not None and not (math.isfinite(args.real_time_factor)
+                                                  and 0.0 <= args.real_time_factor <= 1e6):
+        raise ParameterError("--real-time-factor", args.real_time_factor,
+                             "must be in [0, 1e6] (0: as fast as possible in lockstep, 1 in real time)")
+
+
 def main(args):
     import numpy as np
 
     from ..analysis.tables import metrics_table
-    from ..base import dds
+    from ..base import budget, dds, outputs
     from ..core.integrator import check_dt
+    from ..nodes.stop import install
     from ..response.evaluation import evaluate
     from ..runs.loop import run_loop
     from ..runs.plan import check_network, pick_domain_id
     from ..sim.engine import simulate_scenario
-    from .simulate import load_scenario, write_outputs
+    from .simulate import check_cost, load_scenario, write_outputs
 
+    check_options(args)
     scenario = load_scenario(args)
     c = scenario.controller
     check_dt(scenario.plant, scenario.dt, c.kp if c else 0.0, c.kd if c else 0.0)
+    out = outputs.folder(args.out) if args.out else None
+    states = scenario.steps + 1
+    budget.check_memory("duration", scenario.duration, states * (budget.RUN_STATE + budget.SIMULATE_STEP),
+                        f"a run of {states:,} states through the nodes")
+    if out is not None:
+        check_cost(scenario, out)
     offline = simulate_scenario(scenario)
     extra = {}
     if args.mode:
@@ -88,8 +108,12 @@ def main(args):
     dds.resolve()  # a missing profile file is an error before anything starts
     record = None if args.no_record or "recorder" in external else Path(args.record or time.strftime(
         f"logs/{scenario.name}_%Y%m%d_%H%M%S.mcap", time.gmtime()))
-    if record is not None and record.exists():
-        raise ParameterError("record", str(record), "exists; the recorder never overwrites a log")
+    if record is not None:
+        if record.exists():
+            raise ParameterError("record", str(record), "exists; the recorder never overwrites a log")
+        outputs.folder(record.parent)
+        budget.check_disk("record", str(record), record, states * 110, f"a log of {states:,} states")
+    stop = install(stuck_after=120.0)  # SIGINT, SIGTERM, SIGHUP end the run cleanly (runs.processes)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"{scenario.name}.yaml"
         write_params_file(args, path)
@@ -98,20 +122,28 @@ def main(args):
               f"ROS_DOMAIN_ID={domain}, {args.discovery} discovery"
               + (f", waiting for {', '.join(external)} on other hosts" if external else ""), flush=True)
         result = run_loop(path, domain_id=domain, extra_plant_params=extra, timeout=args.timeout, record=record,
-                          composed=args.composed, discovery=args.discovery, external=external)
+                          composed=args.composed, discovery=args.discovery, external=external, stop=stop)
+    traj = result.trajectory
+    codes = ", ".join(f"{k}={v}" for k, v in result.returncodes.items())
+    recorder_failed = result.returncodes.get("recorder", 0) != 0
     if record is not None:
         print(f"recorded {record} (pitch-sim analyze {record})")
         for line in result.logs.get("recorder", "").splitlines():  # its own account of what it wrote
             if line.startswith("[recorder]"):
                 print(line)
-    traj = result.trajectory
-    codes = ", ".join(f"{k}={v}" for k, v in result.returncodes.items())
-    if not result.complete:
-        print(f"pitch-sim run: error: received {traj.t.size} of {offline.t.size} states (exit codes {codes})",
-              file=sys.stderr)
-        for name, log in result.logs.items():
-            print(f"--- {name} ---\n{log}", file=sys.stderr)
-        return 1
+    problem = result.problem(offline.t.size)
+    if problem:
+        print(f"pitch-sim run: error: {problem} (exit codes {codes})", file=sys.stderr)
+        if not result.stopped_by:
+            for name, log in result.logs.items():
+                print(f"--- {name} ---\n{log}", file=sys.stderr)
+        return 128 + result.stopped_by if result.stopped_by else 1
+    if recorder_failed:
+        said = [line for line in result.logs.get("recorder", "").splitlines() if "error:" in line]
+        print(f"pitch-sim run: error: the recording {record} is incomplete: "
+              + (said[-1].split("error:", 1)[1].strip() if said else f"the recorder exited with code "
+                 f"{result.returncodes['recorder']}"), file=sys.stderr)
+        return 2
     # The last state's moment is never applied; hold the previous one for the effort metrics.
     traj.moment[-1] = traj.moment[-2]
     metrics = evaluate(scenario, traj)
@@ -124,7 +156,7 @@ def main(args):
           f"({float(d.get('steps', 0)) / wall if wall > 0 else math.nan:,.0f} steps/s); "
           f"timeouts {d.get('command_timeouts', '?')}, rejected {d.get('commands_rejected', '?')}, "
           f"overruns {d.get('overruns', '?')}; exit codes {codes}")
-    if args.out:
-        for written in write_outputs(scenario, traj, metrics, Path(args.out), plots=not args.no_plots, label="ros"):
+    if out is not None:
+        for written in write_outputs(scenario, traj, metrics, out, plots=not args.no_plots, label="ros"):
             print(f"wrote {written}")
     return 0 if all(code == 0 for code in result.returncodes.values()) else 1

@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+from ..base import outputs
 from ..base.validation import ParameterError
 
 #: Command-line overrides: flag -> (node, parameter).
@@ -75,12 +76,23 @@ def add_arguments(parser):
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
 
 
+def check_cost(scenario, out, what="the run"):
+    """Refuse, before anything is allocated, a run whose trajectory does not fit the memory
+    budget or whose trajectory.csv does not fit the disk (``base.budget``)."""
+    from ..base import budget
+
+    steps = scenario.steps + 1
+    what = f"{what} of {steps:,} steps (duration {scenario.duration:g} s / dt {scenario.dt:g} s)"
+    budget.check_memory("duration", scenario.duration, steps * budget.SIMULATE_STEP, what)
+    budget.check_disk("duration", scenario.duration, out, steps * budget.CSV_ROW, what)
+
+
 def write_outputs(scenario, trajectory, metrics, out, plots=True, label="offline"):
     """Write trajectory.csv, metrics.json and (optionally) response/phase PNGs into ``out``."""
     from ..analysis import plots as figures
     from ..response.evaluation import scenario_step
 
-    out.mkdir(parents=True, exist_ok=True)
+    outputs.folder(out)
     trajectory.write_csv(out / "trajectory.csv")
     summary = {"scenario": scenario.name, "source": label, "metrics": metrics.as_dict(),
                "plant": {"inertia": scenario.plant.inertia, "damping": scenario.plant.damping,
@@ -88,7 +100,7 @@ def write_outputs(scenario, trajectory, metrics, out, plots=True, label="offline
                          "damping_ratio": scenario.plant.damping_ratio,
                          "regime": scenario.plant.regime()},
                "parameters": {"plant": scenario.plant_params(), "controller": scenario.controller_params()}}
-    (out / "metrics.json").write_text(json.dumps(summary, indent=2, default=float))
+    outputs.write_text(out / "metrics.json", json.dumps(summary, indent=2, default=float))
     written = [out / "trajectory.csv", out / "metrics.json"]
     if plots:
         t_step, _ = scenario_step(scenario)
@@ -109,6 +121,8 @@ def main(args):
     scenario = load_scenario(args)
     c = scenario.controller
     limit = check_dt(scenario.plant, scenario.dt, c.kp if c else 0.0, c.kd if c else 0.0)
+    out = outputs.folder(Path(args.out) if args.out else Path("out") / scenario.name)
+    check_cost(scenario, out)
     trajectory = simulate_scenario(scenario)
     metrics = evaluate(scenario, trajectory)
     p = scenario.plant
@@ -117,7 +131,6 @@ def main(args):
           f"dt={scenario.dt:g} s (RK4 stable up to {limit:.4g} s), T={scenario.duration:g} s, "
           f"{'PD Kp=%g Kd=%g' % (c.kp, c.kd) if c else 'open loop'}")
     print(metrics_table({scenario.name: metrics.as_dict()}))
-    out = Path(args.out) if args.out else Path("out") / scenario.name
     for path in write_outputs(scenario, trajectory, metrics, out, plots=not args.no_plots):
         print(f"wrote {path}")
     return 0

@@ -24,10 +24,11 @@ def add_arguments(parser):
 
 def run_studies(names, out, quick=False, echo=print):
     """Run the named studies (all if empty) into ``out``; return their StudyResults."""
+    from ..base import outputs
     from ..studies import study_module
     from ..studies.common import Progress
 
-    out.mkdir(parents=True, exist_ok=True)
+    outputs.folder(out)
     results = []
     for name in names or list(STUDIES):
         module = study_module(name)

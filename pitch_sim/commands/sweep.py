@@ -31,7 +31,9 @@ def add_arguments(parser):
 
 
 def main(args):
+    from ..base import budget, outputs
     from ..base.resources import config_path
+    from ..base.validation import ParameterError
     from ..core.scenario import Scenario
     from ..sweep import report, space
     from ..sweep.run import recheck, run_sweep
@@ -42,7 +44,13 @@ def main(args):
         scenario.duration = args.duration
     axes = [space.parse_axis(name, getattr(args, name)) for name in space.PARAMETERS if getattr(args, name) is not None]
     conditions = parse_spec(args.spec)
+    if not 0 <= args.seed < 2 ** 63:
+        raise ParameterError("--seed", args.seed, "must be a whole number in [0, 2^63)")
     objective = metric_name(args.objective, "--objective")
+    out = outputs.folder(Path(args.out) if args.out else Path("out") / f"sweep_{scenario.name}")
+    members = space.count(axes, args.samples)
+    budget.check_memory("members", members, members * budget.SWEEP_MEMBER, f"a sweep of {members:,} members")
+    budget.check_disk("members", members, out, members * budget.CSV_ROW * 3, f"a sweep of {members:,} members")
     start = time.perf_counter()
     sweep = run_sweep(scenario, axes, samples=args.samples, seed=args.seed, scheduler=args.scheduler,
                       workers=args.workers, progress=True)
@@ -67,8 +75,6 @@ def main(args):
         print(_describe_best(sweep, winner, objective))
         check = recheck(sweep, winner)
         print(f"best member re-run as pitch-sim simulate does (engine.simulate, evaluate): max |Δ metric| = {check:.1e}")
-    out = Path(args.out) if args.out else Path("out") / f"sweep_{scenario.name}"
-    out.mkdir(parents=True, exist_ok=True)
     written, notes = report.write_tables(sweep, ok, out)
     for note in notes:
         print(f"note: {note}")

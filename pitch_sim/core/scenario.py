@@ -208,8 +208,18 @@ def load_params(path, namespace="/"):
 
     The controller values are None (open loop) unless a section names ``pd_controller``
     itself (a ``/**`` section for every node does not)."""
+    import stat
+
+    from ..base.budget import MAX_PARAMS_FILE, human
+
     path = Path(path)
     try:
+        info = path.stat()
+        if stat.S_ISREG(info.st_mode) and info.st_size > MAX_PARAMS_FILE:
+            raise ParameterError("scenario", str(path), f"is {human(info.st_size)}; a params file is at most "
+                                                        f"{human(MAX_PARAMS_FILE)}")
+        if not stat.S_ISREG(info.st_mode) and not stat.S_ISDIR(info.st_mode):
+            raise ParameterError("scenario", str(path), "is not a regular file (a device, a pipe, …)")
         text = path.read_text()
     except FileNotFoundError:
         raise ParameterError("scenario", str(path), "file does not exist") from None

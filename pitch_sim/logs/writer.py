@@ -13,7 +13,16 @@ definition in rosbag2's layout, ``pitch_sim.logs.rosbag_schema``). ``write()`` a
 number); ``flush()`` writes the open chunk and flushes to the OS; ``finish()`` writes the
 summary and footer. The mcap module is checked before the file is created, so a missing module
 is an error that leaves no file.
+
+I/O errors (a full disk: ENOSPC; a quota; a disk that went away) are a ``RecorderError`` whose
+one line names the file, the error and how many messages reached it: ``on_disk`` counts the
+messages written before the last flush that succeeded (a lower bound: a chunk that filled up and
+was written since counts at the next flush), ``added`` every message handed to the writer.
+After an error the writer is ``broken``: later messages are counted, not written, and
+``finish`` closes the file without a summary (a reader salvages it up to its last chunk).
 """
+
+import errno
 
 import os
 from datetime import datetime, timezone
@@ -75,6 +84,8 @@ class LogWriter:
         self.file, self.path = open_output(output, if_exists)
         self.schema_ids = {}
         self.finished = False
+        self.added = self.on_disk = 0
+        self.broken = None  # the RecorderError that ended writing
         try:
             self.writer = Writer(self.file, chunk_size=chunk_size, compression=kind, enable_data_crcs=True)
             self.writer.start(profile="ros2", library=LIBRARY)
@@ -103,31 +114,62 @@ class LogWriter:
                                                   rosbag_schema.channel_metadata(qos_profiles, type_hash))
         return channel_id, problem
 
+    def failure(self, exc, doing="writing"):
+        """The RecorderError of an OSError (module doc); the writer is broken from now on."""
+        name = errno.errorcode.get(exc.errno, "") if exc.errno else ""
+        self.broken = RecorderError(
+            f"{doing} {self.path} failed: {exc.strerror or exc}{f' ({name})' if name else ''}; {self.on_disk} of "
+            f"{self.added} messages reached the file (up to its last flush): the log is incomplete, "
+            "pitch-sim analyze salvages it")
+        return self.broken
+
     def write(self, channel_id, log_time, data, publish_time, sequence):
-        """Add one message (times in ns; sequence kept to 32 bits as MCAP stores it)."""
+        """Add one message (times in ns; sequence kept to 32 bits as MCAP stores it); a
+        RecorderError when the file cannot take it (module doc)."""
+        self.added += 1
+        if self.broken is not None:
+            return
         try:
             self.add(channel_id, log_time, data, publish_time, sequence & 0xFFFFFFFF)
         except OSError as exc:
-            raise RecorderError(f"writing {self.path} failed: {exc.strerror}") from None
+            raise self.failure(exc) from None
 
     def add_metadata(self, name, values):
         """A metadata record, with the ``crc32`` of its entries."""
         self.writer.add_metadata(name, {**values, "crc32": metadata_crc(values)})
 
     def flush(self):
-        """Write the open chunk and flush the file to the OS."""
+        """Write the open chunk and flush the file to the OS; True when it reached the file."""
+        if self.broken is not None:
+            return False
+        added = self.added
         try:
             self.writer.flush()
         except OSError as exc:
-            raise RecorderError(f"flushing {self.path} failed: {exc.strerror}") from None
+            raise self.failure(exc, "flushing") from None
+        self.on_disk = added
+        return True
 
     def finish(self):
-        """Write summary and footer and close the file; returns the file size [bytes]."""
+        """Write summary and footer and close the file; returns the file size [bytes]. A broken
+        writer (or one that breaks now) only closes the file; its RecorderError is raised."""
         if self.finished:
             return self.path.stat().st_size
         self.finished = True
         try:
-            self.writer.finish()
+            if self.broken is None:
+                added = self.added
+                self.writer.finish()
+                self.file.flush()
+                self.on_disk = added
+        except OSError as exc:
+            self.failure(exc, "finishing")
         finally:
-            self.file.close()
+            try:
+                self.file.close()
+            except OSError as exc:  # the buffered tail could not be written
+                if self.broken is None:
+                    self.failure(exc, "closing")
+        if self.broken is not None:
+            raise self.broken
         return self.path.stat().st_size

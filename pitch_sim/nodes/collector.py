@@ -38,8 +38,28 @@ class Collector(Node):
                                                         self._on_diagnostics, topics.observer_qos(10))
         self._take_state = lambda data, info: self._on_state(data)
         self._decoded = None
+        self.most_publishers, self.publisher_names = 0, []
         ns = self.get_namespace().rstrip("/")
         self.plant_node = f"{ns}/plant"
+
+    def others(self):
+        """Fully qualified names of the other nodes this process's graph shows on the domain."""
+        mine = self.get_fully_qualified_name()
+        names = (f"{ns.rstrip('/')}/{name}" for name, ns in self.get_node_names_and_namespaces())
+        return sorted(n for n in names if n != mine)
+
+    def watch_publishers(self):
+        """Track the most pitch/state publishers seen at once and their node names (a second
+        loop on the domain shows as a second publisher)."""
+        count = self.state_sub.get_publisher_count()
+        if count < 2 or count < self.most_publishers:
+            return
+        names = sorted("a node not known by name" if i.node_name == "_NODE_NAME_UNKNOWN_" else
+                       f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                       for i in self.get_publishers_info_by_topic(self.state_sub.topic_name))
+        known = sum(n != "a node not known by name" for n in names)
+        if count > self.most_publishers or known > sum(n != "a node not known by name" for n in self.publisher_names):
+            self.most_publishers, self.publisher_names = count, names
 
     def _on_state(self, data):
         if not (self.states and data[4:12] == self.states[-1][4:12]):  # not the same header.stamp again

@@ -51,11 +51,13 @@ DIAGNOSTICS = "/diagnostics"
 
 
 class TopicStats:
-    """Per-topic counts of the node: received callbacks, written messages; its channel."""
+    """Per-topic counts of the node: received callbacks, messages handed to the writer
+    (``written``), those that reached the file by the last successful flush (``on_disk``); its
+    channel."""
 
     def __init__(self, topic, type_name):
         self.topic, self.type_name = topic, type_name
-        self.received = self.written = 0
+        self.received = self.written = self.on_disk = 0
         self.channel_id = None
 
 
@@ -103,7 +105,7 @@ class Recorder(Node):
         self.finished = False
         try:
             steady = Clock(clock_type=ClockType.STEADY_TIME)
-            self.flush_timer = self.create_timer(p["flush_interval"], self.log.flush, clock=steady)
+            self.flush_timer = self.create_timer(p["flush_interval"], self.flush, clock=steady)
             self.get_logger().info(
                 f"recording {', '.join(self.wanted)} to {self.path.resolve()} "
                 f"(compression {p['compression']}, flush every {p['flush_interval']:g} s)")
@@ -119,6 +121,26 @@ class Recorder(Node):
     @property
     def subs(self):
         return self.finder.subs
+
+    @property
+    def failure(self):
+        """The RecorderError that stopped the writing (a full disk, …), or None."""
+        return self.log.broken
+
+    def flush(self):
+        """The open chunk to the file; the per-topic counts of what reached it."""
+        try:
+            if self.log.flush():
+                for stats in self.stats.values():
+                    stats.on_disk = stats.written
+        except RecorderError as exc:
+            self._failed(exc)
+
+    def _failed(self, exc):
+        """Writing failed (once): say so in one line; messages from now on are counted, not written."""
+        if not getattr(self, "_said_failure", False):
+            self._said_failure = True
+            self.get_logger().error(str(exc))
 
     def _discover(self):
         self.finder.discover()
@@ -190,9 +212,15 @@ class Recorder(Node):
             account(topic, data, sequence)
             if self.stop_ns is not None and info["source_timestamp"] < self.stop_ns:
                 self.sent_before_stop += 1
+            if self.log.broken is not None:
+                return
             if stats.channel_id is None:
                 stats.channel_id = self._register(stats)
-            write(stats.channel_id, info["received_timestamp"], data, info["source_timestamp"], sequence)
+            try:
+                write(stats.channel_id, info["received_timestamp"], data, info["source_timestamp"], sequence)
+            except RecorderError as exc:
+                self._failed(exc)
+                return
             stats.written += 1
         return on_message
 
@@ -211,24 +239,39 @@ class Recorder(Node):
         size = None
         lines = self.completeness.lines()
         try:
-            self.log.add_metadata("pitch_sim_completeness", {"report": json.dumps(self.completeness.report()),
-                                                             "lines": "\n".join(lines)})
+            if self.log.broken is None:
+                self.log.add_metadata("pitch_sim_completeness", {"report": json.dumps(self.completeness.report()),
+                                                                 "lines": "\n".join(lines)})
             size = self.log.finish()
+            for stats in self.stats.values():
+                stats.on_disk = stats.written
         except OSError as exc:
-            self.get_logger().error(f"finishing {self.path} failed: {exc.strerror}")
+            self._failed(self.log.failure(exc, "finishing"))
+            self._close_quietly()
+        except RecorderError as exc:
+            self._failed(exc)
         # The context may already be shut down (signal): report on stdout, not rosout.
         for s in self.stats.values():
             account = self.completeness.topics.get(s.topic)
             missing = (f"missing {account.missing} (before the first {account.before_first}, gaps {account.gaps})"
                        if account else "nothing received")
-            print(f"[recorder] {s.topic}: received {s.received}, written {s.written}, "
-                  f"dropped {s.received - s.written}, {missing}", flush=True)
+            print(f"[recorder] {s.topic}: received {s.received}, written {s.on_disk}, "
+                  f"dropped {s.received - s.on_disk}, {missing}", flush=True)
         for line in lines[len(self.completeness.topics):]:  # (the per-topic lines are printed above)
             print(f"[recorder] {line}", flush=True)
         total_r = sum(s.received for s in self.stats.values())
-        total_w = sum(s.written for s in self.stats.values())
+        total_w = sum(s.on_disk for s in self.stats.values())
+        if self.log.broken is not None:
+            print(f"[recorder] error: {self.log.broken}", flush=True)
         print(f"[recorder] closed {self.path.resolve()}: received {total_r}, written {total_w}, "
-              f"missing {self.completeness.missing()}, {size if size is not None else '?'} bytes", flush=True)
+              f"missing {self.completeness.missing()}, {size if size is not None else '?'} bytes"
+              + (" (incomplete)" if self.log.broken is not None else ""), flush=True)
+
+    def _close_quietly(self):
+        try:
+            self.log.file.close()
+        except OSError:
+            pass
 
 
 def spin_until_stopped(node, stop, drain_timeout=DRAIN_TIMEOUT):
@@ -245,9 +288,12 @@ def spin_until_stopped(node, stop, drain_timeout=DRAIN_TIMEOUT):
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     observer = topics.Observer(node, lambda: node.subs.values(), node.serve)
-    while not stop.requested and rclpy.ok():
+    while not stop.requested and rclpy.ok() and node.failure is None:
         observer.spin(executor, 0.1)
     node.stop_ns = time.time_ns()
+    if node.failure is not None:  # nothing more can be written
+        executor.remove_node(node)
+        return
     start = time.monotonic()
     deadline = start + drain_timeout
     idle_since, seen, said = start, node.sent_before_stop, False
@@ -281,12 +327,15 @@ def main(args=None):
     except ParameterError as exc:
         print(f"recorder: error: {exc}", file=sys.stderr, flush=True)
         code = 2
-    except RecorderError as exc:
+    except RecorderError as exc:  # (it could not open or start its file)
         print(f"recorder: error: {exc}", file=sys.stderr, flush=True)
-        code = 1
+        code = 2
     finally:
         if node is not None:
             node.finish()
+            if node.failure is not None:
+                print(f"recorder: error: {node.failure}", file=sys.stderr, flush=True)
+                code = 2
             node.destroy_node()
         rclpy.try_shutdown()
         ignore_from_now()

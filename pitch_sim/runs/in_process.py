@@ -5,8 +5,9 @@ serves its in-process peers inline, so a lockstep step costs no process hop."""
 from .plan import LoopResult
 
 
-def run(plan):
-    """Execute ``plan`` (a runs.plan.RunPlan) in this process; returns a LoopResult."""
+def run(plan, stop=None):
+    """Execute ``plan`` (a runs.plan.RunPlan) in this process; returns a LoopResult. ``stop`` (a
+    nodes.stop.StopRequest) ends it early, the recorder finishing its file."""
     import rclpy
 
     from ..nodes.collector import Collector
@@ -25,7 +26,7 @@ def run(plan):
             controller_args=plan.controller_args() if plan.closed_loop else None,
             recorder_args=plan.recorder_args() if plan.record is not None else None,
             collector=lambda ctx: Collector(plan.depth, context=ctx, use_global_arguments=False))
-        composition.spin(timeout=plan.timeout)
+        composition.spin(stop, timeout=plan.timeout)
         collector = composition.collector
         diagnostics = {k: str(v) for k, v in composition.plant.diagnostics().items()}
         code = 0 if composition.plant.finished else 1
@@ -33,8 +34,13 @@ def run(plan):
         if composition is not None:
             composition.close()
         rclpy.try_shutdown(context=context)
-    return LoopResult(collector.trajectory(), diagnostics, {"composed": code}, plan.domain,
-                      collector.received() == plan.expected_states, {"composed": "nodes: " + ", ".join(names)})
+    codes, logs = {"composed": code}, {"composed": "nodes: " + ", ".join(names)}
+    recorder = composition.recorder if composition is not None else None
+    if recorder is not None and recorder.failure is not None:  # (its summary went to stdout)
+        codes["recorder"], logs["recorder"] = 2, f"recorder: error: {recorder.failure}"
+    stopped_by = stop.signal if stop is not None and stop.requested else None
+    return LoopResult(collector.trajectory(), diagnostics, codes, plan.domain,
+                      collector.received() == plan.expected_states, logs, stopped_by)
 
 
 def ros_args_of(plan):

@@ -6,7 +6,7 @@ from .plan import plan_run
 
 def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=None, record=None,
              controller=True, verbose=False, composed=False, discovery="localhost", profile=None,
-             external=()):
+             external=(), stop=None):
     """Run ``scenario_path`` (a ROS params file) through the plant and controller nodes.
 
     Separate processes (default) or, with ``composed``, the nodes composed in this process.
@@ -14,13 +14,14 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
     before giving up (default: generous for the scenario's mode). controller: False runs
     open loop even if the file has a pd_controller section. record: MCAP path of a recorder.
     discovery: 'localhost' or 'subnet'; profile: Fast DDS XML (``dds.resolve``); external:
-    nodes started on other hosts (``plan.EXTERNAL_NODES``), waited for by the plant.
+    nodes started on other hosts (``plan.EXTERNAL_NODES``), waited for by the plant. stop: a
+    nodes.stop.StopRequest that ends the run early (pitch-sim run passes its own).
     Returns a runs.plan.LoopResult.
     """
     plan = plan_run(scenario_path, domain_id, extra_plant_params, timeout, controller, discovery, profile,
                     external, composed, record)
     if composed:
         from . import in_process
-        return in_process.run(plan)
+        return in_process.run(plan, stop)
     from . import processes
-    return processes.run(plan, verbose)
+    return processes.run(plan, verbose, stop)

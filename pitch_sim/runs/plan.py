@@ -47,6 +47,23 @@ class LoopResult:
     domain_id: int
     complete: bool
     logs: dict = field(default_factory=dict)
+    stopped_by: int | None = None  # the signal that stopped the run early (SIGINT, SIGTERM, SIGHUP)
+    others: list = field(default_factory=list)  # nodes already on the domain when the run began
+    state_publishers: list = field(default_factory=list)  # pitch/state publishers, when more than one was seen
+
+    def problem(self, expected):
+        """Why the run does not hold ``expected`` states, in one line naming the cause, or None."""
+        got = self.trajectory.t.size
+        if got == expected and not self.stopped_by:
+            return None
+        if self.stopped_by:
+            import signal
+            return f"stopped by {signal.Signals(self.stopped_by).name} after {got} of {expected} states"
+        if len(self.state_publishers) > 1 or got > expected:
+            who = ", ".join(self.state_publishers) or ", ".join(self.others) or "unknown nodes"
+            return (f"received {got} of {expected} states: another loop runs on ROS_DOMAIN_ID={self.domain_id} "
+                    f"(pitch/state publishers: {who}); run with --domain N for a free domain")
+        return f"received {got} of {expected} states"
 
 
 def pick_domain_id(domain_id=None):

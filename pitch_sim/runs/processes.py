@@ -32,15 +32,29 @@ def _drain(observer, executor, collector, count, idle=0.5):
             seen, since = collector.received(), time.monotonic()
 
 
-def run(plan, verbose=False):
-    """Execute ``plan`` (a runs.plan.RunPlan) as processes; returns a LoopResult."""
+#: Time [s] this process looks at the graph before it starts the nodes (another loop on the domain?).
+LOOK = 0.3
+
+
+def run(plan, verbose=False, stop=None):
+    """Execute ``plan`` (a runs.plan.RunPlan) as processes; returns a LoopResult.
+
+    The run owns its processes: each child is in its own process group (a terminal's Ctrl-C
+    reaches only this process, which stops them in order) and dies with this process however it
+    dies (``nodes.stop.die_with_parent``: SIGTERM at its parent's death, SIGKILL included).
+    ``stop`` (a nodes.stop.StopRequest) ends the run early: the children are stopped cleanly,
+    the recorder first, and the result says which signal stopped it."""
+    import os
+
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     from ..nodes import topics
     from ..nodes.collector import Collector
+    from ..nodes.stop import PARENT_ENV
 
     env = ros_environment(plan.domain, plan.discovery, plan.profile)
+    env[PARENT_ENV] = str(os.getpid())
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=plan.domain)
     collector = Collector(plan.depth, context=context)
@@ -48,16 +62,29 @@ def run(plan, verbose=False):
     executor.add_node(collector)
     observer = topics.Observer(collector, lambda: (collector.state_sub,), collector.serve)
     children, outputs, logs = {}, {}, {}
+    stopped = lambda: stop is not None and stop.requested  # noqa: E731
+    others = []
     try:
+        look = time.monotonic() + LOOK
+        while time.monotonic() < look and not stopped():
+            executor.spin_once(timeout_sec=0.05)
+        others = collector.others()
+        if others:
+            print(f"pitch_sim: ROS_DOMAIN_ID={plan.domain} already has node(s) {', '.join(others[:6])} (another loop, or "
+                  "one that ended in the last seconds); if this run's counts go wrong, use --domain N", file=sys.stderr)
         for name, argv in plan.processes():
+            if stopped():
+                break
             outputs[name] = tempfile.TemporaryFile()
-            children[name] = subprocess.Popen(argv, env=env, stdout=outputs[name], stderr=subprocess.STDOUT)
+            children[name] = subprocess.Popen(argv, env=env, stdout=outputs[name], stderr=subprocess.STDOUT,
+                                              process_group=0)
             if verbose:
                 print(f"started {name} (pid {children[name].pid})", file=sys.stderr)
         deadline = time.monotonic() + plan.timeout
         last = None
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not stopped():
             observer.spin(executor, 0.05)
+            collector.watch_publishers()
             n = collector.last_step(plan.dt)
             if n is not None and n >= plan.n_steps:
                 last = last or time.monotonic()
@@ -81,4 +108,6 @@ def run(plan, verbose=False):
         collector.destroy_node()
         rclpy.try_shutdown(context=context)
     return LoopResult(collector.trajectory(), collector.diagnostics, returncodes, plan.domain,
-                      collector.received() == plan.expected_states, logs)
+                      collector.received() == plan.expected_states, logs,
+                      stop.signal if stopped() else None, others,
+                      collector.publisher_names if collector.most_publishers > 1 else [])

@@ -17,8 +17,11 @@ class Trajectory:
     moment: np.ndarray
 
     def write_csv(self, path):
-        """Write columns t,theta,q,moment with full float precision."""
-        with open(path, "w", newline="") as fh:
+        """Write columns t,theta,q,moment with full float precision (whole or not at all:
+        ``base.outputs``)."""
+        from ..base.outputs import replaced
+
+        with replaced(path, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["t", "theta", "q", "moment"])
             for row in zip(self.t, self.theta, self.q, self.moment):

@@ -9,6 +9,7 @@ each study's metrics and parameters, and each discrepancy's value.
 import json
 import time
 
+from ..base.outputs import write_text
 from .common import json_value
 
 REFERENCE = "../shared/reference/uav-pitch-dynamics-study.txt"
@@ -105,8 +106,7 @@ def via_ros_section(via_ros):
 
 def write(out_dir, results, runtime=None, quick=False, via_ros=None):
     """Write out_dir/report.md and out_dir/metrics.json; return their paths."""
-    report = out_dir / "report.md"
-    report.write_text(markdown(results, runtime, quick, via_ros))
+    report = write_text(out_dir / "report.md", markdown(results, runtime, quick, via_ros))
     data = {
         "generated": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "reference": REFERENCE, "quick": quick, "runtime_s": runtime,
@@ -114,6 +114,5 @@ def write(out_dir, results, runtime=None, quick=False, via_ros=None):
         "discrepancies": [{"study": name, **d.as_dict()} for name, d in discrepancies(results)],
         "via_ros": json_value(via_ros),
     }
-    metrics = out_dir / "metrics.json"
-    metrics.write_text(json.dumps(json_value(data), indent=2, allow_nan=False))
+    metrics = write_text(out_dir / "metrics.json", json.dumps(json_value(data), indent=2, allow_nan=False))
     return report, metrics

@@ -11,6 +11,8 @@ import json
 
 import numpy as np
 
+from ..base.outputs import replaced, save_figure, write_text
+
 from .spec import SUMMARY_METRICS
 
 METRIC_COLUMNS = ("y_initial", "y_final", "step_size", "steady_state_error", "overshoot", "undershoot",
@@ -41,21 +43,22 @@ def write_tables(sweep, ok, out):
     except ImportError:
         import csv
 
-        with open(out / "members.csv", "w", newline="") as fh:
+        with replaced(out / "members.csv", "w", newline="") as fh:
             writer = csv.writer(fh)
             writer.writerow(data)
             for row in zip(*(v.tolist() for v in data.values())):
                 writer.writerow(row)
         return [out / "members.csv"], ["members.parquet not written: pyarrow is not installed (pip install pyarrow)"]
     arrow = pa.table(data)
-    pcsv.write_csv(arrow, out / "members.csv")
-    pq.write_table(arrow, out / "members.parquet")
+    with replaced(out / "members.csv") as fh:
+        pcsv.write_csv(arrow, fh)
+    with replaced(out / "members.parquet") as fh:
+        pq.write_table(arrow, fh)
     return [out / "members.csv", out / "members.parquet"], []
 
 
 def write_summary(path, info):
-    path.write_text(json.dumps(info, indent=2, default=_json))
-    return path
+    return write_text(path, json.dumps(info, indent=2, default=_json))
 
 
 def _json(value):
@@ -82,8 +85,10 @@ def figures(sweep, ok, best, out, conditions=()):
         fig = _histograms(plt, sweep, ok, conditions)
         name = "histograms"
     path = out / f"{name}.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, "png")
+    finally:
+        plt.close(fig)
     return [path]
 
 

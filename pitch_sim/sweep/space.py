@@ -36,6 +36,8 @@ PARAMETERS = {
     "integral_limit": ("integral-limit", "controller", "integral_limit"),
 }
 FORMS = "VALUE, A,B,..., START:STOP:COUNT, normal:MEAN:STD or uniform:LOW:HIGH"
+#: Most values of one grid axis (the product of the axes is checked against the memory budget).
+MAX_AXIS = 1_000_000
 DISTRIBUTIONS = ("normal", "uniform")
 
 
@@ -89,6 +91,8 @@ def parse_axis(name, text):
             start, stop, count = float(parts[0]), float(parts[1]), parts[2]
             if not count.isdigit() or int(count) < 1:
                 raise ParameterError(flag, text, "START:STOP:COUNT needs a whole COUNT >= 1")
+            if int(count) > MAX_AXIS:
+                raise ParameterError(flag, text, f"COUNT must be at most {MAX_AXIS:,} values per axis")
             values = tuple(float(v) for v in np.linspace(start, stop, int(count)))
         elif len(parts) == 1:
             values = tuple(float(v) for v in text.split(","))
@@ -99,6 +103,19 @@ def parse_axis(name, text):
     except ValueError:
         raise ParameterError(flag, text, f"must be {FORMS}") from None
     return Axis(name, values=values)
+
+
+def count(axes, samples=1):
+    """Members of a sweep (the product of the grid axes, times ``samples`` with a distribution),
+    computed without allocating them; ParameterError for samples that are not a whole number >= 1."""
+    grid = [a for a in axes if a.is_grid]
+    random = any(a.distribution for a in axes)
+    if random and not (isinstance(samples, int) and samples >= 1):
+        raise ParameterError("--samples", samples, "must be a whole number >= 1")
+    members = 1
+    for a in grid:
+        members *= len(a.values)
+    return members * (samples if random else 1)
 
 
 def build(axes, base, samples=1, seed=0):

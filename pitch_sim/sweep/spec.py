@@ -41,7 +41,11 @@ def metric_name(text, what="--spec"):
 def parse_spec(text):
     """[(metric, op text, value)] from ``overshoot<=5,settling<=2`` (empty text: no condition)."""
     conditions = []
-    for part in filter(None, (p.strip() for p in str(text).split(","))):
+    parts = [p.strip() for p in str(text).split(",")]
+    if str(text).strip() and not all(parts):
+        raise ParameterError("--spec", text, "has an empty condition: METRIC OP VALUE[,METRIC OP VALUE...] "
+                                             "(e.g. overshoot<=5,settling<=2), or '' for none")
+    for part in filter(None, parts):
         match = re.fullmatch(r"([A-Za-z_]+)\s*(<=|>=|<|>)\s*([-+0-9.eE]+)", part)
         if not match:
             raise ParameterError("--spec", part, "must be METRIC OP VALUE with OP one of <=, <, >=, > "
