@@ -47,7 +47,7 @@ def main():
     limit, intact_log = int(sys.argv[1]), sys.argv[2]
     from pitch_sim.base.validation import LogError, ParameterError
     from pitch_sim.cli import main as cli
-    from pitch_sim.nodes.replay import load_messages
+    from pitch_sim.logs.replay_plan import load_messages
     intact = set(load_messages(intact_log)[1])
     import scipy.optimize  # noqa: F401 - imported before the limit, as the CLI's first run would
     resource.setrlimit(resource.RLIMIT_AS, (limit, resource.getrlimit(resource.RLIMIT_AS)[1]))

@@ -19,6 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..base.validation import LogError, ParameterError
+from ..logs import replay_plan
 from ..core import parameters
 from .ros_params import ParameterSet
 from .spin import begin
@@ -26,59 +27,18 @@ from .stop import ignore_from_now
 from .topic_finder import message_class
 from .topics import wait_acknowledged
 
-CLOCK = "/clock"
-
-
-def parse_remaps(entries):
-    """['from:=to', ...] -> {from: to} (names as written; leading '/' added)."""
-    out = {}
-    for entry in entries:
-        if not entry:
-            continue
-        if ":=" not in entry:
-            raise ParameterError("remap", entry, "must be of the form from:=to")
-        src, dst = (s.strip() for s in entry.split(":=", 1))
-        if not src or not dst:
-            raise ParameterError("remap", entry, "must name both topics (from:=to)")
-        out["/" + src.lstrip("/")] = "/" + dst.lstrip("/")
-    return out
+def type_available(type_name):
+    """True when the ROS message type ``pkg/msg/Type`` is installed here."""
+    try:
+        message_class(type_name)
+    except (ImportError, AttributeError, ValueError):
+        return False
+    return True
 
 
 def load_messages(path, topics=(), publish_clock=True, start_offset=0.0):
-    """(channels {topic: type}, [(log_time_ns, topic, bytes)] in log-time order, salvage note
-    or None) of a log, read by ``logs.reader`` (a damaged or incomplete log gives what it
-    still holds, and the note says what it lost; LogError when nothing can be read).
-    Channels whose type is not installed here are left out unless asked for by name."""
-    from ..logs.reader import Series, read_log
-
-    wanted = {"/" + t.lstrip("/") for t in topics if t}
-    log = read_log(path, raw=True)
-    present = sorted(info.topic for info in log.channels.values())
-    channels, skipped = {}, {}
-    for info in log.channels.values():
-        if (wanted and info.topic not in wanted) or (info.topic == CLOCK and not publish_clock):
-            continue
-        try:
-            message_class(info.schema_name)
-        except (ImportError, AttributeError, ValueError):
-            skipped[info.topic] = info.schema_name
-            continue
-        if info.message_encoding == "cdr":
-            channels[info.topic] = info.schema_name
-    missing = wanted - set(channels) - ({CLOCK} if not publish_clock else set())
-    if missing:
-        raise ParameterError("topics", sorted(missing), "not in the log or not of an installed cdr type "
-                             f"(it has: {', '.join(present) or 'no channels'})")
-    by_id = {cid: info.topic for cid, info in log.channels.items() if info.topic in channels}
-    first = min((lt for s in log.series.values() for lt, _, _ in s.raw), default=0)
-    start = first + int(round(start_offset * 1e9))
-    messages = sorted(((lt, by_id[cid], data) for cid in by_id for lt, _, data in log.series.get(cid, Series()).raw
-                       if lt >= start), key=lambda m: m[0])
-    notes = [f"not replayed (type not installed): {', '.join(f'{k} [{v}]' for k, v in sorted(skipped.items()))}"] \
-        if skipped else []
-    if log.problems:
-        notes.insert(0, f"file {'damaged' if log.complete else 'incomplete'} ({log.note()})")
-    return channels, messages, "; ".join(notes) or None
+    """``logs.replay_plan.load_messages`` with the installed message types."""
+    return replay_plan.load_messages(path, topics, publish_clock, start_offset, type_available)
 
 
 class Replay(Node):
@@ -90,7 +50,7 @@ class Replay(Node):
         if not p["path"]:
             raise ParameterError("path", p["path"], "must name an MCAP log")
         self.rate, self.loop = p["rate"], p["loop"]
-        self.remaps = parse_remaps(p["remap"])
+        self.remaps = replay_plan.parse_remaps(p["remap"])
         channels, self.messages, note = load_messages(p["path"], p["topics"], p["publish_clock"], p["start_offset"])
         if note:
             self.get_logger().warning(f"{p['path']}: {note}")
@@ -117,10 +77,9 @@ class Replay(Node):
         """Publish every message at its time until done or ``stop.requested``; the number published."""
         published = 0
         while not stop.requested and self.messages:
-            first = self.messages[0][0]
             w0 = time.monotonic()
-            for log_time, topic, data in self.messages:
-                due = w0 + (log_time - first) / 1e9 / self.rate
+            for (_, topic, data), offset in zip(self.messages, replay_plan.due(self.messages, self.rate)):
+                due = w0 + offset
                 delay = due - time.monotonic()
                 while delay > 0 and not stop.requested:
                     time.sleep(min(delay, 0.1))

@@ -1,0 +1,95 @@
+"""What a replay of a log publishes, and when (ROS-free: testable without a ROS graph).
+
+``load_messages`` reads the log with ``reader.read_log(raw=True)`` — the same salvage rules and
+bounds checks as ``pitch-sim analyze``: a damaged or incomplete log gives what it still holds
+and a note saying what it lost; a file that is no log is a LogError — and returns the channels
+to replay and their messages (raw CDR) in log-time order. ``topics`` selects by name: an
+absolute name, or a relative one (``pitch/moment``) that matches that topic of the log's one
+loop in whatever namespace it was recorded (``logs.loops``; a log with several loops needs the
+absolute name). ``type_available(type_name)`` says whether a message type can be published here
+(the node passes a check of the installed ROS message packages; channels of other types are
+left out and named in the note). ``parse_remaps`` reads the ``remap`` parameter and
+``due(messages, rate)`` gives each message's wall time offset [s] from the first: message k is
+due (log_time_k − log_time_0) / rate after it.
+"""
+
+from ..base.validation import LogError, ParameterError
+from . import loops
+from .reader import Series, read_log
+
+CLOCK = "/clock"
+
+
+def parse_remaps(entries):
+    """['from:=to', ...] -> {from: to} (names as written; leading '/' added)."""
+    out = {}
+    for entry in entries:
+        if not entry:
+            continue
+        if ":=" not in entry:
+            raise ParameterError("remap", entry, "must be of the form from:=to")
+        src, dst = (s.strip() for s in entry.split(":=", 1))
+        if not src or not dst:
+            raise ParameterError("remap", entry, "must name both topics (from:=to)")
+        out["/" + src.lstrip("/")] = "/" + dst.lstrip("/")
+    return out
+
+
+def resolve_topics(log, topics):
+    """The log's topic names for the ``topics`` parameter's entries (module doc)."""
+    wanted = set()
+    found = loops.find_loops(log)
+    for entry in (t for t in topics if t):
+        if entry.startswith("/") or entry == "clock":
+            wanted.add("/" + entry.lstrip("/"))
+        elif len(found) == 1:
+            wanted.add(found[0].topic(entry))
+        elif found:
+            raise ParameterError("topics", entry, "is relative and the log holds the loops "
+                                 + ", ".join(loop.namespace for loop in found) + ": give the absolute name")
+        else:
+            wanted.add("/" + entry)
+    return wanted
+
+
+def load_messages(path, topics=(), publish_clock=True, start_offset=0.0, type_available=lambda name: True):
+    """(channels {topic: type}, [(log_time_ns, topic, bytes)] in log-time order, note or None)
+    of a log (module doc); LogError when nothing can be read, ParameterError for a selected
+    topic the log does not have."""
+    log = read_log(path, raw=True)
+    wanted = resolve_topics(log, topics)
+    present = sorted(info.topic for info in log.channels.values())
+    channels, skipped = {}, {}
+    for info in log.channels.values():
+        if (wanted and info.topic not in wanted) or (info.topic == CLOCK and not publish_clock):
+            continue
+        if not type_available(info.schema_name):
+            skipped[info.topic] = info.schema_name
+            continue
+        if info.message_encoding == "cdr":
+            channels[info.topic] = info.schema_name
+    missing = wanted - set(channels) - ({CLOCK} if not publish_clock else set())
+    if missing:
+        raise ParameterError("topics", sorted(missing), "not in the log or not of an installed cdr type "
+                             f"(it has: {', '.join(present) or 'no channels'})")
+    by_id = {cid: info.topic for cid, info in log.channels.items() if info.topic in channels}
+    first = min((lt for s in log.series.values() for lt, _, _ in s.raw), default=0)
+    start = first + int(round(start_offset * 1e9))
+    messages = sorted(((lt, by_id[cid], data) for cid in by_id for lt, _, data in log.series.get(cid, Series()).raw
+                       if lt >= start), key=lambda m: m[0])
+    if not messages:
+        raise LogError(f"{log.path}: no message to replay" + (" after the start offset" if start_offset else "")
+                       + log.condition())
+    notes = [f"not replayed (type not installed): {', '.join(f'{k} [{v}]' for k, v in sorted(skipped.items()))}"] \
+        if skipped else []
+    if log.problems:
+        notes.insert(0, f"file {'damaged' if log.complete else 'incomplete'} ({log.note()})")
+    return channels, messages, "; ".join(notes) or None
+
+
+def due(messages, rate):
+    """Wall offsets [s] from the first message at which each message is published (module doc)."""
+    if not messages:
+        return []
+    first = messages[0][0]
+    return [(log_time - first) / 1e9 / rate for log_time, _, _ in messages]

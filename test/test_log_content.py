@@ -1,0 +1,219 @@
+"""A log's content checked as strictly as a parameter (issue 17 §5, issue 18 §1): the joint by
+name, time that goes backwards, values beyond ±1e100, a scenario whose plant did not fly the
+run, several loops in one log (namespaces), the scenario the nodes announced, and the replay's
+reading of the same files without a ROS graph."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from test_analyze import engine_log
+
+from pitch_sim.analysis import recorded_run
+from pitch_sim.base.resources import config_path
+from pitch_sim.base.validation import LogError, ParameterError
+from pitch_sim.core.scenario import Scenario
+from pitch_sim.logs import rosbag_schema
+from pitch_sim.logs.replay_plan import due, load_messages, parse_remaps
+
+pytest.importorskip("rclpy")  # (rclpy's serializer writes the test logs; the code under test never imports it)
+
+PD = Scenario.from_yaml(config_path("pd"))
+
+
+def cli(*args):
+    """pitch-sim in a subprocess without rclpy (the analysis must not need it)."""
+    code = "import sys; sys.modules['rclpy'] = None\nfrom pitch_sim.cli import main\nsys.exit(main(sys.argv[1:]))"
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+def write_log(path, states, namespace="", moments=None, announcements=(), scenario=None):
+    """A log of JointState ``states`` [(stamp_ns, names, positions, velocities, efforts)] on
+    ``<namespace>/pitch/state`` (in that order; state k published at 1 s + 2k ns), optional
+    Float64 moments, pitch/parameters announcements [(node, {name: value}[, publish time ns])]
+    and the scenario in the metadata record."""
+    from mcap.writer import CompressionType, Writer
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, String
+
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=16384, compression=CompressionType.ZSTD)
+        w.start(profile="ros2", library="test")
+        if scenario is not None:
+            w.add_metadata("pitch_sim", {"scenario_yaml": scenario.to_yaml(), "scenario_file": "pd.yaml"})
+        ids = {}
+        for name, type_name in (("pitch/state", "sensor_msgs/msg/JointState"), ("pitch/moment", "std_msgs/msg/Float64"),
+                                ("pitch/parameters", "std_msgs/msg/String")):
+            sid = w.register_schema(type_name, "ros2msg", rosbag_schema.full_definition(type_name).encode())
+            ids[name] = w.register_channel(f"{namespace}/{name}", "cdr", sid,
+                                           rosbag_schema.channel_metadata([rosbag_schema.qos_dict()]))
+        for k, (node, values, *when) in enumerate(announcements):
+            data = json.dumps({"node": node, "params_files": ["/x/pd.yaml"], "parameters": values})
+            at = when[0] if when else k + 1
+            w.add_message(ids["pitch/parameters"], log_time=at, data=serialize_message(String(data=data)),
+                          publish_time=at)
+        for k, (stamp, names, pos, vel, eff) in enumerate(states):
+            m = JointState(name=names, position=pos, velocity=vel, effort=eff)
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            w.add_message(ids["pitch/state"], log_time=10**9 + 2 * k, data=serialize_message(m), publish_time=10**9 + 2 * k)
+            if moments is not None:
+                w.add_message(ids["pitch/moment"], log_time=10**9 + 2 * k + 1,
+                              data=serialize_message(Float64(data=float(moments[k]))), publish_time=10**9 + 2 * k + 1)
+        w.finish()
+    return path
+
+
+def pd_states(joint=("pitch",), extra=None):
+    """The PD scenario's trajectory as states of the given joint names (the pitch values where
+    the joint 'pitch' is; ``extra`` for the others)."""
+    from pitch_sim.sim.engine import simulate_scenario
+
+    tr = simulate_scenario(PD)
+    out = []
+    for n in range(tr.t.size):
+        values = {"pitch": (tr.theta[n], tr.q[n], tr.moment[n - 1] if n else 0.0)}
+        row = [values.get(j, extra or (99.0, 0.0, 0.0)) for j in joint]
+        out.append((n * 1_000_000, list(joint), [r[0] for r in row], [r[1] for r in row], [r[2] for r in row]))
+    return tr, out
+
+
+def test_the_joint_is_taken_by_name(tmp_path):
+    tr, states = pd_states(joint=("roll", "pitch"))  # 'roll' = 99 first
+    run = recorded_run.load_run(write_log(tmp_path / "two.mcap", states, scenario=PD))
+    np.testing.assert_array_equal(run.theta, tr.theta)
+    _, roll = pd_states(joint=("roll",))
+    done = cli("analyze", write_log(tmp_path / "roll.mcap", roll, scenario=PD), "--no-plots", "--out", tmp_path / "o")
+    assert done.returncode == 2 and len(done.stderr.splitlines()) == 1, done.stderr
+    assert "have no joint named 'pitch'" in done.stderr and "joints ['roll']" in done.stderr
+
+
+def test_time_going_backwards_is_refused_and_a_restart_is_a_new_run(tmp_path):
+    _, states = pd_states()
+    shuffled = states[:100] + states[300:200:-1] + states[301:]
+    done = cli("analyze", write_log(tmp_path / "back.mcap", shuffled, scenario=PD), "--no-plots", "--out", tmp_path)
+    assert done.returncode == 2 and "time goes backwards at state 101" in done.stderr, done.stderr
+    done = cli("identify", tmp_path / "back.mcap")
+    assert done.returncode == 2 and "time goes backwards" in done.stderr and "Traceback" not in done.stderr
+    restarted = states[:500] + states  # the stamps go back to the first one: a restarted plant
+    run = recorded_run.load_run(write_log(tmp_path / "restart.mcap", restarted, scenario=PD))
+    assert run.t.size == 6001 and any("2 runs in the log" in n for n in run.notes)
+
+
+def test_values_beyond_the_bound_are_refused_naming_the_state(tmp_path):
+    _, states = pd_states()
+    states[2500] = (states[2500][0], ["pitch"], [1e308], [0.0], [0.0])
+    done = cli("analyze", write_log(tmp_path / "big.mcap", states, scenario=PD), "--no-plots", "--out", tmp_path)
+    assert done.returncode == 2 and len(done.stderr.splitlines()) == 1
+    assert "state 2500 (t = 2.5 s) has position θ = 1e+308; a state must be finite and within ±1e+100" in done.stderr
+    csv = tmp_path / "big.csv"
+    csv.write_text("t,theta,q,moment\n" + "".join(f"{k * 0.01},{1e308 if k == 50 else 0.001 * k},0,1\n" for k in range(100)))
+    done = cli("identify", csv)
+    assert done.returncode == 2 and "must be within ±1e+100" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_a_scenario_whose_plant_did_not_fly_the_run_is_not_trusted(tmp_path):
+    """The log was flown with k = 2; analysed under a file that says k = 5 the model's θ_final
+    would give an overshoot of 104.67 %: the plant check refuses the model and says why."""
+    log = tmp_path / "pd.mcap"
+    engine_log(log, PD)
+    other = tmp_path / "other.yaml"
+    other.write_text(config_path("pd").read_text().replace("stiffness: 2.0", "stiffness: 5.0"))
+    done = cli("analyze", log, "--scenario", other, "--no-plots", "--out", tmp_path / "a")
+    assert done.returncode == 0, done.stderr
+    m = json.loads((tmp_path / "a" / "metrics.json").read_text())["metrics"]
+    assert m["final_value_source"] != "model"
+    assert "the scenario's plant (I=1, c=0.5, k=5, Δt=0.001 s) does not reproduce the recorded states" \
+        in m["final_value_note"]
+    same = cli("analyze", log, "--scenario", "pd", "--no-plots", "--out", tmp_path / "b")
+    assert json.loads((tmp_path / "b" / "metrics.json").read_text())["metrics"]["final_value_source"] == "model", same.stderr
+
+
+def test_several_loops_in_one_log_each_analysed_or_chosen_by_namespace(tmp_path):
+    """Two vehicles recorded into one file (uav1, uav2): analyze gives a row and a folder for
+    each; --namespace chooses one; identify and the replay need it, and say so."""
+    from mcap.writer import CompressionType, Writer
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    tr, states = pd_states()
+    path = tmp_path / "fleet.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=16384, compression=CompressionType.ZSTD)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("sensor_msgs/msg/JointState", "ros2msg",
+                                rosbag_schema.full_definition("sensor_msgs/msg/JointState").encode())
+        ids = {ns: w.register_channel(f"/{ns}/pitch/state", "cdr", sid, {}) for ns in ("uav1", "uav2")}
+        for k, (stamp, names, pos, vel, eff) in enumerate(states):
+            for j, ns in enumerate(ids):
+                m = JointState(name=names, position=[pos[0] * (j + 1)], velocity=[vel[0] * (j + 1)], effort=eff)
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+                w.add_message(ids[ns], log_time=10**9 + 2 * k + j, data=serialize_message(m), publish_time=10**9 + 2 * k)
+        w.finish()
+    done = cli("analyze", path, "--scenario", "pd", "--no-plots", "--out", tmp_path / "all")
+    assert done.returncode == 0, done.stderr
+    assert "loop /uav1: 6001 states" in done.stdout and "loop /uav2: 6001 states" in done.stdout
+    assert {p.name for p in (tmp_path / "all").iterdir()} == {"fleet_uav1", "fleet_uav2"}
+    one = recorded_run.load_run(path, namespace="uav2", scenario=PD)
+    np.testing.assert_array_equal(one.theta, 2 * tr.theta)
+    with pytest.raises(LogError, match="holds 2 loops, in /uav1, /uav2: choose one with --namespace NS"):
+        recorded_run.load_run(path)
+    with pytest.raises(LogError, match="no loop in namespace /uav3; the log has /uav1, /uav2"):
+        recorded_run.load_run(path, namespace="/uav3")
+    done = cli("identify", path)
+    assert done.returncode == 2 and "--namespace" in done.stderr
+    assert cli("identify", path, "--namespace", "uav1").returncode == 0
+    with pytest.raises(ParameterError, match="relative and the log holds the loops /uav1, /uav2"):
+        load_messages(path, topics=["pitch/state"])
+    channels, messages, _ = load_messages(path, topics=["/uav2/pitch/state"])
+    assert list(channels) == ["/uav2/pitch/state"] and len(messages) == 6001
+
+
+def test_the_scenario_is_what_the_nodes_announced(tmp_path):
+    """A by-hand log (no metadata record) analysed with the parameters the plant and
+    pd_controller announced on pitch/parameters; a live change during the recording is noted;
+    with only the plant's announcement and no controller, the loop was closed from outside."""
+    tr, states = pd_states()
+    plant = {**PD.plant_params(), "command_publishers": 1}
+    controller = {**PD.controller_params(), "qos_depth": 100000, "allow_unstable": False}
+    path = write_log(tmp_path / "hand.mcap", states, moments=tr.moment - PD.inputs(tr.t),
+                     announcements=[("/plant", plant), ("/pd_controller", controller),
+                                    ("/pd_controller", {**controller, "kd": 1.5}, 10**9 + 6000)])
+    run = recorded_run.load_run(path)
+    assert run.scenario is not None and run.scenario.name == "pd" and run.scenario.controller.kd == 1.0
+    assert run.scenario_source == "pd: plant announced, pd_controller announced"
+    assert any("pd_controller parameters changed during the recording: kd 1.0 → 1.5" in n for n in run.notes)
+    engine_log(tmp_path / "file.mcap", PD)
+    reference = recorded_run.load_run(tmp_path / "file.mcap")
+    assert recorded_run.run_metrics(run).as_dict() == recorded_run.run_metrics(reference).as_dict()
+    outside = recorded_run.load_run(write_log(tmp_path / "ext.mcap", states, announcements=[("/plant", plant)]))
+    assert outside.scenario.external_controller and recorded_run.run_metrics(outside).final_value_source != "model"
+
+
+def test_replay_reads_hostile_files_without_a_ros_graph(tmp_path):
+    """The replay's reading is ROS-free and as strict as analyze's: a cut log is replayed as far
+    as it goes with a note, no log is one LogError, a topic not in it one ParameterError; the
+    schedule keeps the recorded spacing divided by the rate."""
+    log = tmp_path / "pd.mcap"
+    engine_log(log, PD)
+    channels, messages, note = load_messages(log)
+    assert set(channels) == {"/pitch/state", "/pitch/moment"} and len(messages) == 12002 and note is None
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(log.read_bytes()[:log.stat().st_size // 2])
+    _, partial, note = load_messages(cut)
+    assert 0 < len(partial) < len(messages) and note.startswith("file incomplete (")
+    assert [m[0] for m in partial] == sorted(m[0] for m in partial)
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x89MCAP0\r\n" + bytes(100))
+    with pytest.raises(LogError):
+        load_messages(junk)
+    with pytest.raises(ParameterError, match="not in the log"):
+        load_messages(log, topics=["/nope"])
+    _, some, _ = load_messages(log, topics=["pitch/moment"], start_offset=1000e-9)  # (the test log spans 12 µs)
+    assert len(some) == 6001 - 500 and all(topic == "/pitch/moment" for _, topic, _ in some)
+    assert due(messages[:3], 2.0) == [0.0, 0.5e-9, 1.0e-9]
+    assert parse_remaps(["pitch/moment:=other", ""]) == {"/pitch/moment": "/other"}
+    with pytest.raises(ParameterError, match="from:=to"):
+        parse_remaps(["nonsense"])
