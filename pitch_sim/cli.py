@@ -54,7 +54,13 @@ def main(argv=None):
 
 
 def _error(command, text):
-    """One line ``pitch-sim COMMAND: error: …`` on stderr; exit status 2."""
+    """One line ``pitch-sim COMMAND: error: …`` on stderr; exit status 2. With
+    PITCH_SIM_TRACEBACK=1 in the environment (for developers) the traceback comes first."""
+    import os
+    import traceback
+
+    if os.environ.get("PITCH_SIM_TRACEBACK") == "1":
+        traceback.print_exc()
     try:
         print(f"pitch-sim {command}: error: {text}", file=sys.stderr, flush=True)
     except OSError:

@@ -36,8 +36,9 @@ from .mcap_records import metadata_crc
 LIBRARY = "pitch_sim recorder (mcap python)"
 
 
-class RecorderError(RuntimeError):
-    """The recorder cannot (or can no longer) write its file."""
+class RecorderError(OSError):
+    """The recorder cannot (or can no longer) write its file (an I/O error: its text names the
+    file, the error and what reached the file)."""
 
 
 def open_output(path, if_exists="error"):
@@ -94,8 +95,13 @@ class LogWriter:
             self.file.flush()
             os.fsync(self.file.fileno())
         except OSError as exc:
-            self.file.close()
-            raise RecorderError(f"cannot write {self.path}: {exc.strerror}") from None
+            try:
+                self.file.close()
+            except OSError:  # (the buffered header cannot be written either)
+                pass
+            name = errno.errorcode.get(exc.errno, "") if exc.errno else ""
+            raise RecorderError(f"cannot write {self.path}: {exc.strerror or exc}{f' ({name})' if name else ''}; "
+                                "no message was recorded") from None
         self.add = self.writer.add_message
 
     def channel(self, topic, type_name, qos_profiles, type_hash=""):

@@ -155,7 +155,7 @@ def main(args=None):
         code = 2
     except RecorderError as exc:  # (as the recorder executable: it cannot write its file)
         print(f"composed: error: {exc}", file=sys.stderr, flush=True)
-        code = 1
+        code = 2
     finally:
         if composition is not None:
             composition.close()

@@ -1,0 +1,188 @@
+"""``pitch-sim run`` owns its processes and says what went wrong (issue 17 §1–2), and live
+parameters cannot surprise (issue 18 §5): real processes over DDS."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from conftest import DOMAIN_ID, ros_environment, wait_for
+from test_nodes import PD, Probe
+
+from pitch_sim.logs.reader import read_log
+
+pytest.importorskip("rclpy")
+
+
+def children_of(pid):
+    """PIDs of the pitch_sim node processes whose parent is ``pid`` (read from /proc)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as fh:
+                ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{entry}/cmdline", "rb") as fh:
+                cmd = fh.read()
+        except OSError:
+            continue
+        if ppid == pid and b"pitch_sim.nodes." in cmd:
+            found.append(int(entry))
+    return found
+
+
+def alive(pids):
+    out = []
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                if fh.read().rsplit(")", 1)[1].split()[0] != "Z":
+                    out.append(pid)
+        except OSError:
+            pass
+    return out
+
+
+def start_run(tmp_path, *args, name="run"):
+    log = open(tmp_path / f"{name}.log", "wb")
+    proc = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--duration", "60",
+                             "--domain", str(DOMAIN_ID), *args], stdout=log, stderr=subprocess.STDOUT,
+                            env=ros_environment(), cwd=tmp_path)
+    proc.log = lambda: (tmp_path / f"{name}.log").read_text()
+    return proc
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL, signal.SIGHUP])
+def test_a_stopped_or_killed_run_leaves_no_process_behind(tmp_path, sig):
+    """SIGTERM/SIGHUP: the run stops its nodes (the recorder first, its log complete) and exits
+    128 + signal saying so; SIGKILL: the nodes get SIGTERM from the kernel (parent-death
+    signal) and stop the same way. Either way nothing is left running."""
+    log = tmp_path / "x.mcap"
+    run = start_run(tmp_path, "--record", str(log))
+    assert wait_for(lambda: len(children_of(run.pid)) == 3, timeout=30), run.log()
+    nodes = children_of(run.pid)
+    assert wait_for(lambda: log.exists() and log.stat().st_size > 20000, timeout=30), run.log()
+    os.kill(run.pid, sig)
+    code = run.wait(60)
+    assert wait_for(lambda: not alive(nodes), timeout=30), f"left running: {alive(nodes)}"
+    assert read_log(log).complete  # the recorder finished its file either way
+    if sig != signal.SIGKILL:
+        assert code == 128 + sig, run.log()
+        assert f"pitch-sim run: error: stopped by {signal.Signals(sig).name} after" in run.log()
+        assert "Traceback" not in run.log()
+
+
+def test_another_loop_on_the_domain_is_named(tmp_path):
+    """Two runs at once on one domain: the second says so before it starts, and the one that
+    fails names the cause and the remedy (--domain), not only the counts."""
+    first = start_run(tmp_path, "--no-record", name="first")
+    assert wait_for(lambda: len(children_of(first.pid)) == 2, timeout=30)
+    time.sleep(1.0)  # (discovery)
+    second = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--domain",
+                             str(DOMAIN_ID)], capture_output=True, text=True, env=ros_environment(), cwd=tmp_path,
+                            timeout=120)
+    os.kill(first.pid, signal.SIGINT)
+    first.wait(60)
+    assert second.returncode != 0
+    # named before it starts when discovery is quick enough (0.3 s), and always when it fails
+    assert "another loop runs on ROS_DOMAIN_ID" in second.stderr and "--domain" in second.stderr, second.stderr
+    assert "/plant" in second.stderr
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    if os.geteuid() != 0:
+        pytest.skip("a full disk needs a small tmpfs: mount needs root")
+    mount = tmp_path / "tiny"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount)]).returncode:
+        pytest.skip("mount -t tmpfs failed")
+    yield mount
+    subprocess.run(["umount", "-l", str(mount)])
+
+
+@pytest.mark.parametrize("layout", [[], ["--composed"]], ids=["processes", "composed"])
+def test_a_disk_that_fills_during_the_run_is_one_line_and_exit_2(tiny_disk, tmp_path, layout):
+    """The disk has room for the log when the run starts; a file grows to fill it mid-run. The
+    recorder says in one line what failed and how much reached the file, its counts are what
+    reached the disk, and pitch-sim run reports the recording incomplete with exit 2."""
+    out = tiny_disk / "x.mcap"
+    run = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--duration", "3", "--record", str(out),
+                            "--domain", str(DOMAIN_ID), *layout], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True, env=ros_environment(), cwd=tmp_path)
+    assert wait_for(lambda: out.exists(), timeout=30)
+    filler = tiny_disk / "filler"
+    with open(filler, "wb", buffering=0) as fh:
+        try:
+            while True:
+                fh.write(bytes(4096))
+        except OSError:  # ENOSPC: the disk is full now
+            pass
+    stdout, stderr = run.communicate(timeout=120)
+    filler.unlink()
+    assert run.returncode == 2, stdout + stderr
+    line = stderr.strip().splitlines()[-1]
+    assert line.startswith(f"pitch-sim run: error: the recording {out} is incomplete: ") and "ENOSPC" in line, stderr
+    assert "reached the file" in line and "Traceback" not in stdout + stderr
+    state = next(x for x in stdout.splitlines() if x.startswith("[recorder] /pitch/state: received"))
+    written = int(state.split("written ")[1].split(",")[0])
+    from pitch_sim.logs.reader import read_log
+    assert len(read_log(out).columns("pitch/state").get("position", [])) >= written  # counted what reached it
+
+
+def test_parameters_keep_their_type_and_refuse_in_one_format(processes, ros):
+    """ros2 param set kd 3 (an integer) keeps kd a double; an out-of-range value and a wrong type
+    are refused with the table's one format, and the node logs it; a gain change that makes the
+    closed loop unstable (the controller knows the plant from pitch/parameters) is refused with the
+    spectral radius unless allow_unstable."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+
+    processes.node("plant", params_file=PD, params={"duration": 0.0, "state_subscribers": 2})
+    controller = processes.node("pd_controller", params_file=PD)
+    probe = Probe(ros, name="param_probe")
+    node = probe.node
+    try:
+        set_client = node.create_client(SetParameters, "/pd_controller/set_parameters")
+        get_client = node.create_client(GetParameters, "/pd_controller/get_parameters")
+        describe = node.create_client(DescribeParameters, "/pd_controller/describe_parameters")
+        plant_set = node.create_client(SetParameters, "/plant/set_parameters")
+        assert probe.spin_until(lambda: set_client.service_is_ready() and plant_set.service_is_ready(), timeout=30)
+        assert probe.spin_until(lambda: len(probe.states) > 100, timeout=30)
+
+        def call(client, request):
+            future = client.call_async(request)
+            assert probe.spin_until(future.done, timeout=10)
+            return future.result()
+
+        def set_(client, name, kind, **value):
+            msg = Parameter(name=name, value=ParameterValue(type=kind, **value))
+            return call(client, SetParameters.Request(parameters=[msg])).results[0]
+
+        assert set_(set_client, "kd", ParameterType.PARAMETER_INTEGER, integer_value=3).successful
+        got = call(get_client, GetParameters.Request(names=["kd"])).values[0]
+        assert got.type == ParameterType.PARAMETER_DOUBLE and got.double_value == 3.0
+        kind = call(describe, DescribeParameters.Request(names=["kd"])).descriptors[0].type
+        assert kind == ParameterType.PARAMETER_DOUBLE
+        refused = set_(set_client, "ki", ParameterType.PARAMETER_DOUBLE, double_value=-1.0)
+        assert not refused.successful and refused.reason == "ki=-1.0 is invalid: must be in [0, 1e+09] N·m/(rad·s)"
+        refused = set_(set_client, "kd", ParameterType.PARAMETER_STRING, string_value="abc")
+        assert not refused.successful and refused.reason == "kd='abc' is invalid: must be a number"
+        refused = set_(plant_set, "inertia", ParameterType.PARAMETER_DOUBLE, double_value=-1.0)
+        assert refused.reason == "inertia=-1.0 is invalid: must be in [1e-09, 1e+09] kg·m²"
+        unstable = set_(set_client, "kp", ParameterType.PARAMETER_DOUBLE, double_value=-10.0)
+        assert not unstable.successful and unstable.reason.startswith(
+            "kp=-10.0 is invalid: the closed loop would be unstable: spectral radius of the sampled loop")
+        assert "set allow_unstable:=true to allow it" in unstable.reason
+        unstable = set_(plant_set, "damping", ParameterType.PARAMETER_DOUBLE, double_value=-9.0)
+        assert not unstable.successful  # (c < 0 without allow_unstable: refused by the plant's own rule)
+        assert set_(set_client, "allow_unstable", ParameterType.PARAMETER_BOOL, bool_value=True).successful
+        assert set_(set_client, "kp", ParameterType.PARAMETER_DOUBLE, double_value=-10.0).successful
+    finally:
+        probe.close()
+    text = controller.log_path.read_text()
+    assert "parameter change refused: ki=-1.0 is invalid" in text
+    assert "allow_unstable: the closed loop would be unstable" in text
