@@ -147,14 +147,21 @@ class CliRun:
         return Trajectory(*data.T)
 
 
+#: The scenarios recorded through one process per node; the others of the final-value matrix run
+#: composed (the same nodes over DDS in one process: a third of the CPU).
+PROCESS_LAYOUT = ("pd", "step_c0.5")
+
+
 def recorded_run(tmp_path_factory, name):
-    """``pitch-sim run NAME`` (real plant, controller and recorder processes in lockstep, over
-    DDS) with its recording, as a CliRun, once per test run."""
+    """``pitch-sim run NAME`` (real plant, controller and recorder nodes in lockstep, over DDS:
+    one process each for PROCESS_LAYOUT, ``--composed`` for the others) with its recording, as a
+    CliRun, once per test run."""
 
     def build(folder):
+        layout = [] if name in PROCESS_LAYOUT else ["--composed"]
         done = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", name, "--record",
                                str(folder / f"{name}.mcap"), "--out", str(folder / "out"), "--no-plots",
-                               "--domain", str(DOMAIN_ID)], capture_output=True, text=True, timeout=240,
+                               "--domain", str(DOMAIN_ID), *layout], capture_output=True, text=True, timeout=240,
                               env=ros_environment(), cwd=folder)
         assert done.returncode == 0, done.stdout + done.stderr
         return CliRun(folder, name, done)

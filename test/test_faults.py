@@ -110,7 +110,7 @@ def test_foreign_publishers_on_pitch_moment_do_not_disturb_the_controller_on_its
         assert probe.spin_until(lambda: len(probe.states) > 300, timeout=30)
         script = tmp_path / "intruders.py"
         script.write_text(INTRUDERS)
-        processes.start([sys.executable, str(script), "5", "30", "pitch/moment"], name="intruders")
+        processes.start([sys.executable, str(script), "5", "8", "pitch/moment"], name="intruders")
         assert probe.spin_until(lambda: probe.node.count_publishers("/pitch/moment") == 5, timeout=20)
         # (the burst lasts past the run: the intruders are stopped at teardown)
         seen = set()

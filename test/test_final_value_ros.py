@@ -1,7 +1,8 @@
-"""One final value everywhere, through real ROS processes: for every shipped scenario,
-``pitch-sim simulate``, ``pitch-sim run`` (plant + controller + recorder over DDS), ``pitch-sim
-analyze`` of the recorded log and ``pitch-sim study`` report the same θ_final, overshoot, peak
-time and settling; an external nonlinear controller's recorded run gets an estimated θ_final."""
+"""One final value everywhere, through the real ROS nodes: for every shipped scenario,
+``pitch-sim simulate``, ``pitch-sim run`` (plant + controller + recorder over DDS: one process
+each for pd and step_c0.5, composed in one process for the others), ``pitch-sim analyze`` of
+the recorded log and ``pitch-sim study`` report the same θ_final, overshoot, peak time and
+settling; an external nonlinear controller's recorded run gets an estimated θ_final."""
 
 import json
 import subprocess

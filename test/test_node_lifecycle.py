@@ -213,7 +213,7 @@ def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path, ros):
     env = ros_environment()
     probe = Probe(ros, name="late_observer")
     plant = subprocess.Popen(node_argv("plant", "--params-file", str(PD), "-p", "duration:=8.0",
-                                       "-p", "qos_depth:=2000", "-p", "linger:=0.0"),
+                                       "-p", "qos_depth:=2000", "-p", "linger:=0.0", "-p", "real_time_factor:=4.0"),
                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
     controller = subprocess.Popen(node_argv("pd_controller", "--params-file", str(PD)),
                                   stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)

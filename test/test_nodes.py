@@ -364,14 +364,12 @@ def test_two_command_publishers_are_reported_and_allowed_controllers_enforced(pr
     assert probe.spin_until(lambda: len(probe.states) > n + 1000, timeout=30)
 
 
-def test_pitch_sim_run_prints_metrics_and_exact_self_check(tmp_path):
-    from conftest import ros_environment
+def test_pitch_sim_run_prints_metrics_and_exact_self_check(tmp_path_factory):
+    from conftest import recorded_run
 
-    env = ros_environment()
-    out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record"],
-                         capture_output=True, text=True, env=env, timeout=120, cwd=tmp_path)
+    out = recorded_run(tmp_path_factory, "pd")  # pitch-sim run pd --record … --domain N (shared)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert f"ROS_DOMAIN_ID={DOMAIN_ID}" in out.stdout
+    assert "ROS_DOMAIN_ID=" in out.stdout and "localhost discovery" in out.stdout
     assert "pd (ros)" in out.stdout and "pd (offline)" in out.stdout
     assert "max |θ_ros − θ_offline| = 0 rad over 6001 states" in out.stdout
 

@@ -49,7 +49,8 @@ def alive(pids):
 def start_run(tmp_path, *args, name="run"):
     log = open(tmp_path / f"{name}.log", "wb")
     proc = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--duration", "60",
-                             "--domain", str(DOMAIN_ID), *args], stdout=log, stderr=subprocess.STDOUT,
+                             "--real-time-factor", "1", "--domain", str(DOMAIN_ID), *args], stdout=log,
+                            stderr=subprocess.STDOUT,
                             env=ros_environment(), cwd=tmp_path)
     proc.log = lambda: (tmp_path / f"{name}.log").read_text()
     return proc
@@ -125,8 +126,11 @@ def test_a_disk_that_fills_during_the_run_is_one_line_and_exit_2(tiny_disk, tmp_
     filler.unlink()
     assert run.returncode == 2, stdout + stderr
     line = stderr.strip().splitlines()[-1]
-    assert line.startswith(f"pitch-sim run: error: the recording {out} is incomplete: ") and "ENOSPC" in line, stderr
-    assert "reached the file" in line and "Traceback" not in stdout + stderr
+    assert "Traceback" not in stdout + stderr and "ENOSPC" in line, stderr
+    if line.endswith("no message was recorded"):  # the disk was full before the log's header was written
+        assert line.startswith(f"pitch-sim run: error: cannot write {out}: "), line
+        return
+    assert line.startswith(f"pitch-sim run: error: the recording {out} is incomplete: ") and "reached the file" in line
     state = next(x for x in stdout.splitlines() if x.startswith("[recorder] /pitch/state: received"))
     written = int(state.split("written ")[1].split(",")[0])
     from pitch_sim.logs.reader import read_log
