@@ -26,6 +26,7 @@ import sys, time, rclpy
 from std_msgs.msg import Float64
 from pitch_sim.nodes import topics
 n, seconds, topic = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
+period = float(sys.argv[4]) if len(sys.argv) > 4 else 0.001
 rclpy.init()
 nodes = [rclpy.create_node(f"intruder_{i}") for i in range(n)]
 pubs = [node.create_publisher(Float64, topic, topics.qos()) for node in nodes]
@@ -33,7 +34,7 @@ end = time.monotonic() + seconds
 while time.monotonic() < end:
     for pub in pubs:
         pub.publish(Float64(data=100.0))
-    time.sleep(0.001)
+    time.sleep(period)
 '''
 
 
@@ -110,7 +111,8 @@ def test_foreign_publishers_on_pitch_moment_do_not_disturb_the_controller_on_its
         assert probe.spin_until(lambda: len(probe.states) > 300, timeout=30)
         script = tmp_path / "intruders.py"
         script.write_text(INTRUDERS)
-        processes.start([sys.executable, str(script), "5", "8", "pitch/moment"], name="intruders")
+        # five nodes, 200 commands/s each: as many foreign commands as the loop's own, all the run long
+        processes.start([sys.executable, str(script), "5", "8", "pitch/moment", "0.005"], name="intruders")
         assert probe.spin_until(lambda: probe.node.count_publishers("/pitch/moment") == 5, timeout=20)
         # (the burst lasts past the run: the intruders are stopped at teardown)
         seen = set()

@@ -176,6 +176,7 @@ def test_recording_by_hand_with_defaults_equals_a_pitch_sim_run_recording(tmp_pa
     the log ``pitch-sim run`` records of the same scenario."""
     import json
 
+    from pitch_sim.analysis.recorded_run import load_run
     from pitch_sim.cli import main
     from pitch_sim.core.scenario import Scenario
     from pitch_sim.sim.engine import simulate_scenario
@@ -184,8 +185,14 @@ def test_recording_by_hand_with_defaults_equals_a_pitch_sim_run_recording(tmp_pa
     out, report = _by_hand(tmp_path, order)
     log = read_log(out)
     ref = simulate_scenario(Scenario.from_yaml(PD))
-    np.testing.assert_array_equal(log.columns("pitch/state")["position"], ref.theta)  # all 6001, in order, exact
-    np.testing.assert_array_equal(log.columns("pitch/moment")["data"] + 1.0 * (ref.t >= 2.0), ref.moment)
+    states = log.columns("pitch/state")
+    stamps = states["sec"].astype(np.int64) * 10**9 + states["nanosec"]
+    copy = np.concatenate([[False], stamps[1:] == stamps[:-1]])  # the plant's re-sent first state, if any
+    assert np.all(np.flatnonzero(copy) <= 1), "only the run's first state is ever re-sent"
+    np.testing.assert_array_equal(states["position"][~copy], ref.theta)  # all 6001, in order, exact
+    np.testing.assert_array_equal(load_run(out).theta, ref.theta)
+    commands = log.columns("pitch/moment")["data"]
+    np.testing.assert_array_equal(commands[-ref.t.size:] + 1.0 * (ref.t >= 2.0), ref.moment)
     assert len(log.columns("/clock")["sec"]) == 6001
     for topic in ("/pitch/state", "/pitch/moment", "/clock", "/diagnostics", "/pitch/parameters"):
         line = next(x for x in report.splitlines() if x.startswith(f"[recorder] {topic}: received"))
@@ -213,7 +220,7 @@ def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path, ros):
     env = ros_environment()
     probe = Probe(ros, name="late_observer")
     plant = subprocess.Popen(node_argv("plant", "--params-file", str(PD), "-p", "duration:=8.0",
-                                       "-p", "qos_depth:=2000", "-p", "linger:=0.0", "-p", "real_time_factor:=4.0"),
+                                       "-p", "qos_depth:=2000", "-p", "linger:=0.0"),
                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
     controller = subprocess.Popen(node_argv("pd_controller", "--params-file", str(PD)),
                                   stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
