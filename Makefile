@@ -16,9 +16,9 @@ setup: $(VENV)/.installed
 $(VENV)/.installed: setup.py requirements-ros.txt requirements-dev.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else "pitch_sim set-up needs Python 3.11 (ROS 2 Jazzy wheels are cp311); set PYTHON=python3.11")'
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q --upgrade pip wheel
 	$(PY) -m pip install -q -r requirements-ros.txt -r requirements-dev.txt
-	$(PY) -m pip install -q -e .
+	$(PY) -m pip install -q --no-build-isolation -e .   # setuptools and wheel from the venv: no isolated build env (20 s -> 3 s)
 	$(PY) -m pitch_sim.sweep.kernel   # compile the sweep kernel once into numba's cache
 	touch $@
 
