@@ -277,7 +277,7 @@ def test_scenario_recorded_in_a_log_is_checked_like_a_scenario_file(tmp_path):
     done = analyze(path, "--no-plots", "--out", tmp_path / "typo")
     assert done.returncode == 2 and len(done.stderr.splitlines()) == 1
     assert f"{path}: the scenario recorded in the log is invalid (plant.dampnig=0.5 is invalid: is not a " \
-           "parameter of the plant node (known: allow_unstable," in done.stderr and "--scenario" in done.stderr
+           "parameter of the plant node (known: actuator.delay_steps," in done.stderr and "--scenario" in done.stderr
     done = analyze(path, "--no-plots", "--out", tmp_path / "given", "--scenario", "pd")
     assert done.returncode == 0, done.stderr
     damaged = dict(typo, scenario_yaml=scenario.to_yaml().replace("damping: 0.5", "damping: 0.7"))

@@ -74,11 +74,13 @@ class Run:
     scenario_source: str = ""  # where the scenario came from
     theta_measured: np.ndarray | None = None  # what the controller saw (pitch/state) when pitch/truth is logged
     q_measured: np.ndarray | None = None
+    command: np.ndarray | None = None  # pitch/moment per state, as sent (with the flight-like models on)
 
     def trajectory(self):
         """The series as an engine Trajectory."""
         from ..sim.trajectory import Trajectory
-        return Trajectory(self.t, self.theta, self.q, self.moment)
+        return Trajectory(self.t, self.theta, self.q, self.moment, self.theta_measured, self.q_measured,
+                          self.command)
 
     def write_csv(self, path):
         """Columns t, theta, q, moment, theta_ref (nan when unknown), and theta_measured,
@@ -174,6 +176,17 @@ def _run(log, loop, scenario, t_step, name):
     else:
         moment[-1] = moment[-2]
 
+    if measured_theta is not None:
+        notes.append(measurement_note(theta, q, measured_theta, measured_q, scenario))
+    command = None
+    if scenario is not None and scenario.flight and moments and len(moments["data"]) >= theta.size - 1:
+        # the command answering state n, as sent (the actuator and the air stand between it and the moment)
+        command = np.append(np.asarray(moments["data"][:theta.size - 1], float), math.nan)[:theta.size]
+        if len(moments["data"]) >= theta.size:
+            command[-1] = float(moments["data"][theta.size - 1])
+    if scenario is not None and scenario.flight:
+        moment[-1] = moment[-2]  # the moment the last state would get depends on the actuator and the air
+
     ref_info = log.channel(loop.reference)
     refs = log.columns(loop.reference) if (ref_info and ref_info.schema_name == FLOAT64) else {}
     theta_ref = None
@@ -208,7 +221,23 @@ def _run(log, loop, scenario, t_step, name):
     return Run(name, log.path, t, theta, q, moment, theta_ref, scenario,
                float(step), reference, log.complete, "; ".join(problems) or None, log.message_count(), counts,
                problems=problems, recording=recorder_accounting(log), notes=notes, namespace=loop.namespace,
-               scenario_source=source, theta_measured=measured_theta, q_measured=measured_q)
+               scenario_source=source, theta_measured=measured_theta, q_measured=measured_q,
+               command=command)
+
+
+def measurement_note(theta, q, theta_measured, q_measured, scenario=None):
+    """'measurement: …' — the error of the measured state against the truth it measured (the
+    state ``sensor.delay_steps`` of the scenario earlier), mean and standard deviation."""
+    d = int(scenario.flight.get("sensor.delay_steps", 0)) if scenario is not None else 0
+    d = min(d, max(theta.size - 1, 0))
+    parts = []
+    for name, unit, true, seen in (("θ", "rad", theta, theta_measured), ("q", "rad/s", q, q_measured)):
+        error = seen[d:] - true[:true.size - d]
+        error = error[np.isfinite(error)]
+        if error.size:
+            parts.append(f"{name}̃ − {name} mean {float(error.mean()):.3g} {unit}, std {float(error.std()):.3g} {unit}")
+    delay = f" (against the state {d} steps earlier: sensor.delay_steps)" if d else ""
+    return "measurement: " + "; ".join(parts) + delay
 
 
 def recorder_accounting(log):

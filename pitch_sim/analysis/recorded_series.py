@@ -74,8 +74,12 @@ def read_mcap(path, namespace=None):
     from .recorded_run import load_run, salvage_note
 
     run = load_run(path, namespace=namespace)
+    notes = [n for n in (salvage_note(run),) if n]
+    if run.theta_measured is not None:  # errors in the regressors would bias a least-squares fit
+        notes.append("fitted on the true state (pitch/truth) and the applied moment the log holds: the sensor's "
+                     "noise, bias and delay on pitch/state do not bias the estimate")
     return Series(np.asarray(run.t, float), np.asarray(run.theta, float), np.asarray(run.q, float),
-                  np.asarray(run.moment, float), str(path), salvage_note(run))
+                  np.asarray(run.moment, float), str(path), "; ".join(notes) or None)
 
 
 def read_series(path, namespace=None):

@@ -5,6 +5,7 @@ from pathlib import Path
 
 from ..base import outputs
 from ..base.validation import ParameterError
+from ..core import flight
 
 #: Command-line overrides: flag -> (node, parameter).
 OVERRIDES = {
@@ -16,6 +17,8 @@ OVERRIDES = {
     "moment_limit": ("controller", "moment_limit"),
     "feedforward_stiffness": ("controller", "feedforward_stiffness"), "ki": ("controller", "ki"),
 }
+#: The flight-like loop's plant parameters by the same rule (sensor.q_noise -> --sensor-q-noise).
+OVERRIDES.update({name.replace(".", "_"): ("plant", name) for name in flight.NAMES})
 
 
 def add_scenario_arguments(parser):
@@ -27,8 +30,8 @@ def add_scenario_arguments(parser):
     tables = {"plant": {p.name: p for p in parameters.PLANT},
               "controller": {p.name: p for p in parameters.CONTROLLER}}
     for flag, (node, name) in OVERRIDES.items():
-        kind = str if flag == "input" else float
         param = tables[node][name]
+        kind = str if flag == "input" else int if isinstance(param.default, int) else float
         parser.add_argument(f"--{flag.replace('_', '-')}", dest=flag, type=kind, default=None,
                             metavar="TYPE" if kind is str else "VALUE",
                             help=f"override {node} {name}: {param.describe()}")

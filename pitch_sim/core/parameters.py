@@ -74,6 +74,29 @@ PLANT = (
     Param("timeout_policy", "hold", "", "Moment used when no command arrives in time", choices=("hold", "zero")),
     Param("moment_limit", math.inf, "N·m", "Largest accepted |command|", 1e-12, math.inf),
     Param("limit_policy", "refuse", "", "What to do with a command over moment_limit", choices=("refuse", "clamp")),
+    Param("seed", 0, "", "Seed of every random sequence (sensor noise, bias walk, gusts): each value is a "
+          "function of (seed, step index) only", 0, 2 ** 53, live=False),
+    Param("sensor.theta_noise", 0.0, "rad", "Standard deviation of the white noise on the published θ, per "
+          "sample", 0.0, 1e3),
+    Param("sensor.q_noise", 0.0, "rad/s", "Standard deviation of the white noise on the published q (gyro), per "
+          "sample", 0.0, 1e3),
+    Param("sensor.q_bias", 0.0, "rad/s", "Gyro bias added to the published q at t = 0", -1e3, 1e3, live=False),
+    Param("sensor.q_bias_walk", 0.0, "rad/s/√s", "Random walk of the gyro bias: its standard deviation grows "
+          "as this × √t", 0.0, 1e3, live=False),
+    Param("sensor.quantization", 0.0, "rad, rad/s", "Resolution of the published θ and q (0 = none)", 0.0, 1e3),
+    Param("sensor.delay_steps", 0, "steps", "The state published at step n is the measurement of step n − d",
+          0, 100000, live=False),
+    Param("actuator.delay_steps", 0, "steps", "The command answering the state of step n acts over "
+          "[t_(n+d), t_(n+d+1))", 0, 100000, live=False),
+    Param("actuator.time_constant", 0.0, "s", "First-order lag of the actuator (0 = none)", 0.0, 1e3),
+    Param("actuator.rate_limit", math.inf, "N·m/s", "Largest rate of change of the applied moment", 1e-12, math.inf),
+    Param("air.gust_intensity", 0.0, "m/s", "RMS vertical gust σ_w of the Dryden turbulence (0 = calm air)",
+          0.0, 1e3, live=False),
+    Param("air.gust_length", 533.4, "m", "Dryden scale length L_w (MIL-HDBK-1797: 533.4 m = 1750 ft above "
+          "2000 ft; the height below)", 1e-3, 1e6, live=False),
+    Param("air.airspeed", 20.0, "m/s", "True airspeed V of the Dryden spectrum", 1e-3, 1e4, live=False),
+    Param("air.gust_moment", 0.1, "N·m/(m/s)", "Pitching moment per unit vertical gust M_w", -1e6, 1e6),
+    Param("air.moment_noise", 0.0, "N·m", "Standard deviation of a white disturbance moment, per step", 0.0, 1e6),
     Param("command_publishers", 1, "", "Command publishers to wait for before stepping (0 = open loop)", 0, 100, live=False),
     Param("state_subscribers", 1, "", "pitch/state (and pitch/sample) subscribers to wait for before stepping", 0, 100, live=False),
     Param("start_timeout", 10.0, "s", "Wall time to wait for those before starting anyway (.inf: wait until they are there)",
@@ -107,7 +130,7 @@ CONTROLLER = (
           "unacknowledged command", 1, 1000000, live=False),
 )
 
-RECORDER_TOPICS = ["pitch/state", "pitch/moment", "pitch/reference", "pitch/parameters", "/clock", "/diagnostics"]
+RECORDER_TOPICS = ["pitch/state", "pitch/truth", "pitch/moment", "pitch/reference", "pitch/parameters", "/clock", "/diagnostics"]
 COMPRESSIONS = ("zstd", "lz4", "none")
 #: Largest ``chunk_size`` of the recorder [bytes] (a log reader accepts chunks up to 4× this).
 CHUNK_SIZE_MAX = 1 << 26

@@ -31,7 +31,7 @@ from pathlib import Path
 import yaml
 
 from ..base.validation import ParameterError, positive
-from . import parameters, params_yaml
+from . import flight, parameters, params_yaml
 from .closed_loop import control_period_steps
 from .control import PDController
 from .inputs import Zero, describe_input, make_input
@@ -269,6 +269,7 @@ class Scenario:
     name: str = "scenario"
     control_period: int = 1
     external_controller: bool = False
+    flight: dict = field(default_factory=dict)  # the flight-like models' parameters that are on (core.flight)
 
     @classmethod
     def from_params(cls, plant_values, controller_values=None, name="scenario"):
@@ -290,7 +291,8 @@ class Scenario:
         return cls(plant=plant, inputs=input_from_params(v), controller=controller,
                    theta0=float(v["theta0"]), q0=float(v["q0"]), dt=positive("dt", v["dt"]),
                    duration=duration, name=name, control_period=control_period_steps(v["control_period"]),
-                   external_controller=controller is None and int(v["command_publishers"]) >= 1)
+                   external_controller=controller is None and int(v["command_publishers"]) >= 1,
+                   flight=flight.active(v))
 
     @classmethod
     def from_yaml(cls, path):
@@ -321,7 +323,7 @@ class Scenario:
                 "stiffness": self.plant.stiffness, "allow_unstable": self.plant.allow_unstable,
                 "dt": self.dt, "theta0": self.theta0, "q0": self.q0, "duration": self.duration,
                 "control_period": self.control_period,
-                **input_to_params(self.inputs),
+                **input_to_params(self.inputs), **self.flight,
                 **({} if self.controller is not None else {"command_publishers": int(self.external_controller)})}
 
     def controller_params(self):

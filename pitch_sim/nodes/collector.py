@@ -1,4 +1,5 @@
-"""collector: the node ``pitch-sim run`` uses to receive every ``pitch/state`` and the plant's
+"""collector: the node ``pitch-sim run`` uses to receive every ``pitch/state`` (``pitch/truth``
+with the sensor model on: the true state) and the plant's
 /diagnostics, in its own process context (cross-process layout) or as a peer of the composed
 layout (``serve`` takes what was delivered without an executor turn).
 
@@ -27,13 +28,17 @@ from .plant_diagnostics import plant_values
 class Collector(Node):
     """Subscriber of pitch/state (depth ``depth``) and /diagnostics that keeps everything."""
 
-    def __init__(self, depth, **kwargs):
+    def __init__(self, depth, topic=topics.STATE, **kwargs):
         super().__init__("pitch_sim_collector", start_parameter_services=False, **kwargs)
         self.states = []  # CDR bytes of every pitch/state received (a re-sent state once: the
         # plant counts its re-sends as states_resent)
         self.diagnostics = {}
-        self.state_sub = self.create_subscription(JointState, topics.STATE, self._on_state,
+        self.state_sub = self.create_subscription(JointState, topic, self._on_state,
                                                   topics.observer_qos(depth), raw=True)
+        # Collecting the truth, it also subscribes pitch/state (depth 1, discarded) to be counted
+        # among the subscribers the plant waits for.
+        self.counted_sub = (self.create_subscription(JointState, topics.STATE, lambda data: None, topics.qos(1),
+                                                     raw=True) if topic != topics.STATE else None)
         self.diagnostics_sub = self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                                         self._on_diagnostics, topics.observer_qos(10))
         self._take_state = lambda data, info: self._on_state(data)
@@ -100,6 +105,8 @@ class Collector(Node):
     def serve(self):
         """Composed layout: take the states already delivered (diagnostics come by the executor)."""
         topics.serve(self.state_sub, self._take_state)
+        if self.counted_sub is not None:
+            topics.serve(self.counted_sub, lambda data, info: None)
 
     def last_step(self, dt):
         """Index n of the newest state received (None before the first)."""

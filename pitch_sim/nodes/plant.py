@@ -13,7 +13,9 @@ The named parts, each in its own module:
 
 This node declares the parameters, owns the publishers, subscription and services, waits
 for the loop to be wired (start gate) and watches the graph (several command publishers,
-``allowed_controllers``). State n carries effort = u_{n−1} (0 for n = 0). Stepping starts
+``allowed_controllers``). State n carries effort = u_{n−1} (0 for n = 0), the applied moment.
+With the sensor model on (``core.sensor``) ``pitch/state`` is the measurement and the true
+state goes out on ``pitch/truth`` with the same stamp, published first. Stepping starts
 once ``command_publishers`` publishers on the inputs and ``state_subscribers``
 subscribers on ``pitch/state`` (or ``pitch/sample``) are matched and stayed so for ``start_settle`` s, or after
 ``start_timeout``. With ``control_period`` m > 1 the state of every control instant is also
@@ -89,9 +91,13 @@ class Plant(Node):
         self.state_pub = self.create_publisher(type(self._state), topics.STATE, out)
         self.sample_pub = (self.create_publisher(type(self._state), topics.SAMPLE, out)
                            if self.sim.control_period > 1 else None)
+        self._truth = topics.state_message()
+        self.truth_pub = (self.create_publisher(type(self._state), topics.TRUTH, out)
+                          if self.sim.flight is not None and self.sim.flight.sensor is not None else None)
         self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, out) if self.params["publish_clock"] else None
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.writer_qos(10))
-        self.pacer = (topics.AckPacer([self.state_pub, self.sample_pub, self.clock_pub], self.params["qos_depth"])
+        self.pacer = (topics.AckPacer([self.state_pub, self.sample_pub, self.truth_pub, self.clock_pub],
+                                      self.params["qos_depth"])
                       if self.params["mode"] == "lockstep" else None)
         self.create_service(Trigger, topics.RESET, self._on_reset)
         self.create_service(SetBool, topics.PAUSE, self._on_pause)
@@ -141,8 +147,12 @@ class Plant(Node):
         if self.clock_pub is not None:  # every step, also before a subscriber: its history is the log's clock
             topics.set_stamp(self._clock_msg.clock, t_ns)
             self.clock_pub.publish(self._clock_msg)
-        topics.fill_state(self._state, t_ns, sim.theta, sim.q, sim.last_moment)
+        theta, q = sim.measured
+        topics.fill_state(self._state, t_ns, theta, q, sim.last_moment)
         self.published_ns = time.time_ns()
+        if self.truth_pub is not None:
+            topics.fill_state(self._truth, t_ns, sim.theta, sim.q, sim.last_moment)
+            self.truth_pub.publish(self._truth)
         self.state_pub.publish(self._state)
         if self.sample_pub is not None and sim.control_instant():
             self.sample_pub.publish(self._state)
@@ -193,7 +203,7 @@ class Plant(Node):
 
     def close(self, interrupted=False):
         """Before the process ends: wait until every subscriber acknowledged what was published."""
-        publishers = [self.state_pub, self.sample_pub, self.clock_pub, self.diag_pub]
+        publishers = [self.state_pub, self.sample_pub, self.truth_pub, self.clock_pub, self.diag_pub]
         timeout = INTERRUPT_ACK_TIMEOUT if interrupted else topics.ACK_TIMEOUT
         pending = topics.wait_acknowledged([p for p in publishers if p is not None], timeout)
         if pending:
@@ -205,7 +215,9 @@ class Plant(Node):
 
     # start -----------------------------------------------------------------------------------
     def state_subscriptions(self):
-        """Subscribers of pitch/state plus pitch/sample (a controller at control_period > 1)."""
+        """Subscribers of pitch/state plus pitch/sample (a controller at control_period > 1); an
+        observer of pitch/truth also subscribes pitch/state to be counted (the recorder, the
+        collector of pitch-sim run), and gets the truth's first states from its writer's history."""
         return self.state_pub.get_subscription_count() + (
             self.sample_pub.get_subscription_count() if self.sample_pub is not None else 0)
 

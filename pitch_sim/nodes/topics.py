@@ -43,6 +43,8 @@ from ..logs.cdr_layouts import JOINT
 STATE = "pitch/state"
 #: The states of the control instants when control_period > 1 (the controller's input then).
 SAMPLE = "pitch/sample"
+#: The true state when the sensor model is on (pitch/state is then the measurement).
+TRUTH = "pitch/truth"
 MOMENT = "pitch/moment"
 REFERENCE = "pitch/reference"
 CLOCK = "/clock"

@@ -107,11 +107,18 @@ def law_deviation(scenario, trajectory, theta_ref=None):
 
     ``theta_ref``: the reference per sample (a recorded pitch/reference series) or None for
     the scenario's θ_ref. The law is replayed on the recorded states of the control instants
-    (n % control_period == 0, integral included) and held in between, as the plant applies it."""
+    (n % control_period == 0, integral included) and held in between, as the plant applies it.
+    With the flight-like models on it is replayed on the measured states against the commands as
+    sent (not checked when the log lacks them)."""
     c = scenario.controller
     t = np.asarray(trajectory.t, float)[:-1]
     theta, q = np.asarray(trajectory.theta, float)[:-1], np.asarray(trajectory.q, float)[:-1]
     command = np.asarray(trajectory.moment, float)[:-1] - np.asarray(scenario.inputs(t), float)
+    if scenario.flight:  # the law acts on the measured state, the actuator and the air stand after it
+        if getattr(trajectory, "command", None) is None or trajectory.theta_measured is None:
+            return None  # (not checkable without the measured state and the commands as sent)
+        theta, q = np.asarray(trajectory.theta_measured, float)[:-1], np.asarray(trajectory.q_measured, float)[:-1]
+        command = np.asarray(trajectory.command, float)[:-1]
     ref = np.broadcast_to(c.theta_ref if theta_ref is None else np.asarray(theta_ref, float)[:-1], t.shape)
     instants = np.arange(0, t.size, scenario.control_period)
     if c.ki == 0.0:

@@ -107,6 +107,8 @@ def model_final_value(scenario):
     if d is None:
         return None, f"the input ({type(scenario.inputs).__name__.lower()}) never ends constant: no final value"
     p, c = scenario.plant, scenario.controller
+    if c is not None:  # a gyro bias b reads as q + b: the law adds −Kd·b (the actuator keeps the DC gain 1)
+        d = d - c.kd * float(scenario.flight.get("sensor.q_bias", 0.0))
     law = dict(kp=c.kp, kd=c.kd, ki=c.ki, theta_ref=c.theta_ref, feedforward_stiffness=c.feedforward_stiffness,
                moment_limit=c.moment_limit, integral_limit=c.integral_limit) if c else {}
     m = {key: v.item() for key, v in model_equilibrium(p.inertia, p.damping, p.stiffness, scenario.dt, **law,

@@ -22,7 +22,9 @@ from dataclasses import dataclass, field
 
 from ..base import dds
 from ..base.validation import ParameterError
+from ..core import flight
 from ..core.scenario import load_params
+from ..core.sensor import Sensor
 from ..sim.trajectory import Trajectory
 
 #: pitch-sim run --discovery: ROS_AUTOMATIC_DISCOVERY_RANGE of the run's processes.
@@ -153,6 +155,7 @@ class RunPlan:
     profile: str = ""  # Fast DDS XML profile path ('': Fast DDS defaults)
     external: tuple = ()  # nodes of EXTERNAL_NODES started elsewhere (waited for, not started)
     record: object = None  # MCAP log of the recorder (None: no recorder; '': its default name)
+    truth: bool = False  # the sensor model is on: pitch/truth is the true state (the collector's topic)
 
     @property
     def expected_states(self):
@@ -171,6 +174,11 @@ class RunPlan:
         """pitch/state subscribers the plant waits for: the controller and the recorder wherever
         they run, plus ``observers`` (pitch-sim run's collector)."""
         return observers + int(self.closed_loop) + int(self.record is not None)
+
+    @property
+    def collected_topic(self):
+        """The topic of the true state: pitch/truth with the sensor model on, else pitch/state."""
+        return "pitch/truth" if self.truth else "pitch/state"
 
     def controller_args(self):
         """ROS arguments of pd_controller."""
@@ -245,5 +253,6 @@ def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=Non
             timeout = 30.0 + duration / (rtf if rtf > 0 else 1.0)
         else:
             timeout = 30.0 + n_steps * 2e-3 + (duration / rtf if rtf > 0 else 0.0)
+    truth = Sensor.wanted({**flight.defaults(), **plant_values})
     return RunPlan(scenario_path, dt, n_steps, closed_loop, domain, plant_params, remaps, depth, timeout,
-                   discovery, profile, external, record)
+                   discovery, profile, external, record, truth)

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from ..base.validation import ParameterError, positive
+from ..core import flight, parameters
 from ..core.closed_loop import control_period_steps
 from ..core.inputs import Zero
 from ..core.integrator import BatchStepper, Stepper
@@ -70,8 +71,41 @@ def simulate(plant, inputs=None, controller=None, theta0=0.0, q0=0.0, dt=0.001, 
     return Trajectory(t, np.array(theta_out), np.array(q_out), np.array(moment_out))
 
 
+def simulate_flight(scenario):
+    """A scenario with flight-like models on (``core.flight``), through the plant node's own
+    ``PlantSimulation.step``: the controller sees the measured state, its command goes through
+    the actuator, the air adds its moment. θ, q, moment are the true state and the applied
+    moment (``moment[N]``: the one the next step would apply); the measured state and the
+    command are in their own columns."""
+    from .plant import PlantSimulation
+
+    n_steps = scenario.steps
+    period = scenario.control_period
+    sim = PlantSimulation({**parameters.defaults(parameters.PLANT), **scenario.plant_params()})
+    theta_out, q_out, tm_out, qm_out, command_out, moment_out = ([0.0] * (n_steps + 1) for _ in range(6))
+    controller = scenario.controller
+    law = controller.moment if controller is not None else None
+    if controller is not None:
+        controller.reset()
+    gap, command = 0.0, 0.0
+    for n in range(n_steps + 1):
+        theta_m, q_m = sim.measured
+        if law is not None and n % period == 0:
+            command = law(theta_m, q_m, gap)
+            gap = period * scenario.dt
+        theta_out[n], q_out[n], tm_out[n], qm_out[n], command_out[n] = sim.theta, sim.q, theta_m, q_m, command
+        sim.step(command)
+        moment_out[n] = sim.last_moment
+    t = np.arange(n_steps + 1) * scenario.dt
+    return Trajectory(t, np.array(theta_out), np.array(q_out), np.array(moment_out),
+                      np.array(tm_out), np.array(qm_out), np.array(command_out))
+
+
 def simulate_scenario(scenario):
-    """``simulate`` with a Scenario's plant, input, controller, initial state, Δt, duration."""
+    """``simulate`` with a Scenario's plant, input, controller, initial state, Δt, duration
+    (``simulate_flight`` when its flight-like models are on)."""
+    if flight.FlightModels.from_params(scenario.flight, scenario.dt, probe=True) is not None:
+        return simulate_flight(scenario)
     return simulate(scenario.plant, scenario.inputs, scenario.controller,
                     scenario.theta0, scenario.q0, scenario.dt, scenario.duration, scenario.control_period)
 

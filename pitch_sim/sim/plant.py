@@ -7,18 +7,32 @@ input(t) is evaluated in blocks on that grid. ``last_moment`` is u_{n−1} (0 fo
 effort a state carries. ``end`` is the index of the run's last state (None: no duration).
 The command is recomputed every ``control_period`` steps (control instants n % m == 0) and
 held in between.
+
+With the flight-like models on (``core.flight``), the step is u_n = actuator(command_n) +
+input(t_n) + air_n and ``measured`` is what the sensor publishes for the current state
+((θ_n, q_n) itself when the sensor is ideal); ``last_moment`` is the applied u_{n−1}. The models'
+sequences count steps from the run's start (a reset starts them again); a live change of dt,
+or one that switches a model on or off, starts that model afresh at the current step.
 """
 
 import numpy as np
 
 from ..base.validation import ParameterError
+from ..core import flight
 from ..core.integrator import Stepper, check_dt
 from ..core.model import PitchPlant
 from ..core.scenario import input_from_params
 
 PHYSICS = ("inertia", "damping", "stiffness", "allow_unstable", "dt")
+
 #: Steps of input(t) evaluated at once on the time grid.
 INPUT_BLOCK = 4096
+
+
+def _parts(models):
+    """Which flight models are on: (sensor, actuator, air) as booleans."""
+    return (False,) * 3 if models is None else (models.sensor is not None, models.actuator is not None,
+                                                models.air is not None)
 
 
 class PlantSimulation:
@@ -33,9 +47,11 @@ class PlantSimulation:
         self.steps = 0
         self._block = None
         self.end = None
+        self.flight = None
         self.configure(values, set(values))
         self.theta, self.q = float(values["theta0"]), float(values["q0"])
         self.last_moment = 0.0
+        self.measured = self._measure()
         self.control_period = int(values.get("control_period", 1))
 
     def configure(self, values, changed):
@@ -65,8 +81,15 @@ class PlantSimulation:
             self._t_base, self._n_base = self.t, self.n
         if inputs is not self.inputs or stepper is not self.stepper:
             self._block = None
+        models = self.flight
+        if (stepper.dt != (self.stepper.dt if self.stepper is not None else None)
+                or _parts(models) != _parts(flight.FlightModels.from_params(values, stepper.dt, probe=True))):
+            models = flight.FlightModels.from_params(values, stepper.dt)
+        elif models is not None and changed & set(flight.NAMES):
+            models.configure(values)
         self.stepper, self.inputs, self.values = stepper, inputs, dict(values)
         self.end = self._end_step()
+        self.flight = models
 
     @property
     def dt(self):
@@ -103,13 +126,30 @@ class PlantSimulation:
             block = self._block = (k, values.tolist())
         return block[1][k - block[0]]
 
+    def _measure(self):
+        models = self.flight
+        if models is None or models.sensor is None:
+            return self.theta, self.q
+        return models.sensor.measure(self.theta, self.q)
+
     def step(self, command):
-        """Integrate one step with u = command + input(t_n) held; n → n + 1."""
-        u = command + self.input_moment()
+        """Integrate one step with u = command + input(t_n) held (through the actuator and with
+        the air's moment when those models are on); n → n + 1."""
+        models = self.flight
+        if models is None:
+            u = command + self.input_moment()
+        else:
+            u = (models.actuator.apply(command) if models.actuator is not None else command) + self.input_moment()
+            if models.air is not None:
+                u += models.air.moment()
         self.theta, self.q = self.stepper.step(self.theta, self.q, u)
         self.n += 1
         self.last_moment = u
         self.steps += 1
+        if models is not None and models.sensor is not None:
+            self.measured = models.sensor.measure(self.theta, self.q)
+        else:
+            self.measured = self.theta, self.q
 
     def reset(self):
         """Back to θ0, q0 at t = 0 (n = 0)."""
@@ -119,3 +159,6 @@ class PlantSimulation:
         self.last_moment = 0.0
         self._block = None
         self.end = self._end_step()
+        if self.flight is not None:
+            self.flight.reset()
+        self.measured = self._measure()

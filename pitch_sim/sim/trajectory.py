@@ -1,5 +1,8 @@
 """A sampled run in the engine's convention: t_n [s], θ_n [rad], q_n [rad/s] and the moment
-u_n [N·m] applied over [t_n, t_{n+1}) (``moment[N]``, at the final state, is never applied)."""
+u_n [N·m] applied over [t_n, t_{n+1}) (``moment[N]``, at the final state, is never applied).
+With the flight-like models on, θ, q and the moment stay the true state and the applied moment;
+``theta_measured``, ``q_measured`` (what the controller saw at step n) and ``command`` (what it
+asked for at step n [N·m]) are columns of their own."""
 
 import csv
 from dataclasses import dataclass
@@ -15,14 +18,26 @@ class Trajectory:
     theta: np.ndarray
     q: np.ndarray
     moment: np.ndarray
+    theta_measured: np.ndarray | None = None
+    q_measured: np.ndarray | None = None
+    command: np.ndarray | None = None
+
+    def columns(self):
+        """{name: array} of the CSV columns: t, theta, q, moment, then the measured state and the
+        command when the run has them."""
+        out = {"t": self.t, "theta": self.theta, "q": self.q, "moment": self.moment}
+        for name in ("theta_measured", "q_measured", "command"):
+            if getattr(self, name) is not None:
+                out[name] = getattr(self, name)
+        return out
 
     def write_csv(self, path):
-        """Write columns t,theta,q,moment with full float precision (whole or not at all:
-        ``base.outputs``)."""
+        """Write the columns with full float precision (whole or not at all: ``base.outputs``)."""
         from ..base.outputs import replaced
 
+        columns = self.columns()
         with replaced(path, "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["t", "theta", "q", "moment"])
-            for row in zip(self.t, self.theta, self.q, self.moment):
+            w.writerow(list(columns))
+            for row in zip(*columns.values()):
                 w.writerow([repr(float(v)) for v in row])

@@ -19,6 +19,8 @@ STUDIES = {
     "regimes": "regimes",
     "control-rate": "control_rate",
     "scenarios": "scenarios",
+    "delay": "delay",
+    "noise": "noise",
 }
 
 

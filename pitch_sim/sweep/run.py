@@ -68,6 +68,12 @@ def base_values(scenario):
 
 
 def _check(scenario, axes, members):
+    from ..core.flight import FlightModels
+    if FlightModels.from_params(scenario.flight, scenario.dt, probe=True) is not None:
+        name = sorted(k for k in scenario.flight if k != "seed")[0]
+        raise ParameterError(name, scenario.flight[name], "the sweep kernel runs the ideal loop only: the "
+                             "flight-like models (sensor, actuator, air) are not in it yet; run such a scenario "
+                             "with pitch-sim simulate or run, or study it with pitch-sim study noise/delay")
     if scenario.inputs.final_moment() is None:
         raise ParameterError("input.type", type(scenario.inputs).__name__.lower(),
                              "a sweep needs an input that ends constant, so that each member has a model "

@@ -1,0 +1,110 @@
+"""The air: a Dryden gust moment plus a white-noise moment on the pitch axis (ROS-free).
+
+Vertical gust velocity w_g [m/s] with the Dryden spectrum of MIL-HDBK-1797 (and MIL-F-8785C
+before it), for gust intensity σ_w [m/s], scale length L_w [m] and airspeed V [m/s]:
+
+    Φ_w(ω) = σ_w² (L_w / (π V)) (1 + 3 (L_w ω / V)²) / (1 + (L_w ω / V)²)²,   ∫₀^∞ Φ_w dω = σ_w²,
+
+the output of the shaping filter H(s) = K (1 + √3 τ s) / (1 + τ s)², τ = L_w / V, driven by unit
+white noise, with K set so that the stationary variance of w_g is σ_w² (that fixes the spectrum's
+level exactly). The filter x' = A x + B w, w_g = C x is sampled exactly on the plant's grid
+(Van Loan: x_{n+1} = Φ x_n + L_Q ε_n, Φ = e^{AΔt}, L_Q L_Qᵀ = ∫₀^Δt e^{As} B Bᵀ e^{Aᵀs} ds) and
+starts in its stationary distribution (x_0 = L_P ε_0, developed turbulence). The moment is
+
+    d_n = M_w · w_g(t_n) + σ_m e_m(n)    [N·m], held over [t_n, t_{n+1}),
+
+with M_w [N·m/(m/s)] the pitching moment per unit vertical gust (∂M/∂w of the airframe: negative
+for a statically stable one; any sign is accepted) and σ_m [N·m] a white moment per step. ε_n
+and e_m(n) are the seeded normals of ``noise`` (streams air.gust_0/1, air.moment).
+"""
+
+import math
+
+import numpy as np
+import scipy.linalg
+
+from .noise import NormalStream
+
+#: The air's plant parameters (``air.<name>``), in table order.
+NAMES = ("gust_intensity", "gust_length", "airspeed", "gust_moment", "moment_noise")
+
+
+def dryden_filter(intensity, length, airspeed):
+    """(A, B, C) of the Dryden shaping filter for w_g (module doc); stationary var(C x) = σ_w²."""
+    tau = length / airspeed
+    a = np.array([[0.0, 1.0], [-1.0 / tau ** 2, -2.0 / tau]])
+    b = np.array([[0.0], [1.0]])
+    c = np.array([[1.0 / tau ** 2, math.sqrt(3.0) / tau]])
+    p = scipy.linalg.solve_continuous_lyapunov(a, -b @ b.T)
+    c = c * (intensity / math.sqrt(float((c @ p @ c.T)[0, 0])))
+    return a, b, c
+
+
+def sampled_dryden(intensity, length, airspeed, dt):
+    """(Φ, L_Q, L_P, C): the exact sampled filter, the Cholesky factors of its step noise and of
+    its stationary covariance, and the output row (module doc)."""
+    a, b, c = dryden_filter(intensity, length, airspeed)
+    n = a.shape[0]
+    van_loan = scipy.linalg.expm(np.block([[-a, b @ b.T], [np.zeros((n, n)), a.T]]) * dt)
+    phi = van_loan[n:, n:].T
+    q = phi @ van_loan[:n, n:]
+    q = 0.5 * (q + q.T)
+    p = scipy.linalg.solve_discrete_lyapunov(phi, q)
+    return phi, np.linalg.cholesky(q), np.linalg.cholesky(0.5 * (p + p.T)), c
+
+
+class Air:
+    """The disturbance moment d_n (module doc); ``moment`` is called once per step, in order."""
+
+    def __init__(self, values, dt, seed):
+        self.dt, self.seed = float(dt), int(seed)
+        self.intensity = float(values["air.gust_intensity"])
+        if self.intensity > 0:
+            self.phi, self.lq, self.lp, c = sampled_dryden(self.intensity, float(values["air.gust_length"]),
+                                                           float(values["air.airspeed"]), dt)
+            self.c_unit = (c / self.intensity).ravel()
+            self.phi_list, self.lq_list = self.phi.tolist(), self.lq.tolist()
+        self.configure(values)
+        self.reset()
+
+    @staticmethod
+    def wanted(values):
+        """True when there is a gust or a moment noise."""
+        return values.get("air.gust_intensity", 0.0) != 0 or values.get("air.moment_noise", 0.0) != 0
+
+    def configure(self, values):
+        """Take a new moment per unit gust and moment noise (live)."""
+        self.gust_moment = float(values["air.gust_moment"])
+        self.moment_noise = float(values["air.moment_noise"])
+
+    def reset(self):
+        """Back to step 0 (the gust filter in its stationary start of this seed)."""
+        self._g0, self._g1 = NormalStream(self.seed, "air.gust_0"), NormalStream(self.seed, "air.gust_1")
+        self._m = NormalStream(self.seed, "air.moment")
+        self.k = 0
+        if self.intensity > 0:
+            e0, e1 = self._g0.at(0), self._g1.at(0)
+            (l00, _), (l10, l11) = self.lp.tolist()
+            self.x = [l00 * e0, l10 * e0 + l11 * e1]
+
+    def gust(self):
+        """w_g(t_k) [m/s] of the current step (0 without gusts)."""
+        if self.intensity <= 0:
+            return 0.0
+        c0, c1 = self.c_unit.tolist()
+        return self.intensity * (c0 * self.x[0] + c1 * self.x[1])
+
+    def moment(self):
+        """d_k [N·m] of the next step k (0, 1, …), then the gust filter advances to k + 1."""
+        k = self.k
+        d = self.gust_moment * self.gust() if self.intensity > 0 else 0.0
+        if self.moment_noise:
+            d += self.moment_noise * self._m.at(k)
+        if self.intensity > 0:
+            (p00, p01), (p10, p11) = self.phi_list
+            (l00, _), (l10, l11) = self.lq_list
+            e0, e1 = self._g0.at(k + 1), self._g1.at(k + 1)
+            x0, x1 = self.x
+            self.x = [p00 * x0 + p01 * x1 + l00 * e0, p10 * x0 + p11 * x1 + l10 * e0 + l11 * e1]
+        self.k = k + 1
+        return d

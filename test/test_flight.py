@@ -1,0 +1,205 @@
+"""The flight-like loop (issue 19), ROS-free: seeded noise as a pure function of (seed, step),
+the sensor, actuator and air models, the engine through the plant's own step, the delay margin
+and the stationary covariance against simulations, the parameters and flags."""
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pitch_sim.base.resources import config_path
+from pitch_sim.base.validation import ParameterError
+from pitch_sim.core import flight, parameters
+from pitch_sim.core.actuator import Actuator
+from pitch_sim.core.air import Air
+from pitch_sim.core.delayed_loop import FlightLoop, continuous_delay_margin
+from pitch_sim.core.noise import BLOCK, NormalStream
+from pitch_sim.core.scenario import Scenario, load_params
+from pitch_sim.core.sensor import Sensor
+from pitch_sim.sim.engine import simulate, simulate_scenario
+from pitch_sim.sim.plant import PlantSimulation
+from pitch_sim.studies.delay import envelope_rate
+from pitch_sim.studies.noise import measured_std
+
+ROOT = Path(__file__).resolve().parent.parent
+FULL = {**flight.defaults()}
+
+
+def values(**changes):
+    return {**FULL, **{k.replace("__", "."): v for k, v in changes.items()}}
+
+
+def pd_scenario(**plant):
+    p, c = load_params(config_path("pd"))
+    return Scenario.from_params({**p, **plant}, c)
+
+
+def test_every_model_is_off_by_default_and_the_ideal_run_is_unchanged():
+    for path in sorted((ROOT / "config").glob("*.yaml")):
+        if path.stem != "pd_noisy":
+            assert Scenario.from_yaml(path).flight == {}, path
+    sim = PlantSimulation(parameters.defaults(parameters.PLANT))
+    assert sim.flight is None
+    sc = pd_scenario()
+    a = simulate_scenario(sc)
+    b = simulate(sc.plant, sc.inputs, sc.controller, dt=sc.dt, duration=sc.duration)
+    assert np.array_equal(a.theta, b.theta) and a.theta_measured is None
+    # a seed alone switches nothing on: the same numbers
+    assert np.array_equal(simulate_scenario(pd_scenario(seed=5)).theta, a.theta)
+
+
+def test_noise_is_a_pure_function_of_seed_stream_and_step():
+    s = NormalStream(3, "sensor.q")
+    late = [s.at(n) for n in (2 * BLOCK + 7, 5, BLOCK - 1, BLOCK)]
+    fresh = NormalStream(3, "sensor.q")
+    assert [fresh.at(n) for n in (2 * BLOCK + 7, 5, BLOCK - 1, BLOCK)] == late
+    assert np.array_equal(fresh.values(BLOCK - 2, 4), [fresh.at(n) for n in range(BLOCK - 2, BLOCK + 2)])
+    assert NormalStream(4, "sensor.q").at(5) != late[1] and NormalStream(3, "sensor.theta").at(5) != late[1]
+    x = NormalStream(0, 0).values(0, 100_000)
+    assert abs(x.mean()) < 4 / math.sqrt(x.size) and abs(x.std() - 1) < 4 / math.sqrt(2 * x.size)
+
+
+def test_sensor_delay_quantization_and_bias():
+    sensor = Sensor(values(sensor__delay_steps=3, sensor__quantization=0.01, sensor__q_bias=0.02), 0.001, 0)
+    truth = [(0.1 * k + 0.0012, -0.003 * k) for k in range(8)]
+    seen = [sensor.measure(*x) for x in truth]
+    first = (0.0, 0.02)  # step 0 quantized: θ 0.0012 -> 0, q 0 + bias 0.02
+    assert seen[:3] == [pytest.approx(first)] * 3
+    for n in range(3, 8):
+        theta, q = truth[n - 3]
+        assert seen[n] == pytest.approx((round(theta / 0.01) * 0.01, round((q + 0.02) / 0.01) * 0.01))
+    walk = Sensor(values(sensor__q_bias_walk=0.5), 0.01, 9)
+    e = NormalStream(9, "sensor.q_bias_walk")
+    rates = [walk.measure(0.0, 0.0)[1] for _ in range(5)]
+    expected = np.concatenate([[0.0], np.cumsum([0.5 * math.sqrt(0.01) * e.at(k) for k in range(4)])])
+    assert rates == pytest.approx(expected.tolist(), abs=1e-15)
+
+
+def test_actuator_delay_lag_and_rate_limit():
+    delayed = Actuator(values(actuator__delay_steps=4), 0.001)
+    assert [delayed.apply(float(c)) for c in range(1, 9)] == [0.0] * 4 + [1.0, 2.0, 3.0, 4.0]
+    lag = Actuator(values(actuator__time_constant=0.05), 0.001)
+    alpha = math.exp(-0.001 / 0.05)
+    out = [lag.apply(1.0) for _ in range(200)]
+    assert out == pytest.approx([1 - alpha ** (n + 1) for n in range(200)], rel=1e-12)
+    limited = Actuator(values(actuator__rate_limit=100.0), 0.001)
+    out = np.array([limited.apply(1.0) for _ in range(20)])
+    assert np.allclose(np.diff(np.concatenate([[0.0], out])), [0.1] * 10 + [0.0] * 10)
+
+
+def test_dryden_gust_has_its_intensity_and_correlation_time():
+    air = Air(values(air__gust_intensity=2.0, air__gust_length=20.0, air__airspeed=20.0, air__gust_moment=1.0), 0.01, 4)
+    gust = []
+    for _ in range(200_000):  # 2000 s, 2000 scale times L/V = 1 s
+        gust.append(air.gust())
+        air.moment()
+    std, err = measured_std(gust)
+    assert abs(std - 2.0) < 3 * err, (std, err)
+    # Dryden autocorrelation at lag τ = L/V: R(τ)/σ² = (1 − τ/(2T)) e^{−τ/T} at τ = T → e^{−1}/2
+    g = np.asarray(gust)
+    r = float(np.mean(g[:-100] * g[100:]) / np.mean(g * g))
+    assert r == pytest.approx(0.5 * math.exp(-1.0), abs=0.05)
+
+
+def test_engine_and_plant_share_the_step_and_a_reset_repeats_the_run():
+    plant, controller = load_params(config_path("pd_noisy"))
+    sc = Scenario.from_params(plant, controller)
+    a, b = simulate_scenario(sc), simulate_scenario(sc)
+    assert np.array_equal(a.theta, b.theta) and np.array_equal(a.q_measured, b.q_measured)
+    sim = PlantSimulation({**parameters.defaults(parameters.PLANT), **sc.plant_params()})
+    law = sc.controller
+    law.reset()
+    first = []
+    for n in range(300):
+        first.append(sim.theta)
+        sim.step(law.moment(*sim.measured, 0.0 if n == 0 else sc.dt))
+    sim.reset()
+    law.reset()
+    again = []
+    for n in range(300):
+        again.append(sim.theta)
+        sim.step(law.moment(*sim.measured, 0.0 if n == 0 else sc.dt))
+    assert first == again == a.theta[:300].tolist()
+    other = Scenario.from_params({**plant, "seed": 2}, controller)
+    assert not np.array_equal(simulate_scenario(other).theta, a.theta)
+    # the command is the law of the measured state; the applied moment lags it
+    assert a.command[500] == pytest.approx(-4.0 * a.theta_measured[500] - 1.0 * a.q_measured[500])
+    assert not np.allclose(a.moment[:-1], a.command[:-1] + 0.0)
+
+
+def test_a_live_noise_change_keeps_the_run_going():
+    v = {**parameters.defaults(parameters.PLANT), "sensor.q_noise": 0.01, "duration": 1.0}
+    sim = PlantSimulation(v)
+    for _ in range(10):
+        sim.step(0.5)
+    n, theta, models = sim.n, sim.theta, sim.flight
+    sim.configure({**v, "sensor.q_noise": 0.5}, {"sensor.q_noise"})
+    assert (sim.n, sim.theta) == (n, theta) and sim.flight is models and models.sensor.q_noise == 0.5
+
+
+def test_delay_margin_of_the_study_loop_and_simulations_on_both_sides():
+    loop = FlightLoop()
+    margin = loop.delay_margin()
+    assert margin == 329
+    assert abs(margin * 1e-3 - continuous_delay_margin(1.0, 0.5, 2.0, 4.0, 1.0)) < 1e-3
+    assert loop.with_delay(margin - 1).stable() and not loop.with_delay(margin).stable()
+    # only the total delay counts: sensor and actuator delays are interchangeable
+    assert FlightLoop(sensor_delay=200, actuator_delay=128).stable()
+    assert not FlightLoop(sensor_delay=200, actuator_delay=129).stable()
+    for delay in (margin - 1, margin):
+        sc = pd_scenario(duration=60.0, **{"actuator.delay_steps": delay})
+        traj = simulate_scenario(sc)
+        rate = envelope_rate(traj.t, traj.theta, 1.0 / 6.0)
+        assert rate == pytest.approx(math.log(loop.with_delay(delay).spectral_radius()), rel=0.02)
+        assert (rate < 0) == (delay < margin)
+    with pytest.raises(ParameterError, match="already makes the loop unstable"):
+        FlightLoop(actuator_delay=400).delay_margin()
+
+
+def test_predicted_theta_std_under_gyro_noise_agrees_with_a_long_simulation():
+    sc = pd_scenario(duration=1000.0, **{"input.type": "none", "sensor.q_noise": 0.01})
+    predicted = math.sqrt(FlightLoop.of_scenario(sc).stationary_covariance()["theta"])
+    traj = simulate_scenario(sc)
+    std, err = measured_std(traj.theta[traj.t >= 20.0][:-1])
+    assert abs(std - predicted) < 3 * err, (std, predicted, err)
+    assert err < 0.05 * predicted
+
+
+def test_the_model_final_value_includes_the_gyro_bias():
+    from pitch_sim.response.final_value import model_final_value
+    final, _ = model_final_value(pd_scenario(**{"sensor.q_bias": 0.06}))
+    assert final.value == pytest.approx((1.0 - 1.0 * 0.06) / 6.0, rel=1e-6)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--sensor-q-noise", "-1"], "plant.sensor.q_noise=-1.0 is invalid: must be in [0, 1000] rad/s"),
+    (["--actuator-delay-steps", "2.5"], "argument --actuator-delay-steps: invalid int value: '2.5'"),
+    (["--air-airspeed", "0"], "plant.air.airspeed=0.0 is invalid: must be in [0.001, 10000] m/s"),
+    (["--seed", "-3"], "plant.seed=-3 is invalid: must be in [0, 9.0072e+15]"),
+])
+def test_flight_flags_refuse_bad_values_in_one_line(args, message, tmp_path):
+    out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "simulate", "pd", "--no-plots", "--out",
+                          str(tmp_path), *args], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert message in out.stderr, out.stderr
+
+
+def test_simulate_writes_true_measured_and_commanded_columns(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "simulate", "pd", "--no-plots", "--out", str(tmp_path),
+                          "--sensor-q-noise", "0.05", "--actuator-delay-steps", "20", "--seed", "4"],
+                         capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    rows = np.genfromtxt(tmp_path / "trajectory.csv", delimiter=",", names=True)
+    assert rows.dtype.names == ("t", "theta", "q", "moment", "theta_measured", "q_measured", "command")
+    assert np.all(rows["moment"][:20] == 0.0) and rows["command"][0] != 0.0  # 20 steps of actuator delay
+    assert np.array_equal(rows["theta_measured"], rows["theta"])  # only q is noisy
+
+
+def test_sweep_refuses_the_flight_models_by_name():
+    out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "sweep", "pd_noisy", "--samples", "4"],
+                         capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "actuator.delay_steps=10 is invalid: the sweep kernel runs the ideal loop only" in out.stderr

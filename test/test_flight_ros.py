@@ -1,0 +1,47 @@
+"""The flight-like loop through ROS (issue 19): ``pitch-sim run pd_noisy`` (noise, bias, delays,
+servo lag and gusts on) equals the offline engine to the last bit in both layouts, and its log
+holds the true state on pitch/truth and the measured one on pitch/state, each equal to the
+engine's, which ``analyze`` reads as such."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import DOMAIN_ID
+
+from pitch_sim.base.resources import config_path
+from pitch_sim.core.scenario import Scenario
+from pitch_sim.logs.reader import read_log
+from pitch_sim.sim.engine import simulate_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("layout", ["processes", "composed"])
+def test_noisy_run_equals_the_engine_and_logs_truth_and_measurement(layout, tmp_path):
+    log = tmp_path / "noisy.mcap"
+    out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd_noisy", "--record", str(log),
+                          "--domain", str(DOMAIN_ID), *(["--composed"] if layout == "composed" else [])],
+                         capture_output=True, text=True, timeout=180, cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "max |θ_ros − θ_offline| = 0 rad over 6001 states" in out.stdout
+    offline = simulate_scenario(Scenario.from_yaml(config_path("pd_noisy")))
+    recorded = read_log(log)
+    truth, measured = recorded.columns("/pitch/truth"), recorded.columns("/pitch/state")
+    np.testing.assert_array_equal(truth["position"], offline.theta)
+    np.testing.assert_array_equal(truth["velocity"], offline.q)
+    np.testing.assert_array_equal(measured["position"], offline.theta_measured)
+    np.testing.assert_array_equal(measured["velocity"], offline.q_measured)
+    np.testing.assert_array_equal(truth["effort"][1:], offline.moment[:-1])  # the applied moment
+    np.testing.assert_array_equal(recorded.columns("/pitch/moment")["data"][:6000], offline.command[:6000])
+    analyzed = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "analyze", str(log), "--out",
+                               str(tmp_path / "a"), "--no-plots"], capture_output=True, text=True, timeout=120,
+                              cwd=tmp_path)
+    assert analyzed.returncode == 0, analyzed.stderr
+    assert "θ, q from /pitch/truth (the true state); /pitch/state (measured) in theta_measured" in analyzed.stdout
+    assert "recorded commands differ" not in analyzed.stdout + analyzed.stderr  # the law checked on the measurement
+    series = np.genfromtxt(tmp_path / "a" / "series.csv", delimiter=",", names=True)
+    np.testing.assert_array_equal(series["theta"], offline.theta)
+    np.testing.assert_array_equal(series["q_measured"], offline.q_measured)
