@@ -10,6 +10,7 @@ import shlex
 import shutil
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -180,7 +181,7 @@ def test_ros2_run_plant_in_a_namespace_gets_the_scenario(ws, terminals):
     t = terminals("ros2 run pitch_sim plant --ros-args -r __ns:=/uav1 --params-file "
                   "install/pitch_sim/share/pitch_sim/config/pd.yaml -p stay_up:=true", "ns_plant")
     assert wait_for(lambda: "plant ready" in t.text(), timeout=30), t.text()
-    assert "String value is: step" in ros2(ws, "param", "get", "/uav1/plant", "input.type")[1]
+    assert "String value is: step" in ros2_seen(ws, "value is", "param", "get", "/uav1/plant", "input.type")
     assert "Double value is: 6.0" in ros2(ws, "param", "get", "/uav1/plant", "duration")[1]
     assert t.ctrl_c() == 0 and clean(t.text())
 
@@ -211,3 +212,40 @@ def test_launch_testing_runs_the_launch_file(ws, tmp_path):
     run = subprocess.run(argv, cwd=ws, env=environment(), capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stdout + run.stderr
     assert "OK" in run.stdout + run.stderr and read_log(out).complete
+
+
+def test_fleet_launch_records_and_analyzes_each_vehicle(ws, terminals, tmp_path):
+    """The multi-vehicle recipe of doc/nodes.md: two namespaced loops, one clock owner, a recorder each."""
+    t = terminals(f"ros2 launch pitch_sim fleet.launch.py vehicles:=2 record:=true output:={tmp_path}/fleet_", "fleet")
+    assert t.wait(timeout=120) == 0, t.text()
+    assert clean(t.text())
+    expected = offline("pd")
+    for vehicle in ("uav1", "uav2"):
+        log = read_log(tmp_path / f"fleet_{vehicle}.mcap")
+        np.testing.assert_array_equal(log.columns(f"/{vehicle}/pitch/state")["position"], expected.theta)
+        analyzed = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "analyze", str(tmp_path / f"fleet_{vehicle}.mcap"), "--no-plots",
+                                   "--out", str(tmp_path / vehicle)], capture_output=True, text=True, timeout=120)
+        assert analyzed.returncode == 0, analyzed.stderr
+        assert "6001 states" in analyzed.stdout and "scenario pd" in analyzed.stdout
+    clocks = [read_log(tmp_path / f"fleet_{v}.mcap").topics().get("/clock", (None, 0))[1] for v in ("uav1", "uav2")]
+    assert clocks[0] == 6001  # uav1's plant owns /clock; each recorder records the global /clock
+    assert clocks[1] in (0, 6001)
+
+
+def test_flight_parameters_through_ros2_run_and_param_set(ws, terminals):
+    """The flight-like models' parameters are ROS parameters like the others: read from the scenario
+    file, changed live where the table says live, refused in the one format otherwise."""
+    t = terminals("ros2 run pitch_sim plant --ros-args --params-file "
+                  "install/pitch_sim/share/pitch_sim/config/pd_noisy.yaml -p stay_up:=true", "noisy_plant")
+    assert wait_for(lambda: "plant ready" in t.text(), timeout=30), t.text()
+    assert "Double value is: 0.0107" in ros2_seen(ws, "value is", "param", "get", "/plant", "sensor.q_noise")
+    assert "Integer value is: 10" in ros2(ws, "param", "get", "/plant", "actuator.delay_steps")[1]
+    assert "Set parameter successful" in ros2(ws, "param", "set", "/plant", "sensor.q_noise", "0.02")[1]
+    assert "Double value is: 0.02" in ros2(ws, "param", "get", "/plant", "sensor.q_noise")[1]
+    refused = ros2(ws, "param", "set", "/plant", "sensor.q_noise", "-1.0")[1]
+    assert "Setting parameter failed" in refused and "sensor.q_noise" in refused and "[0, 1000]" in refused, refused
+    fixed = ros2(ws, "param", "set", "/plant", "actuator.delay_steps", "3")[1]
+    assert "Setting parameter failed" in fixed, fixed
+    described = ros2(ws, "param", "describe", "/plant", "air.gust_intensity")[1]
+    assert "m/s" in described and "Dryden" in described, described
+    assert t.ctrl_c() == 0 and clean(t.text())

@@ -21,7 +21,6 @@ and e_m(n) are the seeded normals of ``noise`` (streams air.gust_0/1, air.moment
 import math
 
 import numpy as np
-import scipy.linalg
 
 from .noise import NormalStream
 
@@ -31,6 +30,8 @@ NAMES = ("gust_intensity", "gust_length", "airspeed", "gust_moment", "moment_noi
 
 def dryden_filter(intensity, length, airspeed):
     """(A, B, C) of the Dryden shaping filter for w_g (module doc); stationary var(C x) = σ_w²."""
+    import scipy.linalg  # (only with gusts on: keeps a node's start-up light)
+
     tau = length / airspeed
     a = np.array([[0.0, 1.0], [-1.0 / tau ** 2, -2.0 / tau]])
     b = np.array([[0.0], [1.0]])
@@ -43,6 +44,8 @@ def dryden_filter(intensity, length, airspeed):
 def sampled_dryden(intensity, length, airspeed, dt):
     """(Φ, L_Q, L_P, C): the exact sampled filter, the Cholesky factors of its step noise and of
     its stationary covariance, and the output row (module doc)."""
+    import scipy.linalg
+
     a, b, c = dryden_filter(intensity, length, airspeed)
     n = a.shape[0]
     van_loan = scipy.linalg.expm(np.block([[-a, b @ b.T], [np.zeros((n, n)), a.T]]) * dt)
