@@ -237,3 +237,20 @@ def test_any_csv_for_identify_is_fitted_or_one_line(tmp_path_factory, rows, head
     assert code in (0, 2), err
     if code == 2:
         assert len(err.strip().splitlines()) == 1 and str(path) in err, err
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_identify_on_random_numbers_is_one_line_without_solver_warnings(seed, tmp_path, capsys):
+    """Found by bench/fuzz_inputs.py: noise the model cannot follow drove the solver to overflow
+    (RuntimeWarnings on stderr) or into an SVD that failed (a traceback)."""
+    import random
+    rng = random.Random(seed)
+    path = tmp_path / "noise.csv"
+    path.write_text("t,theta,q,moment\n" + "\n".join(
+        f"{k * 0.01:.2f}," + ",".join(f"{rng.gauss(0, 1):.6g}" for _ in range(3)) for k in range(300)) + "\n")
+    code, out, err = in_process(["identify", path])
+    assert "Warning" not in err and "Traceback" not in err, err
+    if code == 2:
+        assert len(err.strip().splitlines()) == 1, err
+    else:  # a fit of noise is printed with its (poor) quality, never as a good one
+        assert code == 0 and "R²(θ)" in out and "R²(θ) = 1.0" not in out, out

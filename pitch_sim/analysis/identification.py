@@ -20,6 +20,7 @@ log with constant u cannot separate I, c, k from b and raises a ParameterError.
 """
 
 import math
+import warnings
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -274,14 +275,22 @@ def identify(series, fit_bias=True, t_start=None, t_end=None):
             sparsity[rows, n_global + 2 * k:n_global + 2 * k + 2] = 1
             row += 2 * p.t.size
         options = {"jac_sparsity": sparsity, "tr_solver": "lsmr"}
-    sol = least_squares(residuals, x0, bounds=(lower, np.inf), x_scale="jac", method="trf",
-                        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400, **options)
-    x = sol.x
-    jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
-    dof = max(1, 2 * n - x.size)
-    s2 = float(np.sum(sol.fun ** 2) / dof)
-    jtj = jac.T @ jac
-    cond = float(np.linalg.cond(jtj))
+    # A series the model cannot follow can drive the trust region to overflow: that is a refusal
+    # in one line (below, or here when the solver itself fails), not warnings and a traceback.
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            sol = least_squares(residuals, x0, bounds=(lower, np.inf), x_scale="jac", method="trf",
+                                xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400, **options)
+            x = sol.x
+            jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
+            dof = max(1, 2 * n - x.size)
+            s2 = float(np.sum(sol.fun ** 2) / dof)
+            jtj = jac.T @ jac
+            cond = float(np.linalg.cond(jtj)) if np.all(np.isfinite(jtj)) else math.inf
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ParameterError("log", s.source, f"the fit of I, c, k diverged ({exc}): the series is not the "
+                             "response of a plant of this form") from None
     if not math.isfinite(cond) or cond > 1e14:
         raise ParameterError("log", s.source, f"does not excite the dynamics enough to identify "
                              f"I, c, k{', b' if fit_bias else ''} (cond(JᵀJ) = {cond:.3g})")
