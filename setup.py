@@ -13,12 +13,15 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.xml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        ('share/' + package_name + '/layouts', glob('layouts/*')),
     ],
     # Only what rosdep cannot be assumed to provide and is safe to pip. Never the ROS
     # wheels: on a machine without ROS they come from requirements-ros.txt.
     install_requires=['setuptools', 'numpy', 'scipy', 'matplotlib', 'pyyaml', 'mcap',
                       # pitch-sim sweep: compiled kernel, blocks on Dask, Parquet tables, progress bar
-                      'numba', 'dask', 'distributed', 'pyarrow', 'tqdm'],
+                      'numba', 'dask', 'distributed', 'pyarrow', 'tqdm',
+                      # live_view: the Foxglove WebSocket server (MIT, manylinux wheel)
+                      'foxglove-sdk'],
     extras_require={'test': ['pytest<9', 'hypothesis']},
     python_requires='>=3.10',
     zip_safe=True,
@@ -34,6 +37,7 @@ setup(
             'recorder = pitch_sim.nodes.entry:recorder',
             'replay = pitch_sim.nodes.entry:replay',
             'composed = pitch_sim.nodes.entry:composed',
+            'live_view = pitch_sim.nodes.entry:live_view',
             'pitch-sim = pitch_sim.cli:main',
         ],
     },

@@ -6,6 +6,7 @@
     ros2 launch pitch_sim pitch_sim.launch.py namespace:=uav1 record:=true output:=uav1.mcap
     ros2 launch pitch_sim pitch_sim.launch.py controller:=external           # your controller closes the loop
     ros2 launch pitch_sim pitch_sim.launch.py mode:=realtime stay_up:=true   # live tuning: steps until Ctrl-C
+    ros2 launch pitch_sim pitch_sim.launch.py mode:=realtime stay_up:=true live:=true   # ... watched in Foxglove
 
 ``scenario`` is a path or the name of a shipped scenario (share/pitch_sim/config/NAME.yaml); a
 scenario that does not exist or has no plant section stops the launch with an error naming it.
@@ -38,6 +39,8 @@ ARGUMENTS = (
     ("stay_up", "false", "Keep the nodes up after the plant finished a finite scenario; in realtime "
                          "mode without a duration: step until stopped (live tuning)"),
     ("duration", "", "Simulated time to run [s]: '' = the scenario's, 0 = until stopped"),
+    ("live", "false", "Start live_view: the loop's topics on a Foxglove WebSocket server (ws://localhost:<live_port>)"),
+    ("live_port", "8765", "Port of live_view's server"),
     ("end_with_plant", "true", "Stop every node when the plant ends (the fleet launch sets false and ends when "
                                "every vehicle's plant ended)"),
 )
@@ -104,6 +107,11 @@ def _loop(context):
     if record:
         actions.append(Node(package="pitch_sim", executable="recorder", name="recorder",
                             parameters=[recorder_params(arg["output"], path, closed)], **common))
+    if _flag(context, "live"):
+        if not arg["live_port"].isdigit() or not 0 <= int(arg["live_port"]) <= 65535:
+            raise RuntimeError(f"live_port:={arg['live_port']!r} is invalid: must be a port number in [0, 65535]")
+        actions.append(Node(package="pitch_sim", executable="live_view", name="live_view",
+                            parameters=[{"port": int(arg["live_port"])}], **common))
     if _flag(context, "end_with_plant"):
         actions.append(RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=_plant_exited)))
     return actions

@@ -20,6 +20,7 @@ COMMANDS = {
     "identify": "Estimate I, c, k and a moment bias from a recorded log (MCAP or CSV)",
     "analyze": "Analyze recorded MCAP logs (no ROS): metrics, series CSV, figures, --compare",
     "sweep": "Sweep a scenario over grids and distributions of its parameters: table, summary, best member, maps",
+    "layouts": "Write the Foxglove and PlotJuggler layouts for the loop of a namespace",
 }
 
 

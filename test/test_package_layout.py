@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-NODES = ("plant", "pd_controller", "recorder", "replay", "composed")
+NODES = ("plant", "pd_controller", "recorder", "replay", "composed", "live_view")
 
 
 @pytest.fixture(scope="module")

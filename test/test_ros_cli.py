@@ -249,3 +249,25 @@ def test_flight_parameters_through_ros2_run_and_param_set(ws, terminals):
     described = ros2(ws, "param", "describe", "/plant", "air.gust_intensity")[1]
     assert "m/s" in described and "Dryden" in described, described
     assert t.ctrl_c() == 0 and clean(t.text())
+
+
+def test_launch_live_serves_the_loop_to_a_foxglove_client(ws, terminals):
+    """The live-tuning recipe of doc/live_view.md: a realtime loop that stays up, watched over the
+    Foxglove WebSocket protocol, tuned from the viewer."""
+    pytest.importorskip("websockets")
+    from live_client import LiveClient
+
+    t = terminals("ros2 launch pitch_sim pitch_sim.launch.py mode:=realtime stay_up:=true live:=true live_port:=8791",
+                  "live_launch")
+    assert wait_for(lambda: "serving" in t.text(), timeout=60), t.text()
+    client = LiveClient("ws://127.0.0.1:8791")
+    client.pump(10.0, until=lambda: "/pitch/state" in client.channels)
+    client.subscribe(["/pitch/state", "/diagnostics"])
+    client.pump(3.0)
+    assert len(client.messages.get("/pitch/state", [])) > 1000  # 1 kHz, live
+    values = {}
+    assert wait_for(lambda: values.update(client.get_parameters()) or "/pd_controller.kp" in values, timeout=20)
+    assert client.set_parameters({"/pd_controller.kp": 6.0})["/pd_controller.kp"] == 6.0
+    assert "Double value is: 6.0" in ros2(ws, "param", "get", "/pd_controller", "kp")[1]
+    client.close()
+    assert t.ctrl_c() == 0 and clean(t.text())

@@ -41,6 +41,9 @@ def add_arguments(parser):
     parser.add_argument("--composed", action="store_true",
                         help="compose plant, controller and recorder in this process (same nodes and "
                              "topics, no process hop: several times faster in lockstep)")
+    parser.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                        help="also start live_view: the loop's topics on a Foxglove WebSocket server, "
+                             "ws://localhost:PORT (default 8765); best with --mode realtime")
     network = parser.add_argument_group("across hosts (doc/nodes.md, 'Over a network')")
     network.add_argument("--discovery", choices=("localhost", "subnet"), default="localhost",
                          help="localhost: this machine only (default); subnet: also nodes on other hosts "
@@ -61,10 +64,52 @@ def write_params_file(args, path):
     path.write_text(yaml.safe_dump(params_document(plant_values, controller_values), sort_keys=False))
 
 
+def start_viewer(port, domain, discovery):
+    """live_view as a child process of this run (its own process group, dies with it); waits until
+    it serves, so it sees the run from its first step."""
+    import os
+    import subprocess
+
+    from ..nodes.stop import PARENT_ENV
+    from ..runs.plan import node_module, ros_environment
+
+    env = {**ros_environment(domain, discovery), PARENT_ENV: str(os.getpid())}
+    out = tempfile.TemporaryFile()
+    proc = subprocess.Popen([*node_module("live_view"), "-p", f"port:={port}"], env=env, stdout=out,
+                            stderr=subprocess.STDOUT, process_group=0)
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and proc.poll() is None:
+        out.seek(0)
+        text = out.read().decode(errors="replace")
+        if "serving" in text:
+            print(f"live_view: Foxglove WebSocket on ws://localhost:{port} (open it in Foxglove; layout: "
+                  "share/pitch_sim/layouts/pitch_sim.foxglove.json)", flush=True)
+            return proc, out
+        time.sleep(0.05)
+    out.seek(0)
+    said = [line for line in out.read().decode(errors="replace").splitlines() if "error" in line.lower()]
+    proc.kill()
+    raise ParameterError("--live", port, f"live_view did not start ({said[-1].strip() if said else 'no answer in 30 s'})")
+
+
+def stop_viewer(viewer):
+    """Stop live_view (SIGINT) and print its account of what it served."""
+    from ..runs.processes import stop_process
+
+    proc, out = viewer
+    stop_process(proc)
+    out.seek(0)
+    for line in out.read().decode(errors="replace").splitlines():
+        if "[live_view]" in line and "received" in line:
+            print("live_view: " + line.split("]: ", 1)[-1])
+
+
 def check_options(args):
     """The options that need no scenario, checked before anything starts (one line, exit 2)."""
     if args.no_record and args.record:
         raise ParameterError("--record", args.record, "cannot be used with --no-record (record, or do not)")
+    if args.live is not None and not 0 < args.live <= 65535:
+        raise ParameterError("--live", args.live, "must be a TCP port in [1, 65535]")
     if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
         raise ParameterError("--timeout", args.timeout, "must be a number of wall seconds > 0")
     if args.real_time_factor is not None and not (math.isfinite(args.real_time_factor)
@@ -121,8 +166,13 @@ def main(args):
               f"dt={scenario.dt:g} s, T={scenario.duration:g} s, mode={extra.get('mode', 'lockstep')}; "
               f"ROS_DOMAIN_ID={domain}, {args.discovery} discovery"
               + (f", waiting for {', '.join(external)} on other hosts" if external else ""), flush=True)
-        result = run_loop(path, domain_id=domain, extra_plant_params=extra, timeout=args.timeout, record=record,
-                          composed=args.composed, discovery=args.discovery, external=external, stop=stop)
+        viewer = start_viewer(args.live, domain, args.discovery) if args.live is not None else None
+        try:
+            result = run_loop(path, domain_id=domain, extra_plant_params=extra, timeout=args.timeout, record=record,
+                              composed=args.composed, discovery=args.discovery, external=external, stop=stop)
+        finally:
+            if viewer is not None:
+                stop_viewer(viewer)
     traj = result.trajectory
     codes = ", ".join(f"{k}={v}" for k, v in result.returncodes.items())
     recorder_failed = result.returncodes.get("recorder", 0) != 0

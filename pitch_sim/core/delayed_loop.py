@@ -24,6 +24,7 @@ recomputed every step).
   var(y) = C_y P C_yᵀ + D_y D_yᵀ.
 """
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -141,7 +142,7 @@ class FlightLoop:
 
     def spectral_radius(self):
         """ρ(A) of the augmented loop (< 1: stable)."""
-        return float(np.max(np.abs(np.linalg.eigvals(self.matrices()[0]))))
+        return _spectral_radius(self)
 
     def stable(self):
         return self.spectral_radius() < 1.0
@@ -152,18 +153,31 @@ class FlightLoop:
         return replace(self, sensor_delay=0, actuator_delay=int(total))
 
     def delay_margin(self):
-        """The smallest total delay [steps] that makes the loop unstable (module doc), found by
-        doubling from the loop's delay then bisection (ρ grows with the delay across the margin);
-        None if even MAX_DELAY steps keep it stable. ParameterError if it is unstable already."""
+        """The smallest total delay [steps] that makes the loop unstable (module doc): from the
+        continuous estimate (``continuous_delay_margin``, lag included) outwards in doubling steps
+        to a stable and an unstable delay, then bisection between them (ρ grows with the delay
+        across the margin); None if even MAX_DELAY steps keep it stable. ParameterError if the
+        loop's own delay makes it unstable already."""
         now = int(self.sensor_delay) + int(self.actuator_delay)
         if not self.with_delay(now).stable():
             raise ParameterError("delay", now, f"already makes the loop unstable (spectral radius "
                                  f"{self.with_delay(now).spectral_radius():.6g})")
-        low, high = now, max(1, 2 * now)
-        while self.with_delay(high).stable():
-            low, high = high, 2 * high
-            if high > MAX_DELAY:
-                return None
+        estimate = continuous_delay_margin(self.inertia, self.damping, self.stiffness, self.kp, self.kd,
+                                           self.time_constant)
+        guess = min(MAX_DELAY, max(now + 1, round(estimate / self.dt))) if math.isfinite(estimate) else now + 1
+        step = 1
+        if self.with_delay(guess).stable():
+            low, high = guess, guess + step
+            while self.with_delay(high).stable():
+                step *= 2
+                low, high = high, high + step
+                if high > MAX_DELAY:
+                    return None
+        else:
+            low, high = guess - step, guess
+            while low > now and not self.with_delay(low).stable():
+                step *= 2
+                high, low = low, max(now, low - step)
         while high - low > 1:
             mid = (low + high) // 2
             low, high = (mid, high) if self.with_delay(mid).stable() else (low, mid)
@@ -180,15 +194,23 @@ class FlightLoop:
         return {name: float(c @ p @ c + d @ d) for name, (c, d) in outputs.items()}
 
 
-def continuous_delay_margin(inertia, damping, stiffness, kp, kd):
+@functools.lru_cache(maxsize=256)
+def _spectral_radius(loop):
+    return float(np.max(np.abs(np.linalg.eigvals(loop.matrices()[0]))))
+
+
+def continuous_delay_margin(inertia, damping, stiffness, kp, kd, time_constant=0.0):
     """The continuous-time estimate [s]: phase margin / crossover frequency of
-    L(s) = (Kp + Kd s) / (I s² + c s + k) (inf without a crossover)."""
-    # |L(jω)| = 1: (k − I ω²)² + (c ω)² = Kp² + (Kd ω)², a quadratic in ω².
-    a, b, c = inertia ** 2, 2 * (-stiffness * inertia) + damping ** 2 - kd ** 2, stiffness ** 2 - kp ** 2
-    roots = [r.real for r in np.roots([a, b, c]) if abs(r.imag) < 1e-12 and r.real > 0]
+    L(s) = (Kp + Kd s) / ((I s² + c s + k)(1 + τ s)) (inf without a crossover)."""
+    # |L(jω)| = 1: ((k − I x)² + c² x)(1 + τ² x) = Kp² + Kd² x with x = ω², a cubic in x.
+    quad = np.array([inertia ** 2, damping ** 2 - 2 * stiffness * inertia, stiffness ** 2])
+    lhs = np.polymul(quad, [time_constant ** 2, 1.0])
+    poly = np.polysub(lhs, [kd ** 2, kp ** 2])
+    roots = [r.real for r in np.roots(np.trim_zeros(poly, "f")) if abs(r.imag) < 1e-9 * max(1.0, abs(r)) and r.real > 0]
     if not roots:
         return math.inf
     w = math.sqrt(max(roots))
-    phase = math.atan2(kd * w, kp) - math.atan2(damping * w, stiffness - inertia * w * w)
+    phase = (math.atan2(kd * w, kp) - math.atan2(damping * w, stiffness - inertia * w * w)
+             - math.atan(time_constant * w))
     margin = math.pi + phase
     return (margin % (2 * math.pi)) / w

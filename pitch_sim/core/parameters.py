@@ -174,6 +174,27 @@ REPLAY = (
           "10 s)", 0, 1000, live=False),
 )
 
+LIVE_VIEW_TOPICS = ["pitch/state", "pitch/truth", "pitch/moment", "pitch/reference", "pitch/parameters",
+                    "/diagnostics", "/clock"]
+
+LIVE_VIEW = (
+    Param("topics", LIVE_VIEW_TOPICS, "", "Topics served (relative names resolve in the node's namespace)",
+          live=False),
+    Param("host", "127.0.0.1", "", "Address the WebSocket server listens on (0.0.0.0: every interface)",
+          live=False),
+    Param("port", 8765, "", "TCP port of the Foxglove WebSocket server (0: any free port, printed)", 0, 65535,
+          live=False),
+    Param("decimation", 1, "", "Serve every k-th message of pitch/state, pitch/truth, pitch/moment and /clock "
+          "(the others all); the served rate is printed", 1, 100000, live=False),
+    Param("reliability", "reliable", "", "reliable: lossless, as foxglove_bridge subscribes to reliable "
+          "publishers (acknowledged by the DDS layer on receipt, so a busy viewer does not slow the loop); "
+          "best_effort: never acknowledged, so even a stopped viewer process cannot pace a lockstep plant, "
+          "but a starved one loses messages (counted)", choices=("reliable", "best_effort"), live=False),
+    Param("qos_depth", 10000, "messages", "Keep-last depth of the subscriptions", 1, 1000000, live=False),
+    Param("nodes", ["plant", "pd_controller"], "", "Nodes whose live parameters the viewer offers (relative "
+          "names resolve in the namespace), set through their own validation", live=False),
+)
+
 
 def defaults(table):
     """{name: default} of a table."""

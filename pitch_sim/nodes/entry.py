@@ -34,3 +34,7 @@ def replay():
 
 def composed():
     _run("composed")
+
+
+def live_view():
+    _run("live_view")

@@ -217,9 +217,10 @@ class Plant(Node):
     def state_subscriptions(self):
         """Subscribers of pitch/state plus pitch/sample (a controller at control_period > 1); an
         observer of pitch/truth also subscribes pitch/state to be counted (the recorder, the
-        collector of pitch-sim run), and gets the truth's first states from its writer's history."""
-        return self.state_pub.get_subscription_count() + (
-            self.sample_pub.get_subscription_count() if self.sample_pub is not None else 0)
+        collector of pitch-sim run), and gets the truth's first states from its writer's history.
+        Only reliable subscribers of the loop count (``topics.loop_subscribers``): live_view is never
+        waited for."""
+        return sum(topics.loop_subscribers(self, p) for p in (self.state_pub, self.sample_pub) if p is not None)
 
     def _try_start(self):
         pubs = self.inputs.publisher_count()

@@ -77,6 +77,20 @@ def observer_qos(depth=DEFAULT_DEPTH):
     return qos(depth, DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+#: Nodes that watch the loop without taking part: never waited for before the first step.
+VIEWERS = ("live_view",)
+
+
+def loop_subscribers(node, publisher):
+    """Subscribers of ``publisher``'s topic that take part in the loop: reliable ones of nodes other
+    than the VIEWERS (a best-effort reader is never acknowledged; a viewer only watches)."""
+    count = publisher.get_subscription_count()  # (matched now: the graph's list may run ahead of it)
+    if not count:
+        return 0
+    return min(count, sum(info.qos_profile.reliability == ReliabilityPolicy.RELIABLE and info.node_name not in VIEWERS
+                          for info in node.get_subscriptions_info_by_topic(publisher.topic_name)))
+
+
 def to_nanoseconds(t):
     """Simulation time t [s] as integer nanoseconds (rounded)."""
     return int(round(t * 1e9))

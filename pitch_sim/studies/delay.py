@@ -45,7 +45,7 @@ def delayed_run(delay, time_constant, duration):
 def run(out_dir, quick=False, progress=None):
     import matplotlib.pyplot as plt
 
-    duration = 60.0 if quick else 120.0
+    duration = 40.0 if quick else 120.0
     rows, cases, traces = [], {}, []
     estimate = continuous_delay_margin(1.0, 0.5, 2.0, 4.0, 1.0)
     for tau in (0.0, 0.02):

@@ -74,7 +74,7 @@ def run(out_dir, quick=False, progress=None):
             if gains.stable():
                 var = gains.stationary_covariance()
                 theta_map[i, j], moment_map[i, j] = np.sqrt(var["theta"]), np.sqrt(var["command"])
-    duration = 200.0 if quick else 1000.0
+    duration = 100.0 if quick else 1000.0
     checks = {"gyro noise only": compare(noisy_scenario(duration, only=("seed", "sensor.q_noise"))),
               "every noise of pd_noisy": compare(noisy_scenario(duration))}
     if progress:

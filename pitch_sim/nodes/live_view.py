@@ -1,0 +1,313 @@
+"""live_view node: the loop's topics, live, over the Foxglove WebSocket protocol (foxglove-sdk).
+
+    ros2 run pitch_sim live_view [--ros-args -r __ns:=/uav1 -p port:=8765 -p decimation:=10]
+    # then in Foxglove: Open connection → Foxglove WebSocket → ws://localhost:8765
+
+Each topic of ``topics`` is subscribed raw (serialized CDR) and forwarded unchanged on a channel
+of encoding ``cdr`` whose schema is the ROS 2 message definition (``ros2msg``, the text the
+recorder stores), so nothing is decoded or re-encoded per message; with no client subscribed to
+a channel nothing is sent.
+
+Pacing: the plant never counts ``live_view`` among the subscribers it waits for before its first
+step. The subscriptions are volatile and, by default, reliable, as foxglove_bridge subscribes to
+reliable publishers: the DDS layer acknowledges a sample when it arrives in the reader's
+keep-last history, not when this node takes it, so a busy viewer does not slow a lockstep loop
+(only a viewer *process* that stops answering, e.g. SIGSTOP, would, once ``qos_depth`` of the
+plant's samples are unacknowledged, for the plant's acknowledgement timeout). ``reliability:
+best_effort`` is never acknowledged at all, so not even that: the price, measured here with six
+processes on two cores, is lost samples when the viewer is starved. Either way nothing is lost
+silently: the publishers' sequence numbers show every gap, counted per topic in the summary on
+exit (``decimation`` leaves out messages on purpose and says so).
+
+The server also offers (Foxglove protocol capabilities) the live parameters of ``nodes`` as
+``/plant.kp``-style names, read from their ``pitch/parameters`` announcements and set through
+each node's own ``set_parameters`` service (the same validation as ``ros2 param set``; a
+refusal comes back as a status message with the node's reason), and the services
+``pitch/reset`` and ``pitch/pause`` (JSON requests ``{}`` and ``{"data": true}``).
+"""
+
+import json
+import threading
+import time
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..core import parameters
+from .ros_params import ParameterSet
+from .topic_finder import contract_type, message_class
+
+#: Topics served decimated.
+FAST = ("pitch/state", "pitch/truth", "pitch/moment", "/clock")
+#: Messages the server queues per client before it drops (a viewer that stalls for a few seconds
+#: of a 1 kHz loop catches up).
+BACKLOG = 20000
+#: Wall time [s] a parameter set or service call through ROS may take.
+CALL_TIMEOUT = 3.0
+
+
+def viewer_qos(reliability, depth):
+    """Volatile keep-last ``depth``, reliable or best effort (module doc)."""
+    policy = ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT
+    return QoSProfile(reliability=policy, history=HistoryPolicy.KEEP_LAST, depth=int(depth),
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+class Forwarded:
+    """Counts of one topic: received, served, left out by decimation, lost on the way (sequence gaps)."""
+
+    def __init__(self, every):
+        self.every, self.received, self.served, self.lost, self.last_sequence = every, 0, 0, 0, {}
+
+    def take(self, sequence, gid):
+        """Account one message; True when it is to be served."""
+        last = self.last_sequence.get(gid)
+        if last is not None and sequence > last + 1:
+            self.lost += sequence - last - 1
+        self.last_sequence[gid] = sequence
+        self.received += 1
+        return (self.received - 1) % self.every == 0
+
+
+class LiveView(Node):
+    """Best-effort raw subscriber of the loop's topics and Foxglove WebSocket server (module doc)."""
+
+    def __init__(self, **kwargs):
+        super().__init__("live_view", **kwargs)
+        import foxglove
+        from foxglove.websocket import Capability
+
+        self.params = ParameterSet(self, parameters.LIVE_VIEW, lambda values, changed: None)
+        self.channels, self.counts, self.subs, self.callbacks = {}, {}, {}, {}
+        self.offered = {}  # '/plant.kp' -> value, from the announcements
+        ns = self.get_namespace().rstrip("/")
+        self.nodes = [n if n.startswith("/") else f"{ns}/{n}" for n in self.params["nodes"]]
+        self._ros_clients = {}
+        self.server = foxglove.start_server(
+            name="pitch_sim", host=self.params["host"], port=self.params["port"],
+            capabilities=[Capability.Parameters, Capability.Services], server_listener=Listener(self),
+            supported_encodings=["json"], services=self._viewer_services(), message_backlog_size=BACKLOG)
+        self.port = self.server.port
+        for topic in self.params["topics"]:
+            self._subscribe(self.resolve_topic_name(topic))
+        from std_msgs.msg import String
+        from . import topics
+        self.create_subscription(String, topics.PARAMETERS, self._on_announcement, topics.observer_qos(10))
+        every = self.params["decimation"]
+        rate = "every message" if every == 1 else f"every {every}th message of {', '.join(FAST)} (1 kHz -> {1000 / every:g} Hz)"
+        self.get_logger().info(f"serving {', '.join(self.channels)} on ws://{self.params['host']}:{self.port} "
+                               f"(Foxglove WebSocket; {rate})")
+
+    # topics ----------------------------------------------------------------------------------
+    def _subscribe(self, topic):
+        import foxglove
+
+        from ..logs.rosbag_schema import full_definition
+
+        type_name = contract_type(self, topic)
+        if type_name is None:
+            self.get_logger().warning(f"{topic}: not a topic of the loop's contract; not served")
+            return
+        schema = foxglove.Schema(name=type_name, encoding="ros2msg", data=full_definition(type_name).encode())
+        channel = self.channels[topic] = foxglove.Channel(topic, schema=schema, message_encoding="cdr")
+        fast = any(topic == self.resolve_topic_name(t) for t in FAST)
+        counts = self.counts[topic] = Forwarded(self.params["decimation"] if fast else 1)
+        log, take = channel.log, counts.take
+
+        def on_message(data, info):
+            if take(info.get("publication_sequence_number") or 0, bytes(info.get("publisher_gid", b"") or b"")):
+                counts.served += 1
+                log(data, log_time=info.get("received_timestamp") or time.time_ns())
+        from . import topics
+        qos = (topics.observer_qos(10) if topic == self.resolve_topic_name(topics.PARAMETERS)  # (announced once)
+               else viewer_qos(self.params["reliability"], self.params["qos_depth"]))
+        self.subs[topic] = self.create_subscription(message_class(type_name), topic, on_message, qos, raw=True)
+        self.callbacks[topic] = on_message
+
+    def serve(self):
+        """Take every message already delivered, per topic, without an executor turn (``topics.Observer``)."""
+        from . import topics
+        for topic, sub in self.subs.items():
+            topics.serve(sub, self.callbacks[topic])
+
+    def summary(self):
+        """One line per topic: received, served, left out by decimation, lost on the way."""
+        lines = []
+        for topic, c in self.counts.items():
+            decimated = c.received - c.served if c.every > 1 else 0
+            lines.append(f"{topic}: received {c.received}, served {c.served}"
+                         + (f", {decimated} left out (decimation {c.every})" if decimated else "")
+                         + f", lost {c.lost}")
+        return lines
+
+    def close(self, interrupted=False):
+        for line in self.summary():
+            self.get_logger().info(line)
+        self.server.stop()
+
+    # parameters ------------------------------------------------------------------------------
+    def _on_announcement(self, msg):
+        try:
+            data = json.loads(msg.data)
+        except ValueError:
+            return
+        node = data.get("node")
+        if node not in self.nodes or not isinstance(data.get("parameters"), dict):
+            return
+        table = {p.name: p for p in (parameters.PLANT if node.endswith("/plant") else parameters.CONTROLLER)}
+        changed = []
+        for name, value in data["parameters"].items():
+            p = table.get(name)
+            if p is None or not p.live or isinstance(value, list):
+                continue
+            key = f"{node}.{name}"
+            if self.offered.get(key) != value:
+                self.offered[key] = value
+                changed.append(key)
+        if changed:
+            self.server.publish_parameter_values([self._parameter(k) for k in changed])
+
+    def _parameter(self, key):
+        import foxglove
+        value = self.offered.get(key)
+        if isinstance(value, float) and value != value or value in (float("inf"), float("-inf")):
+            value = str(value)  # (JSON has no NaN or infinity)
+        return foxglove.Parameter(key, value=value)
+
+    def get_offered(self, names):
+        return [self._parameter(k) for k in (names or sorted(self.offered)) if k in self.offered]
+
+    def set_offered(self, requested):
+        """Set each parameter through its node's set_parameters service; the values in effect after."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter as RclpyParameter
+
+        for p in requested:
+            node, _, name = p.name.rpartition(".")
+            if node not in self.nodes:
+                self.server.publish_status(f"{p.name}: not a parameter of {', '.join(self.nodes)}", _error())
+                continue
+            value = p.get_value()
+            current = self.offered.get(p.name)
+            if isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)  # (a JSON number typed by the viewer keeps the declared type)
+            request = SetParameters.Request(parameters=[RclpyParameter(name, value=value).to_parameter_msg()])
+            result = self._call(SetParameters, f"{node}/set_parameters", request)
+            if result is None:
+                self.server.publish_status(f"{p.name}: {node} did not answer within {CALL_TIMEOUT:g} s", _error())
+            elif not result.results[0].successful:
+                self.server.publish_status(f"{p.name}: {result.results[0].reason}", _error())
+            else:
+                self.offered[p.name] = value
+        return self.get_offered([p.name for p in requested])
+
+    def _call(self, srv_type, name, request):
+        """Response of a ROS service call from a server thread (the executor answers it), or None."""
+        client = self._ros_clients.get(name)
+        if client is None:
+            client = self._ros_clients[name] = self.create_client(srv_type, name)
+        if not client.wait_for_service(timeout_sec=CALL_TIMEOUT):
+            return None
+        done = threading.Event()
+        future = client.call_async(request)
+        future.add_done_callback(lambda _: done.set())
+        return future.result() if done.wait(CALL_TIMEOUT) else None
+
+    # services --------------------------------------------------------------------------------
+    def _viewer_services(self):
+        import foxglove
+        from foxglove import MessageSchema, Schema, ServiceSchema
+        from std_srvs.srv import SetBool, Trigger
+
+        from . import topics
+
+        def schema(name, properties):
+            data = json.dumps({"type": "object", "properties": properties}).encode()
+            return MessageSchema(encoding="json", schema=Schema(name=name, encoding="jsonschema", data=data))
+
+        reply = schema("response", {"success": {"type": "boolean"}, "message": {"type": "string"}})
+        out = []
+        for topic, srv, request in ((topics.RESET, Trigger, {}), (topics.PAUSE, SetBool, {"data": {"type": "boolean"}})):
+            name = self.resolve_service_name(topic)
+            out.append(foxglove.Service(name, schema=ServiceSchema(srv.__name__, request=schema("request", request),
+                                                                   response=reply),
+                                        handler=self._service_handler(srv, name)))
+        return out
+
+    def _service_handler(self, srv_type, name):
+        def handle(request):
+            body = json.loads(request.payload or b"{}") if request.payload else {}
+            ros_request = srv_type.Request()
+            if hasattr(ros_request, "data"):
+                ros_request.data = bool(body.get("data", True))
+            result = self._call(srv_type, name, ros_request)
+            if result is None:
+                raise RuntimeError(f"{name} did not answer within {CALL_TIMEOUT:g} s")
+            return json.dumps({"success": result.success, "message": result.message}).encode()
+        return handle
+
+
+def _error():
+    from foxglove import StatusLevel
+    return StatusLevel.Error
+
+
+def Listener(view):
+    """The Foxglove server's callbacks (its threads), handed to the node."""
+    from foxglove.websocket import ServerListener
+
+    class _Listener(ServerListener):
+        def on_get_parameters(self, client, param_names, request_id=None):
+            return view.get_offered(param_names)
+
+        def on_set_parameters(self, client, parameters, request_id=None):
+            return view.set_offered(parameters)
+    return _Listener()
+
+
+def main(args=None):
+    """``ros2 run pitch_sim live_view [--ros-args ...]``; returns the exit code. Messages are taken
+    as the recorder takes them (``topics.Observer``: every delivered message at once, an executor
+    turn every 50 ms for the announcements and the parameter and service answers)."""
+    import sys
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from ..base.validation import ParameterError
+    from . import topics
+    from .spin import begin
+    from .stop import ignore_from_now
+
+    stop = begin(list(sys.argv if args is None else args), "live_view", __doc__.split("\n\n")[0], parameters.LIVE_VIEW)
+    if stop is None:
+        return 0
+    node = executor = None
+    code = 0
+    try:
+        if not stop.requested:
+            node = LiveView()
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            observer = topics.Observer(node, lambda: node.subs.values(), node.serve)
+            while not stop.requested and rclpy.ok():
+                observer.spin(executor, 0.1)
+            node.close(interrupted=True)
+    except ParameterError as exc:
+        rclpy.logging.get_logger("live_view").error(str(exc))
+        code = 2
+    except OSError as exc:  # the port is taken, the address is not ours, …
+        rclpy.logging.get_logger("live_view").error(f"port={node.params['port'] if node else '?'}: cannot serve: {exc}")
+        code = 2
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        ignore_from_now()
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

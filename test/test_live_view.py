@@ -1,0 +1,106 @@
+"""live_view (issue 20): a Foxglove WebSocket client connects, subscribes per the protocol and
+receives every message of a short realtime run, equal to the log of the same run; the loop's
+live parameters and its pause service work through the viewer with the nodes' own validation; a
+lockstep run with the viewer attached still equals the offline engine."""
+
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import DOMAIN_ID, wait_for
+
+pytest.importorskip("foxglove")
+pytest.importorskip("websockets")
+from live_client import LiveClient  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from pitch_sim.logs.reader import read_log  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "config" / "pd.yaml"
+
+
+def start_view(processes, *params):
+    proc = processes.node("live_view", *params, name="live_view", params={"port": 0})
+    log = processes.tmp_path / "live_view.log"
+    assert wait_for(lambda: any(w in log.read_text(errors="replace") for w in ("serving", "Traceback", "error")),
+                    timeout=30) and "serving" in log.read_text(), log.read_text()
+    port = int(re.search(r"ws://127\.0\.0\.1:(\d+)", log.read_text()).group(1))
+    return proc, port, log
+
+
+def connect(port, topics):
+    client = LiveClient(f"ws://127.0.0.1:{port}")
+    client.pump(10.0, until=lambda: all(t in client.channels for t in topics))
+    assert all(t in client.channels for t in topics), client.channels
+    client.subscribe(topics)
+    client.pump(0.3)
+    return client
+
+
+def test_a_client_receives_every_message_of_a_realtime_run(processes, tmp_path):
+    view, port, log = start_view(processes)
+    topics = ["/pitch/state", "/pitch/moment", "/clock", "/diagnostics"]
+    client = connect(port, topics)
+    channel = client.channels["/pitch/state"]
+    assert (channel["encoding"], channel["schemaName"], channel["schemaEncoding"]) == \
+        ("cdr", "sensor_msgs/msg/JointState", "ros2msg")
+    assert "float64[] position" in channel["schema"]
+    record = tmp_path / "rt.mcap"
+    run = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--mode", "realtime", "--duration", "2",
+                            "--record", str(record), "--domain", str(DOMAIN_ID)], stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    client.pump(120.0, until=lambda: run.poll() is not None)  # a viewer reads as it goes
+    assert run.wait() == 0, run.stdout.read()
+    client.pump(3.0, until=lambda: len(client.messages.get("/pitch/state", [])) >= 2001)
+    client.close()
+    logged = read_log(record)
+    states = [deserialize_message(payload, JointState) for _, payload in client.messages["/pitch/state"]]
+    view.send_signal(2)
+    view.wait(20)
+    summary = log.read_text()  # its own account: received, served, lost per topic
+    assert "/pitch/state: received 2001, served 2001, lost 0" in summary, summary
+    np.testing.assert_array_equal([m.position[0] for m in states], logged.columns("/pitch/state")["position"])
+    assert [round(m.header.stamp.sec * 1e9 + m.header.stamp.nanosec) for m in states] == \
+        [n * 1_000_000 for n in range(2001)]
+    assert len(client.messages["/pitch/moment"]) == logged.topics()["/pitch/moment"][1]
+    assert len(client.messages["/clock"]) == logged.topics()["/clock"][1] == 2001
+    assert client.messages.get("/diagnostics")
+
+
+def test_parameters_and_pause_through_the_viewer(processes):
+    processes.node("plant", params_file=CONFIG, params={"mode": "realtime", "duration": 0.0}, name="plant")
+    processes.node("pd_controller", params_file=CONFIG, name="pd_controller")
+    _, port, log = start_view(processes)
+    client = connect(port, ["/pitch/state"])
+    values = {}
+    assert wait_for(lambda: values.update(client.get_parameters()) or "/pd_controller.kp" in values
+                    and "/plant.damping" in values, timeout=20), values
+    assert values["/plant.damping"] == 0.5 and values["/pd_controller.kp"] == 4.0
+    assert client.set_parameters({"/pd_controller.kp": 5.0})["/pd_controller.kp"] == 5.0
+    refused = client.set_parameters({"/plant.damping": -1.0}, request_id="bad")
+    assert refused["/plant.damping"] == 0.5  # unchanged: the plant's own refusal
+    status = client.last("status")
+    assert status and status["message"].startswith("/plant.damping: damping=-1.0 is invalid: "), client.texts[-5:]
+    answer = client.call_service("/pitch/pause", {"data": True})
+    assert answer["payload"]["success"] is True and answer["payload"]["message"].startswith("paused at t ="), answer
+    client.close()
+
+
+def test_a_lockstep_run_with_the_viewer_attached_equals_the_engine(processes, tmp_path):
+    _, port, log = start_view(processes)
+    client = connect(port, ["/pitch/state", "/pitch/moment"])
+    run = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--domain", str(DOMAIN_ID)],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    client.pump(120.0, until=lambda: run.poll() is not None)
+    out = run.stdout.read()
+    assert run.wait() == 0, out
+    assert "max |θ_ros − θ_offline| = 0 rad over 6001 states" in out
+    client.pump(1.0)
+    client.close()
+    assert client.messages.get("/pitch/state")  # it watched (best effort: counted, never waited for)
