@@ -104,3 +104,17 @@ def test_a_lockstep_run_with_the_viewer_attached_equals_the_engine(processes, tm
     client.pump(1.0)
     client.close()
     assert client.messages.get("/pitch/state")  # it watched (best effort: counted, never waited for)
+
+
+def test_a_port_in_use_is_one_line_and_exit_2(processes):
+    import socket
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    port = taken.getsockname()[1]
+    proc = processes.node("live_view", name="busy_view", params={"port": port})
+    assert proc.wait(60) == 2
+    text = (processes.tmp_path / "busy_view.log").read_text()
+    assert f"port={port} is invalid: cannot serve on 127.0.0.1: Failed to bind port: Address already in use" in text
+    assert "Traceback" not in text
+    taken.close()

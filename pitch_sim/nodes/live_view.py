@@ -33,8 +33,10 @@ import time
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from ..base.validation import ParameterError
 from ..core import parameters
 from .ros_params import ParameterSet
+from .spin import spin_node
 from .topic_finder import contract_type, message_class
 
 #: Topics served decimated.
@@ -70,12 +72,13 @@ class Forwarded:
 
 
 class LiveView(Node):
-    """Best-effort raw subscriber of the loop's topics and Foxglove WebSocket server (module doc)."""
+    """Raw subscriber of the loop's topics and Foxglove WebSocket server (module doc)."""
 
     def __init__(self, **kwargs):
         super().__init__("live_view", **kwargs)
-        import foxglove
-        from foxglove.websocket import Capability
+        from std_msgs.msg import String
+
+        from . import topics
 
         self.params = ParameterSet(self, parameters.LIVE_VIEW, lambda values, changed: None)
         self.channels, self.counts, self.subs, self.callbacks = {}, {}, {}, {}
@@ -83,20 +86,28 @@ class LiveView(Node):
         ns = self.get_namespace().rstrip("/")
         self.nodes = [n if n.startswith("/") else f"{ns}/{n}" for n in self.params["nodes"]]
         self._ros_clients = {}
-        self.server = foxglove.start_server(
-            name="pitch_sim", host=self.params["host"], port=self.params["port"],
-            capabilities=[Capability.Parameters, Capability.Services], server_listener=Listener(self),
-            supported_encodings=["json"], services=self._viewer_services(), message_backlog_size=BACKLOG)
+        try:
+            self.server = self._start_server()
+        except RuntimeError as exc:  # (the SDK's FoxgloveError: the port is taken, the address not ours)
+            raise ParameterError("port", self.params["port"], f"cannot serve on {self.params['host']}: "
+                                 f"{str(exc).replace('FoxgloveError: ', '')}") from None
         self.port = self.server.port
         for topic in self.params["topics"]:
             self._subscribe(self.resolve_topic_name(topic))
-        from std_msgs.msg import String
-        from . import topics
         self.create_subscription(String, topics.PARAMETERS, self._on_announcement, topics.observer_qos(10))
         every = self.params["decimation"]
         rate = "every message" if every == 1 else f"every {every}th message of {', '.join(FAST)} (1 kHz -> {1000 / every:g} Hz)"
         self.get_logger().info(f"serving {', '.join(self.channels)} on ws://{self.params['host']}:{self.port} "
                                f"(Foxglove WebSocket; {rate})")
+
+    def _start_server(self):
+        import foxglove
+        from foxglove.websocket import Capability
+
+        return foxglove.start_server(
+            name="pitch_sim", host=self.params["host"], port=self.params["port"],
+            capabilities=[Capability.Parameters, Capability.Services], server_listener=Listener(self),
+            supported_encodings=["json"], services=self._viewer_services(), message_backlog_size=BACKLOG)
 
     # topics ----------------------------------------------------------------------------------
     def _subscribe(self, topic):
@@ -265,48 +276,22 @@ def Listener(view):
     return _Listener()
 
 
-def main(args=None):
-    """``ros2 run pitch_sim live_view [--ros-args ...]``; returns the exit code. Messages are taken
-    as the recorder takes them (``topics.Observer``: every delivered message at once, an executor
-    turn every 50 ms for the announcements and the parameter and service answers)."""
-    import sys
-
+def observe(node, executor, stop):
+    """Take messages as the recorder takes them (``topics.Observer``: every delivered message at
+    once, an executor turn every 50 ms for the announcements and the parameter and service
+    answers) until a stop request."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
 
-    from ..base.validation import ParameterError
     from . import topics
-    from .spin import begin
-    from .stop import ignore_from_now
 
-    stop = begin(list(sys.argv if args is None else args), "live_view", __doc__.split("\n\n")[0], parameters.LIVE_VIEW)
-    if stop is None:
-        return 0
-    node = executor = None
-    code = 0
-    try:
-        if not stop.requested:
-            node = LiveView()
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-            observer = topics.Observer(node, lambda: node.subs.values(), node.serve)
-            while not stop.requested and rclpy.ok():
-                observer.spin(executor, 0.1)
-            node.close(interrupted=True)
-    except ParameterError as exc:
-        rclpy.logging.get_logger("live_view").error(str(exc))
-        code = 2
-    except OSError as exc:  # the port is taken, the address is not ours, …
-        rclpy.logging.get_logger("live_view").error(f"port={node.params['port'] if node else '?'}: cannot serve: {exc}")
-        code = 2
-    finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        ignore_from_now()
-    return code
+    observer = topics.Observer(node, lambda: node.subs.values(), node.serve)
+    while not stop.requested and rclpy.ok():
+        observer.spin(executor, 0.1)
+
+
+def main(args=None):
+    """``ros2 run pitch_sim live_view [--ros-args ...]``; returns the exit code."""
+    return spin_node(LiveView, "live_view", args, parameters.LIVE_VIEW, __doc__.split("\n\n")[0], spin=observe)
 
 
 if __name__ == "__main__":

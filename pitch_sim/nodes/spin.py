@@ -84,8 +84,9 @@ def spin_until(executor, stop, done=None):
         executor.spin_once(timeout_sec=POLL)
 
 
-def spin_node(node_class, name, args=None, table=(), summary=""):
-    """``main`` of a node executable (module doc); returns the exit code."""
+def spin_node(node_class, name, args=None, table=(), summary="", spin=None):
+    """``main`` of a node executable (module doc); returns the exit code. ``spin(node, executor,
+    stop)`` replaces the plain executor loop (``spin_until``)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -101,7 +102,10 @@ def spin_node(node_class, name, args=None, table=(), summary=""):
             node = node_class()
             executor = SingleThreadedExecutor()
             executor.add_node(node)
-            spin_until(executor, stop, getattr(node, "done", None))
+            if spin is None:
+                spin_until(executor, stop, getattr(node, "done", None))
+            else:
+                spin(node, executor, stop)
             if hasattr(node, "close"):
                 node.close(interrupted=stop.requested)
     except ParameterError as exc:
