@@ -64,7 +64,7 @@ def test_a_client_receives_every_message_of_a_realtime_run(processes, tmp_path):
     view.send_signal(2)
     view.wait(20)
     summary = log.read_text()  # its own account: received, served, lost per topic
-    assert "/pitch/state: received 2001, served 2001, lost 0" in summary, summary
+    assert "/pitch/state: received 2001, served 2001, missing 0 (before the first 0, gaps 0)" in summary, summary
     np.testing.assert_array_equal([m.position[0] for m in states], logged.columns("/pitch/state")["position"])
     assert [round(m.header.stamp.sec * 1e9 + m.header.stamp.nanosec) for m in states] == \
         [n * 1_000_000 for n in range(2001)]

@@ -16,7 +16,8 @@ keep-last history, not when this node takes it, so a busy viewer does not slow a
 plant's samples are unacknowledged, for the plant's acknowledgement timeout). ``reliability:
 best_effort`` is never acknowledged at all, so not even that: the price, measured here with six
 processes on two cores, is lost samples when the viewer is starved. Either way nothing is lost
-silently: the publishers' sequence numbers show every gap, counted per topic in the summary on
+silently: the publishers' sequence numbers show every message missing before the first one taken
+and every gap (the recorder's accounting, ``logs.completeness``), per topic in the summary on
 exit (``decimation`` leaves out messages on purpose and says so).
 
 The server also offers (Foxglove protocol capabilities) the live parameters of ``nodes`` as
@@ -35,6 +36,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from ..base.validation import ParameterError
 from ..core import parameters
+from ..logs.completeness import Completeness, state_stamp
 from .ros_params import ParameterSet
 from .spin import spin_node
 from .topic_finder import contract_type, message_class
@@ -55,18 +57,14 @@ def viewer_qos(reliability, depth):
                       durability=DurabilityPolicy.VOLATILE)
 
 
-class Forwarded:
-    """Counts of one topic: received, served, left out by decimation, lost on the way (sequence gaps)."""
+class Served:
+    """Messages of one topic taken (``received``) and sent on (``served``), every ``every``-th."""
 
     def __init__(self, every):
-        self.every, self.received, self.served, self.lost, self.last_sequence = every, 0, 0, 0, {}
+        self.every, self.received, self.served = every, 0, 0
 
-    def take(self, sequence, gid):
-        """Account one message; True when it is to be served."""
-        last = self.last_sequence.get(gid)
-        if last is not None and sequence > last + 1:
-            self.lost += sequence - last - 1
-        self.last_sequence[gid] = sequence
+    def take(self):
+        """Count one message; True when it is to be served."""
         self.received += 1
         return (self.received - 1) % self.every == 0
 
@@ -82,6 +80,7 @@ class LiveView(Node):
 
         self.params = ParameterSet(self, parameters.LIVE_VIEW, lambda values, changed: None)
         self.channels, self.counts, self.subs, self.callbacks = {}, {}, {}, {}
+        self.completeness = Completeness(self.resolve_topic_name(topics.STATE))
         self.offered = {}  # '/plant.kp' -> value, from the announcements
         ns = self.get_namespace().rstrip("/")
         self.nodes = [n if n.startswith("/") else f"{ns}/{n}" for n in self.params["nodes"]]
@@ -122,11 +121,13 @@ class LiveView(Node):
         schema = foxglove.Schema(name=type_name, encoding="ros2msg", data=full_definition(type_name).encode())
         channel = self.channels[topic] = foxglove.Channel(topic, schema=schema, message_encoding="cdr")
         fast = any(topic == self.resolve_topic_name(t) for t in FAST)
-        counts = self.counts[topic] = Forwarded(self.params["decimation"] if fast else 1)
-        log, take = channel.log, counts.take
+        counts = self.counts[topic] = Served(self.params["decimation"] if fast else 1)
+        log, take, account = channel.log, counts.take, self.completeness.add
+        state = topic == self.completeness.state_topic
 
         def on_message(data, info):
-            if take(info.get("publication_sequence_number") or 0, bytes(info.get("publisher_gid", b"") or b"")):
+            account(topic, info.get("publication_sequence_number") or 0, state_stamp(data) if state else None)
+            if take():
                 counts.served += 1
                 log(data, log_time=info.get("received_timestamp") or time.time_ns())
         from . import topics
@@ -142,13 +143,16 @@ class LiveView(Node):
             topics.serve(sub, self.callbacks[topic])
 
     def summary(self):
-        """One line per topic: received, served, left out by decimation, lost on the way."""
+        """One line per topic: received, served, left out by decimation, lost on the way (the
+        recorder's accounting, ``logs.completeness``: before the first message taken, and gaps)."""
         lines = []
         for topic, c in self.counts.items():
+            account = self.completeness.topics.get(topic)
             decimated = c.received - c.served if c.every > 1 else 0
             lines.append(f"{topic}: received {c.received}, served {c.served}"
                          + (f", {decimated} left out (decimation {c.every})" if decimated else "")
-                         + f", lost {c.lost}")
+                         + (f", missing {account.missing} (before the first {account.before_first}, gaps "
+                            f"{account.gaps})" if account is not None else ", missing 0"))
         return lines
 
     def close(self, interrupted=False):
