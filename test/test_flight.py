@@ -198,8 +198,30 @@ def test_simulate_writes_true_measured_and_commanded_columns(tmp_path):
     assert np.array_equal(rows["theta_measured"], rows["theta"])  # only q is noisy
 
 
-def test_sweep_refuses_the_flight_models_by_name():
-    out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "sweep", "pd_noisy", "--samples", "4"],
-                         capture_output=True, text=True, timeout=60, cwd=ROOT)
+def test_sweep_members_with_every_model_on_equal_single_runs():
+    """The kernel steps the flight-like models as PlantSimulation does: members over Kd and the
+    models' seed equal pitch-sim simulate of their scenarios, and the seed is a sweep axis."""
+    from pitch_sim.sweep import space
+    from pitch_sim.sweep.run import recheck, run_sweep
+
+    sc = Scenario.from_yaml(config_path("pd_noisy"))
+    sweep = run_sweep(sc, [space.parse_axis("kd", "0.5,1,2"), space.parse_axis("seed", "1:3:3")], scheduler="sync")
+    assert sweep.size == 9
+    assert max(recheck(sweep, i) for i in range(9)) < 1e-12
+    assert len(set(np.round(sweep.results["iae"], 12))) == 9  # every seed and gain its own run
+    assert np.all(sweep.results["saturated"] >= 0.0)
+    kd = sweep.members["kd"]
+    np.testing.assert_allclose(sweep.results["y_final"], (1.0 - kd * 0.0087) / (2.0 + 4.0), rtol=1e-9)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--noise-seed", "uniform:0:10"], "--noise-seed='uniform:0:10' is invalid: takes whole values or a range"),
+    (["--actuator-delay-steps", "0:3:5"], "is invalid: must be whole numbers (first: 0.75)"),
+    (["--sensor-q-noise=-1,0"], "1 of 2 members fall outside [0, 1000] rad/s"),
+])
+def test_sweep_flight_flags_are_checked(args, message, tmp_path):
+    out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "sweep", "pd", "--duration", "3", "--no-plots",
+                          "--scheduler", "sync", "--out", str(tmp_path), *args], capture_output=True, text=True,
+                         timeout=120, cwd=ROOT)
     assert out.returncode == 2 and "Traceback" not in out.stderr
-    assert "actuator.delay_steps=10 is invalid: the sweep kernel runs the ideal loop only" in out.stderr
+    assert message in out.stderr, out.stderr

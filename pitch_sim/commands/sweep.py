@@ -13,7 +13,7 @@ def add_arguments(parser):
     axes = parser.add_argument_group("what varies", f"each flag takes {space.FORMS}; unset: the scenario's value")
     for name, (flag, node, _) in space.PARAMETERS.items():
         p = space.param(name)
-        axes.add_argument(f"--{flag}", dest=name, default=None, metavar="SWEEP",
+        axes.add_argument(f"--{flag}", dest=f"axis:{name}", default=None, metavar="SWEEP",
                           help=f"{node} {p.name}" + (f" [{p.unit}]" if p.unit else ""))
     parser.add_argument("--duration", type=float, default=None, help="override the run length [s]")
     parser.add_argument("--samples", type=int, default=1000, help="Monte Carlo draws (with a distribution); default 1000")
@@ -42,7 +42,8 @@ def main(args):
     scenario = Scenario.from_yaml(config_path(args.scenario))
     if args.duration is not None:
         scenario.duration = args.duration
-    axes = [space.parse_axis(name, getattr(args, name)) for name in space.PARAMETERS if getattr(args, name) is not None]
+    given = {name: getattr(args, f"axis:{name}") for name in space.PARAMETERS}
+    axes = [space.parse_axis(name, text) for name, text in given.items() if text is not None]
     conditions = parse_spec(args.spec)
     if not 0 <= args.seed < 2 ** 63:
         raise ParameterError("--seed", args.seed, "must be a whole number in [0, 2^63)")

@@ -20,7 +20,8 @@ from ..core.integrator import rk4_coefficients
 from ..response.evaluation import scenario_step
 from ..response.final_value import MODEL_CASES, SATURATED, model_equilibrium
 from ..response.metrics import ZERO_STEP_RTOL, step_window
-from . import kernel, space
+from ..core import flight
+from . import flight_kernel, kernel, space
 from .scheduler import compute_blocks
 
 #: Largest default block [members]: a few MB of parameters and results per task.
@@ -64,16 +65,11 @@ def base_values(scenario):
         values.update(dict.fromkeys(names, 0.0), moment_limit=math.inf, integral_limit=math.inf)
     else:
         values.update({n: getattr(c, n) for n in names})
+    values.update({**flight.defaults(), **scenario.flight})
     return values
 
 
 def _check(scenario, axes, members):
-    from ..core.flight import FlightModels
-    if FlightModels.from_params(scenario.flight, scenario.dt, probe=True) is not None:
-        name = sorted(k for k in scenario.flight if k != "seed")[0]
-        raise ParameterError(name, scenario.flight[name], "the sweep kernel runs the ideal loop only: the "
-                             "flight-like models (sensor, actuator, air) are not in it yet; run such a scenario "
-                             "with pitch-sim simulate or run, or study it with pitch-sim study noise/delay")
     if scenario.inputs.final_moment() is None:
         raise ParameterError("input.type", type(scenario.inputs).__name__.lower(),
                              "a sweep needs an input that ends constant, so that each member has a model "
@@ -100,11 +96,13 @@ def final_values(scenario, members, unit_final_moment):
     """``final_value.model_equilibrium`` of every member (the model branch of the final-value
     rule, the one every command uses); the input's final moment is magnitude × the unit
     profile's."""
+    final_moment = members["magnitude"] * unit_final_moment
+    if scenario.controller is not None:  # a gyro bias b reads as q + b: the law adds −Kd·b (final_value)
+        final_moment = final_moment - members["kd"] * members["sensor.q_bias"]
     return model_equilibrium(
         members["inertia"], members["damping"], members["stiffness"], members["dt"], members["kp"],
         members["kd"], members["ki"], members["theta_ref"], members["feedforward_stiffness"],
-        members["moment_limit"], members["integral_limit"], members["magnitude"] * unit_final_moment,
-        scenario.control_period)
+        members["moment_limit"], members["integral_limit"], final_moment, scenario.control_period)
 
 
 def pack(members, index, controlled, y_final, target, y_initial=None):
@@ -178,19 +176,29 @@ def _run(members, index, grid_args, controlled, y_final, target, y_initial, bloc
          progress):
     """Kernel results {field: (len(index),)} of the members at ``index``, in blocks per Δt."""
     blocks = []
+    models = flight_on(members)
     for dt, args in grid_args.items():
         mine = np.flatnonzero(members["dt"][index] == dt)
         size = block_members or _block_size(mine.size, scheduler, workers)
         for lo in range(0, mine.size, size):
             sub = mine[lo:lo + size]
-            blocks.append((sub, pack(members, index[sub], controlled, y_final, target,
-                                     None if y_initial is None else y_initial[sub]), args))
+            models_of = flight_kernel.pack_flight(members, index[sub], dt) if models else kernel.no_flight()
+            blocks.append((sub, (pack(members, index[sub], controlled, y_final, target,
+                                      None if y_initial is None else y_initial[sub]), models_of), args))
     outputs = compute_blocks(blocks, scheduler, workers, progress)
     results = {name: np.empty(index.size) for name in kernel.RESULTS}
     for (sub, _, _), out in zip(blocks, outputs):
         for name, row in kernel.R.items():
             results[name][sub] = out[row]
     return results
+
+
+def flight_on(members):
+    """True when any member has a flight-like model on (the kernel then steps the models); the
+    seed and the parameters that only shape a model switch none on."""
+    base = flight.defaults()
+    shaping = ("seed", "air.gust_length", "air.airspeed", "air.gust_moment")
+    return any(bool(np.any(members[n] != base[n])) for n in flight.NAMES if n not in shaping)
 
 
 def _block_size(members, scheduler, workers):
@@ -234,8 +242,12 @@ def member_scenario(sweep, index):
                                   feedforward_stiffness=m["feedforward_stiffness"], ki=m["ki"],
                                   integral_limit=m["integral_limit"])
     inputs = base.inputs if isinstance(base.inputs, Zero) else dataclasses.replace(base.inputs, magnitude=m["magnitude"])
+    defaults = flight.defaults()
+    models = {name: (int(m[name]) if isinstance(defaults[name], int) else m[name]) for name in flight.NAMES
+              if m[name] != defaults[name]}
     return dataclasses.replace(base, plant=PitchPlant(m["inertia"], m["damping"], m["stiffness"], base.plant.allow_unstable),
-                               inputs=inputs, controller=controller, theta0=m["theta0"], q0=m["q0"], dt=m["dt"])
+                               inputs=inputs, controller=controller, theta0=m["theta0"], q0=m["q0"], dt=m["dt"],
+                               flight=models)
 
 
 def simulate_member(sweep, index):

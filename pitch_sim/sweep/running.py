@@ -17,7 +17,7 @@ from numba import njit
 #: Rows of the result array.
 RESULTS = ("y_initial", "y_final", "step_size", "overshoot", "undershoot", "peak", "peak_time",
            "rise_time", "settling_time", "settled", "iae", "ise", "itae", "effort_abs", "effort_sq",
-           "effort_max", "zero_step", "max_abs_theta", "window_max", "window_min")
+           "effort_max", "zero_step", "max_abs_theta", "window_max", "window_min", "saturated")
 #: |z − level| below which a level decision is made with the exact z (z is O(1)).
 NEAR = 1e-12
 R = {name: i for i, name in enumerate(RESULTS)}

@@ -12,7 +12,9 @@ from . import kernel
 
 
 def _block(par, grid_args):
-    return kernel.run_block(par, *grid_args)
+    """One kernel call: ``par`` is (the member parameters, the flight arguments)."""
+    members, models = par
+    return kernel.run_block(members, *grid_args, *models)
 
 
 #: Local Dask schedulers (names as dask.compute takes them).

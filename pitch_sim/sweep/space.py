@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base.validation import ParameterError, shown
-from ..core import parameters
+from ..core import flight, parameters
 
 #: name -> (flag, node table, parameter name in that table).
 PARAMETERS = {
@@ -35,6 +35,10 @@ PARAMETERS = {
     "moment_limit": ("moment-limit", "controller", "moment_limit"),
     "integral_limit": ("integral-limit", "controller", "integral_limit"),
 }
+#: The flight-like models' plant parameters by the flag rule (sensor.q_noise -> --sensor-q-noise);
+#: the models' seed is --noise-seed (--seed seeds the sweep's own draws).
+PARAMETERS.update({name: ("noise-seed" if name == "seed" else name.replace(".", "-").replace("_", "-"), "plant", name)
+                   for name in flight.NAMES})
 FORMS = "VALUE, A,B,..., START:STOP:COUNT, normal:MEAN:STD or uniform:LOW:HIGH"
 #: Most values of one grid axis (the product of the axes is checked against the memory budget).
 MAX_AXIS = 1_000_000
@@ -86,6 +90,8 @@ def parse_axis(name, text):
             if name == "dt":
                 raise ParameterError(flag, text, "dt takes values or a range, not a distribution "
                                      "(each distinct dt is its own time grid)")
+            if isinstance(param(name).default, int):
+                raise ParameterError(flag, text, "takes whole values or a range, not a distribution")
             return Axis(name, distribution=kind, a=a, b=b)
         if len(parts) == 3:
             start, stop, count = float(parts[0]), float(parts[1]), parts[2]
@@ -154,6 +160,10 @@ def _check_range(axis, values):
     flag = "--" + PARAMETERS[axis.name][0]
     bad = ~np.isfinite(values) & ~np.isposinf(values) if p.high == math.inf else ~np.isfinite(values)
     bad |= (values < p.low) | (values > p.high)
+    if isinstance(p.default, int) and not isinstance(p.default, bool):
+        whole = np.isfinite(values) & (values == np.round(values))
+        if not whole.all():
+            raise ParameterError(flag, axis.describe(), f"must be whole numbers (first: {shown(values[np.argmax(~whole)])})")
     if bad.any():
         raise ParameterError(flag, axis.describe(),
                              f"{int(bad.sum())} of {values.size} members fall outside "

@@ -1,0 +1,67 @@
+"""The sweep kernel with the flight-like models on against the ideal loop, same run: ``run_sweep``
+(what ``pitch-sim sweep`` runs, every metric) of a Kp × Kd map and of a Monte Carlo over the
+models' seed, for ``pd`` (ideal) and ``pd_noisy`` (sensor noise, bias and walk, quantization,
+2 + 10 steps of delay, servo lag and rate limit, Dryden gusts: every model on).
+
+    .venv/bin/python bench/sweep_flight.py [--repeat 3] [--out FILE]
+
+Rates are traj-steps/s = members × steps / wall time, the best of ``--repeat`` runs; the ratio
+is pd_noisy's rate over pd's in the same configuration (issue 19's target: ≥ 0.5).
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from pitch_sim.base.resources import config_path  # noqa: E402
+from pitch_sim.core.scenario import Scenario  # noqa: E402
+from pitch_sim.sweep import kernel, space  # noqa: E402
+from pitch_sim.sweep.run import run_sweep  # noqa: E402
+
+
+def best(scenario, axes, samples, scheduler, repeat):
+    rates = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        result = run_sweep(scenario, axes, samples=samples, scheduler=scheduler, workers=2)
+        wall = time.perf_counter() - start
+        rates.append(result.traj_steps / wall)
+    return max(rates), result.size
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    kernel.compile_now()
+    cases = (("gain map Kp 0:20:100 × Kd 0.2:10:100", [space.parse_axis("kp", "0:20:100"),
+                                                      space.parse_axis("kd", "0.2:10:100")], 1),
+             ("Monte Carlo, 10,000 noise seeds", [space.parse_axis("seed", "0:9999:10000")], 1))
+    rows = []
+    for label, axes, samples in cases:
+        for scheduler, where in (("sync", "1 core"), ("threads", "2 threads")):
+            ideal_rate, size = best(Scenario.from_yaml(config_path("pd")), axes, samples, scheduler, args.repeat)
+            noisy_rate, _ = best(Scenario.from_yaml(config_path("pd_noisy")), axes, samples, scheduler, args.repeat)
+            rows.append((label, where, size, ideal_rate, noisy_rate))
+            print(rows[-1], flush=True)
+    lines = ["# Sweep kernel with the flight-like models on", "", __doc__.split("\n\n")[0].replace("\n", " "), "",
+             f"    .venv/bin/python bench/sweep_flight.py --repeat {args.repeat}", "",
+             "| sweep | where | members × 6000 steps | pd (ideal) [M traj-steps/s] | pd_noisy (every model) "
+             "[M traj-steps/s] | ratio |", "| --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {label} | {where} | {size:,} | {a / 1e6:.1f} | {b / 1e6:.1f} | {b / a:.2f} |"
+              for label, where, size, a, b in rows]
+    lines += ["", "With the models off (pd) the seed axis changes nothing; pd's Monte Carlo row is the same loop "
+                  "10,000 times. 2-core Zen 1 machine, nothing else running."]
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
