@@ -3,8 +3,10 @@
 Table columns: ``member`` (flat index, C order over the grid shape), the value of every
 swept parameter (SI units, names as in ``space.PARAMETERS``), ``stable``,
 ``final_value_source`` (model, or none), ``final_value_case`` (``final_value.MODEL_CASES``),
-``saturated_equilibrium``, ``meets_spec`` and the metric fields of ``StepMetrics`` (NaN where a
-metric does not exist: not settled, unstable or zero step).
+``saturated_equilibrium``, ``meets_spec``, the metric fields of ``StepMetrics`` (NaN where a
+metric does not exist: not settled, unstable or zero step), and the metrics that mean something
+under noise: ``rms_error`` = √(ISE/T) [rad], ``rms_moment`` = √(∫u²dt/T) [N·m] over the window
+T, and ``saturated`` [% of the window's steps at the moment limit].
 """
 
 import json
@@ -17,7 +19,7 @@ from .spec import SUMMARY_METRICS
 
 METRIC_COLUMNS = ("y_initial", "y_final", "step_size", "steady_state_error", "overshoot", "undershoot",
                   "peak", "peak_time", "rise_time", "settling_time", "settled", "iae", "ise", "itae",
-                  "effort_abs", "effort_sq", "effort_max", "step")
+                  "effort_abs", "effort_sq", "effort_max", "rms_error", "rms_moment", "saturated", "step")
 
 
 def columns(sweep, ok):

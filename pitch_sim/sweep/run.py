@@ -164,6 +164,9 @@ def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers
     results["step"] = (results["zero_step"] == 0.0) & np.isfinite(y_final)
     del results["zero_step"], results["window_max"], results["window_min"]
     results["steady_state_error"] = (members["theta_ref"] - y_final) if controlled else np.full_like(y_final, np.nan)
+    window = scenario.duration - t_step  # RMS over the window of the error integrals and the effort sums
+    results["rms_error"] = np.sqrt(results["ise"] / window)
+    results["rms_moment"] = np.sqrt(results["effort_sq"] / window)
     results["stable"] = model["rho"] <= 1.0 - STABILITY_MARGIN
     results["final_value_source"] = np.where(np.isfinite(y_final), "model", "none").astype(object)
     results["final_value_case"] = np.asarray(MODEL_CASES, dtype=object)[model["case"]]

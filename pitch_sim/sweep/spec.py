@@ -22,12 +22,14 @@ DEFAULT_OBJECTIVE = "settling_time"
 ALIASES = {"settling": "settling_time", "rise": "rise_time", "peak_moment": "effort_max",
            "os": "overshoot", "sse": "steady_state_error"}
 METRICS = ("overshoot", "undershoot", "peak", "peak_time", "rise_time", "settling_time", "iae", "ise",
-           "itae", "effort_abs", "effort_sq", "effort_max", "steady_state_error", "y_final")
+           "itae", "effort_abs", "effort_sq", "effort_max", "steady_state_error", "y_final", "rms_error",
+           "rms_moment", "saturated")
 OPS = {"<=": operator.le, "<": operator.lt, ">=": operator.ge, ">": operator.gt}
 #: Percentiles in the summary, and the metrics they are taken of.
 PERCENTILES = (5, 50, 95)
 SUMMARY_METRICS = (("overshoot", "overshoot [%]"), ("settling_time", "settling time [s]"),
-                   ("effort_max", "peak moment [N·m]"))
+                   ("effort_max", "peak moment [N·m]"), ("rms_error", "RMS error [rad]"),
+                   ("rms_moment", "RMS moment [N·m]"), ("saturated", "saturated [% of the window]"))
 
 
 def metric_name(text, what="--spec"):
