@@ -18,6 +18,8 @@ from statistics import median
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "test"))
+
+from report import header, publish  # noqa: E402  (bench/report.py)
 CHECK = re.compile(r"max \|θ_ros − θ_offline\| = (\S+) rad over (\d+) states; (\d+) steps in (\S+) s wall \(([\d,]+) steps/s\)")
 
 
@@ -133,18 +135,15 @@ def main():
             rows.append((scenario, layout, median(plain), median(other), median(watched),
                          median(watched) / median(other), ", ".join(sorted(deviations)), received // args.repeat))
             print(rows[-1], flush=True)
-    lines = ["# Lockstep with live_view attached", "", __doc__.split("\n\n")[0].replace("\n", " "), "",
-             f"    .venv/bin/python bench/live_view.py --duration {args.duration:g} --repeat {args.repeat}", "",
-             "| scenario | layout | steps/s alone | with a plain rclpy subscriber process | with live_view + client | "
+    lines = header("Lockstep with live_view attached", __doc__,
+                   f".venv/bin/python bench/live_view.py --duration {args.duration:g} --repeat {args.repeat}")
+    lines += ["| scenario | layout | steps/s alone | with a plain rclpy subscriber process | with live_view + client | "
              "live_view / plain subscriber | max \\|θ_ros − θ_offline\\| | messages the client received per run |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     lines += [f"| {s} | {lay} | {a:,.0f} | {o:,.0f} | {b:,.0f} | {r:.2f} | {d} | {n:,} |"
               for s, lay, a, o, b, r, d, n in rows]
     lines += ["", f"Medians of {args.repeat} alternated runs of {args.duration:g} s simulated each, 2-core machine."]
-    text = "\n".join(lines)
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
+    publish(lines, args.out)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from report import header, publish  # noqa: E402  (bench/report.py)
+
 
 def main():
     from pitch_sim.core.delayed_loop import FlightLoop
@@ -33,9 +35,9 @@ def main():
     parser.add_argument("--member-duration", type=float, default=50.0)
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
-    lines = ["# Lyapunov prediction against Monte Carlo members", "", __doc__.split("\n\n")[0].replace("\n", " "), "",
-             f"    .venv/bin/python bench/noise_mc.py --members {args.members} --member-duration {args.member_duration:g}",
-             "", "| noises | predicted σ_θ [rad] | error after 1 / 10 / 100 / all members | members until within 1 % "
+    lines = header("Lyapunov prediction against Monte Carlo members", __doc__,
+                   f".venv/bin/python bench/noise_mc.py --members {args.members} --member-duration {args.member_duration:g}")
+    lines += ["| noises | predicted σ_θ [rad] | error after 1 / 10 / 100 / all members | members until within 1 % "
              "(and stays) | standard error there | seconds per member |", "| --- | --- | --- | --- | --- | --- |"]
     for label, only in (("gyro noise only (σ_q = 1.07e-2 rad/s)", ("seed", "sensor.q_noise")),
                         ("every noise of pd_noisy", None)):
@@ -62,10 +64,7 @@ def main():
         print(lines[-1], flush=True)
     lines += ["", f"Members of {args.member_duration:g} s after a 20 s transient, Δt = 1 ms; the bias and its walk are "
                   "left out (no stationary covariance), quantization counted as white noise δ²/12 in the prediction."]
-    text = "\n".join(lines)
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
+    publish(lines, args.out)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from report import header, publish  # noqa: E402  (bench/report.py)
+
 from pitch_sim.base.resources import config_path  # noqa: E402
 from pitch_sim.core.scenario import Scenario  # noqa: E402
 from pitch_sim.sweep import kernel, space  # noqa: E402
@@ -49,18 +51,15 @@ def main():
             noisy_rate, _ = best(Scenario.from_yaml(config_path("pd_noisy")), axes, samples, scheduler, args.repeat)
             rows.append((label, where, size, ideal_rate, noisy_rate))
             print(rows[-1], flush=True)
-    lines = ["# Sweep kernel with the flight-like models on", "", __doc__.split("\n\n")[0].replace("\n", " "), "",
-             f"    .venv/bin/python bench/sweep_flight.py --repeat {args.repeat}", "",
-             "| sweep | where | members × 6000 steps | pd (ideal) [M traj-steps/s] | pd_noisy (every model) "
+    lines = header("Sweep kernel with the flight-like models on", __doc__,
+                   f".venv/bin/python bench/sweep_flight.py --repeat {args.repeat}")
+    lines += ["| sweep | where | members × 6000 steps | pd (ideal) [M traj-steps/s] | pd_noisy (every model) "
              "[M traj-steps/s] | ratio |", "| --- | --- | --- | --- | --- | --- |"]
     lines += [f"| {label} | {where} | {size:,} | {a / 1e6:.1f} | {b / 1e6:.1f} | {b / a:.2f} |"
               for label, where, size, a, b in rows]
     lines += ["", "With the models off (pd) the seed axis changes nothing; pd's Monte Carlo row is the same loop "
                   "10,000 times. 2-core Zen 1 machine, nothing else running."]
-    text = "\n".join(lines)
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
+    publish(lines, args.out)
 
 
 if __name__ == "__main__":
