@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def test_noisy_run_equals_the_engine_and_logs_truth_and_measurement(layout, tmp_path):
     log = tmp_path / "noisy.mcap"
     out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd_noisy", "--record", str(log),
+                          "--out", str(tmp_path / "run"), "--no-plots",
                           "--domain", str(DOMAIN_ID), *(["--composed"] if layout == "composed" else [])],
                          capture_output=True, text=True, timeout=180, cwd=tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
@@ -36,6 +37,10 @@ def test_noisy_run_equals_the_engine_and_logs_truth_and_measurement(layout, tmp_
     np.testing.assert_array_equal(measured["velocity"], offline.q_measured)
     np.testing.assert_array_equal(truth["effort"][1:], offline.moment[:-1])  # the applied moment
     np.testing.assert_array_equal(recorded.columns("/pitch/moment")["data"][:6000], offline.command[:6000])
+    ran = np.genfromtxt(tmp_path / "run" / "trajectory.csv", delimiter=",", names=True)
+    np.testing.assert_array_equal(ran["theta"], offline.theta)  # the truth, collected from pitch/truth
+    np.testing.assert_array_equal(ran["theta_measured"], offline.theta_measured)
+    np.testing.assert_array_equal(ran["q_measured"], offline.q_measured)
     analyzed = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "analyze", str(log), "--out",
                                str(tmp_path / "a"), "--no-plots"], capture_output=True, text=True, timeout=120,
                               cwd=tmp_path)

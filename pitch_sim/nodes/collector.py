@@ -35,10 +35,13 @@ class Collector(Node):
         self.diagnostics = {}
         self.state_sub = self.create_subscription(JointState, topic, self._on_state,
                                                   topics.observer_qos(depth), raw=True)
-        # Collecting the truth, it also subscribes pitch/state (depth 1, discarded) to be counted
-        # among the subscribers the plant waits for.
-        self.counted_sub = (self.create_subscription(JointState, topics.STATE, lambda data: None, topics.qos(1),
-                                                     raw=True) if topic != topics.STATE else None)
+        # Collecting the truth, it also subscribes pitch/state, the measurement, which counts it
+        # among the subscribers the plant waits for and gives the run's measured columns.
+        self.measured = []
+        self._take_measured = lambda data, info: self.measured.append(data)
+        self.counted_sub = (self.create_subscription(JointState, topics.STATE, self.measured.append,
+                                                     topics.observer_qos(depth), raw=True)
+                            if topic != topics.STATE else None)
         self.diagnostics_sub = self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                                         self._on_diagnostics, topics.observer_qos(10))
         self._take_state = lambda data, info: self._on_state(data)
@@ -78,24 +81,23 @@ class Collector(Node):
         """(stamp [ns], θ, q, effort) arrays of the states received (cached)."""
         if self._decoded is not None and len(self._decoded[0]) == len(self.states):
             return self._decoded
-        states = self.states
-        layout = joint_state_layout(states[0]) if states else None
-        layout = layout if layout is not None and layout[2] == [topics.JOINT] else None
-        size = len(states[0]) if states else 0
-        if layout is not None and all(len(d) == size for d in states):
-            rows = np.frombuffer(b"".join(states), np.uint8).reshape(len(states), size)
-            offsets = layout[0]
-
-            def column(name, dtype):
-                start = offsets[name]
-                return rows[:, start:start + np.dtype(dtype).itemsize].copy().view(dtype).ravel()
-            stamps = column("sec", "<i4").astype(np.int64) * 1_000_000_000 + column("nanosec", "<u4")
-            self._decoded = (stamps, column("position", "<f8"), column("velocity", "<f8"), column("effort", "<f8"))
-        else:
-            msgs = [topics.from_state(deserialize_message(d, JointState)) for d in states]
-            t, theta, q, effort = (np.array(c, float) for c in zip(*msgs)) if msgs else [np.empty(0)] * 4
-            self._decoded = (np.rint(t * 1e9).astype(np.int64), theta, q, effort)
+        self._decoded = decode_states(self.states)
         return self._decoded
+
+    def trajectory(self):
+        """The received states as an engine Trajectory (module doc), with the measured state
+        (pitch/state) in its own columns when the collected states are the truth."""
+        stamps, theta, q, effort = self.decode()
+        moment = np.append(effort[1:], math.nan) if effort.size else effort
+        measured_theta = measured_q = None
+        if self.counted_sub is not None and self.measured:
+            m_stamps, m_theta, m_q, _ = decode_states(self.measured)
+            where = np.minimum(np.searchsorted(m_stamps, stamps), m_stamps.size - 1)
+            found = m_stamps[where] == stamps
+            measured_theta = np.where(found, m_theta[where], np.nan)
+            measured_q = np.where(found, m_q[where], np.nan)
+        return Trajectory(stamps.astype(float) / 1e9, theta, q, moment, measured_theta, measured_q)
+
 
     def _on_diagnostics(self, msg):
         values = plant_values(msg, self.plant_node)
@@ -106,7 +108,7 @@ class Collector(Node):
         """Composed layout: take the states already delivered (diagnostics come by the executor)."""
         topics.serve(self.state_sub, self._take_state)
         if self.counted_sub is not None:
-            topics.serve(self.counted_sub, lambda data, info: None)
+            topics.serve(self.counted_sub, self._take_measured)
 
     def last_step(self, dt):
         """Index n of the newest state received (None before the first)."""
@@ -114,8 +116,21 @@ class Collector(Node):
             return None
         return round(state_stamp(self.states[-1]) * 1e-9 / dt)
 
-    def trajectory(self):
-        """The received states as an engine Trajectory (module doc)."""
-        stamps, theta, q, effort = self.decode()
-        moment = np.append(effort[1:], math.nan) if effort.size else effort
-        return Trajectory(stamps.astype(float) / 1e9, theta, q, moment)
+
+def decode_states(states):
+    """(stamp [ns], θ, q, effort) arrays of serialized JointStates (module doc)."""
+    layout = joint_state_layout(states[0]) if states else None
+    layout = layout if layout is not None and layout[2] == [topics.JOINT] else None
+    size = len(states[0]) if states else 0
+    if layout is not None and all(len(d) == size for d in states):
+        rows = np.frombuffer(b"".join(states), np.uint8).reshape(len(states), size)
+        offsets = layout[0]
+
+        def column(name, dtype):
+            start = offsets[name]
+            return rows[:, start:start + np.dtype(dtype).itemsize].copy().view(dtype).ravel()
+        stamps = column("sec", "<i4").astype(np.int64) * 1_000_000_000 + column("nanosec", "<u4")
+        return stamps, column("position", "<f8"), column("velocity", "<f8"), column("effort", "<f8")
+    msgs = [topics.from_state(deserialize_message(d, JointState)) for d in states]
+    t, theta, q, effort = (np.array(c, float) for c in zip(*msgs)) if msgs else [np.empty(0)] * 4
+    return np.rint(t * 1e9).astype(np.int64), theta, q, effort
