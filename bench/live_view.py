@@ -1,5 +1,6 @@
-"""Lockstep speed with live_view attached: ``pitch-sim run pd`` (both layouts) with and without a
-live_view process on the domain whose Foxglove WebSocket client (this process) subscribes to
+"""Lockstep speed with live_view attached: ``pitch-sim run pd`` (both layouts) alone, with a
+live_view process on the domain that no client watches, with a plain rclpy subscriber of the
+same topics, and with live_view whose Foxglove WebSocket client (this process) subscribes to
 every channel, alternated, same run; and the same for pd_noisy (pitch/truth too). Reads each
 run's own self-check line (steps/s of the plant, and max |θ_ros − θ_offline|, which must stay 0).
 
@@ -110,7 +111,7 @@ def main():
     rows = []
     for scenario in ("pd", "pd_noisy"):
         for composed in (False, True):
-            plain, watched, other, deviations, received = [], [], [], set(), 0
+            plain, watched, other, idle, deviations, received = [], [], [], [], set(), 0
             for _ in range(args.repeat):
                 rate, dev = run(scenario, args.duration, args.domain, composed)
                 plain.append(rate)
@@ -122,6 +123,13 @@ def main():
                     baseline.close()
                 other.append(rate)
                 deviations.add(dev)
+                viewer = Viewer(args.domain, subscribe=False)  # running, nobody watching
+                try:
+                    rate, dev = run(scenario, args.duration, args.domain, composed)
+                finally:
+                    viewer.close()
+                idle.append(rate)
+                deviations.add(dev)
                 viewer = Viewer(args.domain)
                 try:
                     rate, dev = run(scenario, args.duration, args.domain, composed)
@@ -132,7 +140,7 @@ def main():
                 watched.append(rate)
                 deviations.add(dev)
             layout = "composed" if composed else "processes"
-            rows.append((scenario, layout, median(plain), median(other), median(watched),
+            rows.append((scenario, layout, median(plain), median(idle), median(other), median(watched),
                          median(watched) / median(other), ", ".join(sorted(deviations)), received // args.repeat))
             print(rows[-1], flush=True)
     lines = header("Lockstep with live_view attached", __doc__,

@@ -8,8 +8,9 @@ of encoding ``cdr`` whose schema is the ROS 2 message definition (``ros2msg``, t
 recorder stores), so nothing is decoded or re-encoded per message; with no client subscribed to
 a channel nothing is sent.
 
-Pacing: the plant never counts ``live_view`` among the subscribers it waits for before its first
-step. The subscriptions are volatile and, by default, reliable, as foxglove_bridge subscribes to
+Cost: a topic is subscribed only while a client watches its channel, so a viewer nobody looks at
+costs the loop nothing. Pacing: the plant never counts ``live_view`` among the subscribers it
+waits for before its first step. The subscriptions are volatile and, by default, reliable, as foxglove_bridge subscribes to
 reliable publishers: the DDS layer acknowledges a sample when it arrives in the reader's
 keep-last history, not when this node takes it, so a busy viewer does not slow a lockstep loop
 (only a viewer *process* that stops answering, e.g. SIGSTOP, would, once ``qos_depth`` of the
@@ -79,7 +80,8 @@ class LiveView(Node):
         from . import topics
 
         self.params = ParameterSet(self, parameters.LIVE_VIEW, lambda values, changed: None)
-        self.channels, self.counts, self.subs, self.callbacks = {}, {}, {}, {}
+        self.channels, self.counts, self.subs, self.callbacks, self.types = {}, {}, {}, {}, {}
+        self._watchers, self._watch_lock = {}, threading.Lock()
         self.completeness = Completeness(self.resolve_topic_name(topics.STATE))
         self.offered = {}  # '/plant.kp' -> value, from the announcements
         ns = self.get_namespace().rstrip("/")
@@ -130,16 +132,38 @@ class LiveView(Node):
             if take():
                 counts.served += 1
                 log(data, log_time=info.get("received_timestamp") or time.time_ns())
-        from . import topics
-        qos = (topics.observer_qos(10) if topic == self.resolve_topic_name(topics.PARAMETERS)  # (announced once)
-               else viewer_qos(self.params["reliability"], self.params["qos_depth"]))
-        self.subs[topic] = self.create_subscription(message_class(type_name), topic, on_message, qos, raw=True)
         self.callbacks[topic] = on_message
+        self.types[topic] = type_name
+
+    def _follow(self, topic, watched):
+        """Subscribe to ``topic`` while a client watches its channel, and only then: a loop nobody
+        watches pays nothing for the viewer (its writers have no reader to deliver to)."""
+        from . import topics
+        if watched and topic not in self.subs:
+            qos = (topics.observer_qos(10) if topic == self.resolve_topic_name(topics.PARAMETERS)  # (announced once)
+                   else viewer_qos(self.params["reliability"], self.params["qos_depth"]))
+            self.subs[topic] = self.create_subscription(message_class(self.types[topic]), topic, self.callbacks[topic],
+                                                        qos, raw=True)
+        elif not watched and topic in self.subs:
+            sub = self.subs.pop(topic)
+            topics.serve(sub, self.callbacks[topic])  # (what was delivered still goes out)
+            self.destroy_subscription(sub)
+
+    def watch(self, topic, change):
+        """A client subscribed (+1) to or left (−1) the channel of ``topic`` (a server thread)."""
+        with self._watch_lock:
+            self._watchers[topic] = self._watchers.get(topic, 0) + change
 
     def serve(self):
-        """Take every message already delivered, per topic, without an executor turn (``topics.Observer``)."""
+        """Follow the clients' subscriptions, then take every message already delivered, per topic,
+        without an executor turn (``topics.Observer``)."""
         from . import topics
-        for topic, sub in self.subs.items():
+        with self._watch_lock:
+            watched = {topic: n > 0 for topic, n in self._watchers.items()}
+        for topic, on in watched.items():
+            if on != (topic in self.subs):
+                self._follow(topic, on)
+        for topic, sub in list(self.subs.items()):
             topics.serve(sub, self.callbacks[topic])
 
     def summary(self):
@@ -272,6 +296,12 @@ def Listener(view):
     from foxglove.websocket import ServerListener
 
     class _Listener(ServerListener):
+        def on_subscribe(self, client, channel):
+            view.watch(channel.topic, +1)
+
+        def on_unsubscribe(self, client, channel):
+            view.watch(channel.topic, -1)
+
         def on_get_parameters(self, client, param_names, request_id=None):
             return view.get_offered(param_names)
 
@@ -291,6 +321,7 @@ def observe(node, executor, stop):
     observer = topics.Observer(node, lambda: node.subs.values(), node.serve)
     while not stop.requested and rclpy.ok():
         observer.spin(executor, 0.1)
+        node.serve()  # (also when nothing is subscribed yet: a client may have come)
 
 
 def main(args=None):
