@@ -100,6 +100,19 @@ class PlainSubscriber:
         self.proc.wait(20)
 
 
+def write(rows, args):
+    """The result page of ``rows`` (see main)."""
+    lines = header("Lockstep with live_view attached", __doc__,
+                   f".venv/bin/python bench/live_view.py --duration {args.duration:g} --repeat {args.repeat}")
+    lines += ["| scenario | layout | steps/s alone | with live_view, no client | with a plain rclpy subscriber process | "
+              "with live_view + client | live_view + client / plain subscriber | max \\|θ_ros − θ_offline\\| | "
+              "messages the client received per run |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {s} | {lay} | {a:,.0f} | {i:,.0f} | {o:,.0f} | {b:,.0f} | {r:.2f} | {d} | {n:,} |"
+              for s, lay, a, i, o, b, r, d, n in rows]
+    lines += ["", f"Medians of {args.repeat} alternated runs of {args.duration:g} s simulated each, 2-core machine."]
+    publish(lines, args.out)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=20.0)
@@ -143,15 +156,7 @@ def main():
             rows.append((scenario, layout, median(plain), median(idle), median(other), median(watched),
                          median(watched) / median(other), ", ".join(sorted(deviations)), received // args.repeat))
             print(rows[-1], flush=True)
-    lines = header("Lockstep with live_view attached", __doc__,
-                   f".venv/bin/python bench/live_view.py --duration {args.duration:g} --repeat {args.repeat}")
-    lines += ["| scenario | layout | steps/s alone | with a plain rclpy subscriber process | with live_view + client | "
-             "live_view / plain subscriber | max \\|θ_ros − θ_offline\\| | messages the client received per run |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    lines += [f"| {s} | {lay} | {a:,.0f} | {o:,.0f} | {b:,.0f} | {r:.2f} | {d} | {n:,} |"
-              for s, lay, a, o, b, r, d, n in rows]
-    lines += ["", f"Medians of {args.repeat} alternated runs of {args.duration:g} s simulated each, 2-core machine."]
-    publish(lines, args.out)
+    write(rows, args)
 
 
 if __name__ == "__main__":

@@ -61,9 +61,11 @@ def test_a_client_receives_every_message_of_a_realtime_run(processes, tmp_path):
     client.close()
     logged = read_log(record)
     states = [deserialize_message(payload, JointState) for _, payload in client.messages["/pitch/state"]]
+    time.sleep(0.5)  # the client left: the viewer unsubscribes and keeps serving
     view.send_signal(2)
-    view.wait(20)
-    summary = log.read_text()  # its own account: received, served, lost per topic
+    assert view.wait(20) == 0
+    summary = log.read_text()  # its own account: received, served, missing per topic
+    assert "Traceback" not in summary, summary
     assert "/pitch/state: received 2001, served 2001, missing 0 (before the first 0, gaps 0)" in summary, summary
     np.testing.assert_array_equal([m.position[0] for m in states], logged.columns("/pitch/state")["position"])
     assert [round(m.header.stamp.sec * 1e9 + m.header.stamp.nanosec) for m in states] == \
@@ -93,7 +95,7 @@ def test_parameters_and_pause_through_the_viewer(processes):
 
 
 def test_a_lockstep_run_with_the_viewer_attached_equals_the_engine(processes, tmp_path):
-    _, port, log = start_view(processes)
+    view, port, log = start_view(processes)
     client = connect(port, ["/pitch/state", "/pitch/moment"])
     run = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--domain", str(DOMAIN_ID)],
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
@@ -103,7 +105,13 @@ def test_a_lockstep_run_with_the_viewer_attached_equals_the_engine(processes, tm
     assert "max |θ_ros − θ_offline| = 0 rad over 6001 states" in out
     client.pump(1.0)
     client.close()
-    assert client.messages.get("/pitch/state")  # it watched (best effort: counted, never waited for)
+    assert client.messages.get("/pitch/state")  # it watched (counted, never waited for)
+    for _ in range(3):  # clients come and go while the viewer runs
+        again = connect(port, ["/pitch/state", "/clock"])
+        again.close()
+    time.sleep(0.5)
+    view.send_signal(2)
+    assert view.wait(20) == 0 and "Traceback" not in log.read_text(), log.read_text()
 
 
 def test_a_port_in_use_is_one_line_and_exit_2(processes):

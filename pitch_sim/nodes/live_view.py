@@ -10,8 +10,8 @@ a channel nothing is sent.
 
 Cost: a topic is subscribed only while a client watches its channel, so a viewer nobody looks at
 costs the loop nothing. Pacing: the plant never counts ``live_view`` among the subscribers it
-waits for before its first step. The subscriptions are volatile and, by default, reliable, as foxglove_bridge subscribes to
-reliable publishers: the DDS layer acknowledges a sample when it arrives in the reader's
+waits for before its first step. The subscriptions are volatile and, by default, reliable, as
+foxglove_bridge subscribes to reliable publishers: the DDS layer acknowledges a sample when it arrives in the reader's
 keep-last history, not when this node takes it, so a busy viewer does not slow a lockstep loop
 (only a viewer *process* that stops answering, e.g. SIGSTOP, would, once ``qos_depth`` of the
 plant's samples are unacknowledged, for the plant's acknowledgement timeout). ``reliability:
@@ -21,14 +21,10 @@ silently: the publishers' sequence numbers show every message missing before the
 and every gap (the recorder's accounting, ``logs.completeness``), per topic in the summary on
 exit (``decimation`` leaves out messages on purpose and says so).
 
-The server also offers (Foxglove protocol capabilities) the live parameters of ``nodes`` as
-``/plant.kp``-style names, read from their ``pitch/parameters`` announcements and set through
-each node's own ``set_parameters`` service (the same validation as ``ros2 param set``; a
-refusal comes back as a status message with the node's reason), and the services
-``pitch/reset`` and ``pitch/pause`` (JSON requests ``{}`` and ``{"data": true}``).
+The server also offers the live parameters of ``nodes`` and the services ``pitch/reset`` and
+``pitch/pause``, through the nodes' own validation (``viewer_controls``).
 """
 
-import json
 import threading
 import time
 
@@ -41,14 +37,13 @@ from ..logs.completeness import Completeness, state_stamp
 from .ros_params import ParameterSet
 from .spin import spin_node
 from .topic_finder import contract_type, message_class
+from .viewer_controls import ViewerControls
 
 #: Topics served decimated.
 FAST = ("pitch/state", "pitch/truth", "pitch/moment", "/clock")
 #: Messages the server queues per client before it drops (a viewer that stalls for a few seconds
 #: of a 1 kHz loop catches up).
 BACKLOG = 20000
-#: Wall time [s] a parameter set or service call through ROS may take.
-CALL_TIMEOUT = 3.0
 
 
 def viewer_qos(reliability, depth):
@@ -75,27 +70,23 @@ class LiveView(Node):
 
     def __init__(self, **kwargs):
         super().__init__("live_view", **kwargs)
-        from std_msgs.msg import String
-
         from . import topics
 
         self.params = ParameterSet(self, parameters.LIVE_VIEW, lambda values, changed: None)
         self.channels, self.counts, self.subs, self.callbacks, self.types = {}, {}, {}, {}, {}
         self._watchers, self._watch_lock = {}, threading.Lock()
         self.completeness = Completeness(self.resolve_topic_name(topics.STATE))
-        self.offered = {}  # '/plant.kp' -> value, from the announcements
         ns = self.get_namespace().rstrip("/")
-        self.nodes = [n if n.startswith("/") else f"{ns}/{n}" for n in self.params["nodes"]]
-        self._ros_clients = {}
+        self.controls = ViewerControls(self, [n if n.startswith("/") else f"{ns}/{n}" for n in self.params["nodes"]])
         try:
             self.server = self._start_server()
         except RuntimeError as exc:  # (the SDK's FoxgloveError: the port is taken, the address not ours)
             raise ParameterError("port", self.params["port"], f"cannot serve on {self.params['host']}: "
                                  f"{str(exc).replace('FoxgloveError: ', '')}") from None
+        self.controls.server = self.server
         self.port = self.server.port
         for topic in self.params["topics"]:
             self._subscribe(self.resolve_topic_name(topic))
-        self.create_subscription(String, topics.PARAMETERS, self._on_announcement, topics.observer_qos(10))
         every = self.params["decimation"]
         rate = "every message" if every == 1 else f"every {every}th message of {', '.join(FAST)} (1 kHz -> {1000 / every:g} Hz)"
         self.get_logger().info(f"serving {', '.join(self.channels)} on ws://{self.params['host']}:{self.port} "
@@ -108,7 +99,7 @@ class LiveView(Node):
         return foxglove.start_server(
             name="pitch_sim", host=self.params["host"], port=self.params["port"],
             capabilities=[Capability.Parameters, Capability.Services], server_listener=Listener(self),
-            supported_encodings=["json"], services=self._viewer_services(), message_backlog_size=BACKLOG)
+            supported_encodings=["json"], services=self.controls.services(), message_backlog_size=BACKLOG)
 
     # topics ----------------------------------------------------------------------------------
     def _subscribe(self, topic):
@@ -154,16 +145,19 @@ class LiveView(Node):
         with self._watch_lock:
             self._watchers[topic] = self._watchers.get(topic, 0) + change
 
-    def serve(self):
-        """Follow the clients' subscriptions, then take every message already delivered, per topic,
-        without an executor turn (``topics.Observer``)."""
-        from . import topics
+    def follow_clients(self):
+        """Subscribe to the topics clients now watch, unsubscribe from the others (between two
+        rounds of the observer, never while its wait set holds the subscriptions)."""
         with self._watch_lock:
             watched = {topic: n > 0 for topic, n in self._watchers.items()}
         for topic, on in watched.items():
             if on != (topic in self.subs):
                 self._follow(topic, on)
-        for topic, sub in list(self.subs.items()):
+
+    def serve(self):
+        """Take every message already delivered, per topic, without an executor turn (``topics.Observer``)."""
+        from . import topics
+        for topic, sub in self.subs.items():
             topics.serve(sub, self.callbacks[topic])
 
     def summary(self):
@@ -184,113 +178,6 @@ class LiveView(Node):
             self.get_logger().info(line)
         self.server.stop()
 
-    # parameters ------------------------------------------------------------------------------
-    def _on_announcement(self, msg):
-        try:
-            data = json.loads(msg.data)
-        except ValueError:
-            return
-        node = data.get("node")
-        if node not in self.nodes or not isinstance(data.get("parameters"), dict):
-            return
-        table = {p.name: p for p in (parameters.PLANT if node.endswith("/plant") else parameters.CONTROLLER)}
-        changed = []
-        for name, value in data["parameters"].items():
-            p = table.get(name)
-            if p is None or not p.live or isinstance(value, list):
-                continue
-            key = f"{node}.{name}"
-            if self.offered.get(key) != value:
-                self.offered[key] = value
-                changed.append(key)
-        if changed:
-            self.server.publish_parameter_values([self._parameter(k) for k in changed])
-
-    def _parameter(self, key):
-        import foxglove
-        value = self.offered.get(key)
-        if isinstance(value, float) and value != value or value in (float("inf"), float("-inf")):
-            value = str(value)  # (JSON has no NaN or infinity)
-        return foxglove.Parameter(key, value=value)
-
-    def get_offered(self, names):
-        return [self._parameter(k) for k in (names or sorted(self.offered)) if k in self.offered]
-
-    def set_offered(self, requested):
-        """Set each parameter through its node's set_parameters service; the values in effect after."""
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.parameter import Parameter as RclpyParameter
-
-        for p in requested:
-            node, _, name = p.name.rpartition(".")
-            if node not in self.nodes:
-                self.server.publish_status(f"{p.name}: not a parameter of {', '.join(self.nodes)}", _error())
-                continue
-            value = p.get_value()
-            current = self.offered.get(p.name)
-            if isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)  # (a JSON number typed by the viewer keeps the declared type)
-            request = SetParameters.Request(parameters=[RclpyParameter(name, value=value).to_parameter_msg()])
-            result = self._call(SetParameters, f"{node}/set_parameters", request)
-            if result is None:
-                self.server.publish_status(f"{p.name}: {node} did not answer within {CALL_TIMEOUT:g} s", _error())
-            elif not result.results[0].successful:
-                self.server.publish_status(f"{p.name}: {result.results[0].reason}", _error())
-            else:
-                self.offered[p.name] = value
-        return self.get_offered([p.name for p in requested])
-
-    def _call(self, srv_type, name, request):
-        """Response of a ROS service call from a server thread (the executor answers it), or None."""
-        client = self._ros_clients.get(name)
-        if client is None:
-            client = self._ros_clients[name] = self.create_client(srv_type, name)
-        if not client.wait_for_service(timeout_sec=CALL_TIMEOUT):
-            return None
-        done = threading.Event()
-        future = client.call_async(request)
-        future.add_done_callback(lambda _: done.set())
-        return future.result() if done.wait(CALL_TIMEOUT) else None
-
-    # services --------------------------------------------------------------------------------
-    def _viewer_services(self):
-        import foxglove
-        from foxglove import MessageSchema, Schema, ServiceSchema
-        from std_srvs.srv import SetBool, Trigger
-
-        from . import topics
-
-        def schema(name, properties):
-            data = json.dumps({"type": "object", "properties": properties}).encode()
-            return MessageSchema(encoding="json", schema=Schema(name=name, encoding="jsonschema", data=data))
-
-        reply = schema("response", {"success": {"type": "boolean"}, "message": {"type": "string"}})
-        out = []
-        for topic, srv, request in ((topics.RESET, Trigger, {}), (topics.PAUSE, SetBool, {"data": {"type": "boolean"}})):
-            name = self.resolve_service_name(topic)
-            out.append(foxglove.Service(name, schema=ServiceSchema(srv.__name__, request=schema("request", request),
-                                                                   response=reply),
-                                        handler=self._service_handler(srv, name)))
-        return out
-
-    def _service_handler(self, srv_type, name):
-        def handle(request):
-            body = json.loads(request.payload or b"{}") if request.payload else {}
-            ros_request = srv_type.Request()
-            if hasattr(ros_request, "data"):
-                ros_request.data = bool(body.get("data", True))
-            result = self._call(srv_type, name, ros_request)
-            if result is None:
-                raise RuntimeError(f"{name} did not answer within {CALL_TIMEOUT:g} s")
-            return json.dumps({"success": result.success, "message": result.message}).encode()
-        return handle
-
-
-def _error():
-    from foxglove import StatusLevel
-    return StatusLevel.Error
-
-
 def Listener(view):
     """The Foxglove server's callbacks (its threads), handed to the node."""
     from foxglove.websocket import ServerListener
@@ -303,10 +190,10 @@ def Listener(view):
             view.watch(channel.topic, -1)
 
         def on_get_parameters(self, client, param_names, request_id=None):
-            return view.get_offered(param_names)
+            return view.controls.get(param_names)
 
         def on_set_parameters(self, client, parameters, request_id=None):
-            return view.set_offered(parameters)
+            return view.controls.set(parameters)
     return _Listener()
 
 
@@ -321,7 +208,7 @@ def observe(node, executor, stop):
     observer = topics.Observer(node, lambda: node.subs.values(), node.serve)
     while not stop.requested and rclpy.ok():
         observer.spin(executor, 0.1)
-        node.serve()  # (also when nothing is subscribed yet: a client may have come)
+        node.follow_clients()
 
 
 def main(args=None):
