@@ -10,8 +10,11 @@ a channel nothing is sent.
 
 Cost: a topic is subscribed only while a client watches its channel, so a viewer nobody looks at
 costs the loop nothing. Pacing: the plant never counts ``live_view`` among the subscribers it
-waits for before its first step. The subscriptions are volatile and, by default, reliable, as
-foxglove_bridge subscribes to reliable publishers: the DDS layer acknowledges a sample when it arrives in the reader's
+waits for before its first step. The subscriptions are, by default, reliable, as foxglove_bridge
+subscribes to reliable publishers, and transient local where the publishers offer it (the loop's
+writers do; pitch/reference and any volatile publisher: volatile), so a viewer whose side of a
+match comes late, or a client that connects mid-run, still gets the writers' history from the
+first message: the DDS layer acknowledges a sample when it arrives in the reader's
 keep-last history, not when this node takes it, so a busy viewer does not slow a lockstep loop
 (only a viewer *process* that stops answering, e.g. SIGSTOP, would, once ``qos_depth`` of the
 plant's samples are unacknowledged, for the plant's acknowledgement timeout). ``reliability:
@@ -46,11 +49,11 @@ FAST = ("pitch/state", "pitch/truth", "pitch/moment", "/clock")
 BACKLOG = 20000
 
 
-def viewer_qos(reliability, depth):
-    """Volatile keep-last ``depth``, reliable or best effort (module doc)."""
+def viewer_qos(reliability, depth, transient_local=False):
+    """Keep-last ``depth``, reliable or best effort, volatile or transient local (module doc)."""
     policy = ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT
-    return QoSProfile(reliability=policy, history=HistoryPolicy.KEEP_LAST, depth=int(depth),
-                      durability=DurabilityPolicy.VOLATILE)
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE
+    return QoSProfile(reliability=policy, history=HistoryPolicy.KEEP_LAST, depth=int(depth), durability=durability)
 
 
 class Served:
@@ -131,8 +134,11 @@ class LiveView(Node):
         watches pays nothing for the viewer (its writers have no reader to deliver to)."""
         from . import topics
         if watched and topic not in self.subs:
+            offered = {i.qos_profile.durability for i in self.get_publishers_info_by_topic(topic)}
+            history = (self.params["reliability"] == "reliable" and topic != self.resolve_topic_name(topics.REFERENCE)
+                       and DurabilityPolicy.VOLATILE not in offered)
             qos = (topics.observer_qos(10) if topic == self.resolve_topic_name(topics.PARAMETERS)  # (announced once)
-                   else viewer_qos(self.params["reliability"], self.params["qos_depth"]))
+                   else viewer_qos(self.params["reliability"], self.params["qos_depth"], history))
             self.subs[topic] = self.create_subscription(message_class(self.types[topic]), topic, self.callbacks[topic],
                                                         qos, raw=True)
         elif not watched and topic in self.subs:
