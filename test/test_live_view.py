@@ -78,11 +78,13 @@ def test_a_client_receives_every_message_of_a_realtime_run(processes, tmp_path):
 def test_parameters_and_pause_through_the_viewer(processes):
     processes.node("plant", params_file=CONFIG, params={"mode": "realtime", "duration": 0.0}, name="plant")
     processes.node("pd_controller", params_file=CONFIG, name="pd_controller")
+    for name in ("plant", "pd_controller"):  # (both announce their parameters once they are up)
+        assert wait_for(lambda: "ready" in (processes.tmp_path / f"{name}.log").read_text(errors="replace"), timeout=60)
     _, port, log = start_view(processes)
     client = connect(port, ["/pitch/state"])
     values = {}
     assert wait_for(lambda: values.update(client.get_parameters()) or "/pd_controller.kp" in values
-                    and "/plant.damping" in values, timeout=20), values
+                    and "/plant.damping" in values, timeout=60), values
     assert values["/plant.damping"] == 0.5 and values["/pd_controller.kp"] == 4.0
     assert client.set_parameters({"/pd_controller.kp": 5.0})["/pd_controller.kp"] == 5.0
     refused = client.set_parameters({"/plant.damping": -1.0}, request_id="bad")

@@ -127,7 +127,7 @@ def test_a_disk_that_fills_during_the_run_is_one_line_and_exit_2(tiny_disk, tmp_
     assert run.returncode == 2, stdout + stderr
     line = stderr.strip().splitlines()[-1]
     assert "Traceback" not in stdout + stderr and "ENOSPC" in line, stderr
-    if line.endswith("no message was recorded"):  # the disk was full before the log's header was written
+    if "no message was recorded" in line:  # the disk was full before the log's header was written
         assert line.startswith(f"pitch-sim run: error: cannot write {out}: "), line
         return
     assert line.startswith(f"pitch-sim run: error: the recording {out} is incomplete: ") and "reached the file" in line

@@ -182,6 +182,13 @@ def main(args):
             if line.startswith("[recorder]"):
                 print(line)
     problem = result.problem(offline.t.size)
+    said = [line for line in result.logs.get("recorder", "").splitlines() if "error:" in line]
+    if recorder_failed and problem and said and not result.stopped_by:
+        # The recorder failed first (e.g. no room for the log's header) and the run stopped with it:
+        # its reason is the cause, not the states the run then did not collect.
+        print(f"pitch-sim run: error: {said[-1].split('error:', 1)[1].strip()} (the run stopped with the recorder: "
+              f"{problem})", file=sys.stderr)
+        return 2
     if problem:
         print(f"pitch-sim run: error: {problem} (exit codes {codes})", file=sys.stderr)
         if not result.stopped_by:
@@ -189,7 +196,6 @@ def main(args):
                 print(f"--- {name} ---\n{log}", file=sys.stderr)
         return 128 + result.stopped_by if result.stopped_by else 1
     if recorder_failed:
-        said = [line for line in result.logs.get("recorder", "").splitlines() if "error:" in line]
         print(f"pitch-sim run: error: the recording {record} is incomplete: "
               + (said[-1].split("error:", 1)[1].strip() if said else f"the recorder exited with code "
                  f"{result.returncodes['recorder']}"), file=sys.stderr)
