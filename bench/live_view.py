@@ -124,34 +124,24 @@ def main():
     rows = []
     for scenario in ("pd", "pd_noisy"):
         for composed in (False, True):
-            plain, watched, other, idle, deviations, received = [], [], [], [], set(), 0
+            rates = {"alone": [], "idle": [], "plain": [], "watched": []}
+            deviations, received = set(), 0
+            attach = {"alone": lambda: None, "idle": lambda: Viewer(args.domain, subscribe=False),
+                      "plain": lambda: PlainSubscriber(args.domain), "watched": lambda: Viewer(args.domain)}
             for _ in range(args.repeat):
-                rate, dev = run(scenario, args.duration, args.domain, composed)
-                plain.append(rate)
-                deviations.add(dev)
-                baseline = PlainSubscriber(args.domain)
-                try:
-                    rate, dev = run(scenario, args.duration, args.domain, composed)
-                finally:
-                    baseline.close()
-                other.append(rate)
-                deviations.add(dev)
-                viewer = Viewer(args.domain, subscribe=False)  # running, nobody watching
-                try:
-                    rate, dev = run(scenario, args.duration, args.domain, composed)
-                finally:
-                    viewer.close()
-                idle.append(rate)
-                deviations.add(dev)
-                viewer = Viewer(args.domain)
-                try:
-                    rate, dev = run(scenario, args.duration, args.domain, composed)
-                    time.sleep(1.0)
-                    received += viewer.received()
-                finally:
-                    viewer.close()
-                watched.append(rate)
-                deviations.add(dev)
+                for kind, make in attach.items():  # alternated, in one run
+                    beside = make()
+                    try:
+                        rate, dev = run(scenario, args.duration, args.domain, composed)
+                        if kind == "watched":
+                            time.sleep(1.0)
+                            received += beside.received()
+                    finally:
+                        if beside is not None:
+                            beside.close()
+                    rates[kind].append(rate)
+                    deviations.add(dev)
+            plain, idle, other, watched = (rates[k] for k in ("alone", "idle", "plain", "watched"))
             layout = "composed" if composed else "processes"
             rows.append((scenario, layout, median(plain), median(idle), median(other), median(watched),
                          median(watched) / median(other), ", ".join(sorted(deviations)), received // args.repeat))
