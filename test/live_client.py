@@ -13,7 +13,11 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 
 class LiveClient:
     def __init__(self, url, timeout=10.0):
-        self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout, max_size=None)
+        # No client keepalive: the server answers a ping behind every data frame it already queued
+        # for this client (up to live_view's backlog, seconds at 1 kHz), and a test client on a
+        # loaded box reads slower than that; an unbounded queue keeps the socket drained.
+        self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout, max_size=None,
+                          ping_interval=None, max_queue=None)
         self.channels, self.server_info, self.messages, self.texts = {}, None, {}, []
         self._sub_topic = {}
 

@@ -81,7 +81,7 @@ def test_parameters_and_pause_through_the_viewer(processes):
     for name in ("plant", "pd_controller"):  # (both announce their parameters once they are up)
         assert wait_for(lambda: "ready" in (processes.tmp_path / f"{name}.log").read_text(errors="replace"), timeout=60)
     _, port, log = start_view(processes)
-    client = connect(port, ["/pitch/state"])
+    client = connect(port, ["/diagnostics"])  # (1 Hz: the parameters' answers do not queue behind states)
     values = {}
     assert wait_for(lambda: values.update(client.get_parameters()) or "/pd_controller.kp" in values
                     and "/plant.damping" in values, timeout=60), values
