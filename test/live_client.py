@@ -19,7 +19,7 @@ class LiveClient:
         self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout, max_size=None,
                           ping_interval=None, max_queue=None)
         self.channels, self.server_info, self.messages, self.texts = {}, None, {}, []
-        self._sub_topic = {}
+        self._sub_topic, self._requests = {}, 0
 
     def _handle(self, frame):
         if isinstance(frame, bytes):
@@ -56,20 +56,24 @@ class LiveClient:
         found = [t for t in self.texts if t.get("op") == op]
         return found[-1] if found else None
 
-    def get_parameters(self, names=(), request_id="get"):
-        self.ws.send(json.dumps({"op": "getParameters", "parameterNames": list(names), "id": request_id}))
-        self.pump(5.0, until=lambda: any(t.get("op") == "parameterValues" and t.get("id") == request_id
-                                         for t in self.texts))
-        return {p["name"]: p.get("value") for t in self.texts if t.get("op") == "parameterValues"
-                and t.get("id") == request_id for p in t["parameters"]}
+    def _request(self, request, seconds):
+        """Send a parameters request under a fresh id; the values of its answer ({} if none came)."""
+        self._requests += 1
+        request_id = request["id"] = f"{request['op']}-{self._requests}"
+        self.ws.send(json.dumps(request))
 
-    def set_parameters(self, values, request_id="set"):
-        self.ws.send(json.dumps({"op": "setParameters", "id": request_id,
-                                 "parameters": [{"name": k, "value": v} for k, v in values.items()]}))
-        self.pump(8.0, until=lambda: any(t.get("op") == "parameterValues" and t.get("id") == request_id
-                                         for t in self.texts))
-        return {p["name"]: p.get("value") for t in self.texts if t.get("op") == "parameterValues"
-                and t.get("id") == request_id for p in t["parameters"]}
+        def answer():
+            return next((t for t in self.texts if t.get("op") == "parameterValues" and t.get("id") == request_id), None)
+        self.pump(seconds, until=answer)
+        found = answer()
+        return {p["name"]: p.get("value") for p in found["parameters"]} if found else {}
+
+    def get_parameters(self, names=()):
+        return self._request({"op": "getParameters", "parameterNames": list(names)}, 5.0)
+
+    def set_parameters(self, values):
+        return self._request({"op": "setParameters",
+                              "parameters": [{"name": k, "value": v} for k, v in values.items()]}, 8.0)
 
     def call_service(self, name, request, call_id=7):
         service = next(s for s in self.server_info_services() if s["name"] == name)

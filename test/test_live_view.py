@@ -87,8 +87,9 @@ def test_parameters_and_pause_through_the_viewer(processes):
                     and "/plant.damping" in values, timeout=60), values
     assert values["/plant.damping"] == 0.5 and values["/pd_controller.kp"] == 4.0
     assert client.set_parameters({"/pd_controller.kp": 5.0})["/pd_controller.kp"] == 5.0
-    refused = client.set_parameters({"/plant.damping": -1.0}, request_id="bad")
+    refused = client.set_parameters({"/plant.damping": -1.0})
     assert refused["/plant.damping"] == 0.5  # unchanged: the plant's own refusal
+    client.pump(5.0, until=lambda: client.last("status"))
     status = client.last("status")
     assert status and status["message"].startswith("/plant.damping: damping=-1.0 is invalid: "), client.texts[-5:]
     answer = client.call_service("/pitch/pause", {"data": True})

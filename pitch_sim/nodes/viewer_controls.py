@@ -136,8 +136,3 @@ class ViewerControls:
 def _error():
     from foxglove import StatusLevel
     return StatusLevel.Error
-
-
-def _error():
-    from foxglove import StatusLevel
-    return StatusLevel.Error
