@@ -151,15 +151,19 @@ def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processe
     (every step), the hold policy applies once the input timed out, commands are used again
     after the cut."""
     _, timeouts, _, (t, theta, q, effort, diagnostics) = run_with_a_cut(
-        lab, processes, tmp_path, 1500, 4.0, loss=0.01, mode="realtime", command_timeout=0.5)
-    assert theta.size == 4001 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(4000))
+        lab, processes, tmp_path, 1500, 5.0, loss=0.01, mode="realtime", command_timeout=0.5)
+    assert theta.size == 5001 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(5000))
     assert timeouts >= 1
     assert int(diagnostics["steps_without_command"]) > 1000  # the cut's steps held the last command
     command = effort[1:] - np.where(t[:-1] >= STEP_TIME, 1.0, 0.0)
     changes = np.flatnonzero(np.diff(command) != 0)
-    assert np.diff(changes).max() >= 1500  # held through the cut: the last command, then the policy's
-    # the controller's commands are used again: during the cut one value is held; after the restore
-    # the held command changes whenever an answer gets through (how often depends on the link's
-    # round trip against the 1 ms step, and on the load of the machine)
-    assert np.unique(command[-300:]).size > 5
+    held = np.argmax(np.diff(changes))
+    assert changes[held + 1] - changes[held] >= 1500  # held through the cut: the last command, then the policy's
+    # the controller's commands are used again: after the hold (which ends when the restored link
+    # delivers again, at a time that depends on the load of the machine: the test cuts after a
+    # count of frames, not at a step) the command changes whenever an answer gets through, how
+    # often depending on the link's round trip against the 1 ms step
+    resumed = changes[held + 1]
+    assert resumed < command.size - 300, f"the hold ended at step {resumed} of {command.size}"
+    assert np.unique(command[resumed + 1:]).size > 5
     assert abs(float(diagnostics["sim_minus_wall"])) < 0.05
