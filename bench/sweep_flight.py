@@ -58,7 +58,14 @@ def main():
     lines += [f"| {label} | {where} | {size:,} | {a / 1e6:.1f} | {b / 1e6:.1f} | {b / a:.2f} |"
               for label, where, size, a, b in rows]
     lines += ["", "With the models off (pd) the seed axis changes nothing; pd's Monte Carlo row is the same loop "
-                  "10,000 times. 2-core Zen 1 machine, nothing else running."]
+                  "10,000 times. 2-core Zen 1 machine, nothing else running.", "",
+              "pd_noisy draws five normals per member and step (θ and q noise, the bias walk, the two gust "
+              "inputs). Vectorised across members (``flight_kernel.fill``: fdlibm's ln and cos "
+              "polynomials, 4.9 ns a normal here, against 31 ns for libm's scalar ln and cos), they still "
+              "take about 25 of the ~45 ns a member-step costs with every model on, against ~7 ns for the "
+              "ideal loop: the 256-bit division and square root of Box–Muller run at half rate on Zen 1. "
+              "Before the vectorised normals (commit 96768fd, same bench) the rows read 10.0, 19.2, 6.4 and "
+              "12.0 M traj-steps/s (0.03–0.05×)."]
     publish(lines, args.out)
 
 

@@ -62,6 +62,31 @@ def test_noise_is_a_pure_function_of_seed_stream_and_step():
     assert abs(x.mean()) < 4 / math.sqrt(x.size) and abs(x.std() - 1) < 4 / math.sqrt(2 * x.size)
 
 
+def test_the_kernels_vectorised_normals_equal_numpys_to_rounding():
+    """The sweep kernel's Box–Muller (fdlibm polynomials for ln and cos, across members) against
+    numpy's libm on the streams of many seeds and at the edges of its folds: u₁ = 1 and 2⁻⁵³,
+    u₁ on both sides of √2's mantissa, u₂ at 0, ⅛, ¼, ½, ¾ and just below 1."""
+    from pitch_sim.core import noise
+    from pitch_sim.sweep import normals
+
+    def scratch(size):
+        a, b = np.zeros(size), np.zeros(size)
+        return a, a.view(np.uint64), b, b.view(np.uint64)
+    keys = np.array([noise.stream_key(seed, stream) for seed in range(64) for stream in range(6)], np.uint64)
+    for n in (0, 1, 4095, 4096, 10 ** 9):
+        out = np.zeros(keys.size)
+        normals.fill(keys, n, out, *scratch(keys.size))
+        expected = [noise.normals(int(k), n, 1)[0] for k in keys]
+        np.testing.assert_allclose(out, expected, rtol=0, atol=4e-15)
+    u1 = np.array([1.0, 2.0 ** -53, math.sqrt(2) / 2, np.nextafter(math.sqrt(2) / 2, 1), 0.5, 0.75, 1e-9, 0.3])
+    u2 = np.array([0.0, 0.125, 0.25, 0.5, 0.75, 1.0 - 2.0 ** -53, 0.375, 0.625])
+    grid_1, grid_2 = (g.ravel() for g in np.meshgrid(u1, u2))
+    out, (fa, ia, fb, ib) = grid_2.copy(), scratch(grid_1.size)
+    fa[:] = grid_1
+    normals.box_muller(out, fa, ia, fb, ib)
+    np.testing.assert_allclose(out, np.sqrt(-2.0 * np.log(grid_1)) * np.cos(2.0 * math.pi * grid_2), rtol=0, atol=4e-15)
+
+
 def test_sensor_delay_quantization_and_bias():
     sensor = Sensor(values(sensor__delay_steps=3, sensor__quantization=0.01, sensor__q_bias=0.02), 0.001, 0)
     truth = [(0.1 * k + 0.0012, -0.003 * k) for k in range(8)]

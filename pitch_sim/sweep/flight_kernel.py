@@ -3,10 +3,11 @@
 ``air``) for every member of a chunk, compiled (numba, ``nogil``).
 
 The operations are the Python models' in the same order, so a member equals ``pitch-sim
-simulate`` of its scenario (the normals are the same integer arithmetic and the same libm log,
-sqrt and cos). Member parameters come in the rows of ``fpar`` (``FPARAMS``) and the six stream
-keys in the rows of ``keys`` (uint64, ``noise.stream_key`` order of ``noise.STREAMS``); the
-state of the delay lines is kept in rings of ``sensor_ring`` and ``actuator_ring`` slots.
+simulate`` of its scenario to rounding: the normals of a step are ``sweep.normals``' for all
+members of the chunk at once (``fill_normals``). Member parameters come in the rows of ``fpar``
+(``FPARAMS``) and the six stream keys in the rows of ``keys`` (uint64, ``noise.stream_key``
+order of ``noise.STREAMS``); the state of the delay lines is kept in rings of ``sensor_ring``
+and ``actuator_ring`` slots.
 """
 
 import math
@@ -14,34 +15,38 @@ import math
 import numpy as np
 from numba import njit
 
+from . import normals
+
 #: Rows of the flight parameter array, one column per member.
 FPARAMS = ("sensor_on", "theta_noise", "q_noise", "q_bias", "walk_sd", "quantization", "sensor_delay",
            "actuator_on", "actuator_delay", "alpha", "max_change", "air_on", "gust_intensity",
            "phi00", "phi01", "phi10", "phi11", "lq00", "lq10", "lq11", "lp00", "lp10", "lp11", "c0", "c1",
            "gust_moment", "moment_noise")
 F = {name: i for i, name in enumerate(FPARAMS)}
-GAMMA = np.uint64(0x9E3779B97F4A7C15)
-MIX_1, MIX_2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
-S30, S27, S31, S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
-ONE, TWO = np.uint64(1), np.uint64(2)
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def _mix(z):
-    z = (z ^ (z >> S30)) * MIX_1
-    z = (z ^ (z >> S27)) * MIX_2
-    return z ^ (z >> S31)
+def streams_on(fpar):
+    """Which of the six streams some member of the chunk draws from (``noise.STREAMS`` order)."""
+    on = np.zeros(6, np.bool_)
+    for r in range(fpar.shape[1]):
+        sensor, air_on = fpar[0, r] != 0.0, fpar[11, r] != 0.0
+        on[0] |= sensor and fpar[1, r] != 0.0
+        on[1] |= sensor and fpar[2, r] != 0.0
+        on[2] |= sensor and fpar[4, r] != 0.0
+        on[3] |= air_on and fpar[12, r] > 0.0
+        on[4] |= air_on and fpar[12, r] > 0.0
+        on[5] |= air_on and fpar[26, r] != 0.0
+    return on
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def normal(key, n):
-    """e(seed, stream, n) of the stream with ``key`` (``core.noise`` module doc)."""
-    c = np.uint64(n)
-    h1 = _mix(key + (TWO * c + ONE) * GAMMA)
-    h2 = _mix(key + (TWO * c + TWO) * GAMMA)
-    u1 = (np.float64(h1 >> S11) + 1.0) * 2.0 ** -53
-    u2 = np.float64(h2 >> S11) * 2.0 ** -53
-    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * math.pi * u2)
+def fill_normals(keys, on, n, e, fa, ia, fb, ib):
+    """Row s of ``e``: stream s's value of step n for every member (n + 1 for the gust filter's
+    inputs, streams 3 and 4), for the streams ``on``."""
+    for stream in range(6):
+        if on[stream]:
+            normals.fill(keys[stream], n + 1 if stream == 3 or stream == 4 else n, e[stream], fa, ia, fb, ib)
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -50,7 +55,7 @@ def start(fpar, keys, bias, gx0, gx1):
     for r in range(bias.size):
         bias[r] = fpar[3, r]
         if fpar[11, r] != 0.0 and fpar[12, r] > 0.0:
-            e0, e1 = normal(keys[3, r], 0), normal(keys[4, r], 0)
+            e0, e1 = normals.normal(keys[3, r], 0), normals.normal(keys[4, r], 0)
             gx0[r] = fpar[20, r] * e0
             gx1[r] = fpar[21, r] * e0 + fpar[22, r] * e1
 
@@ -61,26 +66,27 @@ def _quantized(x, d):
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def measure(fpar, keys, n, th, q, bias, ring_th, ring_q, seen_th, seen_q):
-    """The sensor's published state of step n for every member (``Sensor.measure``)."""
+def measure(fpar, e, n, th, q, bias, ring_th, ring_q, seen_th, seen_q):
+    """The sensor's published state of step n for every member (``Sensor.measure``); ``e``: the
+    step's normals (``fill_normals``)."""
     size = ring_th.shape[0]
+    slot = n % size  # (once a step: the members' ring positions follow by a conditional add)
     for r in range(th.size):
         if fpar[0, r] == 0.0:
             seen_th[r], seen_q[r] = th[r], q[r]
             continue
         y = th[r]
         if fpar[1, r] != 0.0:
-            y = y + fpar[1, r] * normal(keys[0, r], n)
+            y = y + fpar[1, r] * e[0, r]
         rate = q[r] + bias[r]
         if fpar[2, r] != 0.0:
-            rate += fpar[2, r] * normal(keys[1, r], n)
+            rate += fpar[2, r] * e[1, r]
         if fpar[4, r] != 0.0:
-            bias[r] += fpar[4, r] * normal(keys[2, r], n)
-        slot = n % size
+            bias[r] += fpar[4, r] * e[2, r]
         ring_th[slot, r] = _quantized(y, fpar[5, r])
         ring_q[slot, r] = _quantized(rate, fpar[5, r])
         d = int(fpar[6, r])
-        back = (n - d if n >= d else 0) % size
+        back = 0 if n < d else (slot - d if slot >= d else slot - d + size)
         seen_th[r], seen_q[r] = ring_th[back, r], ring_q[back, r]
 
 
@@ -89,6 +95,7 @@ def actuate(fpar, n, command, ring, out):
     """The moment a_n each member's actuator applies for its command c_n (``Actuator.apply``);
     ``out`` holds a_{n−1} and becomes a_n."""
     size = ring.shape[0]
+    slot = n % size
     applied = np.empty(command.size)
     for r in range(command.size):
         if fpar[7, r] == 0.0:
@@ -97,8 +104,8 @@ def actuate(fpar, n, command, ring, out):
         c = command[r]
         d = int(fpar[8, r])
         if d:
-            ring[n % size, r] = c
-            c = ring[(n - d) % size, r] if n >= d else 0.0
+            ring[slot, r] = c
+            c = 0.0 if n < d else ring[slot - d if slot >= d else slot - d + size, r]
         alpha = fpar[9, r]
         y = alpha * out[r] + (1.0 - alpha) * c if alpha != 0.0 else c
         limit = fpar[10, r]
@@ -113,8 +120,9 @@ def actuate(fpar, n, command, ring, out):
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def air(fpar, keys, n, gx0, gx1):
-    """The air's moment d_n of every member, then its gust filter advanced (``Air.moment``)."""
+def air(fpar, e, gx0, gx1):
+    """The air's moment d_n of every member, then its gust filter advanced (``Air.moment``); ``e``:
+    the step's normals (``fill_normals``)."""
     d = np.zeros(gx0.size)
     for r in range(gx0.size):
         if fpar[11, r] == 0.0:
@@ -122,9 +130,9 @@ def air(fpar, keys, n, gx0, gx1):
         gust = fpar[12, r] > 0.0
         value = fpar[25, r] * (fpar[12, r] * (fpar[23, r] * gx0[r] + fpar[24, r] * gx1[r])) if gust else 0.0
         if fpar[26, r] != 0.0:
-            value += fpar[26, r] * normal(keys[5, r], n)
+            value += fpar[26, r] * e[5, r]
         if gust:
-            e0, e1 = normal(keys[3, r], n + 1), normal(keys[4, r], n + 1)
+            e0, e1 = e[3, r], e[4, r]
             x0, x1 = gx0[r], gx1[r]
             gx0[r] = fpar[13, r] * x0 + fpar[14, r] * x1 + fpar[17, r] * e0
             gx1[r] = fpar[15, r] * x0 + fpar[16, r] * x1 + fpar[18, r] * e0 + fpar[19, r] * e1

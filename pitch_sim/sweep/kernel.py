@@ -67,8 +67,10 @@ def _run_chunk(par, t, shape_in, dt, period, first, j, w_j, t_step, weights, ban
     b = par.shape[1]
     lim = par[11]
     saturated = np.zeros(b)
+    scratch_a, scratch_b = np.zeros(b), np.zeros(b)  # (seen as float64 and as uint64 by fill_normals)
     state = (np.zeros(b), np.zeros((sensor_ring, b)), np.zeros((sensor_ring, b)), np.zeros(b), np.zeros(b),
-             np.zeros((actuator_ring, b)), np.zeros(b), np.zeros(b), np.zeros(b))
+             np.zeros((actuator_ring, b)), np.zeros(b), np.zeros(b), np.zeros(b), flight_kernel.streams_on(fpar),
+             np.zeros((6, b)), scratch_a, scratch_a.view(np.uint64), scratch_b, scratch_b.view(np.uint64))
     if flight:
         flight_kernel.start(fpar, keys, state[0], state[7], state[8])
     last = t.size - 1
@@ -163,15 +165,16 @@ def _step_members(par, th, q, integ, held, control, u_shape, gap, theta_out, eff
 def _step_flight(par, fpar, keys, n, th, q, integ, held, control, u_shape, gap, theta_out, effort_out, state):
     """One step of ``PlantSimulation`` with the flight-like models (``flight_kernel``): the law on
     the measured state, its command through the actuator, the air's moment added, then the plant."""
-    bias, ring_th, ring_q, seen_th, seen_q, ring_a, a_out, gx0, gx1 = state
-    flight_kernel.measure(fpar, keys, n, th, q, bias, ring_th, ring_q, seen_th, seen_q)
+    bias, ring_th, ring_q, seen_th, seen_q, ring_a, a_out, gx0, gx1, on, e, fa, ia, fb, ib = state
+    flight_kernel.fill_normals(keys, on, n, e, fa, ia, fb, ib)
+    flight_kernel.measure(fpar, e, n, th, q, bias, ring_th, ring_q, seen_th, seen_q)
     kp, kd, ref, ffm, ki, lim, ibound, mag = par[6], par[7], par[8], par[9], par[10], par[11], par[12], par[13]
     if control:
         for r in range(th.size):
             held[r], integ[r] = _pd_law(kp[r], kd[r], ref[r], ffm[r], ki[r], lim[r], ibound[r], seen_th[r],
                                         seen_q[r], integ[r], gap)
     applied = flight_kernel.actuate(fpar, n, held, ring_a, a_out)
-    d = flight_kernel.air(fpar, keys, n, gx0, gx1)
+    d = flight_kernel.air(fpar, e, gx0, gx1)
     p00, p01, p10, p11, g0, g1 = par[0], par[1], par[2], par[3], par[4], par[5]
     effort_input = par[18]
     for r in range(th.size):
@@ -184,6 +187,33 @@ def _step_flight(par, fpar, keys, n, th, q, integ, held, control, u_shape, gap, 
         effort_out[r] = total - u_in if effort_input[r] == 0.0 else total
         th[r] = p00[r] * y + p01[r] * v + g0[r] * total
         q[r] = p10[r] * y + p11[r] * v + g1[r] * total
+
+
+def drop_stale_cache():
+    """Forget the compiled kernel when a module it compiles in changed. numba checks a cached
+    function against its own file only, and ``run_block`` inlines ``flight_kernel``, ``normals``
+    and ``running``: an edit there alone would load the old machine code. A digest of the four
+    sources is kept beside numba's cache; when it differs, this module's cache entries go."""
+    import hashlib
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256(b"".join((here / f"{name}.py").read_bytes()
+                                     for name in ("kernel", "flight_kernel", "normals", "running"))).hexdigest()
+    try:
+        folder = Path(run_block._cache._cache_path)
+        stamp = folder / "kernel.sources.sha256"
+        if stamp.is_file() and stamp.read_text() == digest:
+            return
+        for entry in folder.glob("kernel.*.nb[ci]"):
+            entry.unlink()
+        folder.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest)
+    except (AttributeError, OSError):  # (another numba's cache layout, a read-only install: numba's own check)
+        pass
+
+
+drop_stale_cache()
 
 
 def no_flight(members=0):
