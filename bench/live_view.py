@@ -1,7 +1,8 @@
 """Lockstep speed with live_view attached: ``pitch-sim run pd`` (both layouts) alone, with a
 live_view process on the domain that no client watches, with a plain rclpy subscriber of the
-same topics, and with live_view whose Foxglove WebSocket client (this process) subscribes to
-every channel, alternated, same run; and the same for pd_noisy (pitch/truth too). Reads each
+same topics, with live_view whose Foxglove WebSocket client (this process) subscribes to
+every channel, and with that viewer sampling for display at 60 Hz (``max_rate``, what ``pitch-sim
+run --live`` does in lockstep), alternated, same run; and the same for pd_noisy (pitch/truth too). Reads each
 run's own self-check line (steps/s of the plant, and max |θ_ros − θ_offline|, which must stay 0).
 
     .venv/bin/python bench/live_view.py [--duration 20] [--repeat 3] [--domain 63] [--out FILE]
@@ -37,11 +38,12 @@ def run(scenario, duration, domain, composed):
 class Viewer:
     """live_view on the domain plus a client subscribed to every channel, pumped in a thread."""
 
-    def __init__(self, domain, reliability="reliable", subscribe=True):
+    def __init__(self, domain, reliability="reliable", subscribe=True, max_rate=0.0):
         from live_client import LiveClient
         from pitch_sim.runs.plan import node_module, ros_environment
         self.log = open("/tmp/bench_live_view.log", "w+")
-        self.proc = subprocess.Popen([*node_module("live_view"), "-p", "port:=0", "-p", f"reliability:={reliability}"], env=ros_environment(domain),
+        self.proc = subprocess.Popen([*node_module("live_view"), "-p", "port:=0", "-p", f"reliability:={reliability}",
+                                      "-p", f"max_rate:={max_rate!r}"], env=ros_environment(domain),
                                      stdout=self.log, stderr=subprocess.STDOUT, process_group=0)
         for _ in range(600):
             self.log.seek(0)
@@ -105,10 +107,11 @@ def write(rows, args):
     lines = header("Lockstep with live_view attached", __doc__,
                    f".venv/bin/python bench/live_view.py --duration {args.duration:g} --repeat {args.repeat}")
     lines += ["| scenario | layout | steps/s alone | with live_view, no client | with a plain rclpy subscriber process | "
-              "with live_view + client | live_view + client / plain subscriber | max \\|θ_ros − θ_offline\\| | "
-              "messages the client received per run |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    lines += [f"| {s} | {lay} | {a:,.0f} | {i:,.0f} | {o:,.0f} | {b:,.0f} | {r:.2f} | {d} | {n:,} |"
-              for s, lay, a, i, o, b, r, d, n in rows]
+              "with live_view + client | live_view + client / plain subscriber | live_view at 60 Hz + client | "
+              "60 Hz / alone | max \\|θ_ros − θ_offline\\| | messages the client received per run (every / 60 Hz) |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {s} | {lay} | {a:,.0f} | {i:,.0f} | {o:,.0f} | {b:,.0f} | {r:.2f} | {m:,.0f} | {mr:.2f} | {d} | "
+              f"{n:,} / {k:,} |" for s, lay, a, i, o, b, r, m, mr, d, n, k in rows]
     lines += ["", f"Medians of {args.repeat} alternated runs of {args.duration:g} s simulated each, 2-core machine."]
     publish(lines, args.out)
 
@@ -124,10 +127,11 @@ def main():
     rows = []
     for scenario in ("pd", "pd_noisy"):
         for composed in (False, True):
-            rates = {"alone": [], "idle": [], "plain": [], "watched": []}
-            deviations, received = set(), 0
+            rates = {"alone": [], "idle": [], "plain": [], "watched": [], "sampled": []}
+            deviations, received, shown = set(), 0, 0
             attach = {"alone": lambda: None, "idle": lambda: Viewer(args.domain, subscribe=False),
-                      "plain": lambda: PlainSubscriber(args.domain), "watched": lambda: Viewer(args.domain)}
+                      "plain": lambda: PlainSubscriber(args.domain), "watched": lambda: Viewer(args.domain),
+                      "sampled": lambda: Viewer(args.domain, max_rate=60.0)}
             for _ in range(args.repeat):
                 for kind, make in attach.items():  # alternated, in one run
                     beside = make()
@@ -136,15 +140,19 @@ def main():
                         if kind == "watched":
                             time.sleep(1.0)
                             received += beside.received()
+                        if kind == "sampled":
+                            time.sleep(0.5)
+                            shown += beside.received()
                     finally:
                         if beside is not None:
                             beside.close()
                     rates[kind].append(rate)
                     deviations.add(dev)
-            plain, idle, other, watched = (rates[k] for k in ("alone", "idle", "plain", "watched"))
+            plain, idle, other, watched, sampled = (rates[k] for k in ("alone", "idle", "plain", "watched", "sampled"))
             layout = "composed" if composed else "processes"
             rows.append((scenario, layout, median(plain), median(idle), median(other), median(watched),
-                         median(watched) / median(other), ", ".join(sorted(deviations)), received // args.repeat))
+                         median(watched) / median(other), median(sampled), median(sampled) / median(plain),
+                         ", ".join(sorted(deviations)), received // args.repeat, shown // args.repeat))
             print(rows[-1], flush=True)
     write(rows, args)
 

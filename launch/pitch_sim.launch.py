@@ -41,6 +41,8 @@ ARGUMENTS = (
     ("duration", "", "Simulated time to run [s]: '' = the scenario's, 0 = until stopped"),
     ("live", "false", "Start live_view: the loop's topics on a Foxglove WebSocket server (ws://localhost:<live_port>)"),
     ("live_port", "8765", "Port of live_view's server"),
+    ("live_rate", "auto", "live_view's display rate [Hz] of the states, moment and clock: auto = every message "
+                          "in realtime mode, sampled at 60 Hz in lockstep (the loop keeps its speed); 0 = every message"),
     ("end_with_plant", "true", "Stop every node when the plant ends (the fleet launch sets false and ends when "
                                "every vehicle's plant ended)"),
 )
@@ -111,10 +113,26 @@ def _loop(context):
         if not arg["live_port"].isdigit() or not 0 <= int(arg["live_port"]) <= 65535:
             raise RuntimeError(f"live_port:={arg['live_port']!r} is invalid: must be a port number in [0, 65535]")
         actions.append(Node(package="pitch_sim", executable="live_view", name="live_view",
-                            parameters=[{"port": int(arg["live_port"])}], **common))
+                            parameters=[{"port": int(arg["live_port"]), "max_rate": _live_rate(arg["live_rate"], mode)}],
+                            **common))
     if _flag(context, "end_with_plant"):
         actions.append(RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=_plant_exited)))
     return actions
+
+
+def _live_rate(text, mode):
+    """live_view's max_rate for ``live_rate:=text`` (module ARGUMENTS)."""
+    from pitch_sim.core.parameters import LOCKSTEP_VIEW_RATE
+
+    if text == "auto":
+        return LOCKSTEP_VIEW_RATE if mode == "lockstep" else 0.0
+    try:
+        rate = float(text)
+    except ValueError:
+        rate = float("nan")
+    if not 0.0 <= rate <= 1000.0:
+        raise RuntimeError(f"live_rate:={text!r} is invalid: must be auto or a rate in [0, 1000] Hz (0 = every message)")
+    return rate
 
 
 def _plant_exited(event, context):

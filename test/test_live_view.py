@@ -129,3 +129,42 @@ def test_a_port_in_use_is_one_line_and_exit_2(processes):
     assert f"port={port} is invalid: cannot serve on 127.0.0.1: Failed to bind port: Address already in use" in text
     assert "Traceback" not in text
     taken.close()
+
+
+def test_run_live_in_lockstep_samples_for_display_and_says_how_much(tmp_path):
+    """``pitch-sim run --live`` on a lockstep run: the viewer samples the fast topics for display
+    (60 Hz, best-effort keep-last-1 readers it takes from only when due), the client sees states
+    live, the run stays exact, and the account says how many of the published were shown."""
+    import socket
+    import threading
+
+    import websockets
+
+    probe = socket.socket()
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    run = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--composed",
+                            "--duration", "30", "--live", str(port), "--domain", str(DOMAIN_ID)],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    lines = []
+    threading.Thread(target=lambda: lines.extend(run.stdout), daemon=True).start()
+    assert wait_for(lambda: any("live_view: Foxglove WebSocket" in line for line in lines) or run.poll() is not None,
+                    timeout=60) and run.poll() is None, "".join(lines)
+    assert "states, moment and clock sampled at 60 Hz" in "".join(lines)
+    client = connect(port, ["/pitch/state", "/clock"])
+    try:
+        client.pump(120.0, until=lambda: run.poll() is not None)
+    except websockets.exceptions.ConnectionClosed:
+        pass  # (the run stopped its viewer)
+    assert run.wait(60) == 0, "".join(lines)
+    time.sleep(0.2)
+    out = "".join(lines)
+    assert "max |θ_ros − θ_offline| = 0 rad over 30001 states" in out, out
+    shown = re.search(r"live_view: /pitch/state: shown (\d+) of (\d+) published \(sampled at most 60 Hz", out)
+    assert shown and int(shown.group(2)) == 30001, out
+    seen = len(client.messages.get("/pitch/state", []))
+    assert 1 <= seen <= int(shown.group(1)) < 30001, (seen, shown.group(0))
+    states = [deserialize_message(payload, JointState) for _, payload in client.messages["/pitch/state"]]
+    stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in states]
+    assert stamps == sorted(stamps) and all(0 <= s <= 30 for s in stamps)  # newest samples, in order

@@ -405,7 +405,8 @@ def test_launch_file_compiles_and_declares_its_arguments():
     defaults = {name: default for name, default, _ in arguments}
     assert defaults == {"scenario": "pd", "controller": "auto", "mode": "", "namespace": "", "record": "false",
                         "output": "", "use_sim_time": "false", "publish_clock": "true", "stay_up": "false",
-                        "duration": "", "live": "false", "live_port": "8765", "end_with_plant": "true"}
+                        "duration": "", "live": "false", "live_port": "8765", "live_rate": "auto",
+                        "end_with_plant": "true"}
 
 
 def test_realtime_mode_steps_on_the_schedule_without_gaps():

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from ..base.validation import ParameterError
+from ..core import parameters
 
 #: The self-check line ``main`` prints (benchmarks and tests read their numbers with it).
 SELF_CHECK = re.compile(r"max \|θ_ros − θ_offline\| = (?P<deviation>\S+) rad over (?P<states>\d+) states; "
@@ -43,7 +44,8 @@ def add_arguments(parser):
                              "topics, no process hop: several times faster in lockstep)")
     parser.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
                         help="also start live_view: the loop's topics on a Foxglove WebSocket server, "
-                             "ws://localhost:PORT (default 8765); best with --mode realtime")
+                             "ws://localhost:PORT (default 8765); every message with --mode realtime, "
+                             f"sampled at {parameters.LOCKSTEP_VIEW_RATE:g} Hz for display in lockstep (the loop keeps its speed)")
     network = parser.add_argument_group("across hosts (doc/nodes.md, 'Over a network')")
     network.add_argument("--discovery", choices=("localhost", "subnet"), default="localhost",
                          help="localhost: this machine only (default); subnet: also nodes on other hosts "
@@ -64,9 +66,9 @@ def write_params_file(args, path):
     path.write_text(yaml.safe_dump(params_document(plant_values, controller_values), sort_keys=False))
 
 
-def start_viewer(port, domain, discovery):
+def start_viewer(port, domain, discovery, max_rate=0.0):
     """live_view as a child process of this run (its own process group, dies with it); waits until
-    it serves, so it sees the run from its first step."""
+    it serves, so it sees the run from its first step. ``max_rate``: its display sampling (0: every message)."""
     import os
     import subprocess
 
@@ -75,14 +77,16 @@ def start_viewer(port, domain, discovery):
 
     env = {**ros_environment(domain, discovery), PARENT_ENV: str(os.getpid())}
     out = tempfile.TemporaryFile()
-    proc = subprocess.Popen([*node_module("live_view"), "-p", f"port:={port}"], env=env, stdout=out,
+    proc = subprocess.Popen([*node_module("live_view"), "-p", f"port:={port}", "-p", f"max_rate:={max_rate!r}"],
+                            env=env, stdout=out,
                             stderr=subprocess.STDOUT, process_group=0)
     deadline = time.monotonic() + 30.0
     while time.monotonic() < deadline and proc.poll() is None:
         out.seek(0)
         text = out.read().decode(errors="replace")
         if "serving" in text:
-            print(f"live_view: Foxglove WebSocket on ws://localhost:{port} (open it in Foxglove; layout: "
+            shown = "every message" if not max_rate else f"states, moment and clock sampled at {max_rate:g} Hz"
+            print(f"live_view: Foxglove WebSocket on ws://localhost:{port}, {shown} (open it in Foxglove; layout: "
                   "share/pitch_sim/layouts/pitch_sim.foxglove.json)", flush=True)
             return proc, out
         time.sleep(0.05)
@@ -100,7 +104,7 @@ def stop_viewer(viewer):
     stop_process(proc)
     out.seek(0)
     for line in out.read().decode(errors="replace").splitlines():
-        if "[live_view]" in line and "received" in line:
+        if "[live_view]" in line and ("received" in line or "published" in line):
             print("live_view: " + line.split("]: ", 1)[-1])
 
 
@@ -166,7 +170,9 @@ def main(args):
               f"dt={scenario.dt:g} s, T={scenario.duration:g} s, mode={extra.get('mode', 'lockstep')}; "
               f"ROS_DOMAIN_ID={domain}, {args.discovery} discovery"
               + (f", waiting for {', '.join(external)} on other hosts" if external else ""), flush=True)
-        viewer = start_viewer(args.live, domain, args.discovery) if args.live is not None else None
+        lockstep = extra.get("mode", "lockstep") == "lockstep"
+        viewer = (start_viewer(args.live, domain, args.discovery, parameters.LOCKSTEP_VIEW_RATE if lockstep else 0.0)
+                  if args.live is not None else None)
         try:
             result = run_loop(path, domain_id=domain, extra_plant_params=extra, timeout=args.timeout, record=record,
                               composed=args.composed, discovery=args.discovery, external=external, stop=stop)

@@ -177,6 +177,11 @@ REPLAY = (
 LIVE_VIEW_TOPICS = ["pitch/state", "pitch/truth", "pitch/moment", "pitch/reference", "pitch/parameters",
                     "/diagnostics", "/clock"]
 
+#: live_view's ``max_rate`` [Hz] when it watches a lockstep loop for ``pitch-sim run --live`` and the
+#: launch's ``live:=true`` (``live_rate:=auto``): an as-fast-as-possible run is sampled for the eye,
+#: so watching it does not slow it; at real time every message is served.
+LOCKSTEP_VIEW_RATE = 60.0
+
 LIVE_VIEW = (
     Param("topics", LIVE_VIEW_TOPICS, "", "Topics served (relative names resolve in the node's namespace)",
           live=False),
@@ -191,6 +196,10 @@ LIVE_VIEW = (
           "best_effort: never acknowledged, so even a stopped viewer process cannot pace a lockstep plant, "
           "but a starved one loses messages (counted)", choices=("reliable", "best_effort"), live=False),
     Param("qos_depth", 10000, "messages", "Keep-last depth of the subscriptions", 1, 1000000, live=False),
+    Param("max_rate", 0.0, "Hz", "0: every message. Above 0: pitch/state, pitch/truth, pitch/moment and /clock "
+          "sampled for display at most this often (wall clock), from best-effort keep-last-1 readers the "
+          "viewer takes from only when due, so even an as-fast-as-possible lockstep loop keeps its speed; "
+          "the summary says how many of the published were shown", 0.0, 1000.0, live=False),
     Param("nodes", ["plant", "pd_controller"], "", "Nodes whose live parameters the viewer offers (relative "
           "names resolve in the namespace), set through their own validation", live=False),
 )

@@ -24,6 +24,14 @@ silently: the publishers' sequence numbers show every message missing before the
 and every gap (the recorder's accounting, ``logs.completeness``), per topic in the summary on
 exit (``decimation`` leaves out messages on purpose and says so).
 
+Watching an as-fast-as-possible lockstep loop: any reader that takes every message costs the
+loop's writers and, on a small machine, its CPU (a plain rclpy subscriber halves a composed
+loop's rate here). With ``max_rate`` > 0 the fast topics are sampled for display instead: each is
+read by a best-effort keep-last-1 subscription of a helper node outside the executor (the DDS
+layer overwrites its one sample; nothing wakes this process per message), taken at most
+``max_rate`` times a second, and the summary says "shown S of P published" (P from the
+publishers' sequence numbers). ``pitch-sim run --live`` samples at 60 Hz in lockstep.
+
 The server also offers the live parameters of ``nodes`` and the services ``pitch/reset`` and
 ``pitch/pause``, through the nodes' own validation (``viewer_controls``).
 """
@@ -68,6 +76,17 @@ class Served:
         return (self.received - 1) % self.every == 0
 
 
+class Sampled:
+    """A sampled topic's account: samples shown, and messages published (the newest sequence number seen)."""
+
+    def __init__(self):
+        self.shown, self.published = 0, 0
+
+    def take(self, sequence):
+        self.shown += 1
+        self.published = max(self.published, sequence)
+
+
 class LiveView(Node):
     """Raw subscriber of the loop's topics and Foxglove WebSocket server (module doc)."""
 
@@ -77,6 +96,8 @@ class LiveView(Node):
 
         self.params = ParameterSet(self, parameters.LIVE_VIEW, lambda values, changed: None)
         self.channels, self.counts, self.subs, self.callbacks, self.types = {}, {}, {}, {}, {}
+        self.sampled, self.samplers, self._sampler = {}, {}, None  # (max_rate > 0: topic -> subscription)
+        self._next_sample = 0.0
         self._watchers, self._watch_lock = {}, threading.Lock()
         self.completeness = Completeness(self.resolve_topic_name(topics.STATE))
         ns = self.get_namespace().rstrip("/")
@@ -90,8 +111,10 @@ class LiveView(Node):
         self.port = self.server.port
         for topic in self.params["topics"]:
             self._subscribe(self.resolve_topic_name(topic))
-        every = self.params["decimation"]
+        every, max_rate = self.params["decimation"], self.params["max_rate"]
         rate = "every message" if every == 1 else f"every {every}th message of {', '.join(FAST)} (1 kHz -> {1000 / every:g} Hz)"
+        if max_rate > 0:
+            rate = f"{', '.join(FAST)} sampled at most {max_rate:g} Hz for display, the others every message"
         self.get_logger().info(f"serving {', '.join(self.channels)} on ws://{self.params['host']}:{self.port} "
                                f"(Foxglove WebSocket; {rate})")
 
@@ -128,11 +151,21 @@ class LiveView(Node):
                 log(data, log_time=info.get("received_timestamp") or time.time_ns())
         self.callbacks[topic] = on_message
         self.types[topic] = type_name
+        if fast and self.params["max_rate"] > 0:
+            shown = self.samplers[topic] = Sampled()
+
+            def on_sample(data, info):
+                shown.take(info.get("publication_sequence_number") or 0)
+                log(data, log_time=info.get("received_timestamp") or time.time_ns())
+            self.callbacks[topic] = on_sample
 
     def _follow(self, topic, watched):
         """Subscribe to ``topic`` while a client watches its channel, and only then: a loop nobody
         watches pays nothing for the viewer (its writers have no reader to deliver to)."""
         from . import topics
+        if topic in self.samplers:
+            self._follow_sampled(topic, watched)
+            return
         if watched and topic not in self.subs:
             offered = {i.qos_profile.durability for i in self.get_publishers_info_by_topic(topic)}
             history = (self.params["reliability"] == "reliable" and topic != self.resolve_topic_name(topics.REFERENCE)
@@ -146,6 +179,37 @@ class LiveView(Node):
             topics.serve(sub, self.callbacks[topic])  # (what was delivered still goes out)
             self.destroy_subscription(sub)
 
+    def _follow_sampled(self, topic, watched):
+        """The sampled reader of ``topic`` (max_rate > 0) while a client watches it: best effort,
+        keep-last 1, on a helper node no executor waits on."""
+        if watched and topic not in self.sampled:
+            if self._sampler is None:
+                self._sampler = self.create_sampler()
+            self.sampled[topic] = self._sampler.create_subscription(
+                message_class(self.types[topic]), topic, self.callbacks[topic],
+                viewer_qos("best_effort", 1), raw=True)
+        elif not watched and topic in self.sampled:
+            self._sampler.destroy_subscription(self.sampled.pop(topic))
+
+    def create_sampler(self):
+        import rclpy
+        return rclpy.create_node("live_view_sampler", namespace=self.get_namespace(), context=self.context,
+                                 start_parameter_services=False)
+
+    def sample(self):
+        """Take the newest sample of each sampled topic once ``1/max_rate`` s have passed."""
+        from . import topics
+        now = time.monotonic()
+        if not self.sampled or now < self._next_sample:
+            return
+        self._next_sample = now + 1.0 / self.params["max_rate"]
+        for topic, sub in self.sampled.items():
+            topics.serve(sub, self.callbacks[topic])
+
+    def round_time(self):
+        """Longest wait of one observer round [s]: a sampling period when sampling."""
+        return min(0.1, 1.0 / self.params["max_rate"]) if self.params["max_rate"] > 0 else 0.1
+
     def watch(self, topic, change):
         """A client subscribed (+1) to or left (−1) the channel of ``topic`` (a server thread)."""
         with self._watch_lock:
@@ -157,7 +221,7 @@ class LiveView(Node):
         with self._watch_lock:
             watched = {topic: n > 0 for topic, n in self._watchers.items()}
         for topic, on in watched.items():
-            if on != (topic in self.subs):
+            if on != (topic in self.subs or topic in self.sampled):
                 self._follow(topic, on)
 
     def serve(self):
@@ -171,6 +235,11 @@ class LiveView(Node):
         recorder's accounting, ``logs.completeness``: before the first message taken, and gaps)."""
         lines = []
         for topic, c in self.counts.items():
+            if topic in self.samplers:
+                shown = self.samplers[topic]
+                lines.append(f"{topic}: shown {shown.shown} of {shown.published} published (sampled at most "
+                             f"{self.params['max_rate']:g} Hz for display)")
+                continue
             account = self.completeness.topics.get(topic)
             decimated = c.received - c.served if c.every > 1 else 0
             lines.append(f"{topic}: received {c.received}, served {c.served}"
@@ -183,6 +252,8 @@ class LiveView(Node):
         for line in self.summary():
             self.get_logger().info(line)
         self.server.stop()
+        if self._sampler is not None:
+            self._sampler.destroy_node()
 
 def Listener(view):
     """The Foxglove server's callbacks (its threads), handed to the node."""
@@ -213,7 +284,8 @@ def observe(node, executor, stop):
 
     observer = topics.Observer(node, lambda: node.subs.values(), node.serve)
     while not stop.requested and rclpy.ok():
-        observer.spin(executor, 0.1)
+        observer.spin(executor, node.round_time())
+        node.sample()
         node.follow_clients()
 
 
