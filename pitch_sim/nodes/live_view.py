@@ -30,7 +30,9 @@ loop's rate here). With ``max_rate`` > 0 the fast topics are sampled for display
 read by a best-effort keep-last-1 subscription of a helper node outside the executor (the DDS
 layer overwrites its one sample; nothing wakes this process per message), taken at most
 ``max_rate`` times a second, and the summary says "shown S of P published" (P from the
-publishers' sequence numbers). ``pitch-sim run --live`` samples at 60 Hz in lockstep.
+publishers' sequence numbers). ``pitch-sim run --live`` samples at 60 Hz in lockstep. The
+writers still deliver every sample to that reader, so watching costs less, not nothing
+(bench/results/live_view.md).
 
 The server also offers the live parameters of ``nodes`` and the services ``pitch/reset`` and
 ``pitch/pause``, through the nodes' own validation (``viewer_controls``).
