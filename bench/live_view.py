@@ -1,8 +1,8 @@
 """Lockstep speed with live_view attached: ``pitch-sim run pd`` (both layouts) alone, with a
 live_view process on the domain that no client watches, with a plain rclpy subscriber of the
 same topics, with live_view whose Foxglove WebSocket client (this process) subscribes to
-every channel, and with that viewer sampling for display at 60 Hz (``max_rate``, what ``pitch-sim
-run --live`` does in lockstep), alternated, same run; and the same for pd_noisy (pitch/truth too). Reads each
+every channel, and with that viewer serving the plant's display copy (``max_rate`` 60, what
+``pitch-sim run --live`` does in lockstep), alternated, same run; and the same for pd_noisy (pitch/truth too). Reads each
 run's own self-check line (steps/s of the plant, and max |θ_ros − θ_offline|, which must stay 0).
 
     .venv/bin/python bench/live_view.py [--duration 20] [--repeat 3] [--domain 63] [--out FILE]

@@ -98,6 +98,8 @@ def test_parameters_and_pause_through_the_viewer(processes):
 
 
 def test_a_lockstep_run_with_the_viewer_attached_equals_the_engine(processes, tmp_path):
+    """With its defaults the viewer follows the plant's announced mode: lockstep, so it serves the
+    plant's display copy (the loop keeps its speed: bench/live_view.py) and the run stays exact."""
     view, port, log = start_view(processes)
     client = connect(port, ["/pitch/state", "/pitch/moment"])
     run = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--domain", str(DOMAIN_ID)],
@@ -115,6 +117,9 @@ def test_a_lockstep_run_with_the_viewer_attached_equals_the_engine(processes, tm
     time.sleep(0.5)
     view.send_signal(2)
     assert view.wait(20) == 0 and "Traceback" not in log.read_text(), log.read_text()
+    # by default (max_rate -1) a lockstep loop is watched through the plant's display copy
+    assert re.search(r"/pitch/state: (shown|received \d+, served \d+, .*; and) \d+ samples of the plant's display copy",
+                     log.read_text()), log.read_text()
 
 
 def test_a_port_in_use_is_one_line_and_exit_2(processes):
@@ -132,9 +137,9 @@ def test_a_port_in_use_is_one_line_and_exit_2(processes):
 
 
 def test_run_live_in_lockstep_samples_for_display_and_says_how_much(tmp_path):
-    """``pitch-sim run --live`` on a lockstep run: the viewer samples the fast topics for display
-    (60 Hz, best-effort keep-last-1 readers it takes from only when due), the client sees states
-    live, the run stays exact, and the account says how many of the published were shown."""
+    """``pitch-sim run --live`` on a lockstep run: the viewer serves the plant's display copy
+    (pitch/view/*, at most 60 Hz), the client sees states live and in order, the run stays exact,
+    and the account says how many samples were shown."""
     import socket
     import threading
 
@@ -151,8 +156,8 @@ def test_run_live_in_lockstep_samples_for_display_and_says_how_much(tmp_path):
     threading.Thread(target=lambda: lines.extend(run.stdout), daemon=True).start()
     assert wait_for(lambda: any("live_view: Foxglove WebSocket" in line for line in lines) or run.poll() is not None,
                     timeout=60) and run.poll() is None, "".join(lines)
-    assert "states, moment and clock sampled at 60 Hz" in "".join(lines)
-    client = connect(port, ["/pitch/state", "/clock"])
+    assert "states and moment from the plant's display copy at 60 Hz" in "".join(lines)
+    client = connect(port, ["/pitch/state", "/pitch/moment", "/clock"])
     try:
         client.pump(120.0, until=lambda: run.poll() is not None)
     except websockets.exceptions.ConnectionClosed:
@@ -161,10 +166,11 @@ def test_run_live_in_lockstep_samples_for_display_and_says_how_much(tmp_path):
     time.sleep(0.2)
     out = "".join(lines)
     assert "max |θ_ros − θ_offline| = 0 rad over 30001 states" in out, out
-    shown = re.search(r"live_view: /pitch/state: shown (\d+) of (\d+) published \(sampled at most 60 Hz", out)
-    assert shown and int(shown.group(2)) == 30001, out
+    shown = re.search(r"live_view: /pitch/state: shown (\d+) samples of the plant's display copy \(at most 60 Hz", out)
+    assert shown, out
     seen = len(client.messages.get("/pitch/state", []))
-    assert 1 <= seen <= int(shown.group(1)) < 30001, (seen, shown.group(0))
+    assert 1 <= seen <= int(shown.group(1)) < 3000, (seen, shown.group(0))  # (30001 states in a few s of wall time)
+    assert client.messages.get("/pitch/moment") and not client.messages.get("/clock")
     states = [deserialize_message(payload, JointState) for _, payload in client.messages["/pitch/state"]]
     stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in states]
     assert stamps == sorted(stamps) and all(0 <= s <= 30 for s in stamps)  # newest samples, in order

@@ -85,7 +85,7 @@ def start_viewer(port, domain, discovery, max_rate=0.0):
         out.seek(0)
         text = out.read().decode(errors="replace")
         if "serving" in text:
-            shown = "every message" if not max_rate else f"states, moment and clock sampled at {max_rate:g} Hz"
+            shown = "every message" if not max_rate else f"states and moment from the plant's display copy at {max_rate:g} Hz"
             print(f"live_view: Foxglove WebSocket on ws://localhost:{port}, {shown} (open it in Foxglove; layout: "
                   "share/pitch_sim/layouts/pitch_sim.foxglove.json)", flush=True)
             return proc, out
@@ -104,7 +104,7 @@ def stop_viewer(viewer):
     stop_process(proc)
     out.seek(0)
     for line in out.read().decode(errors="replace").splitlines():
-        if "[live_view]" in line and ("received" in line or "published" in line):
+        if "[live_view]" in line and ("received" in line or " shown " in line):
             print("live_view: " + line.split("]: ", 1)[-1])
 
 

@@ -196,10 +196,11 @@ LIVE_VIEW = (
           "best_effort: never acknowledged, so even a stopped viewer process cannot pace a lockstep plant, "
           "but a starved one loses messages (counted)", choices=("reliable", "best_effort"), live=False),
     Param("qos_depth", 10000, "messages", "Keep-last depth of the subscriptions", 1, 1000000, live=False),
-    Param("max_rate", 0.0, "Hz", "0: every message. Above 0: pitch/state, pitch/truth, pitch/moment and /clock "
-          "sampled for display at most this often (wall clock), from best-effort keep-last-1 readers the "
-          "viewer takes from only when due, so even an as-fast-as-possible lockstep loop keeps its speed; "
-          "the summary says how many of the published were shown", 0.0, 1000.0, live=False),
+    Param("max_rate", -1.0, "Hz", "0: every message. Above 0: pitch/state, pitch/truth and pitch/moment served "
+          "from the plant's display copy (pitch/view/*, at most 60 Hz of wall time), at most this often, and "
+          "/clock not, so watching an as-fast-as-possible lockstep loop costs it nothing measurable. -1 (auto): "
+          "the display copy while the plant announces lockstep, every message in realtime", -1.0, 1000.0,
+          live=False),
     Param("nodes", ["plant", "pd_controller"], "", "Nodes whose live parameters the viewer offers (relative "
           "names resolve in the namespace), set through their own validation", live=False),
 )

@@ -24,15 +24,14 @@ silently: the publishers' sequence numbers show every message missing before the
 and every gap (the recorder's accounting, ``logs.completeness``), per topic in the summary on
 exit (``decimation`` leaves out messages on purpose and says so).
 
-Watching an as-fast-as-possible lockstep loop: any reader that takes every message costs the
-loop's writers and, on a small machine, its CPU (a plain rclpy subscriber halves a composed
-loop's rate here). With ``max_rate`` > 0 the fast topics are sampled for display instead: each is
-read by a best-effort keep-last-1 subscription of a helper node outside the executor (the DDS
-layer overwrites its one sample; nothing wakes this process per message), taken at most
-``max_rate`` times a second, and the summary says "shown S of P published" (P from the
-publishers' sequence numbers). ``pitch-sim run --live`` samples at 60 Hz in lockstep. The
-writers still deliver every sample to that reader, so watching costs less, not nothing
-(bench/results/live_view.md).
+Watching an as-fast-as-possible lockstep loop: any reader of the loop's topics in another
+process costs its writers a delivery per message, and on a small machine its CPU (a plain rclpy
+subscriber halves a composed loop's rate here). So by default (``max_rate`` −1, auto), while the
+plant announces lockstep, the viewer serves the plant's display copy instead (``display_copy``:
+pitch/view/state, pitch/view/truth and pitch/view/moment, at most 60 Hz of wall time, published
+only while subscribed) on the pitch/state, pitch/truth and pitch/moment channels, and nothing on
+/clock; in realtime every message. ``max_rate`` 0 always serves every message, > 0 always the
+copy at most that often. The summary says how many samples of the copy it showed.
 
 The server also offers the live parameters of ``nodes`` and the services ``pitch/reset`` and
 ``pitch/pause``, through the nodes' own validation (``viewer_controls``).
@@ -47,6 +46,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..base.validation import ParameterError
 from ..core import parameters
 from ..logs.completeness import Completeness, state_stamp
+from . import display_copy
 from .ros_params import ParameterSet
 from .spin import spin_node
 from .topic_finder import contract_type, message_class
@@ -79,14 +79,19 @@ class Served:
 
 
 class Sampled:
-    """A sampled topic's account: samples shown, and messages published (the newest sequence number seen)."""
+    """A fast topic's display copy: samples shown, at most one every ``period`` s (wall);
+    ``callback`` is its subscription's."""
 
     def __init__(self):
-        self.shown, self.published = 0, 0
+        self.shown, self._due, self.callback = 0, 0.0, None
 
-    def take(self, sequence):
-        self.shown += 1
-        self.published = max(self.published, sequence)
+    def take(self, period):
+        """True when this sample is to be shown."""
+        now = time.monotonic()
+        if now < self._due:
+            return False
+        self._due, self.shown = now + period, self.shown + 1
+        return True
 
 
 class LiveView(Node):
@@ -98,8 +103,7 @@ class LiveView(Node):
 
         self.params = ParameterSet(self, parameters.LIVE_VIEW, lambda values, changed: None)
         self.channels, self.counts, self.subs, self.callbacks, self.types = {}, {}, {}, {}, {}
-        self.sampled, self.samplers, self._sampler = {}, {}, None  # (max_rate > 0: topic -> subscription)
-        self._next_sample = 0.0
+        self.samplers, self.following = {}, {}  # fast topic -> Sampled; watched topic -> "all" or "copy"
         self._watchers, self._watch_lock = {}, threading.Lock()
         self.completeness = Completeness(self.resolve_topic_name(topics.STATE))
         ns = self.get_namespace().rstrip("/")
@@ -115,8 +119,11 @@ class LiveView(Node):
             self._subscribe(self.resolve_topic_name(topic))
         every, max_rate = self.params["decimation"], self.params["max_rate"]
         rate = "every message" if every == 1 else f"every {every}th message of {', '.join(FAST)} (1 kHz -> {1000 / every:g} Hz)"
+        copy = "pitch/state, pitch/truth, pitch/moment from the plant's display copy at most"
         if max_rate > 0:
-            rate = f"{', '.join(FAST)} sampled at most {max_rate:g} Hz for display, the others every message"
+            rate = f"{copy} {min(max_rate, display_copy.RATE):g} Hz, /clock not, the others every message"
+        elif max_rate < 0:
+            rate += f"; {copy} {display_copy.RATE:g} Hz while the plant runs lockstep (max_rate -1, auto)"
         self.get_logger().info(f"serving {', '.join(self.channels)} on ws://{self.params['host']}:{self.port} "
                                f"(Foxglove WebSocket; {rate})")
 
@@ -153,22 +160,37 @@ class LiveView(Node):
                 log(data, log_time=info.get("received_timestamp") or time.time_ns())
         self.callbacks[topic] = on_message
         self.types[topic] = type_name
-        if fast and self.params["max_rate"] > 0:
+        if fast:
             shown = self.samplers[topic] = Sampled()
 
             def on_sample(data, info):
-                shown.take(info.get("publication_sequence_number") or 0)
-                log(data, log_time=info.get("received_timestamp") or time.time_ns())
-            self.callbacks[topic] = on_sample
+                if shown.take(1.0 / max(self.copy_rate(), 1e-9)):
+                    log(data, log_time=info.get("received_timestamp") or time.time_ns())
+            shown.callback = on_sample
 
-    def _follow(self, topic, watched):
-        """Subscribe to ``topic`` while a client watches its channel, and only then: a loop nobody
-        watches pays nothing for the viewer (its writers have no reader to deliver to)."""
+    def copy_rate(self):
+        """Rate [Hz] at which the fast topics come from the plant's display copy; 0: every message
+        from the topics themselves (``max_rate``; −1 follows the plant's announced mode)."""
+        rate = self.params["max_rate"]
+        if rate >= 0:
+            return min(rate, display_copy.RATE)
+        return display_copy.RATE if self.controls.plant_mode == "lockstep" else 0.0
+
+    def _kind(self, topic):
+        return "copy" if topic in self.samplers and self.copy_rate() > 0 else "all"
+
+    def _follow(self, topic, kind):
+        """Subscribe to ``topic`` (``kind`` "all") or to its display copy ("copy"; /clock has none)
+        while a client watches its channel, and only then: a loop nobody watches pays nothing for
+        the viewer (its writers have no reader to deliver to)."""
         from . import topics
-        if topic in self.samplers:
-            self._follow_sampled(topic, watched)
-            return
-        if watched and topic not in self.subs:
+        self.following[topic] = kind
+        if kind == "copy":
+            view = self.display_topic(topic)
+            if view is not None:
+                self.subs[topic] = self.create_subscription(message_class(self.types[topic]), view,
+                                                            self.samplers[topic].callback, display_copy.QOS, raw=True)
+        else:
             offered = {i.qos_profile.durability for i in self.get_publishers_info_by_topic(topic)}
             history = (self.params["reliability"] == "reliable" and topic != self.resolve_topic_name(topics.REFERENCE)
                        and DurabilityPolicy.VOLATILE not in offered)
@@ -176,41 +198,22 @@ class LiveView(Node):
                    else viewer_qos(self.params["reliability"], self.params["qos_depth"], history))
             self.subs[topic] = self.create_subscription(message_class(self.types[topic]), topic, self.callbacks[topic],
                                                         qos, raw=True)
-        elif not watched and topic in self.subs:
-            sub = self.subs.pop(topic)
-            topics.serve(sub, self.callbacks[topic])  # (what was delivered still goes out)
+
+    def _unfollow(self, topic):
+        from . import topics
+        kind = self.following.pop(topic, None)
+        sub = self.subs.pop(topic, None)
+        if sub is not None:
+            callback = self.samplers[topic].callback if kind == "copy" else self.callbacks[topic]
+            topics.serve(sub, callback)  # (what was delivered still goes out)
             self.destroy_subscription(sub)
 
-    def _follow_sampled(self, topic, watched):
-        """The sampled reader of ``topic`` (max_rate > 0) while a client watches it: best effort,
-        keep-last 1, on a helper node no executor waits on."""
-        if watched and topic not in self.sampled:
-            if self._sampler is None:
-                self._sampler = self.create_sampler()
-            self.sampled[topic] = self._sampler.create_subscription(
-                message_class(self.types[topic]), topic, self.callbacks[topic],
-                viewer_qos("best_effort", 1), raw=True)
-        elif not watched and topic in self.sampled:
-            self._sampler.destroy_subscription(self.sampled.pop(topic))
-
-    def create_sampler(self):
-        import rclpy
-        return rclpy.create_node("live_view_sampler", namespace=self.get_namespace(), context=self.context,
-                                 start_parameter_services=False)
-
-    def sample(self):
-        """Take the newest sample of each sampled topic once ``1/max_rate`` s have passed."""
-        from . import topics
-        now = time.monotonic()
-        if not self.sampled or now < self._next_sample:
-            return
-        self._next_sample = now + 1.0 / self.params["max_rate"]
-        for topic, sub in self.sampled.items():
-            topics.serve(sub, self.callbacks[topic])
-
-    def round_time(self):
-        """Longest wait of one observer round [s]: a sampling period when sampling."""
-        return min(0.1, 1.0 / self.params["max_rate"]) if self.params["max_rate"] > 0 else 0.1
+    def display_topic(self, topic):
+        """The plant's display copy of the resolved ``topic`` (``display_copy.VIEW``), or None."""
+        for name, view in display_copy.VIEW.items():
+            if topic == self.resolve_topic_name(name):
+                return self.resolve_topic_name(view)
+        return None
 
     def watch(self, topic, change):
         """A client subscribed (+1) to or left (−1) the channel of ``topic`` (a server thread)."""
@@ -223,39 +226,42 @@ class LiveView(Node):
         with self._watch_lock:
             watched = {topic: n > 0 for topic, n in self._watchers.items()}
         for topic, on in watched.items():
-            if on != (topic in self.subs or topic in self.sampled):
-                self._follow(topic, on)
+            kind = self._kind(topic) if on else None
+            if kind != self.following.get(topic):  # (watched or left, or the plant's mode changed)
+                self._unfollow(topic)
+                if kind is not None:
+                    self._follow(topic, kind)
 
     def serve(self):
         """Take every message already delivered, per topic, without an executor turn (``topics.Observer``)."""
         from . import topics
         for topic, sub in self.subs.items():
-            topics.serve(sub, self.callbacks[topic])
+            topics.serve(sub, self.samplers[topic].callback if self.following.get(topic) == "copy"
+                         else self.callbacks[topic])
 
     def summary(self):
         """One line per topic: received, served, left out by decimation, lost on the way (the
         recorder's accounting, ``logs.completeness``: before the first message taken, and gaps)."""
         lines = []
         for topic, c in self.counts.items():
-            if topic in self.samplers:
-                shown = self.samplers[topic]
-                lines.append(f"{topic}: shown {shown.shown} of {shown.published} published (sampled at most "
-                             f"{self.params['max_rate']:g} Hz for display)")
+            shown = self.samplers[topic].shown if topic in self.samplers else 0
+            if shown and not c.received:
+                lines.append(f"{topic}: shown {shown} samples of the plant's display copy (at most "
+                             f"{display_copy.RATE:g} Hz; max_rate 0 serves every message)")
                 continue
             account = self.completeness.topics.get(topic)
             decimated = c.received - c.served if c.every > 1 else 0
             lines.append(f"{topic}: received {c.received}, served {c.served}"
                          + (f", {decimated} left out (decimation {c.every})" if decimated else "")
                          + (f", missing {account.missing} (before the first {account.before_first}, gaps "
-                            f"{account.gaps})" if account is not None else ", missing 0"))
+                            f"{account.gaps})" if account is not None else ", missing 0")
+                         + (f"; and {shown} samples of the plant's display copy" if shown else ""))
         return lines
 
     def close(self, interrupted=False):
         for line in self.summary():
             self.get_logger().info(line)
         self.server.stop()
-        if self._sampler is not None:
-            self._sampler.destroy_node()
 
 def Listener(view):
     """The Foxglove server's callbacks (its threads), handed to the node."""
@@ -286,8 +292,7 @@ def observe(node, executor, stop):
 
     observer = topics.Observer(node, lambda: node.subs.values(), node.serve)
     while not stop.requested and rclpy.ok():
-        observer.spin(executor, node.round_time())
-        node.sample()
+        observer.spin(executor, 0.1)
         node.follow_clients()
 
 

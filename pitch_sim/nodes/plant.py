@@ -45,6 +45,7 @@ from ..sim.command_mux import CommandMux
 from ..sim.plant import PlantSimulation
 from . import topics
 from .command_inputs import CommandInputs
+from .display_copy import DisplayCopy
 from .lockstep import Lockstep
 from .plant_diagnostics import LatencyStats, diagnostic_array, status_name
 from .realtime import RealTime
@@ -96,6 +97,8 @@ class Plant(Node):
                           if self.sim.flight is not None and self.sim.flight.sensor is not None else None)
         self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, out) if self.params["publish_clock"] else None
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.writer_qos(10))
+        self.display = DisplayCopy(self, type(self._state), self.truth_pub is not None)
+        self._command = 0.0
         self.pacer = (topics.AckPacer([self.state_pub, self.sample_pub, self.truth_pub, self.clock_pub],
                                       self.params["qos_depth"])
                       if self.params["mode"] == "lockstep" else None)
@@ -154,6 +157,7 @@ class Plant(Node):
             topics.fill_state(self._truth, t_ns, sim.theta, sim.q, sim.last_moment)
             self.truth_pub.publish(self._truth)
         self.state_pub.publish(self._state)
+        self.display.offer(self._state, self._truth, self._command)
         if self.sample_pub is not None and sim.control_instant():
             self.sample_pub.publish(self._state)
         if self.pacer is not None:
@@ -175,6 +179,7 @@ class Plant(Node):
 
         Returns False when the run's duration is reached (the run is then finished)."""
         self.sim.step(moment)
+        self._command = moment
         self.publish_state()
         if self.sim.finished:
             self._finish()

@@ -30,6 +30,7 @@ class ViewerControls:
 
         self.node, self.nodes, self.server = node, list(nodes), None
         self.offered = {}  # '/plant.kp' -> value, from the announcements
+        self.plant_mode = None  # the plant's announced mode (live_view's max_rate -1 follows it)
         self._ros_clients = {}
         node.create_subscription(String, topics.PARAMETERS, self._on_announcement, topics.observer_qos(10))
 
@@ -41,6 +42,8 @@ class ViewerControls:
         node = data.get("node")
         if node not in self.nodes or not isinstance(data.get("parameters"), dict):
             return
+        if node.endswith("/plant"):
+            self.plant_mode = data["parameters"].get("mode")
         table = {p.name: p for p in (parameters.PLANT if node.endswith("/plant") else parameters.CONTROLLER)}
         changed = []
         for name, value in data["parameters"].items():
