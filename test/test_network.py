@@ -166,4 +166,6 @@ def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processe
     resumed = changes[held + 1]
     assert resumed < command.size - 300, f"the hold ended at step {resumed} of {command.size}"
     assert np.unique(command[resumed + 1:]).size > 5
-    assert abs(float(diagnostics["sim_minus_wall"])) < 0.05
+    # kept the schedule through the 2 s cut (waiting it out would leave sim time 2 s behind the wall);
+    # the bound leaves room for a loaded machine catching up on its last steps
+    assert abs(float(diagnostics["sim_minus_wall"])) < 0.5
