@@ -274,11 +274,11 @@ def test_launch_live_serves_the_loop_to_a_foxglove_client(ws, terminals):
 
 
 def test_launch_live_in_lockstep_samples_for_display(ws, terminals):
-    """live:=true on a lockstep launch: live_rate:=auto samples the fast topics at 60 Hz (the loop
-    keeps its speed), a bad live_rate stops the launch with one line naming it."""
+    """live:=true on a lockstep launch: live_rate:=auto serves the plant's display copy at 60 Hz
+    (the loop keeps its speed), a bad live_rate stops the launch with one line naming it."""
     t = terminals("ros2 launch pitch_sim pitch_sim.launch.py live:=true live_port:=8792 stay_up:=true", "live_lockstep")
     assert wait_for(lambda: "serving" in t.text(), timeout=60), t.text()
-    assert "sampled at most 60 Hz for display" in t.text(), t.text()
+    assert "from the plant's display copy at most 60 Hz" in t.text(), t.text()
     assert t.ctrl_c() == 0 and clean(t.text())
     code, out = ros2(ws, "launch", "pitch_sim", "pitch_sim.launch.py", "live:=true", "live_rate:=fast")
     assert code != 0 and "live_rate:='fast' is invalid: must be auto or a rate in [0, 1000] Hz" in out, out
