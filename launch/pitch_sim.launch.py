@@ -41,8 +41,9 @@ ARGUMENTS = (
     ("duration", "", "Simulated time to run [s]: '' = the scenario's, 0 = until stopped"),
     ("live", "false", "Start live_view: the loop's topics on a Foxglove WebSocket server (ws://localhost:<live_port>)"),
     ("live_port", "8765", "Port of live_view's server"),
-    ("live_rate", "auto", "live_view's display rate [Hz] of the states, moment and clock: auto = every message "
-                          "in realtime mode, sampled at 60 Hz in lockstep (the loop keeps its speed); 0 = every message"),
+    ("live_rate", "auto", "live_view's max_rate [Hz]: auto = every message in realtime mode, the plant's 60 Hz "
+                          "display copy of the states and moment in lockstep (the loop keeps its speed); "
+                          "0 = every message"),
     ("end_with_plant", "true", "Stop every node when the plant ends (the fleet launch sets false and ends when "
                                "every vehicle's plant ended)"),
 )

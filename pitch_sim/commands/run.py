@@ -45,7 +45,7 @@ def add_arguments(parser):
     parser.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
                         help="also start live_view: the loop's topics on a Foxglove WebSocket server, "
                              "ws://localhost:PORT (default 8765); every message with --mode realtime, "
-                             f"sampled at {parameters.LOCKSTEP_VIEW_RATE:g} Hz for display in lockstep (the loop keeps its speed)")
+                             f"the plant's {parameters.LOCKSTEP_VIEW_RATE:g} Hz display copy in lockstep (the loop keeps its speed)")
     network = parser.add_argument_group("across hosts (doc/nodes.md, 'Over a network')")
     network.add_argument("--discovery", choices=("localhost", "subnet"), default="localhost",
                          help="localhost: this machine only (default); subnet: also nodes on other hosts "
@@ -68,7 +68,7 @@ def write_params_file(args, path):
 
 def start_viewer(port, domain, discovery, max_rate=0.0):
     """live_view as a child process of this run (its own process group, dies with it); waits until
-    it serves, so it sees the run from its first step. ``max_rate``: its display sampling (0: every message)."""
+    it serves, so it sees the run from its first step. ``max_rate``: its parameter (0: every message)."""
     import os
     import subprocess
 

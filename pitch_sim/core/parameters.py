@@ -177,8 +177,9 @@ REPLAY = (
 LIVE_VIEW_TOPICS = ["pitch/state", "pitch/truth", "pitch/moment", "pitch/reference", "pitch/parameters",
                     "/diagnostics", "/clock"]
 
-#: live_view's ``max_rate`` [Hz] when it watches a lockstep loop for ``pitch-sim run --live`` and the
-#: launch's ``live:=true`` (``live_rate:=auto``): an as-fast-as-possible run is sampled for the eye,
+#: Rate [Hz, wall clock] of the plant's display copy (``nodes.display_copy``), which live_view serves
+#: when it watches a lockstep loop (its default, ``pitch-sim run --live``, the launch's
+#: ``live_rate:=auto``): an as-fast-as-possible run is shown to the eye, not read message by message,
 #: so watching it does not slow it; at real time every message is served.
 LOCKSTEP_VIEW_RATE = 60.0
 

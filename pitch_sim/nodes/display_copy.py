@@ -13,8 +13,7 @@ import time
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-#: Largest rate of the display copy [Hz, wall clock].
-RATE = 60.0
+from ..core.parameters import LOCKSTEP_VIEW_RATE as RATE  # [Hz, wall clock]
 VIEW = {"pitch/state": "pitch/view/state", "pitch/truth": "pitch/view/truth", "pitch/moment": "pitch/view/moment"}
 QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1,
                  durability=DurabilityPolicy.VOLATILE)

@@ -103,7 +103,7 @@ class LiveView(Node):
 
         self.params = ParameterSet(self, parameters.LIVE_VIEW, lambda values, changed: None)
         self.channels, self.counts, self.subs, self.callbacks, self.types = {}, {}, {}, {}, {}
-        self.samplers, self.following = {}, {}  # fast topic -> Sampled; watched topic -> "all" or "copy"
+        self.samplers, self.following = {}, {}  # fast topic -> Sampled; watched topic -> ("all" or "copy", callback)
         self._watchers, self._watch_lock = {}, threading.Lock()
         self.completeness = Completeness(self.resolve_topic_name(topics.STATE))
         ns = self.get_namespace().rstrip("/")
@@ -184,27 +184,27 @@ class LiveView(Node):
         while a client watches its channel, and only then: a loop nobody watches pays nothing for
         the viewer (its writers have no reader to deliver to)."""
         from . import topics
-        self.following[topic] = kind
+        callback = self.samplers[topic].callback if kind == "copy" else self.callbacks[topic]
+        self.following[topic] = (kind, callback)
         if kind == "copy":
             view = self.display_topic(topic)
             if view is not None:
-                self.subs[topic] = self.create_subscription(message_class(self.types[topic]), view,
-                                                            self.samplers[topic].callback, display_copy.QOS, raw=True)
+                self.subs[topic] = self.create_subscription(message_class(self.types[topic]), view, callback,
+                                                            display_copy.QOS, raw=True)
         else:
             offered = {i.qos_profile.durability for i in self.get_publishers_info_by_topic(topic)}
             history = (self.params["reliability"] == "reliable" and topic != self.resolve_topic_name(topics.REFERENCE)
                        and DurabilityPolicy.VOLATILE not in offered)
             qos = (topics.observer_qos(10) if topic == self.resolve_topic_name(topics.PARAMETERS)  # (announced once)
                    else viewer_qos(self.params["reliability"], self.params["qos_depth"], history))
-            self.subs[topic] = self.create_subscription(message_class(self.types[topic]), topic, self.callbacks[topic],
-                                                        qos, raw=True)
+            self.subs[topic] = self.create_subscription(message_class(self.types[topic]), topic, callback, qos,
+                                                        raw=True)
 
     def _unfollow(self, topic):
         from . import topics
-        kind = self.following.pop(topic, None)
+        _, callback = self.following.pop(topic, (None, None))
         sub = self.subs.pop(topic, None)
         if sub is not None:
-            callback = self.samplers[topic].callback if kind == "copy" else self.callbacks[topic]
             topics.serve(sub, callback)  # (what was delivered still goes out)
             self.destroy_subscription(sub)
 
@@ -227,7 +227,7 @@ class LiveView(Node):
             watched = {topic: n > 0 for topic, n in self._watchers.items()}
         for topic, on in watched.items():
             kind = self._kind(topic) if on else None
-            if kind != self.following.get(topic):  # (watched or left, or the plant's mode changed)
+            if kind != self.following.get(topic, (None,))[0]:  # (watched or left, or the plant's mode changed)
                 self._unfollow(topic)
                 if kind is not None:
                     self._follow(topic, kind)
@@ -236,8 +236,7 @@ class LiveView(Node):
         """Take every message already delivered, per topic, without an executor turn (``topics.Observer``)."""
         from . import topics
         for topic, sub in self.subs.items():
-            topics.serve(sub, self.samplers[topic].callback if self.following.get(topic) == "copy"
-                         else self.callbacks[topic])
+            topics.serve(sub, self.following[topic][1])
 
     def summary(self):
         """One line per topic: received, served, left out by decimation, lost on the way (the

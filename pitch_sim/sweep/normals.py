@@ -1,8 +1,8 @@
 """``core.noise``'s seeded normals compiled (numba): e(seed, stream, n) for one member
 (``normal``, libm's ln and cos) or for every member of a chunk at once (``fill``: the same
 integer arithmetic, then Box–Muller with fdlibm's ln and cos polynomials in branch-free loops
-the compiler vectorises across members; each value within 4e-15 of numpy's, 4.9 against 31 ns
-a normal on this Zen 1 machine).
+the compiler vectorises across members; each value within 4e-15 of numpy's,
+``test_flight.py``; 3.9 against 26.6 ns a normal on this Zen 1 machine, bench/sweep_flight.py).
 """
 
 import math
