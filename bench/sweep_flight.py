@@ -41,8 +41,9 @@ def best(scenario, axes, samples, scheduler, repeat):
 
 @njit(nogil=True)
 def _vectorised(keys, steps, out, fa, ia, fb, ib):
-    for n in range(steps):
-        normals.fill(keys, n, out, fa, ia, fb, ib)
+    odd = np.empty_like(out)
+    for m in range(steps // 2):
+        normals.fill_pair(keys, m, out, odd, fa, ia, fb, ib)
 
 
 @njit(nogil=True)
@@ -53,7 +54,8 @@ def _scalar(keys, steps, out):
 
 
 def normal_costs(members=1024, steps=2000):
-    """ns a normal: ``normals.fill`` (vectorised) and ``normals.normal`` (libm, scalar), one core."""
+    """ns a normal: ``normals.fill_pair`` (vectorised, a pair at a time) and ``normals.normal``
+    (libm, scalar), one core."""
     keys = np.array([noise.stream_key(seed, 1) for seed in range(members)], dtype=np.uint64)
     out, a, b = np.zeros(members), np.zeros(members), np.zeros(members)
     runs = {"vectorised": lambda k: _vectorised(keys, k, out, a, a.view(np.uint64), b, b.view(np.uint64)),

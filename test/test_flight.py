@@ -63,9 +63,10 @@ def test_noise_is_a_pure_function_of_seed_stream_and_step():
 
 
 def test_the_kernels_vectorised_normals_equal_numpys_to_rounding():
-    """The sweep kernel's Box–Muller (fdlibm polynomials for ln and cos, across members) against
-    numpy's libm on the streams of many seeds and at the edges of its folds: u₁ = 1 and 2⁻⁵³,
-    u₁ on both sides of √2's mantissa, u₂ at 0, ⅛, ¼, ½, ¾ and just below 1."""
+    """The sweep kernel's Box–Muller (fdlibm polynomials for ln, cos and sin, across members)
+    against numpy's libm on the streams of many seeds, both values of a pair, and at the edges of
+    its folds: u₁ = 1 and 2⁻⁵³, u₁ on both sides of √2's mantissa, u₂ at 0, ⅛, ¼, ⅜, ½, ⅝, ¾, ⅞
+    and just below 1; the scalar ``normal`` equals numpy's for either parity."""
     from pitch_sim.core import noise
     from pitch_sim.sweep import normals
 
@@ -73,18 +74,24 @@ def test_the_kernels_vectorised_normals_equal_numpys_to_rounding():
         a, b = np.zeros(size), np.zeros(size)
         return a, a.view(np.uint64), b, b.view(np.uint64)
     keys = np.array([noise.stream_key(seed, stream) for seed in range(64) for stream in range(6)], np.uint64)
-    for n in (0, 1, 4095, 4096, 10 ** 9):
-        out = np.zeros(keys.size)
-        normals.fill(keys, n, out, *scratch(keys.size))
-        expected = [noise.normals(int(k), n, 1)[0] for k in keys]
-        np.testing.assert_allclose(out, expected, rtol=0, atol=4e-15)
+    for m in (0, 1, 2047, 2048, 10 ** 9):
+        even, odd = np.zeros(keys.size), np.zeros(keys.size)
+        normals.fill_pair(keys, m, even, odd, *scratch(keys.size))
+        expected = np.array([noise.normals(int(k), 2 * m, 2) for k in keys])
+        np.testing.assert_allclose(even, expected[:, 0], rtol=0, atol=4e-15)
+        np.testing.assert_allclose(odd, expected[:, 1], rtol=0, atol=4e-15)
+        for n in (2 * m, 2 * m + 1):
+            np.testing.assert_allclose([normals.normal(k, n) for k in keys[:12]],
+                                       [noise.normals(int(k), n, 1)[0] for k in keys[:12]], rtol=0, atol=4e-15)
     u1 = np.array([1.0, 2.0 ** -53, math.sqrt(2) / 2, np.nextafter(math.sqrt(2) / 2, 1), 0.5, 0.75, 1e-9, 0.3])
-    u2 = np.array([0.0, 0.125, 0.25, 0.5, 0.75, 1.0 - 2.0 ** -53, 0.375, 0.625])
+    u2 = np.array([0.0, 0.125, 0.25, 0.5, 0.75, 1.0 - 2.0 ** -53, 0.375, 0.625, 0.875, 0.1, 0.6, 0.9])
     grid_1, grid_2 = (g.ravel() for g in np.meshgrid(u1, u2))
-    out, (fa, ia, fb, ib) = grid_2.copy(), scratch(grid_1.size)
+    even, odd, (fa, ia, fb, ib) = grid_2.copy(), np.zeros(grid_1.size), scratch(grid_1.size)
     fa[:] = grid_1
-    normals.box_muller(out, fa, ia, fb, ib)
-    np.testing.assert_allclose(out, np.sqrt(-2.0 * np.log(grid_1)) * np.cos(2.0 * math.pi * grid_2), rtol=0, atol=4e-15)
+    normals.box_muller(even, odd, fa, ia, fb, ib)
+    radius = np.sqrt(-2.0 * np.log(grid_1))
+    np.testing.assert_allclose(even, radius * np.cos(2.0 * math.pi * grid_2), rtol=0, atol=4e-15)
+    np.testing.assert_allclose(odd, radius * np.sin(2.0 * math.pi * grid_2), rtol=0, atol=4e-15)
 
 
 def test_sensor_delay_quantization_and_bias():
@@ -237,6 +244,21 @@ def test_sweep_members_with_every_model_on_equal_single_runs():
     assert np.all(sweep.results["saturated"] >= 0.0)
     kd = sweep.members["kd"]
     np.testing.assert_allclose(sweep.results["y_final"], (1.0 - kd * 0.0087) / (2.0 + 4.0), rtol=1e-9)
+
+
+def test_sweep_members_with_different_models_in_one_chunk_equal_single_runs():
+    """Members of one chunk that differ in which models are on and in their delays (the
+    kernel's per-member path, not the shared-delay one) each equal their own simulate."""
+    from pitch_sim.sweep import space
+    from pitch_sim.sweep.run import recheck, run_sweep
+
+    sc = Scenario.from_yaml(config_path("pd_noisy"))
+    axes = [space.parse_axis("sensor.delay_steps", "0,3"), space.parse_axis("actuator.delay_steps", "0,4,10"),
+            space.parse_axis("air.gust_intensity", "0,1.5"), space.parse_axis("sensor.quantization", "0,0.001")]
+    sweep = run_sweep(sc, axes, scheduler="sync")
+    assert sweep.size == 24
+    assert max(recheck(sweep, i) for i in range(24)) < 1e-12
+    assert len(set(np.round(sweep.results["iae"], 12))) == 24
 
 
 @pytest.mark.parametrize("args, message", [

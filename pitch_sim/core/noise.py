@@ -1,10 +1,11 @@
 """Seeded standard normal sequences, each a pure function of (seed, stream, step index).
 
 e(seed, stream, n) ~ N(0, 1) is the n-th value of stream ``stream`` under ``seed``, from a
-counter-based generator: the stream's key k = mix(seed·γ + stream + 1), two 64-bit words
-h₁ = mix(k + (2n + 1)·γ) and h₂ = mix(k + (2n + 2)·γ) (SplitMix64's output function ``mix`` at
-those counters, γ = 0x9E3779B97F4A7C15, arithmetic mod 2⁶⁴), two uniforms u₁ = (⌊h₁/2¹¹⌋ + 1)·2⁻⁵³
-∈ (0, 1] and u₂ = ⌊h₂/2¹¹⌋·2⁻⁵³ ∈ [0, 1), and Box–Muller: e = √(−2 ln u₁)·cos(2π u₂).
+counter-based generator: the stream's key k = mix(seed·γ + stream + 1); for the pair m = ⌊n/2⌋
+two 64-bit words h₁ = mix(k + (2m + 1)·γ) and h₂ = mix(k + (2m + 2)·γ) (SplitMix64's output
+function ``mix`` at those counters, γ = 0x9E3779B97F4A7C15, arithmetic mod 2⁶⁴), two uniforms
+u₁ = (⌊h₁/2¹¹⌋ + 1)·2⁻⁵³ ∈ (0, 1] and u₂ = ⌊h₂/2¹¹⌋·2⁻⁵³ ∈ [0, 1), and Box–Muller's two
+independent normals: e(2m) = √(−2 ln u₁)·cos(2π u₂), e(2m + 1) = √(−2 ln u₁)·sin(2π u₂).
 A step's value needs none of the steps before it: a reset repeats a run, the plant node, the
 offline engine and the sweep kernel (``sweep.flight_kernel``, the same operations compiled) see
 the same numbers, and a sweep member's seed is one more number. Streams are named in ``STREAMS``.
@@ -47,13 +48,16 @@ def _mix(z):
 
 def normals(key, start, count):
     """e(seed, stream, n) for n = start … start + count − 1 of the stream with ``key`` (array)."""
-    n = np.arange(start, start + count, dtype=np.uint64)
+    first = start // 2
+    m = np.arange(first, (start + count + 1) // 2, dtype=np.uint64)
     k, g = np.uint64(key), np.uint64(GAMMA)
-    h1 = _mix(k + (np.uint64(2) * n + np.uint64(1)) * g)
-    h2 = _mix(k + (np.uint64(2) * n + np.uint64(2)) * g)
+    h1 = _mix(k + (np.uint64(2) * m + np.uint64(1)) * g)
+    h2 = _mix(k + (np.uint64(2) * m + np.uint64(2)) * g)
     u1 = ((h1 >> np.uint64(11)).astype(np.float64) + 1.0) * 2.0 ** -53
     u2 = (h2 >> np.uint64(11)).astype(np.float64) * 2.0 ** -53
-    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * math.pi * u2)
+    radius, angle = np.sqrt(-2.0 * np.log(u1)), 2.0 * math.pi * u2
+    pairs = np.stack((radius * np.cos(angle), radius * np.sin(angle)), axis=1).ravel()
+    return pairs[start - 2 * first:start - 2 * first + count]
 
 
 class NormalStream:

@@ -41,12 +41,17 @@ def streams_on(fpar):
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def fill_normals(keys, on, n, e, fa, ia, fb, ib):
+def fill_normals(keys, on, n, e, pairs, paired, fa, ia, fb, ib):
     """Row s of ``e``: stream s's value of step n for every member (n + 1 for the gust filter's
-    inputs, streams 3 and 4), for the streams ``on``."""
+    inputs, streams 3 and 4), for the streams ``on``. A pair's two values are made at once
+    (``normals.fill_pair``) and kept in ``pairs[0 or 1, s]``; ``paired[s]``: the pair there."""
     for stream in range(6):
         if on[stream]:
-            normals.fill(keys[stream], n + 1 if stream == 3 or stream == 4 else n, e[stream], fa, ia, fb, ib)
+            i = n + 1 if stream == 3 or stream == 4 else n
+            if paired[stream] != i >> 1:
+                normals.fill_pair(keys[stream], i >> 1, pairs[0, stream], pairs[1, stream], fa, ia, fb, ib)
+                paired[stream] = i >> 1
+            e[stream] = pairs[i & 1, stream]
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -61,83 +66,118 @@ def start(fpar, keys, bias, gx0, gx1):
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def _quantized(x, d):
-    return d * np.rint(x / d) if d > 0.0 else x
+def chunk_plan(fpar):
+    """What the chunk's members share, so that a step's loops need no per-member branch and
+    vectorise: [0] the delay of every sensing member (−1: they differ), [1] the actuator delay
+    of every member (0 without an actuator; −1: they differ), [2] 1 when some member quantizes."""
+    plan = np.zeros(3, np.int64)
+    sensor_delay, actuator_delay = -2, -2
+    for r in range(fpar.shape[1]):
+        if fpar[0, r] != 0.0:
+            d = int(fpar[6, r])
+            sensor_delay = d if (sensor_delay == -2 or sensor_delay == d) else -1
+            if fpar[5, r] > 0.0:
+                plan[2] = 1
+        d = int(fpar[8, r]) if fpar[7, r] != 0.0 else 0
+        actuator_delay = d if (actuator_delay == -2 or actuator_delay == d) else -1
+    plan[0] = 0 if sensor_delay == -2 else sensor_delay
+    plan[1] = 0 if actuator_delay == -2 else actuator_delay
+    return plan
+
+
+@njit(inline="always", nogil=True, cache=True, error_model="numpy")
+def _back(n, slot, d, size):
+    """The ring slot of step n − d (of step 0 while n < d)."""
+    return 0 if n < d else (slot - d if slot >= d else slot - d + size)
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def measure(fpar, e, n, th, q, bias, ring_th, ring_q, seen_th, seen_q):
+def measure(fpar, e, n, th, q, bias, ring_th, ring_q, seen_th, seen_q, plan):
     """The sensor's published state of step n for every member (``Sensor.measure``); ``e``: the
-    step's normals (``fill_normals``)."""
+    step's normals (``fill_normals``); ``plan``: ``chunk_plan``. A member without sensor sees
+    the true state."""
     size = ring_th.shape[0]
     slot = n % size  # (once a step: the members' ring positions follow by a conditional add)
-    for r in range(th.size):
-        if fpar[0, r] == 0.0:
-            seen_th[r], seen_q[r] = th[r], q[r]
-            continue
-        y = th[r]
-        if fpar[1, r] != 0.0:
-            y = y + fpar[1, r] * e[0, r]
+    for r in range(th.size):  # (selects, not branches: one SIMD loop)
+        sd = fpar[1, r]
+        y = th[r] + sd * e[0, r] if sd != 0.0 else th[r]
         rate = q[r] + bias[r]
-        if fpar[2, r] != 0.0:
-            rate += fpar[2, r] * e[1, r]
-        if fpar[4, r] != 0.0:
-            bias[r] += fpar[4, r] * e[2, r]
-        ring_th[slot, r] = _quantized(y, fpar[5, r])
-        ring_q[slot, r] = _quantized(rate, fpar[5, r])
-        d = int(fpar[6, r])
-        back = 0 if n < d else (slot - d if slot >= d else slot - d + size)
-        seen_th[r], seen_q[r] = ring_th[back, r], ring_q[back, r]
+        sd = fpar[2, r]
+        rate = rate + sd * e[1, r] if sd != 0.0 else rate
+        sd = fpar[4, r]
+        bias[r] = bias[r] + sd * e[2, r] if sd != 0.0 else bias[r]
+        ring_th[slot, r] = y
+        ring_q[slot, r] = rate
+    if plan[2]:
+        for r in range(th.size):
+            step = fpar[5, r]
+            ring_th[slot, r] = step * np.rint(ring_th[slot, r] / step) if step > 0.0 else ring_th[slot, r]
+            ring_q[slot, r] = step * np.rint(ring_q[slot, r] / step) if step > 0.0 else ring_q[slot, r]
+    if plan[0] >= 0:
+        back = _back(n, slot, plan[0], size)
+        for r in range(th.size):
+            sensing = fpar[0, r] != 0.0
+            seen_th[r] = ring_th[back, r] if sensing else th[r]
+            seen_q[r] = ring_q[back, r] if sensing else q[r]
+    else:
+        for r in range(th.size):
+            back = _back(n, slot, int(fpar[6, r]), size)
+            sensing = fpar[0, r] != 0.0
+            seen_th[r] = ring_th[back, r] if sensing else th[r]
+            seen_q[r] = ring_q[back, r] if sensing else q[r]
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def actuate(fpar, n, command, ring, out):
-    """The moment a_n each member's actuator applies for its command c_n (``Actuator.apply``);
-    ``out`` holds a_{n−1} and becomes a_n."""
+def actuate(fpar, n, command, ring, out, applied, plan):
+    """``applied``: the moment a_n each member's actuator applies for its command c_n
+    (``Actuator.apply``); ``out`` holds a_{n−1} and becomes a_n; ``plan``: ``chunk_plan``. A
+    member without actuator has no delay, α = 0 and an infinite rate limit: a_n = c_n."""
     size = ring.shape[0]
     slot = n % size
-    applied = np.empty(command.size)
-    for r in range(command.size):
-        if fpar[7, r] == 0.0:
+    d = plan[1]
+    if d > 0:
+        back = slot - d if slot >= d else slot - d + size
+        for r in range(command.size):
+            ring[slot, r] = command[r]
+            applied[r] = 0.0 if n < d else ring[back, r]
+    elif d == 0:
+        for r in range(command.size):
             applied[r] = command[r]
-            continue
-        c = command[r]
-        d = int(fpar[8, r])
-        if d:
-            ring[slot, r] = c
-            c = 0.0 if n < d else ring[slot - d if slot >= d else slot - d + size, r]
+    else:
+        for r in range(command.size):
+            dr = int(fpar[8, r]) if fpar[7, r] != 0.0 else 0
+            ring[slot, r] = command[r]
+            applied[r] = command[r] if dr == 0 else (0.0 if n < dr else ring[slot - dr if slot >= dr else
+                                                                              slot - dr + size, r])
+    for r in range(command.size):
+        c = applied[r]
         alpha = fpar[9, r]
         y = alpha * out[r] + (1.0 - alpha) * c if alpha != 0.0 else c
         limit = fpar[10, r]
-        if limit != np.inf:
-            change = y - out[r]
-            change = -limit if -limit > change else change
-            change = limit if limit < change else change
-            y = out[r] + change
+        change = y - out[r]
+        change = -limit if -limit > change else change
+        change = limit if limit < change else change
+        y = out[r] + change if limit != np.inf else y
         out[r] = y
         applied[r] = y
-    return applied
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def air(fpar, e, gx0, gx1):
-    """The air's moment d_n of every member, then its gust filter advanced (``Air.moment``); ``e``:
-    the step's normals (``fill_normals``)."""
-    d = np.zeros(gx0.size)
+def air(fpar, e, gx0, gx1, d):
+    """``d``: the air's moment d_n of every member, then its gust filter advanced
+    (``Air.moment``); ``e``: the step's normals (``fill_normals``)."""
     for r in range(gx0.size):
-        if fpar[11, r] == 0.0:
-            continue
         gust = fpar[12, r] > 0.0
-        value = fpar[25, r] * (fpar[12, r] * (fpar[23, r] * gx0[r] + fpar[24, r] * gx1[r])) if gust else 0.0
-        if fpar[26, r] != 0.0:
-            value += fpar[26, r] * e[5, r]
-        if gust:
-            e0, e1 = e[3, r], e[4, r]
-            x0, x1 = gx0[r], gx1[r]
-            gx0[r] = fpar[13, r] * x0 + fpar[14, r] * x1 + fpar[17, r] * e0
-            gx1[r] = fpar[15, r] * x0 + fpar[16, r] * x1 + fpar[18, r] * e0 + fpar[19, r] * e1
-        d[r] = value
-    return d
+        x0, x1 = gx0[r], gx1[r]
+        value = fpar[25, r] * (fpar[12, r] * (fpar[23, r] * x0 + fpar[24, r] * x1)) if gust else 0.0
+        noise = fpar[26, r]
+        value = value + noise * e[5, r] if noise != 0.0 else value
+        e0, e1 = e[3, r], e[4, r]
+        n0 = fpar[13, r] * x0 + fpar[14, r] * x1 + fpar[17, r] * e0
+        n1 = fpar[15, r] * x0 + fpar[16, r] * x1 + fpar[18, r] * e0 + fpar[19, r] * e1
+        gx0[r] = n0 if gust else x0
+        gx1[r] = n1 if gust else x1
+        d[r] = value if fpar[11, r] != 0.0 else 0.0
 
 
 def pack_flight(members, index, dt):

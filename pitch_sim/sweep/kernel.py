@@ -70,7 +70,8 @@ def _run_chunk(par, t, shape_in, dt, period, first, j, w_j, t_step, weights, ban
     scratch_a, scratch_b = np.zeros(b), np.zeros(b)  # (seen as float64 and as uint64 by fill_normals)
     state = (np.zeros(b), np.zeros((sensor_ring, b)), np.zeros((sensor_ring, b)), np.zeros(b), np.zeros(b),
              np.zeros((actuator_ring, b)), np.zeros(b), np.zeros(b), np.zeros(b), flight_kernel.streams_on(fpar),
-             np.zeros((6, b)), scratch_a, scratch_a.view(np.uint64), scratch_b, scratch_b.view(np.uint64))
+             np.zeros((6, b)), scratch_a, scratch_a.view(np.uint64), scratch_b, scratch_b.view(np.uint64),
+             flight_kernel.chunk_plan(fpar), np.zeros(b), np.zeros(b), np.zeros((2, 6, b)), np.full(6, -1))
     if flight:
         flight_kernel.start(fpar, keys, state[0], state[7], state[8])
     last = t.size - 1
@@ -165,16 +166,17 @@ def _step_members(par, th, q, integ, held, control, u_shape, gap, theta_out, eff
 def _step_flight(par, fpar, keys, n, th, q, integ, held, control, u_shape, gap, theta_out, effort_out, state):
     """One step of ``PlantSimulation`` with the flight-like models (``flight_kernel``): the law on
     the measured state, its command through the actuator, the air's moment added, then the plant."""
-    bias, ring_th, ring_q, seen_th, seen_q, ring_a, a_out, gx0, gx1, on, e, fa, ia, fb, ib = state
-    flight_kernel.fill_normals(keys, on, n, e, fa, ia, fb, ib)
-    flight_kernel.measure(fpar, e, n, th, q, bias, ring_th, ring_q, seen_th, seen_q)
+    bias, ring_th, ring_q, seen_th, seen_q, ring_a, a_out, gx0, gx1, on, e, fa, ia, fb, ib, plan, applied, d, pairs, \
+        paired = state
+    flight_kernel.fill_normals(keys, on, n, e, pairs, paired, fa, ia, fb, ib)
+    flight_kernel.measure(fpar, e, n, th, q, bias, ring_th, ring_q, seen_th, seen_q, plan)
     kp, kd, ref, ffm, ki, lim, ibound, mag = par[6], par[7], par[8], par[9], par[10], par[11], par[12], par[13]
     if control:
         for r in range(th.size):
             held[r], integ[r] = _pd_law(kp[r], kd[r], ref[r], ffm[r], ki[r], lim[r], ibound[r], seen_th[r],
                                         seen_q[r], integ[r], gap)
-    applied = flight_kernel.actuate(fpar, n, held, ring_a, a_out)
-    d = flight_kernel.air(fpar, e, gx0, gx1)
+    flight_kernel.actuate(fpar, n, held, ring_a, a_out, applied, plan)
+    flight_kernel.air(fpar, e, gx0, gx1, d)
     p00, p01, p10, p11, g0, g1 = par[0], par[1], par[2], par[3], par[4], par[5]
     effort_input = par[18]
     for r in range(th.size):

@@ -1,8 +1,8 @@
 """``core.noise``'s seeded normals compiled (numba): e(seed, stream, n) for one member
-(``normal``, libm's ln and cos) or for every member of a chunk at once (``fill``: the same
-integer arithmetic, then Box–Muller with fdlibm's ln and cos polynomials in branch-free loops
-the compiler vectorises across members; each value within 4e-15 of numpy's,
-``test_flight.py``; 3.9 against 26.6 ns a normal on this Zen 1 machine, bench/sweep_flight.py).
+(``normal``, libm's ln, cos and sin) or the pair e(2m), e(2m + 1) for every member of a chunk at
+once (``fill_pair``: the same integer arithmetic, then Box–Muller with fdlibm's ln, cos and sin
+polynomials in branch-free loops the compiler vectorises across members; each value within
+4e-15 of numpy's, ``test_flight.py``; bench/sweep_flight.py prints what a normal costs).
 """
 
 import math
@@ -26,12 +26,13 @@ def _mix(z):
 @njit(nogil=True, cache=True, error_model="numpy")
 def normal(key, n):
     """e(seed, stream, n) of the stream with ``key`` (``core.noise`` module doc)."""
-    c = np.uint64(n)
+    c = np.uint64(n >> 1)
     h1 = _mix(key + (TWO * c + ONE) * GAMMA)
     h2 = _mix(key + (TWO * c + TWO) * GAMMA)
     u1 = (np.float64(h1 >> S11) + 1.0) * 2.0 ** -53
     u2 = np.float64(h2 >> S11) * 2.0 ** -53
-    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * math.pi * u2)
+    angle = 2.0 * math.pi * u2
+    return np.sqrt(-2.0 * np.log(u1)) * (np.cos(angle) if n % 2 == 0 else np.sin(angle))
 
 
 # fdlibm's kernels: ln(1 + f) on [√½ − 1, √2 − 1] (e_log.c), sin and cos on [0, π/4] (k_sin.c, k_cos.c).
@@ -49,30 +50,32 @@ TWO_PI = 2.0 * math.pi
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def fill(key, n, out, fa, ia, fb, ib):
-    """out[r] = e(key[r], n) for every member r (``normal``, vectorised); ``fa``/``ia`` and
-    ``fb``/``ib`` are float64 and uint64 views of two scratch arrays of out's size."""
-    c = np.uint64(n)
+def fill_pair(key, m, even, odd, fa, ia, fb, ib):
+    """even[r], odd[r] = e(key[r], 2m), e(key[r], 2m + 1) for every member r (``normal``,
+    vectorised); ``fa``/``ia`` and ``fb``/``ib`` are float64 and uint64 views of two scratch
+    arrays of even's size."""
+    c = np.uint64(m)
     o1 = (TWO * c + ONE) * GAMMA
     o2 = (TWO * c + TWO) * GAMMA
-    for r in range(out.size):
+    for r in range(even.size):
         fa[r] = (np.float64(np.int64(_mix(key[r] + o1) >> S11)) + 1.0) * 2.0 ** -53
-        out[r] = np.float64(np.int64(_mix(key[r] + o2) >> S11)) * 2.0 ** -53
-    box_muller(out, fa, ia, fb, ib)
+        even[r] = np.float64(np.int64(_mix(key[r] + o2) >> S11)) * 2.0 ** -53
+    box_muller(even, odd, fa, ia, fb, ib)
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def box_muller(out, fa, ia, fb, ib):
-    """out[r] = √(−2 ln u₁)·cos 2πu₂ for u₁ = fa[r] ∈ (0, 1] and u₂ = out[r] ∈ [0, 1): u₁ = 2ᵏ·x with
-    x ∈ [√½, √2) from its bits, ln u₁ = k·ln 2 + ln x; cos 2πu₂ folded exactly in u to [0, ⅛]
-    (cos) or [⅛, ¼] (sin of the rest). ``fa`` and ``fb`` are overwritten."""
-    for r in range(out.size):
+def box_muller(even, odd, fa, ia, fb, ib):
+    """even[r], odd[r] = √(−2 ln u₁)·(cos, sin) 2πu₂ for u₁ = fa[r] ∈ (0, 1] and u₂ = even[r] ∈
+    [0, 1): u₁ = 2ᵏ·x with x ∈ [√½, √2) from its bits, ln u₁ = k·ln 2 + ln x; 2πu₂ folded exactly
+    in u to [0, ⅛] (cos and sin there, swapped for the rest of [0, ¼]). ``fa`` and ``fb`` are
+    overwritten."""
+    for r in range(even.size):
         bits = ia[r]
         mantissa = bits & MANTISSA
         big = mantissa > SQRT2_MANTISSA
         ib[r] = mantissa | (EXPONENT_HALF if big else EXPONENT_ONE)
         fa[r] = np.float64(np.int64(bits >> S52) - (1022 if big else 1023))
-    for r in range(out.size):
+    for r in range(even.size):
         k = fa[r]
         f = fb[r] - 1.0
         s = f / (2.0 + f)
@@ -81,14 +84,18 @@ def box_muller(out, fa, ia, fb, ib):
         big_r = z * (LG1 + w * (LG3 + w * (LG5 + w * LG7))) + w * (LG2 + w * (LG4 + w * LG6))
         hfsq = 0.5 * f * f
         log_u1 = k * LN2_HI - ((hfsq - (s * (hfsq + big_r) + k * LN2_LO)) - f)
-        u = out[r]
-        v = u if u <= 0.5 else 1.0 - u
-        negative = v > 0.25
-        v = 0.5 - v if negative else v
-        use_sin = v > 0.125
-        x = TWO_PI * (0.25 - v if use_sin else v)
+        u = even[r]
+        sin_negative = u > 0.5  # sin(2π(1 − v)) = −sin 2πv, cos unchanged
+        v = 1.0 - u if sin_negative else u
+        cos_negative = v > 0.25  # cos(π − 2πv) = −cos 2πv, sin unchanged
+        v = 0.5 - v if cos_negative else v
+        swap = v > 0.125  # cos and sin of π/2 − x
+        x = TWO_PI * (0.25 - v if swap else v)
         x2 = x * x
         sin = x + x * x2 * (S1 + x2 * (S2 + x2 * (S3 + x2 * (S4 + x2 * (S5 + x2 * S6)))))
         cos = 1.0 - 0.5 * x2 + x2 * x2 * (C1 + x2 * (C2 + x2 * (C3 + x2 * (C4 + x2 * (C5 + x2 * C6)))))
-        value = sin if use_sin else cos
-        out[r] = np.sqrt(-2.0 * log_u1) * (-value if negative else value)
+        cos_value = sin if swap else cos
+        sin_value = cos if swap else sin
+        radius = np.sqrt(-2.0 * log_u1)
+        even[r] = radius * (-cos_value if cos_negative else cos_value)
+        odd[r] = radius * (-sin_value if sin_negative else sin_value)
