@@ -130,6 +130,17 @@ def test_control_rate_limit_is_the_exact_map_and_the_engine_agrees(study):
     assert cases[10]["overshoot"] > cases[1]["overshoot"] and cases[100]["overshoot"] > cases[10]["overshoot"]
 
 
+def test_noise_monte_carlo_agrees_with_the_lyapunov_prediction(study):
+    """The noise study's independent members against the discrete Lyapunov prediction: within 3
+    of their standard errors, which are a few percent of the value (quick mode: 5 members)."""
+    m = study[1]["noise"].metrics
+    assert m["checks"].keys() == {"gyro noise only", "every noise of pd_noisy"}
+    for label, outputs in m["checks"].items():
+        for name, c in outputs.items():
+            assert abs(c["z"]) < 3 and 0 < c["standard_error"] < 0.1 * c["predicted_std"], (label, name, c)
+    assert study[1]["noise"].parameters["members"] == 5
+
+
 def test_report_figures_exist_and_are_not_empty(study):
     out, results, _ = study
     text = (out / "report.md").read_text()

@@ -4,10 +4,14 @@ delays, a servo lag and turbulence (the numbers of config/pd_noisy.yaml).
 Theory (``core.delayed_loop``): the stationary standard deviations from the discrete Lyapunov
 equation of the augmented loop, over a Kp × Kd grid (n/a where the loop is unstable). The
 trade-off a user tunes: Kd damps the gusts, and multiplies gyro noise into the servo.
-Measurement: long simulations through the plant's own step at the study's gains, for the gyro
-noise alone and for every noise of pd_noisy (quantization counted as white noise δ²/12, the gyro
-bias and its walk left out), with the sampling error of each estimate from batch means.
+Measurement: a Monte Carlo of independent simulations (seeds s … s + members − 1 of the
+scenario's seed s) through the plant's own step at the study's gains, for the gyro noise alone
+and for every noise of pd_noisy (quantization counted as white noise δ²/12, the gyro bias and its
+walk left out): the pooled standard deviation and its sampling error from the spread of the
+members' variances (independent members: no assumption on the series' correlation time).
 """
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -21,9 +25,11 @@ NAME = "noise"
 TITLE = "Noise: RMS error and moment against the gains"
 KP = (1.0, 2.0, 4.0, 8.0, 16.0)
 KD = (0.25, 0.5, 1.0, 2.0, 4.0)
-#: Batches of the batch-means sampling error; the transient left out [s].
+#: Batches of ``measured_std``'s sampling error; the transient each simulation leaves out [s].
 BATCHES = 50
 SKIP = 20.0
+#: The Monte Carlo: (members, seconds each after the transient), full and quick.
+MONTE_CARLO = {False: (20, 50.0), True: (5, 20.0)}
 
 
 def noisy_scenario(duration, only=None, **controller):
@@ -47,16 +53,22 @@ def measured_std(values, batches=BATCHES):
     return std, float(v.std(ddof=1) / np.sqrt(batches) / (2 * std))
 
 
-def compare(scenario):
+def compare(scenario, members):
     """{output: (predicted std, measured std, its standard error)} for θ and the command (the
-    moment asked of the servo)."""
+    moment asked of the servo): the pooled variance of ``members`` independent runs of
+    ``scenario`` (seeds s, s + 1, …; each after SKIP s), its error from their spread."""
     predicted = FlightLoop.of_scenario(scenario).stationary_covariance()
-    traj = simulate_scenario(scenario)
-    keep = traj.t >= SKIP
+    seed = int(scenario.flight.get("seed", 0))
+    variances = []
+    for k in range(members):
+        traj = simulate_scenario(replace(scenario, flight={**scenario.flight, "seed": seed + k}))
+        keep = traj.t >= SKIP
+        variances.append([float(np.var(series[keep][:-1])) for series in (traj.theta, traj.command)])
+    v = np.array(variances)
     out = {}
-    for name, series in (("theta", traj.theta), ("command", traj.command)):
-        std, err = measured_std(series[keep][:-1])
-        out[name] = (float(np.sqrt(predicted[name])), std, err)
+    for i, name in enumerate(("theta", "command")):
+        std = float(np.sqrt(v[:, i].mean()))
+        out[name] = (float(np.sqrt(predicted[name])), std, float(v[:, i].std(ddof=1) / np.sqrt(members) / (2 * std)))
     return out
 
 
@@ -65,7 +77,6 @@ def run(out_dir, quick=False, progress=None):
 
     base = noisy_scenario(10.0)
     loop = FlightLoop.of_scenario(base)
-    from dataclasses import replace
     theta_map = np.full((len(KD), len(KP)), np.nan)
     moment_map = np.full((len(KD), len(KP)), np.nan)
     for i, kd in enumerate(KD):
@@ -74,9 +85,10 @@ def run(out_dir, quick=False, progress=None):
             if gains.stable():
                 var = gains.stationary_covariance()
                 theta_map[i, j], moment_map[i, j] = np.sqrt(var["theta"]), np.sqrt(var["command"])
-    duration = 100.0 if quick else 1000.0
-    checks = {"gyro noise only": compare(noisy_scenario(duration, only=("seed", "sensor.q_noise"))),
-              "every noise of pd_noisy": compare(noisy_scenario(duration))}
+    members, seconds = MONTE_CARLO[quick]
+    duration = SKIP + seconds
+    checks = {"gyro noise only": compare(noisy_scenario(duration, only=("seed", "sensor.q_noise")), members),
+              "every noise of pd_noisy": compare(noisy_scenario(duration), members)}
     if progress:
         progress(1, 1)
     rows, cases = [], {}
@@ -106,8 +118,9 @@ def run(out_dir, quick=False, progress=None):
                  [("Kd \\ Kp", "{:g}")] + [(f"{kp:g}", "{}") for kp in KP],
                  [[kd] + ["n/a" if np.isnan(theta_map[i, j]) else f"{theta_map[i, j]:.3g} / {moment_map[i, j]:.3g}"
                           for j in range(len(KP))] for i, kd in enumerate(KD)])
-    table = Table(f"Lyapunov prediction against a {duration:g} s simulation (from t = {SKIP:g} s; standard error "
-                  f"from {BATCHES} batch means; z = (measured − predicted) / standard error).",
+    table = Table(f"Lyapunov prediction against {members} independent simulations (seeds {base.flight['seed']} … "
+                  f"{base.flight['seed'] + members - 1}) of {seconds:g} s each after a {SKIP:g} s transient (standard "
+                  "error from the spread of their variances; z = (measured − predicted) / standard error).",
                   [("noises", "{}"), ("output", "{}"), ("predicted std", "{:.5g}"), ("measured std", "{:.5g}"),
                    ("standard error", "{:.2g}"), ("z", "{:+.2f}")], rows)
     worst = max(abs(r[-1]) for r in rows)
@@ -118,5 +131,5 @@ def run(out_dir, quick=False, progress=None):
     return StudyResult(NAME, TITLE, reading, [figure], [grid, table],
                        {"checks": cases, "theta_rms": theta_map.tolist(), "command_rms": moment_map.tolist(),
                         "kp": list(KP), "kd": list(KD)},
-                       {"scenario": "pd_noisy (no step, no bias)", "duration": duration, "skip": SKIP,
-                        "batches": BATCHES})
+                       {"scenario": "pd_noisy (no step, no bias)", "members": members, "seconds each": seconds,
+                        "skip": SKIP})
