@@ -91,9 +91,8 @@ def check_cost(scenario, out, what="the run"):
 
 
 def write_outputs(scenario, trajectory, metrics, out, plots=True, label="offline"):
-    """Write trajectory.csv, metrics.json and (optionally) response/phase PNGs into ``out``."""
-    from ..analysis import plots as figures
-    from ..response.evaluation import scenario_step
+    """Write trajectory.csv, metrics.json and (optionally) response/phase PNGs into ``out``
+    (matplotlib is imported only for them)."""
 
     outputs.folder(out)
     trajectory.write_csv(out / "trajectory.csv")
@@ -106,6 +105,9 @@ def write_outputs(scenario, trajectory, metrics, out, plots=True, label="offline
     outputs.write_text(out / "metrics.json", json.dumps(summary, indent=2, default=float))
     written = [out / "trajectory.csv", out / "metrics.json"]
     if plots:
+        from ..analysis import plots as figures
+        from ..response.evaluation import scenario_step
+
         t_step, _ = scenario_step(scenario)
         fig = figures.response_figure(trajectory.t, trajectory.theta, trajectory.q, trajectory.moment,
                                       metrics.as_dict(), t_step, title=f"{scenario.name} ({label})")
