@@ -230,6 +230,17 @@ def test_simulate_writes_true_measured_and_commanded_columns(tmp_path):
     assert np.array_equal(rows["theta_measured"], rows["theta"])  # only q is noisy
 
 
+def test_the_command_per_state_is_the_nth_answer_or_left_out():
+    """run's and analyze's command column: the n-th command answers state n; the last state may
+    be unanswered (NaN); with fewer answers (a timeout, control_period > 1) the order says
+    nothing and the column is left out."""
+    from pitch_sim.sim.trajectory import command_per_state
+
+    np.testing.assert_array_equal(command_per_state([0.5, -1.0, 2.0], 4), [0.5, -1.0, 2.0, np.nan])
+    np.testing.assert_array_equal(command_per_state([0.5, -1.0, 2.0, 3.0], 4), [0.5, -1.0, 2.0, 3.0])
+    assert command_per_state([0.5, -1.0], 4) is None and command_per_state([], 0) is None
+
+
 def test_sweep_members_with_every_model_on_equal_single_runs():
     """The kernel steps the flight-like models as PlantSimulation does: members over Kd and the
     models' seed equal pitch-sim simulate of their scenarios, and the seed is a sweep axis."""

@@ -41,6 +41,8 @@ def test_noisy_run_equals_the_engine_and_logs_truth_and_measurement(layout, tmp_
     np.testing.assert_array_equal(ran["theta"], offline.theta)  # the truth, collected from pitch/truth
     np.testing.assert_array_equal(ran["theta_measured"], offline.theta_measured)
     np.testing.assert_array_equal(ran["q_measured"], offline.q_measured)
+    np.testing.assert_array_equal(ran["command"][:6000], offline.command[:6000])  # as sent, from pitch/moment
+    assert ran.dtype.names == ("t", "theta", "q", "moment", "theta_measured", "q_measured", "command")
     analyzed = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "analyze", str(log), "--out",
                                str(tmp_path / "a"), "--no-plots"], capture_output=True, text=True, timeout=120,
                               cwd=tmp_path)
@@ -50,3 +52,4 @@ def test_noisy_run_equals_the_engine_and_logs_truth_and_measurement(layout, tmp_
     series = np.genfromtxt(tmp_path / "a" / "series.csv", delimiter=",", names=True)
     np.testing.assert_array_equal(series["theta"], offline.theta)
     np.testing.assert_array_equal(series["q_measured"], offline.q_measured)
+    np.testing.assert_array_equal(series["command"][:6000], offline.command[:6000])

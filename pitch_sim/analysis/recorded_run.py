@@ -44,6 +44,7 @@ import numpy as np
 from ..base.outputs import replaced
 from ..logs import loops as loop_topics
 from ..logs.reader import FLOAT64, LogError, read_log
+from ..sim.trajectory import command_per_state
 from .exact_csv import csv_rows
 from .recorded_scenario import scenario_of
 from .state_series import read_states
@@ -83,14 +84,18 @@ class Run:
                           self.command)
 
     def write_csv(self, path):
-        """Columns t, theta, q, moment, theta_ref (nan when unknown), and theta_measured,
-        q_measured when the log holds a measured state beside the truth; see ``csv_rows``."""
+        """Columns t, theta, q, moment, theta_ref (nan when unknown), then theta_measured,
+        q_measured when the log holds a measured state beside the truth and command when the
+        flight-like models stand between the command and the moment; see ``csv_rows``."""
         ref = self.theta_ref if self.theta_ref is not None else np.full(self.t.shape, np.nan)
         names = ["t", "theta", "q", "moment", "theta_ref"]
         columns = [self.t, self.theta, self.q, self.moment, ref]
         if self.theta_measured is not None:
             names += ["theta_measured", "q_measured"]
             columns += [self.theta_measured, self.q_measured]
+        if self.command is not None:
+            names.append("command")
+            columns.append(self.command)
         block = 200_000
         with replaced(path, "wb") as fh:
             fh.write((",".join(names) + "\n").encode())
@@ -178,12 +183,9 @@ def _run(log, loop, scenario, t_step, name):
 
     if measured_theta is not None:
         notes.append(measurement_note(theta, q, measured_theta, measured_q, scenario))
-    command = None
-    if scenario is not None and scenario.flight and moments and len(moments["data"]) >= theta.size - 1:
-        # the command answering state n, as sent (the actuator and the air stand between it and the moment)
-        command = np.append(np.asarray(moments["data"][:theta.size - 1], float), math.nan)[:theta.size]
-        if len(moments["data"]) >= theta.size:
-            command[-1] = float(moments["data"][theta.size - 1])
+    # the command answering state n, as sent (the actuator and the air stand between it and the moment)
+    command = (command_per_state(moments["data"], theta.size)
+               if scenario is not None and scenario.flight and moments else None)
     if scenario is not None and scenario.flight:
         moment[-1] = moment[-2]  # the moment the last state would get depends on the actuator and the air
 

@@ -1,7 +1,8 @@
 """collector: the node ``pitch-sim run`` uses to receive every ``pitch/state`` (``pitch/truth``
-with the sensor model on: the true state) and the plant's
-/diagnostics, in its own process context (cross-process layout) or as a peer of the composed
-layout (``serve`` takes what was delivered without an executor turn).
+with the sensor model on: the true state), with the flight-like models on every ``pitch/moment``
+(the commands as sent), and the plant's /diagnostics, in its own process context (cross-process
+layout) or as a peer of the composed layout (``serve`` takes what was delivered without an
+executor turn).
 
 States are taken as serialized CDR (no per-message conversion) and decoded at the end:
 by the fixed one-joint layout (``cdr_layouts.joint_state_layout``) with numpy when every
@@ -17,18 +18,20 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 
 from ..logs.cdr_layouts import joint_state_layout
 from ..logs.completeness import state_stamp
-from ..sim.trajectory import Trajectory
+from ..sim.trajectory import Trajectory, command_per_state
 from . import topics
 from .plant_diagnostics import plant_values
 
 
 class Collector(Node):
-    """Subscriber of pitch/state (depth ``depth``) and /diagnostics that keeps everything."""
+    """Subscriber of pitch/state (depth ``depth``) and /diagnostics that keeps everything; with
+    ``commands`` also of pitch/moment."""
 
-    def __init__(self, depth, topic=topics.STATE, **kwargs):
+    def __init__(self, depth, topic=topics.STATE, commands=False, **kwargs):
         super().__init__("pitch_sim_collector", start_parameter_services=False, **kwargs)
         self.states = []  # CDR bytes of every pitch/state received (a re-sent state once: the
         # plant counts its re-sends as states_resent)
@@ -42,6 +45,10 @@ class Collector(Node):
         self.counted_sub = (self.create_subscription(JointState, topics.STATE, self.measured.append,
                                                      topics.observer_qos(depth), raw=True)
                             if topic != topics.STATE else None)
+        self.commands = []  # CDR bytes of every pitch/moment received (with ``commands``)
+        self._take_command = lambda data, info: self.commands.append(data)
+        self.command_sub = (self.create_subscription(Float64, topics.MOMENT, self.commands.append,
+                                                     topics.observer_qos(depth), raw=True) if commands else None)
         self.diagnostics_sub = self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                                         self._on_diagnostics, topics.observer_qos(10))
         self._take_state = lambda data, info: self._on_state(data)
@@ -86,7 +93,8 @@ class Collector(Node):
 
     def trajectory(self):
         """The received states as an engine Trajectory (module doc), with the measured state
-        (pitch/state) in its own columns when the collected states are the truth."""
+        (pitch/state) in its own columns when the collected states are the truth, and the
+        command answering each state (``command_per_state``) when the commands are collected."""
         stamps, theta, q, effort = self.decode()
         moment = np.append(effort[1:], math.nan) if effort.size else effort
         measured_theta = measured_q = None
@@ -96,7 +104,9 @@ class Collector(Node):
             found = m_stamps[where] == stamps
             measured_theta = np.where(found, m_theta[where], np.nan)
             measured_q = np.where(found, m_q[where], np.nan)
-        return Trajectory(stamps.astype(float) / 1e9, theta, q, moment, measured_theta, measured_q)
+        command = (command_per_state(decode_commands(self.commands), theta.size)
+                   if self.command_sub is not None else None)
+        return Trajectory(stamps.astype(float) / 1e9, theta, q, moment, measured_theta, measured_q, command)
 
 
     def _on_diagnostics(self, msg):
@@ -109,6 +119,8 @@ class Collector(Node):
         topics.serve(self.state_sub, self._take_state)
         if self.counted_sub is not None:
             topics.serve(self.counted_sub, self._take_measured)
+        if self.command_sub is not None:
+            topics.serve(self.command_sub, self._take_command)
 
     def last_step(self, dt):
         """Index n of the newest state received (None before the first)."""
@@ -134,3 +146,11 @@ def decode_states(states):
     msgs = [topics.from_state(deserialize_message(d, JointState)) for d in states]
     t, theta, q, effort = (np.array(c, float) for c in zip(*msgs)) if msgs else [np.empty(0)] * 4
     return np.rint(t * 1e9).astype(np.int64), theta, q, effort
+
+
+def decode_commands(commands):
+    """The values of serialized Float64 messages (a little-endian CDR header and one double each
+    read with numpy, else one by one with rclpy.serialization)."""
+    if commands and all(len(d) == 12 and d[:4] == b"\x00\x01\x00\x00" for d in commands):
+        return np.frombuffer(b"".join(commands), np.uint8).reshape(len(commands), 12)[:, 4:].copy().view("<f8").ravel()
+    return np.array([deserialize_message(d, Float64).data for d in commands], float)

@@ -25,7 +25,8 @@ def run(plan, stop=None):
             context, plant_args=ros_args_of(plan),
             controller_args=plan.controller_args() if plan.closed_loop else None,
             recorder_args=plan.recorder_args() if plan.record is not None else None,
-            collector=lambda ctx: Collector(plan.depth, plan.collected_topic, context=ctx, use_global_arguments=False))
+            collector=lambda ctx: Collector(plan.depth, plan.collected_topic, plan.commands, context=ctx,
+                                            use_global_arguments=False))
         composition.spin(stop, timeout=plan.timeout)
         collector = composition.collector
         diagnostics = {k: str(v) for k, v in composition.plant.diagnostics().items()}

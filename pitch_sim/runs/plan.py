@@ -156,6 +156,7 @@ class RunPlan:
     external: tuple = ()  # nodes of EXTERNAL_NODES started elsewhere (waited for, not started)
     record: object = None  # MCAP log of the recorder (None: no recorder; '': its default name)
     truth: bool = False  # the sensor model is on: pitch/truth is the true state (the collector's topic)
+    commands: bool = False  # a flight-like model stands between command and moment: the collector takes both
 
     @property
     def expected_states(self):
@@ -254,5 +255,6 @@ def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=Non
         else:
             timeout = 30.0 + n_steps * 2e-3 + (duration / rtf if rtf > 0 else 0.0)
     truth = Sensor.wanted({**flight.defaults(), **plant_values})
+    commands = closed_loop and flight.FlightModels.from_params(plant_values, dt, probe=True) is not None
     return RunPlan(scenario_path, dt, n_steps, closed_loop, domain, plant_params, remaps, depth, timeout,
-                   discovery, profile, external, record, truth)
+                   discovery, profile, external, record, truth, commands)

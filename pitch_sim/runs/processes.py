@@ -57,7 +57,7 @@ def run(plan, verbose=False, stop=None):
     env[PARENT_ENV] = str(os.getpid())
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=plan.domain)
-    collector = Collector(plan.depth, plan.collected_topic, context=context)
+    collector = Collector(plan.depth, plan.collected_topic, plan.commands, context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(collector)
     observer = topics.Observer(collector, lambda: (collector.state_sub,), collector.serve)

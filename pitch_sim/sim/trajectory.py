@@ -10,6 +10,20 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def command_per_state(commands, states):
+    """The command answering each of ``states`` states, as sent [N·m]: the lockstep loop answers
+    state n with its n-th command, so with at least ``states`` − 1 commands received (the last
+    state's answer may come after the run) command[n] = commands[n] (NaN for an unanswered last
+    state); None when fewer arrived (a timeout, control_period > 1: the order says nothing)."""
+    commands = np.asarray(commands, float)
+    if states == 0 or commands.size < states - 1:
+        return None
+    out = np.full(states, np.nan)
+    take = min(states, commands.size)
+    out[:take] = commands[:take]
+    return out
+
+
 @dataclass
 class Trajectory:
     """Sampled run: t [s], theta [rad], q [rad/s], moment [N·m] (applied from t_n)."""
