@@ -175,6 +175,7 @@ def main(args):
                   if args.live is not None else None)
         try:
             result = run_loop(path, domain_id=domain, extra_plant_params=extra, timeout=args.timeout, record=record,
+                              commands=out is not None,
                               composed=args.composed, discovery=args.discovery, external=external, stop=stop)
         finally:
             if viewer is not None:

@@ -1,6 +1,7 @@
 """collector: the node ``pitch-sim run`` uses to receive every ``pitch/state`` (``pitch/truth``
-with the sensor model on: the true state), with the flight-like models on every ``pitch/moment``
-(the commands as sent), and the plant's /diagnostics, in its own process context (cross-process
+with the sensor model on: the true state), for ``pitch-sim run --out``'s command column every
+``pitch/moment`` (the commands as sent, only then: one more reader of the loop), and the plant's
+/diagnostics, in its own process context (cross-process
 layout) or as a peer of the composed layout (``serve`` takes what was delivered without an
 executor turn).
 

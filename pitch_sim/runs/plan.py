@@ -156,7 +156,7 @@ class RunPlan:
     external: tuple = ()  # nodes of EXTERNAL_NODES started elsewhere (waited for, not started)
     record: object = None  # MCAP log of the recorder (None: no recorder; '': its default name)
     truth: bool = False  # the sensor model is on: pitch/truth is the true state (the collector's topic)
-    commands: bool = False  # a flight-like model stands between command and moment: the collector takes both
+    commands: bool = False  # the collector also takes pitch/moment (asked for, and a flight-like model on)
 
     @property
     def expected_states(self):
@@ -223,7 +223,7 @@ def check_network(discovery, external, composed=False):
 
 
 def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=None, controller=True,
-             discovery="localhost", profile=None, external=(), composed=False, record=None):
+             discovery="localhost", profile=None, external=(), composed=False, record=None, commands=False):
     """The RunPlan of ``runs.loop.run_loop``'s arguments; this process gets the same discovery
     range and Fast DDS profile (for the in-process collector)."""
     external = check_network(discovery, external, composed)
@@ -255,6 +255,6 @@ def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=Non
         else:
             timeout = 30.0 + n_steps * 2e-3 + (duration / rtf if rtf > 0 else 0.0)
     truth = Sensor.wanted({**flight.defaults(), **plant_values})
-    commands = closed_loop and flight.FlightModels.from_params(plant_values, dt, probe=True) is not None
+    commands = commands and closed_loop and flight.FlightModels.from_params(plant_values, dt, probe=True) is not None
     return RunPlan(scenario_path, dt, n_steps, closed_loop, domain, plant_params, remaps, depth, timeout,
                    discovery, profile, external, record, truth, commands)
