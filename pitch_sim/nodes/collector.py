@@ -1,9 +1,8 @@
 """collector: the node ``pitch-sim run`` uses to receive every ``pitch/state`` (``pitch/truth``
 with the sensor model on: the true state), for ``pitch-sim run --out``'s command column every
 ``pitch/moment`` (the commands as sent, only then: one more reader of the loop), and the plant's
-/diagnostics, in its own process context (cross-process
-layout) or as a peer of the composed layout (``serve`` takes what was delivered without an
-executor turn).
+/diagnostics, in its own process context (cross-process layout) or as a peer of the composed
+layout (``serve`` takes what was delivered without an executor turn).
 
 States are taken as serialized CDR (no per-message conversion) and decoded at the end:
 by the fixed one-joint layout (``cdr_layouts.joint_state_layout``) with numpy when every
