@@ -17,6 +17,7 @@ from loop_checks import assert_in_phase, recorded
 from pitch_sim.base import dds
 from pitch_sim.commands.run import SELF_CHECK
 from pitch_sim.core.scenario import Scenario
+from pitch_sim.logs.reader import read_log
 from pitch_sim.netlab import hosts
 from pitch_sim.runs.plan import node_command, recorder_params, ros_environment
 from pitch_sim.sim.engine import simulate_scenario
@@ -102,6 +103,7 @@ def test_three_hosts_over_a_lossy_link_match_the_engine(lab, processes, tmp_path
     np.testing.assert_array_equal(effort[1:], offline.moment[:-1])
     assert diagnostics["command_timeouts"] == "0" and diagnostics["commands_stale"] == "0"
     assert diagnostics["copies in log"] == int(diagnostics["states_resent"])  # each re-sent first state, once
+    assert len(read_log(out).columns("/clock")["sec"]) == offline.t.size  # one /clock a step, re-sent state or not
     stats = plant.link.stats()
     for direction in ("a>b", "b>a"):  # the loop crossed the link and lost frames both ways
         assert stats[direction]["forwarded"] > 500 and stats[direction]["dropped"] > 5, stats

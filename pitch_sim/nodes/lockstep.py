@@ -287,7 +287,7 @@ class Lockstep(Policy):
         self.node.get_logger().warning(
             f"no answer to the first state within {self._wait} s though every subscriber has it; "
             f"publishing it again ({self._resends})")
-        self.node.publish_state()
+        self.node.publish_state(again=True)
         self._published_mono = time.monotonic()
         if self.source is not None:
             self.source.adopt()

@@ -143,17 +143,19 @@ class Plant(Node):
             self.get_logger().warning(f"with pd_controller's gains {why}")
 
     # stepping --------------------------------------------------------------------------------
-    def publish_state(self):
-        """Publish /clock and the current state (and sample at a control instant)."""
+    def publish_state(self, again=False):
+        """Publish /clock and the current state (and sample at a control instant); ``again``: the
+        same state once more for a controller whose answer was lost (lockstep's re-sent first
+        state), without /clock and pitch/truth, which have it already (one of each a step)."""
         sim = self.sim
         t_ns = topics.to_nanoseconds(sim.t)
-        if self.clock_pub is not None:  # every step, also before a subscriber: its history is the log's clock
+        if self.clock_pub is not None and not again:  # every step, also before a subscriber: its history is the log's clock
             topics.set_stamp(self._clock_msg.clock, t_ns)
             self.clock_pub.publish(self._clock_msg)
         theta, q = sim.measured
         topics.fill_state(self._state, t_ns, theta, q, sim.last_moment)
         self.published_ns = time.time_ns()
-        if self.truth_pub is not None:
+        if self.truth_pub is not None and not again:
             topics.fill_state(self._truth, t_ns, sim.theta, sim.q, sim.last_moment)
             self.truth_pub.publish(self._truth)
         self.state_pub.publish(self._state)
