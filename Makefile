@@ -5,8 +5,9 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 SCENARIO ?= pd
-# pytest-xdist workers: the ROS tests wait on DDS as much as they compute, so 4 workers keep 2 cores busy.
-TEST_WORKERS ?= 4
+# pytest-xdist workers: the ROS tests wait on DDS as much as they compute, so more workers than cores
+# keep 2 cores busy; 3 beat 4 here in alternated runs (261-268 s against 284-285 s, and 12 % less CPU).
+TEST_WORKERS ?= 3
 export AMENT_PREFIX_PATH ?= $(abspath $(VENV))
 
 .PHONY: setup run simulate study test bench clean
