@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from pitch_sim.base.validation import ParameterError
@@ -214,6 +214,7 @@ def test_any_output_path_is_written_or_refused_in_one_line(tmp_path_factory, nam
        st.lists(st.one_of(st.sampled_from(["0:1:3", "1,2", "normal:1:0.1", "uniform:2:1", "-1", "0", "nan", "inf",
                                            "1e9", "abc", ",", "a<=1", "overshoot<=5", "1:2:0", "normal:1", "5"]),
                           st.text(alphabet="0123456789.:,-e", max_size=8)), min_size=3, max_size=3))
+@example(flags=["--duration"], values=["1e20", "0:1:3", "0:1:3"])  # a time grid past memory: one line, not a traceback
 def test_any_sweep_flags_run_or_are_one_line(tmp_path_factory, flags, values):
     out = tmp_path_factory.mktemp("sweep")
     argv = ["sweep", "pd", "--duration", "0.5", "--no-plots", "--out", str(out), "--scheduler", "sync"]

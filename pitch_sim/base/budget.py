@@ -32,6 +32,8 @@ CSV_ROW = 130
 RUN_STATE = 600
 #: Bytes per sweep member (parameters, results, the members table).
 SWEEP_MEMBER = 700
+#: Bytes per step of a sweep's time grid, one grid per Δt (t, the input profile, three metric weights).
+SWEEP_STEP = 48
 #: Bytes of memory per byte of a log analysed (the mapped file, decoded columns, series.csv rows).
 LOG_FACTOR = 3
 #: Largest params file read [bytes]: a scenario is a few hundred bytes; a bigger file is not one.

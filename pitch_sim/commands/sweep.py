@@ -31,6 +31,10 @@ def add_arguments(parser):
 
 
 def main(args):
+    import math
+
+    import numpy as np
+
     from ..base import budget, outputs
     from ..base.resources import config_path
     from ..base.validation import ParameterError
@@ -52,6 +56,14 @@ def main(args):
     members = space.count(axes, args.samples)
     budget.check_memory("members", members, members * budget.SWEEP_MEMBER, f"a sweep of {members:,} members")
     budget.check_disk("members", members, out, members * budget.CSV_ROW * 3, f"a sweep of {members:,} members")
+    if scenario.duration > 0 and math.isfinite(scenario.duration):  # (else the run refuses it in one line)
+        dts = next((np.asarray(a.values, float) for a in axes if a.name == "dt" and a.is_grid),
+                   np.array([scenario.dt]))
+        steps = scenario.duration / dts
+        most = float(np.max(steps))
+        count = f"{most:,.0f}" if most < 1e12 else f"{most:.3g}"
+        budget.check_memory("duration", scenario.duration, float(np.sum(steps + 1)) * budget.SWEEP_STEP,
+                            f"a time grid of up to {count} steps (duration / dt) for each of {dts.size} dt value(s)")
     start = time.perf_counter()
     sweep = run_sweep(scenario, axes, samples=args.samples, seed=args.seed, scheduler=args.scheduler,
                       workers=args.workers, progress=True)
