@@ -56,9 +56,10 @@ def main(args):
     members = space.count(axes, args.samples)
     budget.check_memory("members", members, members * budget.SWEEP_MEMBER, f"a sweep of {members:,} members")
     budget.check_disk("members", members, out, members * budget.CSV_ROW * 3, f"a sweep of {members:,} members")
-    if scenario.duration > 0 and math.isfinite(scenario.duration):  # (else the run refuses it in one line)
-        dts = next((np.asarray(a.values, float) for a in axes if a.name == "dt" and a.is_grid),
-                   np.array([scenario.dt]))
+    dts = next((np.asarray(a.values, float) for a in axes if a.name == "dt" and a.is_grid), np.array([scenario.dt]))
+    dt_range = space.param("dt")
+    dts = dts[(dts >= dt_range.low) & (dts <= dt_range.high)]  # (the others: the range's own one-line refusal)
+    if dts.size and scenario.duration > 0 and math.isfinite(scenario.duration):  # (else the run refuses it)
         steps = scenario.duration / dts
         most = float(np.max(steps))
         count = f"{most:,.0f}" if most < 1e12 else f"{most:.3g}"
