@@ -198,7 +198,8 @@ LIVE_VIEW = (
           "but a starved one loses messages (counted)", choices=("reliable", "best_effort"), live=False),
     Param("qos_depth", 10000, "messages", "Keep-last depth of the subscriptions", 1, 1000000, live=False),
     Param("max_rate", -1.0, "Hz", "0: every message. Above 0: pitch/state, pitch/truth and pitch/moment served "
-          "from the plant's display copy (pitch/view/*, at most 60 Hz of wall time), at most this often, and "
+          f"from the plant's display copy (pitch/view/*, at most {LOCKSTEP_VIEW_RATE:g} Hz of wall time), at most "
+          "this often, and "
           "/clock not, so watching an as-fast-as-possible lockstep loop costs it nothing measurable. -1 (auto): "
           "the display copy while the plant announces lockstep, every message in realtime", -1.0, 1000.0,
           live=False),
