@@ -214,6 +214,7 @@ def test_recording_by_hand_with_defaults_equals_a_pitch_sim_run_recording(tmp_pa
 def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path, ros):
     """A recorder that joins when the plant's writer history (qos_depth 2000 states) no longer
     holds the start (an observer saw t ≥ 4 s, step 4000): the log says from which step it has data."""
+    from std_srvs.srv import SetBool
     from test_nodes import Probe
 
     out = tmp_path / "late.mcap"
@@ -228,8 +229,14 @@ def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path, ros):
     recorder = None
     try:
         assert probe.spin_until(lambda: probe.states and probe.states[-1][0] >= 4.0, timeout=60)
+        # held at t ≥ 4 s while the recorder joins: late, but not after the plant's end (a lockstep
+        # plant flies the last 4 s faster than a recorder process starts on a busy box)
+        assert probe.call(probe.pause_client, SetBool.Request(data=True)).success
         recorder = subprocess.Popen(node_argv("recorder", "-p", f"output:={out}"), stdout=log,
                                     stderr=subprocess.STDOUT, env=env)
+        joined = "/pitch/state: recording from the publisher's message #"
+        assert probe.spin_until(lambda: joined in (tmp_path / "recorder.log").read_text(), timeout=60)
+        assert probe.call(probe.pause_client, SetBool.Request(data=False)).success
         assert probe.spin_until(lambda: plant.poll() is not None, timeout=120) and plant.returncode == 0
     finally:
         probe.close()
