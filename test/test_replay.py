@@ -86,15 +86,19 @@ def replay(processes, probe, path, name, expect, topic, **params):
 
 def test_replay_in_order_with_recorded_timing_scaled_by_rate(processes, log):
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
     path, payloads = log
     spans = {}
     for rate in (1.0, 2.0):
-        probe = Probe({"/pitch/state": JointState})
+        probe = Probe({"/pitch/state": JointState, "/pitch/moment": Float64})
         try:
             got = replay(processes, probe, path, f"replay_rate{rate:g}", N, "/pitch/state", rate=rate)
+            moments = [data for _, data in probe.got["/pitch/moment"]]
         finally:
             probe.close()
         assert [data for _, data in got] == payloads["state"]  # all, in order, byte for byte
+        assert moments == payloads["moment"]
+        assert "wait_for_subscribers" not in (processes.tmp_path / f"replay_rate{rate:g}.log").read_text()
         spans[rate] = got[-1][0] - got[0][0]
     recorded_span = (N - 1) * PERIOD_NS / 1e9
     assert 0.8 * recorded_span <= spans[1.0] <= 1.5 * recorded_span
@@ -187,18 +191,19 @@ def deserialize(data):
 
 def test_replay_salvages_a_cut_log_and_refuses_a_non_log_in_one_line(processes, log, tmp_path):
     """A log cut in the middle is replayed as far as it can be read, with a warning saying
-    so (exit 0); a file that is no log is one line ``replay: error: …`` and exit status 2."""
+    so (exit 0), and a wait for subscribers that timed out says for which topic; a file that is no log is one line ``replay: error: …`` and exit status 2."""
     from sensor_msgs.msg import JointState
     path, payloads = log
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(path.read_bytes()[:path.stat().st_size // 2])
-    probe = Probe({"/pitch/state": JointState})
+    probe = Probe({"/pitch/state": JointState})  # nobody takes /pitch/moment: the wait says so
     try:
         got = replay(processes, probe, cut, "replay_cut", N, "/pitch/state", rate=20.0)
     finally:
         probe.close()
     text = (tmp_path / "replay_cut.log").read_text()
     assert "file incomplete (file ends at byte" in text and "Traceback" not in text
+    assert "wait_for_subscribers=1: after 10 s /pitch/moment has 0; replaying anyway" in text
     assert 0 < len(got) < N and [d for _, d in got] == payloads["state"][:len(got)]
     bad = tmp_path / "notes.mcap"
     bad.write_text("not a log\n")

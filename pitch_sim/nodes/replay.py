@@ -72,6 +72,13 @@ class Replay(Node):
             if all(pub.get_subscription_count() >= self.wait_for for pub in self.publishers_by_topic.values()):
                 return
             time.sleep(0.02)
+        short = {topic: pub.get_subscription_count() for topic, pub in self.publishers_by_topic.items()
+                 if pub.get_subscription_count() < self.wait_for}
+        if self.wait_for and short and not stop.requested:
+            self.get_logger().warning(
+                f"wait_for_subscribers={self.wait_for}: after {timeout:g} s "
+                + ", ".join(f"{self.remaps.get(t, t)} has {n}" for t, n in sorted(short.items()))
+                + "; replaying anyway (select topics with -p topics:=[...] to wait only for those)")
 
     def play(self, stop):
         """Publish every message at its time until done or ``stop.requested``; the number published."""
