@@ -55,11 +55,32 @@ def _is_distributed(scheduler):
     return not isinstance(scheduler, str) or scheduler.startswith(("tcp://", "tls://", "inproc://"))
 
 
+def _reachable(address, timeout=10.0):
+    """OSError at once when nothing listens at a tcp:// or tls:// address (a refused connection),
+    instead of the Client's retries until its timeout; Dask's default port is 8786."""
+    import socket
+    from urllib.parse import urlsplit
+
+    if not address.startswith(("tcp://", "tls://")):
+        return
+    parts = urlsplit(address)
+    try:
+        host, port = parts.hostname, parts.port or 8786
+    except ValueError as exc:  # a port that is not a number in 0..65535
+        raise OSError(str(exc)) from None
+    if not host:
+        raise OSError("the address names no host")
+    with socket.create_connection((host, port), timeout=timeout):
+        pass
+
+
 def _on_cluster(blocks, scheduler, bar):
     """One submitted task per block (its parameters travel with it, no large graph)."""
     from distributed import Client, as_completed
 
     try:
+        if isinstance(scheduler, str):
+            _reachable(scheduler)
         client = scheduler if not isinstance(scheduler, str) else Client(scheduler, timeout="10s")
     except (OSError, TimeoutError) as exc:
         raise ParameterError("--scheduler", scheduler, f"no dask scheduler answered ({exc})") from None
