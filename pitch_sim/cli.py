@@ -24,15 +24,17 @@ COMMANDS = {
 }
 
 
-def build_parser():
-    """The argparse parser with every subcommand registered."""
+def build_parser(command=None):
+    """The argparse parser with every subcommand registered; only ``command``'s arguments (all
+    of them when None) are added, the one subcommand a command line parses."""
     parser = argparse.ArgumentParser(prog="pitch-sim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, summary in COMMANDS.items():
-        module = importlib.import_module(f"pitch_sim.commands.{name.replace('-', '_')}")
         p = sub.add_parser(name, help=summary, description=summary)
-        module.add_arguments(p)
-        p.set_defaults(_main=module.main)
+        if command in (None, name):
+            module = importlib.import_module(f"pitch_sim.commands.{name.replace('-', '_')}")
+            module.add_arguments(p)
+            p.set_defaults(_main=module.main)
     return parser
 
 
@@ -40,7 +42,8 @@ def main(argv=None):
     """Entry point; returns the process exit code (2 for bad input: a parameter or a log)."""
     if hasattr(signal, "SIGPIPE"):  # `pitch-sim ... | head` ends quietly, as other Unix tools do
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(argv[0] if argv and argv[0] in COMMANDS else None).parse_args(argv)
     try:
         return int(args._main(args) or 0)
     except (ParameterError, LogError, OutputError) as exc:

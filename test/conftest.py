@@ -114,19 +114,34 @@ def shared(tmp_path_factory, key, build):
     """``build(folder)``'s value (picklable), made once per test run in ``folder``: the first
     worker that asks builds it under a lock, the others wait and load it. A build that failed
     is tried again by the next one to ask (and fails there the same way)."""
+    return shared_all(tmp_path_factory, {key: build})[key]
+
+
+def shared_all(tmp_path_factory, builds):
+    """{key: value} of ``shared`` for every key of ``builds`` {key: build}: this worker builds
+    each one no other worker is building, and waits only for the rest (two workers asking for
+    the same set build it in parallel instead of one waiting for both)."""
     base = tmp_path_factory.getbasetemp()
     root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "shared"
     root.mkdir(exist_ok=True)
-    folder, done = root / key, root / key / "value.pickle"
-    with open(root / f"{key}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if done.exists():
-            return pickle.loads(done.read_bytes())
-        shutil.rmtree(folder, ignore_errors=True)
-        folder.mkdir()
-        value = build(folder)
-        done.write_bytes(pickle.dumps(value))
-        return value
+    values = {}
+    while len(values) < len(builds):
+        waiting = [key for key in builds if key not in values]
+        for key in waiting:
+            with open(root / f"{key}.lock", "w") as lock:
+                try:  # the last one left is waited for; the others only when free
+                    fcntl.flock(lock, fcntl.LOCK_EX | (0 if key == waiting[-1] else fcntl.LOCK_NB))
+                except BlockingIOError:
+                    continue
+                folder, done = root / key, root / key / "value.pickle"
+                if done.exists():
+                    values[key] = pickle.loads(done.read_bytes())
+                    continue
+                shutil.rmtree(folder, ignore_errors=True)
+                folder.mkdir()
+                values[key] = builds[key](folder)
+                done.write_bytes(pickle.dumps(values[key]))
+    return values
 
 
 class CliRun:
@@ -157,6 +172,12 @@ def recorded_run(tmp_path_factory, name):
     one process each for PROCESS_LAYOUT, ``--composed`` for the others) with its recording, as a
     CliRun, once per test run."""
 
+    return shared(tmp_path_factory, f"recorded-{name}", recorded_build(name))
+
+
+def recorded_build(name):
+    """The build (for ``shared``) of ``recorded_run``'s CliRun of scenario NAME."""
+
     def build(folder):
         layout = [] if name in PROCESS_LAYOUT else ["--composed"]
         done = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", name, "--record",
@@ -166,7 +187,7 @@ def recorded_run(tmp_path_factory, name):
         assert done.returncode == 0, done.stdout + done.stderr
         return CliRun(folder, name, done)
 
-    return shared(tmp_path_factory, f"recorded-{name}", build)
+    return build
 
 
 @pytest.fixture(scope="session")
@@ -189,4 +210,5 @@ def quick_study(tmp_path_factory):
 def recorded(tmp_path_factory):
     """{scenario name: log path} of the ``pd`` and ``step_c0.5`` lockstep runs recorded
     through real plant, controller and recorder processes (``recorded_run``)."""
-    return {name: recorded_run(tmp_path_factory, name).log for name in ("pd", "step_c0.5")}
+    runs = shared_all(tmp_path_factory, {f"recorded-{name}": recorded_build(name) for name in PROCESS_LAYOUT})
+    return {name: runs[f"recorded-{name}"].log for name in PROCESS_LAYOUT}

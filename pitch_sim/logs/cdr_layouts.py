@@ -101,10 +101,11 @@ def keep_raw(buf, offsets, series):
     """Append the records at ``offsets`` of ``buf`` to ``series.raw`` undecoded."""
     if offsets.size == 0:
         return
-    sizes = gather_u64(buf, offsets + 1).astype(np.int64) - (MESSAGE_PREFIX - 9)
-    for off, size in zip(offsets.tolist(), sizes.tolist()):
-        log_time, publish_time = struct.unpack_from("<QQ", buf, off + 15)
-        series.raw.append((log_time, publish_time, bytes(buf[off + MESSAGE_PREFIX:off + MESSAGE_PREFIX + size])))
+    starts = offsets.astype(np.int64) + MESSAGE_PREFIX
+    ends = starts + gather_u64(buf, offsets + 1).astype(np.int64) - (MESSAGE_PREFIX - 9)
+    view = memoryview(buf)  # byte slices without a numpy view each
+    payloads = [view[a:b].tobytes() for a, b in zip(starts.tolist(), ends.tolist())]
+    series.raw.extend(zip(gather_u64(buf, offsets + 15).tolist(), gather_u64(buf, offsets + 23).tolist(), payloads))
 
 
 class FixedDecoder:

@@ -13,6 +13,8 @@ left out and named in the note). ``parse_remaps`` reads the ``remap`` parameter 
 due (log_time_k − log_time_0) / rate after it.
 """
 
+from operator import itemgetter
+
 from ..base.validation import LogError, ParameterError
 from . import loops
 from .reader import Series, read_log
@@ -76,7 +78,7 @@ def load_messages(path, topics=(), publish_clock=True, start_offset=0.0, type_av
     first = min((lt for s in log.series.values() for lt, _, _ in s.raw), default=0)
     start = first + int(round(start_offset * 1e9))
     messages = sorted(((lt, by_id[cid], data) for cid in by_id for lt, _, data in log.series.get(cid, Series()).raw
-                       if lt >= start), key=lambda m: m[0])
+                       if lt >= start), key=itemgetter(0))
     if not messages:
         raise LogError(f"{log.path}: no message to replay" + (" after the start offset" if start_offset else "")
                        + log.condition())
