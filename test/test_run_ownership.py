@@ -190,3 +190,36 @@ def test_parameters_keep_their_type_and_refuse_in_one_format(processes, ros):
     text = controller.log_path.read_text()
     assert "parameter change refused: ki=-1.0 is invalid" in text
     assert "allow_unstable: the closed loop would be unstable" in text
+
+
+def test_watch_gives_up_on_a_stall_or_the_timeout_and_not_on_slow_progress(monkeypatch):
+    """runs.plan.Watch: a count that keeps growing is never given up without --timeout; one that
+    stops for STALL seconds is, and --timeout ends a run that progresses."""
+    from pitch_sim.runs import plan
+
+    now = [0.0]
+    monkeypatch.setattr(plan.time, "monotonic", lambda: now[0])
+    slow = plan.Watch(stall=30.0)
+    for count in range(1000):  # one state every 20 s for 20,000 s
+        now[0] += 20.0
+        assert not slow.expired(count)
+    stalled = plan.Watch(stall=30.0)
+    assert not stalled.expired(7)
+    now[0] += 30.5
+    assert stalled.expired(7) and stalled.gave_up.startswith("no state arrived for 30 s")
+    limited = plan.Watch(timeout=5.0)
+    now[0] += 5.5
+    assert limited.expired(8) and limited.gave_up == "the run's --timeout of 5 s passed"
+
+
+@pytest.mark.parametrize("layout", [[], ["--composed"]])
+def test_a_run_given_up_says_why(tmp_path, layout):
+    """--timeout 2 on a 6 s run at real time: exit 1 and the one line names the cause."""
+    done = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--real-time-factor", "1",
+                           "--timeout", "2", "--no-record", "--domain", str(DOMAIN_ID), *layout],
+                          capture_output=True, text=True, env=ros_environment(), cwd=tmp_path, timeout=120)
+    assert done.returncode == 1, done.stdout + done.stderr
+    line = next(x for x in done.stderr.splitlines() if x.startswith("pitch-sim run: error: received "))
+    got = int(line.split("received ")[1].split()[0])
+    assert 0 < got < 6001 and f"received {got} of 6001 states: the run's --timeout of 2 s passed" in line, line
+    assert "Traceback" not in done.stdout + done.stderr

@@ -25,6 +25,8 @@ SELF_CHECK = re.compile(r"max \|θ_ros − θ_offline\| = (?P<deviation>\S+) rad
 
 
 def add_arguments(parser):
+    from ..runs.plan import STALL
+
     from .simulate import add_scenario_arguments
 
     add_scenario_arguments(parser)
@@ -33,7 +35,8 @@ def add_arguments(parser):
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default=None,
                         help="plant mode (default: the scenario's, lockstep)")
     parser.add_argument("--real-time-factor", dest="real_time_factor", type=float, default=None)
-    parser.add_argument("--timeout", type=float, default=None, help="wall seconds before giving up")
+    parser.add_argument("--timeout", type=float, default=None, help="wall seconds before giving up (default: no limit; a run in which no state "
+                        f"arrives for {STALL:g} s is given up)")
     parser.add_argument("--out", default=None, help="also write trajectory.csv, metrics.json, figures here")
     parser.add_argument("--no-plots", action="store_true", help="with --out: skip the figures")
     parser.add_argument("--record", default=None, metavar="LOG.mcap",

@@ -17,7 +17,6 @@ what was delivered and closed its file.
 
 import argparse
 import sys
-import time
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -77,14 +76,13 @@ class Composition:
         for node in self.nodes:
             self.executor.add_node(node)
 
-    def spin(self, stop=None, stay_up=False, timeout=None):
+    def spin(self, stop=None, stay_up=False, until=None):
         """Spin until the plant finishes (unless ``stay_up``), ``stop.requested``, shutdown or
-        ``timeout`` wall seconds; then serve the peers what is still delivered."""
-        deadline = None if timeout is None else time.monotonic() + timeout
+        ``until()`` is true (pitch-sim run's Watch); then serve the peers what is still delivered."""
         while self.context.ok() and not (stop is not None and stop.requested):
             if self.plant.done() and not stay_up:
                 break
-            if deadline is not None and time.monotonic() > deadline:
+            if until is not None and until():
                 break
             self.executor.spin_once(timeout_sec=0.05)
         self.serve_peers()

@@ -2,7 +2,7 @@
 (``nodes.composed.Composition``) with pitch-sim run's collector as one more peer; the plant
 serves its in-process peers inline, so a lockstep step costs no process hop."""
 
-from .plan import LoopResult
+from .plan import LoopResult, Watch
 
 
 def run(plan, stop=None):
@@ -27,7 +27,8 @@ def run(plan, stop=None):
             recorder_args=plan.recorder_args() if plan.record is not None else None,
             collector=lambda ctx: Collector(plan.depth, plan.collected_topic, plan.commands, context=ctx,
                                             use_global_arguments=False))
-        composition.spin(stop, timeout=plan.timeout)
+        watch = Watch(plan.timeout)
+        composition.spin(stop, until=lambda: watch.expired(composition.collector.received()))
         collector = composition.collector
         diagnostics = {k: str(v) for k, v in composition.plant.diagnostics().items()}
         code = 0 if composition.plant.finished else 1
@@ -41,7 +42,8 @@ def run(plan, stop=None):
         codes["recorder"], logs["recorder"] = 2, f"recorder: error: {recorder.failure}"
     stopped_by = stop.signal if stop is not None and stop.requested else None
     return LoopResult(collector.trajectory(), diagnostics, codes, plan.domain,
-                      collector.received() == plan.expected_states, logs, stopped_by)
+                      collector.received() == plan.expected_states, logs, stopped_by,
+                      gave_up=watch.gave_up)
 
 
 def ros_args_of(plan):

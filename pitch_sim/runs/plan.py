@@ -4,7 +4,7 @@ arguments, and how to judge what came back (ROS-free).
 ``plan_run`` reads the scenario file and makes a ``RunPlan``: the nodes (plant, pd_controller
 when the file has its section, the recorder when a log is wanted), their ROS arguments, the
 number of states the run must deliver, the keep-last depth that lets every state reach the
-collector and the wall-clock timeout. A layout executes it — ``runs.processes`` (one process
+collector and when to give up (``Watch``: --timeout, or STALL seconds without a new state). A layout executes it — ``runs.processes`` (one process
 per node) or ``runs.in_process`` (the nodes composed in this process) — and returns a
 ``LoopResult``; ``RunPlan.complete`` says whether that result holds the whole run.
 
@@ -18,6 +18,7 @@ shipped config/fastdds.xml: lost samples repaired within milliseconds).
 import math
 import os
 import sys
+import time
 from dataclasses import dataclass, field
 
 from ..base import dds
@@ -52,6 +53,7 @@ class LoopResult:
     stopped_by: int | None = None  # the signal that stopped the run early (SIGINT, SIGTERM, SIGHUP)
     others: list = field(default_factory=list)  # nodes already on the domain when the run began
     state_publishers: list = field(default_factory=list)  # pitch/state publishers, when more than one was seen
+    gave_up: str | None = None  # why the layout stopped waiting (Watch.gave_up), None when it did not
 
     def problem(self, expected):
         """Why the run does not hold ``expected`` states, in one line naming the cause, or None."""
@@ -65,7 +67,34 @@ class LoopResult:
             who = ", ".join(self.state_publishers) or ", ".join(self.others) or "unknown nodes"
             return (f"received {got} of {expected} states: another loop runs on ROS_DOMAIN_ID={self.domain_id} "
                     f"(pitch/state publishers: {who}); run with --domain N for a free domain")
-        return f"received {got} of {expected} states"
+        return f"received {got} of {expected} states" + (f": {self.gave_up}" if self.gave_up else "")
+
+
+#: Wall seconds without a new state after which a run is given up (a stalled loop); a loop that
+#: progresses, however slowly (a loaded machine), runs to its end unless --timeout is given.
+STALL = 30.0
+
+
+class Watch:
+    """When a layout stops waiting for states: ``timeout`` wall seconds in all (None: no limit)
+    or STALL seconds in which the received count did not grow; ``gave_up`` says which, or None."""
+
+    def __init__(self, timeout=None, stall=STALL):
+        self.timeout, self.stall = timeout, stall
+        self.start = self.since = time.monotonic()
+        self.count, self.gave_up = -1, None
+
+    def expired(self, count):
+        """True (and ``gave_up`` set) when the run should stop waiting, with ``count`` received."""
+        now = time.monotonic()
+        if count != self.count:
+            self.count, self.since = count, now
+        if self.timeout is not None and now - self.start > self.timeout:
+            self.gave_up = f"the run's --timeout of {self.timeout:g} s passed"
+        elif now - self.since > self.stall:
+            self.gave_up = (f"no state arrived for {self.stall:g} s (the loop stalled; pitch-sim gives up after "
+                            f"{self.stall:g} s without progress)")
+        return self.gave_up is not None
 
 
 def pick_domain_id(domain_id=None):
@@ -150,7 +179,7 @@ class RunPlan:
     plant_params: dict  # -p overrides of the plant
     controller_remaps: dict  # pitch/state -> pitch/sample when control_period > 1
     depth: int  # keep-last depth of pitch/state for the collector (the run length)
-    timeout: float  # wall seconds before giving up
+    timeout: float | None  # wall seconds before giving up (--timeout; None: no limit but STALL)
     discovery: str = "localhost"  # a key of DISCOVERY
     profile: str = ""  # Fast DDS XML profile path ('': Fast DDS defaults)
     external: tuple = ()  # nodes of EXTERNAL_NODES started elsewhere (waited for, not started)
@@ -248,12 +277,6 @@ def plan_run(scenario_path, domain_id=None, extra_plant_params=None, timeout=Non
     plant_params.setdefault("qos_depth", depth)
     plant_params.setdefault("linger", 0.0)  # every subscriber is known: end when the run does
     remaps = controller_remaps(plant_values.get("control_period", 1))
-    if timeout is None:
-        rtf = float(plant_values.get("real_time_factor", 0.0))
-        if plant_values.get("mode") == "realtime":
-            timeout = 30.0 + duration / (rtf if rtf > 0 else 1.0)
-        else:
-            timeout = 30.0 + n_steps * 2e-3 + (duration / rtf if rtf > 0 else 0.0)
     truth = Sensor.wanted({**flight.defaults(), **plant_values})
     commands = commands and closed_loop and flight.FlightModels.from_params(plant_values, dt, probe=True) is not None
     return RunPlan(scenario_path, dt, n_steps, closed_loop, domain, plant_params, remaps, depth, timeout,

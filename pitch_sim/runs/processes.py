@@ -8,7 +8,7 @@ import sys
 import tempfile
 import time
 
-from .plan import LoopResult, ros_environment
+from .plan import LoopResult, Watch, ros_environment
 
 
 def stop_process(proc, sig=signal.SIGINT, timeout=10.0):
@@ -80,9 +80,9 @@ def run(plan, verbose=False, stop=None):
                                               process_group=0)
             if verbose:
                 print(f"started {name} (pid {children[name].pid})", file=sys.stderr)
-        deadline = time.monotonic() + plan.timeout
+        watch = Watch(plan.timeout)
         last = None
-        while time.monotonic() < deadline and not stopped():
+        while not (stopped() or watch.expired(collector.received())):
             observer.spin(executor, 0.05)
             collector.watch_publishers()
             n = collector.last_step(plan.dt)
@@ -110,4 +110,5 @@ def run(plan, verbose=False, stop=None):
     return LoopResult(collector.trajectory(), collector.diagnostics, returncodes, plan.domain,
                       collector.received() == plan.expected_states, logs,
                       stop.signal if stopped() else None, others,
-                      collector.publisher_names if collector.most_publishers > 1 else [])
+                      collector.publisher_names if collector.most_publishers > 1 else [],
+                      watch.gave_up)
