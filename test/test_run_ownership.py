@@ -214,12 +214,13 @@ def test_watch_gives_up_on_a_stall_or_the_timeout_and_not_on_slow_progress(monke
 
 @pytest.mark.parametrize("layout", [[], ["--composed"]])
 def test_a_run_given_up_says_why(tmp_path, layout):
-    """--timeout 2 on a 6 s run at real time: exit 1 and the one line names the cause."""
+    """--timeout 2 on a 6 s run at real time (it cannot finish; how far it got depends on how fast
+    the nodes start): exit 1 and the one line names the cause."""
     done = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--real-time-factor", "1",
                            "--timeout", "2", "--no-record", "--domain", str(DOMAIN_ID), *layout],
                           capture_output=True, text=True, env=ros_environment(), cwd=tmp_path, timeout=120)
     assert done.returncode == 1, done.stdout + done.stderr
     line = next(x for x in done.stderr.splitlines() if x.startswith("pitch-sim run: error: received "))
     got = int(line.split("received ")[1].split()[0])
-    assert 0 < got < 6001 and f"received {got} of 6001 states: the run's --timeout of 2 s passed" in line, line
+    assert got < 6001 and f"received {got} of 6001 states: the run's --timeout of 2 s passed" in line, line
     assert "Traceback" not in done.stdout + done.stderr
