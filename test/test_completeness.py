@@ -68,11 +68,12 @@ def test_topic_account_events():
 def test_topic_account_is_per_publisher():
     """Two publishers on one topic at once (two pd_controllers, two vehicles' plants on
     /diagnostics): each writer's numbers are followed on their own; a new writer when the only
-    one went away (publishers = 1) replaces it."""
+    one went away (publishers = 1) replaces it: a restart; one that joins while fewer are
+    open than matched is another publisher."""
     a = TopicAccount("/pitch/moment")
     seqs = [s for k in range(1, 2001) for s in (3000 + k, k)]  # A from #3001, B from #1, interleaved
     events = [a.add(s, publishers=2) for s in seqs]
-    assert events[0] == ("first", 3000) and events[1] == ("restart", 0)
+    assert events[0] == ("first", 3000) and events[1] == ("another", 0)
     assert all(e == (None, 0) for e in events[2:])
     assert (a.gaps, a.before_first, a.segments, a.concurrent) == (0, 3000, 2, 2)
     assert a.add(2005, publishers=2) == ("gap", 4)  # B lost 2001..2004

@@ -198,6 +198,9 @@ def test_recording_by_hand_with_defaults_equals_a_pitch_sim_run_recording(tmp_pa
         line = next(x for x in report.splitlines() if x.startswith(f"[recorder] {topic}: received"))
         assert line.endswith("dropped 0, missing 0 (before the first 0, gaps 0)"), line
     assert "/pitch/state run 1: steps 0..6000" in report
+    # plant and pd_controller both announce on /pitch/parameters: one more publisher, not a restart
+    assert "/pitch/parameters: one more publisher, from its first message" in report, report
+    assert "a new publisher" not in report, report
     printed = {}
     for name, path in (("by hand", out), ("pitch-sim run", recorded["pd"])):
         assert main(["analyze", str(path), "--no-plots", "--out", str(tmp_path / name)]) == 0

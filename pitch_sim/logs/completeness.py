@@ -65,8 +65,10 @@ class TopicAccount:
         """Count one message with publisher sequence number ``sequence`` (None/0: unknown);
         ``publishers``: the matched publishers now, if known.
 
-        Returns (event, missing): event ``"first"``, ``"restart"`` (a new writer), ``"gap"`` or
-        None, and the number of messages found missing just before this one."""
+        Returns (event, missing): event ``"first"``, ``"restart"`` (a new writer in place of one
+        that went away, or of unknown count), ``"another"`` (a new writer while fewer segments
+        are open than ``publishers``), ``"gap"`` or None, and the number of messages found
+        missing just before this one."""
         self.received += 1
         if not sequence:
             self.unnumbered += 1
@@ -89,6 +91,8 @@ class TopicAccount:
         event = "first" if not self.open else "restart"
         if publishers is not None and self.open and len(self.open) >= max(1, publishers):
             self.open.remove(min(self.open, key=lambda seg: seg[1]))  # the writer that went away
+        elif publishers is not None and self.open:
+            event = "another"  # one more writer beside those open (plant and controller on /pitch/parameters)
         self.open.append([sequence, index])
         self.segments += 1
         self.concurrent = max(self.concurrent, len(self.open))
@@ -193,7 +197,7 @@ class Completeness:
         event, missing = account.add(sequence, publishers)
         steps = 0
         if topic == self.state_topic and stamp_ns is not None:
-            steps = self.steps.add(stamp_ns, new_publisher=event == "restart")
+            steps = self.steps.add(stamp_ns, new_publisher=event in ("restart", "another"))
             if steps and event is None:
                 event = "gap"
         return event, missing, steps

@@ -185,6 +185,11 @@ class Recorder(Node):
         elif event == "first":
             log.warning(f"{topic}: recording from the publisher's message #{sequence}{where}; the {missing} "
                         f"it sent before were not received")
+        elif event == "another" and not missing:
+            log.info(f"{topic}: one more publisher, from its first message{where}")
+        elif event == "another":
+            log.warning(f"{topic}: one more publisher, from its message #{sequence}{where}; the {missing} it sent "
+                        "before were not received")
         elif event == "restart":
             log.warning(f"{topic}: a new publisher from its message #{sequence}{where} (a restarted plant, or "
                         f"another publisher)" + (f"; its {missing} messages before were not received"
