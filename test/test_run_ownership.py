@@ -206,7 +206,7 @@ def test_watch_gives_up_on_a_stall_or_the_timeout_and_not_on_slow_progress(monke
     stalled = plan.Watch(stall=30.0)
     assert not stalled.expired(7)
     now[0] += 30.5
-    assert stalled.expired(7) and stalled.gave_up.startswith("no state arrived for 30 s")
+    assert stalled.expired(7) and stalled.gave_up.startswith("no new state for 30 s: the loop stalled")
     limited = plan.Watch(timeout=5.0)
     now[0] += 5.5
     assert limited.expired(8) and limited.gave_up == "the run's --timeout of 5 s passed"

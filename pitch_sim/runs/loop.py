@@ -11,13 +11,14 @@ def run_loop(scenario_path, *, domain_id=None, extra_plant_params=None, timeout=
 
     Separate processes (default) or, with ``composed``, the nodes composed in this process.
     extra_plant_params: {name: value} passed to the plant with ``-p``. timeout: wall seconds
-    before giving up (default: no limit; a run is given up after ``plan.STALL`` s without a new state). controller: False runs
-    open loop even if the file has a pd_controller section. record: MCAP path of a recorder.
-    discovery: 'localhost' or 'subnet'; profile: Fast DDS XML (``dds.resolve``); external:
-    nodes started on other hosts (``plan.EXTERNAL_NODES``), waited for by the plant. stop: a
-    nodes.stop.StopRequest that ends the run early (pitch-sim run passes its own). commands:
-    also collect pitch/moment for the result's command column when a flight-like model stands
-    between command and moment (one more reader of the loop: only when the column is written).
+    before giving up (default: no limit; a run is given up after ``plan.STALL`` s without a new
+    state). controller: False runs open loop even if the file has a pd_controller section.
+    record: MCAP path of a recorder. discovery: 'localhost' or 'subnet'; profile: Fast DDS XML
+    (``dds.resolve``); external: nodes started on other hosts (``plan.EXTERNAL_NODES``), waited
+    for by the plant. stop: a nodes.stop.StopRequest that ends the run early (pitch-sim run
+    passes its own). commands: also collect pitch/moment for the result's command column when a
+    flight-like model stands between command and moment (one more reader of the loop: only when
+    the column is written).
     Returns a runs.plan.LoopResult.
     """
     plan = plan_run(scenario_path, domain_id, extra_plant_params, timeout, controller, discovery, profile,

@@ -4,9 +4,10 @@ arguments, and how to judge what came back (ROS-free).
 ``plan_run`` reads the scenario file and makes a ``RunPlan``: the nodes (plant, pd_controller
 when the file has its section, the recorder when a log is wanted), their ROS arguments, the
 number of states the run must deliver, the keep-last depth that lets every state reach the
-collector and when to give up (``Watch``: --timeout, or STALL seconds without a new state). A layout executes it — ``runs.processes`` (one process
-per node) or ``runs.in_process`` (the nodes composed in this process) — and returns a
-``LoopResult``; ``RunPlan.complete`` says whether that result holds the whole run.
+collector and when to give up (``Watch``: --timeout, or STALL seconds without a new state). A
+layout executes it — ``runs.processes`` (one process per node) or ``runs.in_process`` (the
+nodes composed in this process) — and returns a ``LoopResult``; ``RunPlan.complete`` says
+whether that result holds the whole run.
 
 Isolation: discovery is localhost-only unless ``discovery="subnet"`` (other hosts; their
 nodes, named in ``external``, are waited for but not started here); the domain is
@@ -92,8 +93,7 @@ class Watch:
         if self.timeout is not None and now - self.start > self.timeout:
             self.gave_up = f"the run's --timeout of {self.timeout:g} s passed"
         elif now - self.since > self.stall:
-            self.gave_up = (f"no state arrived for {self.stall:g} s (the loop stalled; pitch-sim gives up after "
-                            f"{self.stall:g} s without progress)")
+            self.gave_up = f"no new state for {self.stall:g} s: the loop stalled (the run gives up after that long)"
         return self.gave_up is not None
 
 
