@@ -37,10 +37,12 @@ study: setup
 	$(VENV)/bin/pitch-sim study --out out/study
 
 # Bytecode of the package first: Python never writes it where PYTHONDONTWRITEBYTECODE is set, and
-# every node process would compile the package again (0.6 s of a plant's 1.3 s start here).
+# every node process would compile the package again (0.6 s of a plant's 1.3 s start here). pytest
+# may keep its assertion-rewritten test modules (test/__pycache__/*-pytest-*.pyc): from the second
+# run on, each worker collects in 2.4 instead of 5.3 CPU-s here.
 test: setup
 	$(PY) -m compileall -q -j 0 pitch_sim test > /dev/null
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal test
+	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal test
 
 bench: setup
 	$(PY) bench/engine.py --write bench/results/engine.md
