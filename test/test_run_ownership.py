@@ -192,22 +192,22 @@ def test_parameters_keep_their_type_and_refuse_in_one_format(processes, ros):
     assert "allow_unstable: the closed loop would be unstable" in text
 
 
-def test_watch_gives_up_on_a_stall_or_the_timeout_and_not_on_slow_progress(monkeypatch):
+def test_watch_gives_up_on_a_stall_or_the_timeout_and_not_on_slow_progress():
     """runs.plan.Watch: a count that keeps growing is never given up without --timeout; one that
     stops for STALL seconds is, and --timeout ends a run that progresses."""
     from pitch_sim.runs import plan
 
     now = [0.0]
-    monkeypatch.setattr(plan.time, "monotonic", lambda: now[0])
-    slow = plan.Watch(stall=30.0)
+    clock = lambda: now[0]  # noqa: E731
+    slow = plan.Watch(stall=30.0, clock=clock)
     for count in range(1000):  # one state every 20 s for 20,000 s
         now[0] += 20.0
         assert not slow.expired(count)
-    stalled = plan.Watch(stall=30.0)
+    stalled = plan.Watch(stall=30.0, clock=clock)
     assert not stalled.expired(7)
     now[0] += 30.5
     assert stalled.expired(7) and stalled.gave_up.startswith("no new state for 30 s: the loop stalled")
-    limited = plan.Watch(timeout=5.0)
+    limited = plan.Watch(timeout=5.0, clock=clock)
     now[0] += 5.5
     assert limited.expired(8) and limited.gave_up == "the run's --timeout of 5 s passed"
 

@@ -72,8 +72,8 @@ class Replay(Node):
             if all(pub.get_subscription_count() >= self.wait_for for pub in self.publishers_by_topic.values()):
                 return
             time.sleep(0.02)
-        short = {topic: pub.get_subscription_count() for topic, pub in self.publishers_by_topic.items()
-                 if pub.get_subscription_count() < self.wait_for}
+        counts = {topic: pub.get_subscription_count() for topic, pub in self.publishers_by_topic.items()}
+        short = {topic: n for topic, n in counts.items() if n < self.wait_for}
         if self.wait_for and short and not stop.requested:
             self.get_logger().warning(
                 f"wait_for_subscribers={self.wait_for}: after {timeout:g} s "

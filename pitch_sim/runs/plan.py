@@ -78,16 +78,17 @@ STALL = 30.0
 
 class Watch:
     """When a layout stops waiting for states: ``timeout`` wall seconds in all (None: no limit)
-    or STALL seconds in which the received count did not grow; ``gave_up`` says which, or None."""
+    or STALL seconds in which the received count did not grow; ``gave_up`` says which, or None.
+    ``clock``: wall seconds (time.monotonic)."""
 
-    def __init__(self, timeout=None, stall=STALL):
-        self.timeout, self.stall = timeout, stall
-        self.start = self.since = time.monotonic()
+    def __init__(self, timeout=None, stall=STALL, clock=time.monotonic):
+        self.timeout, self.stall, self.clock = timeout, stall, clock
+        self.start = self.since = clock()
         self.count, self.gave_up = -1, None
 
     def expired(self, count):
         """True (and ``gave_up`` set) when the run should stop waiting, with ``count`` received."""
-        now = time.monotonic()
+        now = self.clock()
         if count != self.count:
             self.count, self.since = count, now
         if self.timeout is not None and now - self.start > self.timeout:
