@@ -9,6 +9,10 @@ import importlib
 import signal
 import sys
 
+from .base.threads import single_blas_thread
+
+single_blas_thread()  # (before numpy is imported: base.threads)
+
 from .base.budget import human, memory_budget
 from .base.outputs import OutputError, reason
 from .base.validation import LogError, ParameterError

@@ -2,5 +2,6 @@
 
 The errors that name a parameter, its value and the rule (``validation``), where the shipped
 files are, installed or in a source tree (``resources``), and the Fast DDS profile the loop's
-processes load (``dds``, environment variables only). Imports nothing of pitch_sim.
+processes load (``dds``, environment variables only) and one BLAS thread per process
+(``threads``). Imports nothing of pitch_sim.
 """

@@ -7,4 +7,9 @@ Each node is a thin shell over named ROS-free parts: ``plant`` (over ``sim.plant
 process) and ``collector`` (what pitch-sim run receives). ``topics`` is the topic contract,
 ``ros_params`` declares the parameter tables of ``core.parameters``, ``spin``/``stop``/``entry``
 are the common main. May import ``base``, ``core``, ``response``, ``sim`` and ``logs``.
+Importing it sets one BLAS thread for the process (``base.threads``), before rclpy and numpy.
 """
+
+from ..base.threads import single_blas_thread
+
+single_blas_thread()
