@@ -139,7 +139,9 @@ def test_a_port_in_use_is_one_line_and_exit_2(processes):
 def test_run_live_in_lockstep_samples_for_display_and_says_how_much(tmp_path):
     """``pitch-sim run --live`` on a lockstep run: the viewer serves the plant's display copy
     (pitch/view/*, at most 60 Hz), the client sees states live and in order, the run stays exact,
-    and the account says how many samples were shown."""
+    and the account says how many samples were shown. Paced at real time (1 kHz of states, 10 s):
+    as fast as possible, 30 s of it took 2.6 s of wall time, and on a busy box the viewer matched
+    the copy only after the run had ended."""
     import socket
     import threading
 
@@ -150,7 +152,7 @@ def test_run_live_in_lockstep_samples_for_display_and_says_how_much(tmp_path):
     port = probe.getsockname()[1]
     probe.close()
     run = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--composed",
-                            "--duration", "30", "--live", str(port), "--domain", str(DOMAIN_ID)],
+                            "--duration", "10", "--real-time-factor", "1", "--live", str(port), "--domain", str(DOMAIN_ID)],
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
     lines = []
     threading.Thread(target=lambda: lines.extend(run.stdout), daemon=True).start()
@@ -165,12 +167,13 @@ def test_run_live_in_lockstep_samples_for_display_and_says_how_much(tmp_path):
     assert run.wait(60) == 0, "".join(lines)
     time.sleep(0.2)
     out = "".join(lines)
-    assert "max |θ_ros − θ_offline| = 0 rad over 30001 states" in out, out
+    assert "max |θ_ros − θ_offline| = 0 rad over 10001 states" in out, out
     shown = re.search(r"live_view: /pitch/state: shown (\d+) samples of the plant's display copy \(at most 60 Hz", out)
     assert shown, out
+    wall = float(re.search(r"10000 steps in ([\d.]+) s wall", out).group(1))
     seen = len(client.messages.get("/pitch/state", []))
-    assert 1 <= seen <= int(shown.group(1)) < 3000, (seen, shown.group(0))  # (30001 states in a few s of wall time)
+    assert 1 <= seen <= int(shown.group(1)) <= 60 * (wall + 1), (seen, shown.group(0), wall)  # (of 10001 states)
     assert client.messages.get("/pitch/moment") and not client.messages.get("/clock")
     states = [deserialize_message(payload, JointState) for _, payload in client.messages["/pitch/state"]]
     stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in states]
-    assert stamps == sorted(stamps) and all(0 <= s <= 30 for s in stamps)  # newest samples, in order
+    assert stamps == sorted(stamps) and all(0 <= s <= 10 for s in stamps)  # newest samples, in order

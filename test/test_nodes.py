@@ -409,13 +409,22 @@ def test_launch_file_compiles_and_declares_its_arguments():
                         "end_with_plant": "true"}
 
 
-def test_realtime_mode_steps_on_the_schedule_without_gaps():
-    """1 s at 1 kHz in real time: every step published once, stamps k·Δt, loop closed by the PD."""
+@pytest.mark.parametrize("layout", ["processes", "composed"])
+def test_realtime_mode_steps_on_the_schedule_without_gaps(layout, tmp_path):
+    """1 s at 1 kHz in real time: every step published once, stamps k·Δt, loop closed by the PD;
+    composed, the in-process collector and recorder take every state too (the plant's turn once
+    outlasted their history)."""
+    from pitch_sim.logs.reader import read_log
     from pitch_sim.runs.loop import run_loop
 
+    composed = layout == "composed"
+    log = tmp_path / "realtime.mcap"
     result = run_loop(PD, domain_id=DOMAIN_ID, extra_plant_params={"mode": "realtime", "duration": 1.0,
-                                                                   "input.time": 0.2})
+                                                                   "input.time": 0.2},
+                      composed=composed, record=log if composed else None)
     assert result.complete, result.logs
+    if composed:
+        assert read_log(log).columns("pitch/state")["sec"].size == 1001
     t = result.trajectory.t
     assert np.array_equal(np.round(t * 1e3), np.arange(1001))
     assert result.diagnostics["steps"] == "1000" and result.diagnostics["mode"] == "finished"
@@ -423,7 +432,7 @@ def test_realtime_mode_steps_on_the_schedule_without_gaps():
     theta, moment = result.trajectory.theta, result.trajectory.moment
     assert theta[-1] > 0 and moment[-2] < 1.0
     assert abs(float(result.diagnostics["sim_minus_wall"])) < 1.0   # sanity, not a timing claim
-    assert result.returncodes == {"pd_controller": 0, "plant": 0}
+    assert result.returncodes == ({"composed": 0} if composed else {"pd_controller": 0, "plant": 0})
 
 
 def test_lockstep_paced_by_real_time_factor_stays_exact():

@@ -7,9 +7,9 @@
 The nodes are the separate executables' classes with their names, parameters, services and
 real DDS topics — ``ros2 node list``, ``ros2 param set``, an outside recorder or controller
 work as before — composed in one process the way ROS 2 composes components (ros2/demos
-``manual_composition``); only the process layout changes. In lockstep the plant lets its
-in-process peers take what it just published (``serve``: controller, recorder, collector)
-before it takes the command, so a step costs neither a process hop nor an executor turn. The
+``manual_composition``); only the process layout changes. The plant lets its in-process peers
+take what it just published (``serve``: controller, recorder, collector) before it takes the
+command, in lockstep and in realtime, so a step costs neither a process hop nor an executor turn. The
 trajectory is the separate layout's, bit for bit. The process ends when the plant finishes a
 finite scenario (``--stay-up`` keeps it up) or on SIGINT/SIGTERM, after the recorder wrote
 what was delivered and closed its file.
@@ -25,7 +25,6 @@ from ..base.validation import ParameterError
 from ..core import parameters
 from ..logs.writer import RecorderError
 from . import topics
-from .lockstep import Lockstep
 from .pd_controller import PDController
 from .plant import Plant
 from .recorder import Recorder
@@ -67,9 +66,8 @@ class Composition:
         if not outside_subscribers and (self.controller is not None or self.plant.params["command_publishers"] == 0):
             self.plant.start_settle = 0.0  # every match it waits for is in this process
         observers = tuple(n for n in (self.recorder, self.collector) if n is not None)
-        if isinstance(self.plant.timing, Lockstep):
-            self.plant.timing.peers = (self.controller,) if self.controller is not None else ()
-            self.plant.timing.observers = observers
+        self.plant.timing.peers = (self.controller,) if self.controller is not None else ()
+        self.plant.timing.observers = observers
         self.peers = ((self.controller,) if self.controller is not None else ()) + observers
         self.nodes = [self.plant, *self.peers]
         self.executor = SingleThreadedExecutor(context=self.context)

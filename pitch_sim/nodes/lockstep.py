@@ -15,7 +15,10 @@ older states (after a timeout, a link cut, a reset) are stale and never shift th
 of phase. Open loop (``command_publishers: 0``) it steps without waiting, holding the newest
 valid command. Paced by ``real_time_factor`` > 0 (step k not before k·Δt/factor of wall time),
 else as fast as the loop allows. For speed it waits on a private wait set holding only the
-input subscriptions (topics.FastWait) for at most FAST_TURN s per executor turn; in the
+input subscriptions (topics.FastWait) for at most FAST_TURN s per executor turn, and, paced,
+sleeps in the turn until a step is due (a step due in a later turn resumes by a guard
+condition, or by a timer when the period is longer than a turn: a 1 kHz timer through the
+executor cost a core at real time, 6.4 CPU-s for a 6 s run composed); in the
 composed layout it first lets the in-process peers (controller, recorder, collector) take what
 was just published (``peers``), so a step costs no executor turn and no process hop.
 Lost samples are repaired by DDS reliability (config/fastdds.xml: heartbeats every 10 ms).
@@ -42,8 +45,6 @@ class Lockstep(Policy):
         self.awaiting = False  # a control-instant state is out and its command not in yet
         self.command = None  # moment held over the current control period (None: awaiting)
         self.source = None  # the CommandInput whose answer is awaited
-        self.peers = ()  # in-process nodes with serve() that answer states (composed layout)
-        self.observers = ()  # in-process nodes with serve() that only listen (served in batches)
         self._unobserved = 0
         self._published_mono = 0.0
         self._wait = self.params["command_timeout"]
@@ -128,7 +129,9 @@ class Lockstep(Policy):
         """Parameters changed while running: timers and schedule follow (timeouts at the next wait)."""
         if changed & {"dt", "real_time_factor"}:
             self.rebase()
-            self._pace = self.retimed(self._pace, self._on_pace)
+            if self._pace is not None:
+                self.node.destroy_timer(self._pace)
+                self._pace = self.timer(self._pace_period(), self._on_pace)
             if self.node.started:
                 self._set_pacing(self.params.values["real_time_factor"] > 0)
 
@@ -136,12 +139,17 @@ class Lockstep(Policy):
     def _paced(self):
         return self.params.values["real_time_factor"] > 0
 
-    def _due(self):
-        """True when the wall clock allows the next step (always when not paced)."""
+    def _until_due(self):
+        """Wall seconds until the schedule allows the next step (≤ 0: now; always when not paced)."""
         if not self._paced():
-            return True
+            return 0.0
         target = (self.sim.n - self.n0 + 1) * self.period()
-        return (time.monotonic_ns() - self.wall0_ns) * 1e-9 >= target
+        return target - (time.monotonic_ns() - self.wall0_ns) * 1e-9
+
+    def _pace_period(self):
+        """The pacing timer's period: the step period, at least one turn (a shorter wait is
+        slept in the turn)."""
+        return max(self.period(), FAST_TURN)
 
     def run(self, turn_end=None):
         """Step while a command is at hand and the schedule allows, for one executor turn."""
@@ -154,8 +162,13 @@ class Lockstep(Policy):
                     if self.awaiting:
                         self._arm_watchdog()
                     return
-            if not self._due():
-                return  # the pacing timer continues
+            wait = self._until_due()
+            if wait > 0:
+                if time.monotonic() + wait > turn_end:
+                    if wait < FAST_TURN:
+                        self._burst.trigger()  # due soon: the next turn, after the other callbacks
+                    return  # else the pacing timer continues
+                time.sleep(wait)
             if not self.node.step(self.command):
                 return
             self._after_state()
@@ -178,7 +191,7 @@ class Lockstep(Policy):
 
     def _set_pacing(self, paced):
         if paced and self._pace is None:
-            self._pace = self.timer(self.period(), self._on_pace)
+            self._pace = self.timer(self._pace_period(), self._on_pace)
         elif not paced and self._pace is not None:
             self.node.destroy_timer(self._pace)
             self._pace = None
@@ -188,8 +201,6 @@ class Lockstep(Policy):
     # commands -------------------------------------------------------------------------------
     def _take(self, turn_end):
         """The awaited command from the fast path, or None to hand back to the executor."""
-        if self._paced():
-            return None
         for peer in self.peers:
             peer.serve()
         self._unobserved += 1

@@ -10,7 +10,10 @@ new command since the previous one: its answer was late or lost; clock-free), ``
 plant and controller clocks must agree, as on one host or with NTP/PTP) and the latency
 percentiles: receipt of a command minus the publish time of the newest state published before
 it was sent (system clock; exact while the controller keeps up, a lower bound when it answers
-a backlog: commands carry no stamp).
+a backlog: commands carry no stamp). In the composed layout the in-process peers (controller,
+recorder, collector) take each state as it is published, within the plant's turn (``peers``,
+``observers``), as in lockstep: the plant's turn lasts up to FAST_TURN s, longer than the
+keep-last history of an observer served only by the executor (which lost 753 of 6,001 states).
 """
 
 import collections
@@ -122,8 +125,11 @@ class RealTime(Policy):
         for _ in range(missed):
             self.k += 1
             if not self.node.step(self.held()):
+                self.serve_peers()
                 return False
             self._sent.append(self.node.published_ns)
+            if self.peers or self.observers:
+                self.serve_peers()
         self.sim_minus_wall = (self.k * period_ns - (time.monotonic_ns() - self.wall0_ns)) * 1e-9 * self.factor()
         return True
 

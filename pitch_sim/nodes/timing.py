@@ -34,6 +34,8 @@ class Policy:
         self.wall0_ns = 0
         self.k = 0
         self.n0 = 0
+        self.peers = ()  # in-process nodes with serve() that answer states (composed layout)
+        self.observers = ()  # in-process nodes with serve() that only listen
 
     def factor(self):
         rtf = self.params.values["real_time_factor"]
@@ -71,6 +73,14 @@ class Policy:
     def log_problem(self, problem):
         if problem:
             self._problem_log.warning(problem)
+
+    def serve_peers(self):
+        """Composed layout: let the in-process peers, then the observers, take what was
+        delivered to them (no executor turn)."""
+        for node in self.peers:
+            node.serve()
+        for node in self.observers:
+            node.serve()
 
     def diagnostics(self):
         """Policy-specific /diagnostics values."""
