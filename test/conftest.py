@@ -196,14 +196,28 @@ def recorded_build(name):
 
 @pytest.fixture(scope="session")
 def quick_study(tmp_path_factory):
-    """(out folder, {name: StudyResult}, metrics.json) of every study in quick mode, once per test run."""
+    """(out folder, {name: StudyResult}, metrics.json) of every study in quick mode, once per test
+    run: each study a ``shared`` build of its own (workers that ask at once build different
+    studies instead of waiting for one), then their figures and results in one folder with the
+    report, as ``pitch-sim study --quick`` writes it."""
     import json
 
     from pitch_sim.commands.study import run_studies
-    from pitch_sim.studies import report
+    from pitch_sim.studies import STUDIES, report
+
+    def one(name):
+        return lambda folder: (folder, run_studies([name], folder, quick=True, echo=lambda *a: None)[0])
+
+    pieces = shared_all(tmp_path_factory, {f"quick-study-{name}": one(name) for name in STUDIES})
 
     def build(out):
-        results = run_studies([], out, quick=True, echo=lambda *a: None)
+        results = []
+        for name in STUDIES:
+            folder, result = pieces[f"quick-study-{name}"]
+            for path in folder.iterdir():
+                if path.name != "value.pickle":
+                    shutil.copy2(path, out / path.name)
+            results.append(result)
         report.write(out, results, runtime=1.0, quick=True)
         return out, {r.name: r for r in results}, json.loads((out / "metrics.json").read_text())
 
@@ -216,3 +230,37 @@ def recorded(tmp_path_factory):
     through real plant, controller and recorder processes (``recorded_run``)."""
     runs = shared_all(tmp_path_factory, {f"recorded-{name}": recorded_build(name) for name in PROCESS_LAYOUT})
     return {name: runs[f"recorded-{name}"].log for name in PROCESS_LAYOUT}
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "long(seconds): a test of about that many wall seconds on a busy "
+                            "box; started first (pytest_collection_modifyitems)")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist, the tests marked ``long`` go first, spread over the workers: the
+    scheduler hands each worker a contiguous block of the collection (``worksteal``: sizes
+    N//w, then the rest evenly) and steals from the ends of the blocks, so a long test at the
+    end of one ran alone while the others idled (40 s of a 5 min suite). Each long test goes to
+    the block with the fewest long seconds so far (longest first), at its front; the other
+    tests keep their order. Every worker computes the same order."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0") or 0)
+    if workers < 2 or len(items) < workers:
+        return
+    sizes, left = [], len(items)
+    for i in range(workers):
+        sizes.append(left // (workers - i))
+        left -= sizes[-1]
+    long = sorted((item for item in items if item.get_closest_marker("long")),
+                  key=lambda item: -item.get_closest_marker("long").args[0])
+    blocks, seconds = [[] for _ in range(workers)], [0.0] * workers
+    for item in long:
+        i = min((i for i in range(workers) if len(blocks[i]) < sizes[i]), key=lambda i: seconds[i])
+        blocks[i].append(item)
+        seconds[i] += item.get_closest_marker("long").args[0]
+    chosen = set(map(id, long))
+    rest = iter(item for item in items if id(item) not in chosen)
+    for block, size in zip(blocks, sizes):
+        while len(block) < size:
+            block.append(next(rest))
+    items[:] = [item for block in blocks for item in block]

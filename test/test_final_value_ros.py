@@ -48,7 +48,8 @@ def same(a, b, tol=1e-9):
     return abs(a - b) <= tol
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", [pytest.param(name, marks=pytest.mark.long(20)) if name == "pd" else name
+                                  for name in SCENARIOS])  # (pd: the first to need the study)
 def test_every_command_reports_the_same_metrics(name, study, tmp_path, tmp_path_factory):
     assert main(["simulate", name, "--no-plots", "--out", str(tmp_path / "simulate")]) == 0
     done = recorded_run(tmp_path_factory, name)  # pitch-sim run NAME --record LOG --out DIR
@@ -75,6 +76,7 @@ def test_every_command_reports_the_same_metrics(name, study, tmp_path, tmp_path_
         assert base["settled"] is False and base["settling_time"] is None
 
 
+@pytest.mark.long(15)
 @pytest.mark.parametrize("args", [["step_c0.5", "--input", "doublet"], ["pd_track", "--theta-ref", "0"]])
 def test_run_and_analyze_of_a_response_without_a_step(args, tmp_path):
     """A doublet returns to θ_final = θ(t_step); regulation at θ0 = θ_ref = 0 never moves: no crash."""

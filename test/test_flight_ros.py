@@ -19,6 +19,7 @@ from pitch_sim.sim.engine import simulate_scenario
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.mark.long(10)
 @pytest.mark.parametrize("layout", ["processes", "composed"])
 def test_noisy_run_equals_the_engine_and_logs_truth_and_measurement(layout, tmp_path):
     log = tmp_path / "noisy.mcap"

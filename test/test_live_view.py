@@ -97,6 +97,7 @@ def test_parameters_and_pause_through_the_viewer(processes):
     client.close()
 
 
+@pytest.mark.long(21)
 def test_a_lockstep_run_with_the_viewer_attached_equals_the_engine(processes, tmp_path):
     """With its defaults the viewer follows the plant's announced mode: lockstep, so it serves the
     plant's display copy (the loop keeps its speed: bench/live_view.py) and the run stays exact."""

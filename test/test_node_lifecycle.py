@@ -169,6 +169,7 @@ def _by_hand(tmp_path, order):
     return out, (tmp_path / f"{order}_recorder.log").read_text()
 
 
+@pytest.mark.long(22)
 @pytest.mark.parametrize("order", ["recorder,plant,pd_controller", "plant,pd_controller,recorder"])
 def test_recording_by_hand_with_defaults_equals_a_pitch_sim_run_recording(tmp_path, order, recorded, capsys):
     """Either start order, default parameters: every state, moment, clock and diagnostics message
@@ -214,6 +215,7 @@ def test_recording_by_hand_with_defaults_equals_a_pitch_sim_run_recording(tmp_pa
     assert printed["by hand metrics"] == printed["pitch-sim run metrics"]
 
 
+@pytest.mark.long(19)
 def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path, ros):
     """A recorder that joins when the plant's writer history (qos_depth 2000 states) no longer
     holds the start (an observer saw t ≥ 4 s, step 4000): the log says from which step it has data."""

@@ -230,6 +230,7 @@ def test_sigkill_mid_run_salvages_all_but_the_last_flush_interval(processes, tmp
     assert stamp[-1] >= killed_at - int((0.5 + 2.0) * 1e9)
 
 
+@pytest.mark.long(16)
 def test_sigkill_mid_run_leaves_a_log_analysed_like_a_complete_one(processes, tmp_path):
     """Plant, controller and recorder started as ``pitch-sim run`` starts them (lockstep, the
     scenario file given to the recorder); the recorder is SIGKILLed mid-run, after the step and

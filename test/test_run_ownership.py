@@ -76,6 +76,7 @@ def test_a_stopped_or_killed_run_leaves_no_process_behind(tmp_path, sig):
         assert "Traceback" not in run.log()
 
 
+@pytest.mark.long(19)
 def test_another_loop_on_the_domain_is_named(tmp_path):
     """Two runs at once on one domain: the second says so before it starts, and the one that
     fails names the cause and the remedy (--domain), not only the counts."""

@@ -20,6 +20,7 @@ def study(quick_study):
     return quick_study
 
 
+@pytest.mark.long(20)
 def test_every_study_ran_in_order(study):
     _, results, data = study
     assert list(results) == list(STUDIES) == list(data["studies"])
