@@ -76,13 +76,13 @@ def test_every_command_reports_the_same_metrics(name, study, tmp_path, tmp_path_
         assert base["settled"] is False and base["settling_time"] is None
 
 
-@pytest.mark.long(15)
 @pytest.mark.parametrize("args", [["step_c0.5", "--input", "doublet"], ["pd_track", "--theta-ref", "0"]])
 def test_run_and_analyze_of_a_response_without_a_step(args, tmp_path):
-    """A doublet returns to θ_final = θ(t_step); regulation at θ0 = θ_ref = 0 never moves: no crash."""
+    """A doublet returns to θ_final = θ(t_step); regulation at θ0 = θ_ref = 0 never moves: no crash.
+    (Composed: the subject is the response, not the layout; a third of the CPU.)"""
     log = tmp_path / "nostep.mcap"
     done = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", *args, "--record", str(log),
-                           "--out", str(tmp_path / "run"), "--no-plots"],
+                           "--out", str(tmp_path / "run"), "--no-plots", "--composed"],
                           capture_output=True, text=True, env=ros_environment(), timeout=240, cwd=tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "no step" in done.stdout and "Traceback" not in done.stderr

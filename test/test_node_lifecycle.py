@@ -215,27 +215,27 @@ def test_recording_by_hand_with_defaults_equals_a_pitch_sim_run_recording(tmp_pa
     assert printed["by hand metrics"] == printed["pitch-sim run metrics"]
 
 
-@pytest.mark.long(19)
+@pytest.mark.long(12)
 def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path, ros):
-    """A recorder that joins when the plant's writer history (qos_depth 2000 states) no longer
-    holds the start (an observer saw t ≥ 4 s, step 4000): the log says from which step it has data."""
+    """A recorder that joins when the plant's writer history (qos_depth 500 states) no longer
+    holds the start (an observer saw t ≥ 1 s, step 1000): the log says from which step it has data."""
     from std_srvs.srv import SetBool
     from test_nodes import Probe
 
     out = tmp_path / "late.mcap"
     env = ros_environment()
     probe = Probe(ros, name="late_observer")
-    plant = subprocess.Popen(node_argv("plant", "--params-file", str(PD), "-p", "duration:=8.0",
-                                       "-p", "qos_depth:=2000", "-p", "linger:=0.0"),
+    plant = subprocess.Popen(node_argv("plant", "--params-file", str(PD), "-p", "duration:=4.0",
+                                       "-p", "qos_depth:=500", "-p", "linger:=0.0"),
                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
     controller = subprocess.Popen(node_argv("pd_controller", "--params-file", str(PD)),
                                   stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
     log = open(tmp_path / "recorder.log", "wb")
     recorder = None
     try:
-        assert probe.spin_until(lambda: probe.states and probe.states[-1][0] >= 4.0, timeout=60)
-        # held at t ≥ 4 s while the recorder joins: late, but not after the plant's end (a lockstep
-        # plant flies the last 4 s faster than a recorder process starts on a busy box)
+        assert probe.spin_until(lambda: probe.states and probe.states[-1][0] >= 1.0, timeout=60)
+        # held at t ≥ 1 s while the recorder joins: late, but not after the plant's end (a lockstep
+        # plant flies the last 3 s faster than a recorder process starts on a busy box)
         assert probe.call(probe.pause_client, SetBool.Request(data=True)).success
         recorder = subprocess.Popen(node_argv("recorder", "-p", f"output:={out}"), stdout=log,
                                     stderr=subprocess.STDOUT, env=env)

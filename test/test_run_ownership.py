@@ -80,11 +80,11 @@ def test_a_stopped_or_killed_run_leaves_no_process_behind(tmp_path, sig):
 def test_another_loop_on_the_domain_is_named(tmp_path):
     """Two runs at once on one domain: the second says so before it starts, and the one that
     fails names the cause and the remedy (--domain), not only the counts."""
-    first = start_run(tmp_path, "--no-record", name="first")
+    first = start_run(tmp_path, "--no-record", "--real-time-factor", "0.1", name="first")  # (100 states/s is loop enough)
     assert wait_for(lambda: len(children_of(first.pid)) == 2, timeout=30)
     time.sleep(1.0)  # (discovery)
-    second = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--domain",
-                             str(DOMAIN_ID)], capture_output=True, text=True, env=ros_environment(), cwd=tmp_path,
+    second = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--duration", "2",
+                             "--domain", str(DOMAIN_ID)], capture_output=True, text=True, env=ros_environment(), cwd=tmp_path,
                             timeout=120)
     os.kill(first.pid, signal.SIGINT)
     first.wait(60)
