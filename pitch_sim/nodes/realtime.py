@@ -12,8 +12,9 @@ percentiles: receipt of a command minus the publish time of the newest state pub
 it was sent (system clock; exact while the controller keeps up, a lower bound when it answers
 a backlog: commands carry no stamp). In the composed layout the in-process peers (controller,
 recorder, collector) take each state as it is published, within the plant's turn (``peers``,
-``observers``), as in lockstep: the plant's turn lasts up to FAST_TURN s, longer than the
-keep-last history of an observer served only by the executor (which lost 753 of 6,001 states).
+``observers``), as in lockstep, and the controller's answer is stored at once: the plant's turn
+lasts up to FAST_TURN s, longer than the keep-last history of an observer served only by the
+executor (which lost 753 of 6,001 states), and a turn that ran late left every answer untaken.
 """
 
 import collections
@@ -81,12 +82,22 @@ class RealTime(Policy):
                 return
             next_due = (self.wall0_ns + (self.k + 1) * period_ns) * 1e-9
             if next_due > turn_end:
+                self._admit_at_hand()
                 return
             while True:
                 taken = self.node.inputs.take(next_due)
                 if taken is None:
                     break
                 self.admit(taken[0], taken[1].data, taken[2])
+
+    def _admit_at_hand(self):
+        """Store every command already delivered (no wait): in the composed layout the peers'
+        answers to a catch-up burst, each held from the step after the state it answers."""
+        inputs = self.node.inputs
+        taken = inputs.take_now()
+        while taken is not None:
+            self.admit(taken[0], taken[1].data, taken[2])
+            taken = inputs.take_now()
 
     def held(self):
         """The moment the next step holds: the selected input's newest command, else (closed
@@ -130,6 +141,7 @@ class RealTime(Policy):
             self._sent.append(self.node.published_ns)
             if self.peers or self.observers:
                 self.serve_peers()
+                self._admit_at_hand()
         self.sim_minus_wall = (self.k * period_ns - (time.monotonic_ns() - self.wall0_ns)) * 1e-9 * self.factor()
         return True
 
