@@ -96,6 +96,7 @@ def run(plan, verbose=False, stop=None):
                 _drain(observer, executor, collector, plan.expected_states)
                 break
     finally:
+        collector.watch_publishers()  # once more: a publisher matched late is named by now
         returncodes = {}
         # The recorder (started last) stops first: it drains its queues while the publishers
         # are still alive, so nothing they sent is lost with them.
