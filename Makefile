@@ -42,7 +42,7 @@ study: setup
 # run on, each worker collects in 2.4 instead of 5.3 CPU-s here.
 test: setup
 	$(PY) -m compileall -q -j 0 pitch_sim test > /dev/null
-	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal test
+	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal --durations=10 test
 
 bench: setup
 	$(PY) bench/engine.py --write bench/results/engine.md

@@ -94,7 +94,7 @@ class RealTime(Policy):
         """Store every command already delivered (no wait): in the composed layout the peers'
         answers to a catch-up burst, each held from the step after the state it answers."""
         inputs = self.node.inputs
-        taken = inputs.take_now()
+        taken = inputs.take_now() if self.node.context.ok() else None
         while taken is not None:
             self.admit(taken[0], taken[1].data, taken[2])
             taken = inputs.take_now()
