@@ -127,7 +127,11 @@ def offline(scenario_path=PD, controller=None, open_loop=False, **plant):
 
 
 def received(states):
-    t, theta, q, effort = (np.array(v) for v in zip(*states))
+    """(t, θ, q, effort) arrays of the states received, a re-sent state once: the plant publishes
+    the run's first state again, same stamp, when its answer was lost to a writer that had not
+    matched yet (``states_resent``; pitch-sim run's collector keeps it once the same way)."""
+    kept = [s for i, s in enumerate(states) if i == 0 or s[0] != states[i - 1][0]]
+    t, theta, q, effort = (np.array(v) for v in zip(*kept))
     return t, theta, q, effort
 
 
