@@ -99,9 +99,8 @@ class Composition:
 
     def serve_peers(self):
         """Let every peer take what was delivered to it (the controller first, so its answer to
-        the last state reaches the recorder)."""
-        for peer in self.peers:
-            peer.serve()
+        the last state reaches the recorder: ``timing.Policy.serve_peers``)."""
+        self.plant.timing.serve_peers()
 
     def close(self):
         """Finish the recorder's file, destroy the nodes."""

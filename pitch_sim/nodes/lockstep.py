@@ -18,7 +18,7 @@ else as fast as the loop allows. For speed it waits on a private wait set holdin
 input subscriptions (topics.FastWait) for at most FAST_TURN s per executor turn, and, paced,
 sleeps in the turn until a step is due (a step due in a later turn resumes by a guard
 condition, or by a timer when the period is longer than a turn: a 1 kHz timer through the
-executor cost a core at real time, 6.4 CPU-s for a 6 s run composed); in the
+executor cost a core at real time, 6.5 CPU-s for a 6 s run composed); in the
 composed layout it first lets the in-process peers (controller, recorder, collector) take what
 was just published (``peers``), so a step costs no executor turn and no process hop.
 Lost samples are repaired by DDS reliability (config/fastdds.xml: heartbeats every 10 ms).
@@ -129,9 +129,7 @@ class Lockstep(Policy):
         """Parameters changed while running: timers and schedule follow (timeouts at the next wait)."""
         if changed & {"dt", "real_time_factor"}:
             self.rebase()
-            if self._pace is not None:
-                self.node.destroy_timer(self._pace)
-                self._pace = self.timer(self._pace_period(), self._on_pace)
+            self._pace = self.retimed(self._pace, self._on_pace, self._pace_period())
             if self.node.started:
                 self._set_pacing(self.params.values["real_time_factor"] > 0)
 

@@ -57,13 +57,14 @@ class Policy:
     def timer(self, period, callback, autostart=True):
         return self.node.create_timer(period, callback, clock=self._steady, autostart=autostart)
 
-    def retimed(self, timer, callback):
-        """A schedule timer recreated with the current period (same running state)."""
+    def retimed(self, timer, callback, period=None):
+        """A schedule timer recreated with ``period`` (default: the current step period), same
+        running state."""
         if timer is None:
             return None
         running = not timer.is_canceled()
         self.node.destroy_timer(timer)
-        return self.timer(self.period(), callback, autostart=running)
+        return self.timer(self.period() if period is None else period, callback, autostart=running)
 
     def warn_timeout(self, source, timeout):
         where = f" on {source.topic}" if source is not None else " (no command input has a publisher)"
