@@ -114,6 +114,39 @@ def wait_for(predicate, timeout=20.0, period=0.02):
     return value
 
 
+class Streams:
+    """How an in-process probe takes a high-rate stream (1 kHz states): from a private wait set
+    over ``subscriptions``, every delivered message at once to its subscription's callback
+    (topics.FastWait and topics.serve, as the recorder does), not one executor turn (≈ 0.2–0.5 ms of
+    Python) per message; the executor still runs each round for the rest (diagnostics, service
+    answers). ``gather`` [s]: how long an observer lets messages gather after a wake-up (0 for a
+    probe in the loop, or one that notes when each message arrived)."""
+
+    def __init__(self, node, subscriptions, gather=None):
+        from pitch_sim.nodes import topics
+
+        self.topics = topics
+        self.gather = topics.BATCH if gather is None else gather
+        self.takers = [(sub, lambda msg, info, cb=sub.callback: cb(msg)) for sub in subscriptions]
+        self.fast = topics.FastWait(node, subscriptions)
+
+    def turn(self, executor, deadline):
+        """One round, ending within 20 ms or at ``deadline`` (time.monotonic)."""
+        executor.spin_once(timeout_sec=0.0)
+        if self.fast.wait(min(0.02, deadline - time.monotonic())):
+            if self.gather:
+                time.sleep(self.gather)
+            for sub, take in self.takers:
+                self.topics.serve(sub, take)
+
+    def spin_until(self, executor, predicate, timeout):
+        """Rounds until ``predicate()`` or ``timeout`` s; returns ``predicate()``."""
+        deadline = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < deadline:
+            self.turn(executor, deadline)
+        return predicate()
+
+
 def shared(tmp_path_factory, key, build):
     """``build(folder)``'s value (picklable), made once per test run in ``folder``: the first
     worker that asks builds it under a lock, the others wait and load it. A build that failed

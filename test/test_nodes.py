@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import DOMAIN_ID
+from conftest import DOMAIN_ID, Streams
 
 ROOT = Path(__file__).resolve().parent.parent
 PD = ROOT / "config" / "pd.yaml"
@@ -39,9 +39,12 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.states, self.diagnostics, self.status = [], {}, None
-        self.node.create_subscription(JointState, topics.STATE, self._on_state, topics.observer_qos(100000))
+        self.state_sub = self.node.create_subscription(JointState, topics.STATE, self._on_state,
+                                                       topics.observer_qos(100000))
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, 10)
         self.command = self.node.create_publisher(Float64, topics.MOMENT, topics.qos()) if command else None
+        # states in batches; a probe that is the controller takes each at once
+        self.streams = Streams(self.node, [self.state_sub], gather=0.0 if command else None)
         self.Float64 = Float64
         self.set_client = self.node.create_client(SetParameters, "/plant/set_parameters")
         self.get_client = self.node.create_client(GetParameters, "/plant/get_parameters")
@@ -60,15 +63,10 @@ class Probe:
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
 
     def spin_until(self, predicate, timeout=20.0):
-        deadline = time.monotonic() + timeout
-        while not predicate() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-        return predicate()
+        return self.streams.spin_until(self.executor, predicate, timeout)
 
     def spin_for(self, seconds):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
+        self.streams.spin_until(self.executor, lambda: False, seconds)
 
     def send(self, value):
         self.command.publish(self.Float64(data=float(value)))

@@ -5,7 +5,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import wait_for
+from conftest import Streams, wait_for
 
 from pitch_sim.logs import rosbag_schema
 
@@ -52,17 +52,15 @@ class Probe:
         self.executor.add_node(self.node)
         self.got = {t: [] for t in topics}
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        for topic, msg_type in topics.items():
-            self.node.create_subscription(msg_type, topic, self._cb(topic), qos, raw=True)
+        # each message taken as soon as it is delivered (its arrival time is what is checked)
+        self.streams = Streams(self.node, [self.node.create_subscription(msg_type, topic, self._cb(topic), qos, raw=True)
+                                           for topic, msg_type in topics.items()], gather=0.0)
 
     def _cb(self, topic):
         return lambda data: self.got[topic].append((time.monotonic(), data))
 
     def spin_until(self, predicate, timeout):
-        deadline = time.monotonic() + timeout
-        while not predicate() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
-        return predicate()
+        return self.streams.spin_until(self.executor, predicate, timeout)
 
     def close(self):
         self.executor.shutdown()

@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 import pytest
+from conftest import Streams
 
 from pitch_sim.base.validation import ParameterError
 from pitch_sim.core.scenario import Scenario, load_params
@@ -35,10 +36,13 @@ uav1:
 """
 
 
-def spin_until(executor, predicate, timeout):
-    """Spin ``executor`` (one callback per turn) until ``predicate()`` or ``timeout`` s."""
+def spin_until(executor, predicate, timeout, streams=None):
+    """Spin ``executor`` until ``predicate()`` or ``timeout`` s; ``streams`` (conftest.Streams): its
+    state subscriptions are taken in batches."""
     import time
 
+    if streams is not None:
+        return streams.spin_until(executor, predicate, timeout)
     deadline = time.monotonic() + timeout
     while not predicate() and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
@@ -126,8 +130,8 @@ def test_plant_process_in_a_namespace_runs_the_scenario(processes, ros):
     executor = SingleThreadedExecutor(context=ros)
     executor.add_node(node)
     states = []
-    node.create_subscription(JointState, "/uav1/pitch/state", lambda m: states.append(topics.from_state(m)),
-                             topics.qos(100000))
+    streams = Streams(node, [node.create_subscription(JointState, "/uav1/pitch/state",
+                                                      lambda m: states.append(topics.from_state(m)), topics.qos(100000))])
     client = node.create_client(GetParameters, "/uav1/plant/get_parameters")
     plant = processes.node("plant", "-r", "__ns:=/uav1", "-p", "stay_up:=true",
                            params_file=ROOT / "config" / "step_c0.5.yaml")
@@ -136,7 +140,7 @@ def test_plant_process_in_a_namespace_runs_the_scenario(processes, ros):
         future = client.call_async(GetParameters.Request(names=["input.type", "duration", "damping"]))
         assert spin_until(executor, future.done, 20)
         assert [parameter_value_to_python(v) for v in future.result().values] == ["step", 6.0, 0.5]
-        assert spin_until(executor, lambda: len(states) >= 6001, 60), (len(states), plant.log_path.read_text())
+        assert spin_until(executor, lambda: len(states) >= 6001, 60, streams), (len(states), plant.log_path.read_text())
         plant_values, _ = load_params(ROOT / "config" / "step_c0.5.yaml", "/uav1")
         offline = Scenario.from_params(plant_values)
         from pitch_sim.sim.engine import simulate_scenario
@@ -161,15 +165,15 @@ def test_two_namespaced_loops_with_one_clock_owner(processes, ros):
     executor = SingleThreadedExecutor(context=ros)
     executor.add_node(node)
     states = {ns: [] for ns in ("/uav1", "/uav2")}
-    for ns, got in states.items():
-        node.create_subscription(JointState, f"{ns}/pitch/state", lambda m, got=got: got.append(topics.from_state(m)),
-                                 topics.qos(100000))
+    streams = Streams(node, [node.create_subscription(JointState, f"{ns}/pitch/state",
+                                                      lambda m, got=got: got.append(topics.from_state(m)),
+                                                      topics.qos(100000)) for ns, got in states.items()])
     path = ROOT / "config" / "step_c0.5.yaml"
     for ns, clock in (("/uav1", "true"), ("/uav2", "false")):
         processes.node("plant", "-r", f"__ns:={ns}", "-p", f"publish_clock:={clock}", "-p", "stay_up:=true",
                        params_file=path, name=f"plant{ns.replace('/', '_')}")
     try:
-        assert spin_until(executor, lambda: all(len(s) >= 6001 for s in states.values()), 60), \
+        assert spin_until(executor, lambda: all(len(s) >= 6001 for s in states.values()), 60, streams), \
             {ns: len(s) for ns, s in states.items()}
         clock_owners = {i.node_namespace for i in node.get_publishers_info_by_topic("/clock")}
         assert clock_owners == {"/uav1"}
