@@ -188,9 +188,18 @@ class Reference:
     def __init__(self, path):
         from pitch_sim.analysis import recorded_run
         run = recorded_run.load_run(path)
-        self.rows = {round(t * 1e9): (th, q) for t, th, q in zip(run.t.tolist(), run.theta, run.q)}
+        self.t_ns = np.round(run.t * 1e9).astype(np.int64)  # increasing (an intact log)
+        self.theta, self.q = run.theta, run.q
         self.metrics = recorded_run.run_metrics(run).as_dict()
         self.samples = run.t.size
+
+    def holds(self, series):
+        """Per row of ``series`` (columns t, θ, q, …): True when the intact log has a state at
+        that t (to the nanosecond) with exactly that θ and q."""
+        with np.errstate(invalid="ignore", over="ignore"):  # a t beyond int64 ns matches nothing
+            keys = np.round(series[:, 0] * 1e9).astype(np.int64) if series.size else np.empty(0, np.int64)
+        at = np.minimum(np.searchsorted(self.t_ns, keys), self.t_ns.size - 1)
+        return (self.t_ns[at] == keys) & (self.theta[at] == series[:, 1]) & (self.q[at] == series[:, 2])
 
 
 def judge(answer, reference, path, out, log=True):
@@ -216,8 +225,8 @@ def judge(answer, reference, path, out, log=True):
     if not log:
         return "salvaged"
     series = np.loadtxt(Path(out) / "series.csv", delimiter=",", skiprows=1, ndmin=2)
-    wrong = [row[0] for row in series if reference.rows.get(round(row[0] * 1e9)) != (row[1], row[2])]
-    assert not wrong, f"analyze: {len(wrong)} states differ from the intact log (first at t = {wrong[0]})"
+    wrong = series[~reference.holds(series)][:, 0]
+    assert not wrong.size, f"analyze: {wrong.size} states differ from the intact log (first at t = {wrong[0]})"
     noted = "file incomplete (" in stdout or "file damaged (" in stdout
     assert len(series) == reference.samples or noted, "analyze: states lost without a note"
     summary = json.loads((Path(out) / "metrics.json").read_text())

@@ -269,17 +269,27 @@ def walk(data, pos=0, end=None):
     return {k: np.array(v, np.int64) for k, v in offsets.items()}, others, error
 
 
+def _windows(buf, width, dtype=np.uint8):
+    """Read-only view of the contiguous uint8 array ``buf`` with one row (width uint8) or
+    one item (dtype of that width) at every byte offset: no copy, no index array per byte
+    (numpy's sliding_window_view gives the same rows at twice the cost per call, which a
+    log of many chunks pays hundreds of times)."""
+    shape = (buf.size - width + 1, width) if dtype == np.uint8 else (buf.size - width + 1,)
+    return np.ndarray(shape, dtype, buffer=buf, strides=(1, 1)[:len(shape)])
+
+
 def rows(buf, at, width):
-    """(len(at), width) uint8 copy of buf[a:a + width] for each offset a (all in bounds):
-    rows of a strided window view, without an index array per byte."""
+    """(len(at), width) uint8 copy of buf[a:a + width] for each offset a (all in bounds)."""
     if not at.size:
         return np.empty((0, width), np.uint8)
-    return np.lib.stride_tricks.sliding_window_view(buf, width)[at]
+    return _windows(buf, width)[at]
 
 
 def gather_u64(buf, at):
-    """u64 little endian at each offset ``at`` (int64 array) of the uint8 array ``buf``."""
-    return rows(buf, at, 8).view("<u8").ravel()
+    """u64 little endian at each offset ``at`` (int64 array, all in bounds) of the uint8 array ``buf``."""
+    if not at.size:
+        return np.empty(0, "<u8")
+    return _windows(buf, 8, "<u8")[at]
 
 
 def indexed(data, indexes):
