@@ -19,8 +19,10 @@ from ..core import parameters
 from ..core.closed_loop import instability
 from ..core.control import PDController as Law
 from . import topics
+from .log_rate import RateLimited
 from .ros_params import Announcement, LoopPeers, ParameterSet, params_files
 from .spin import spin_node
+from .wire import StateReader, float64_bytes
 
 #: Longest time [s] the fast path keeps the executor waiting (parameter services stay responsive).
 FAST_TURN = 0.02
@@ -39,10 +41,11 @@ class PDController(Node):
         self.params = ParameterSet(self, parameters.CONTROLLER, self._apply, self.announcement.publish)
         qos = topics.qos(self.params["qos_depth"])
         self._previous_ns = None
-        self._command = Float64()
+        self._reader = StateReader()  # states arrive serialized (raw): read at their layout's offsets
+        self._refused = RateLimited(self.get_logger(), 5.0)
         self.moment_pub = self.create_publisher(Float64, topics.MOMENT, topics.writer_qos(self.params["qos_depth"]))
         self.pacer = topics.AckPacer([self.moment_pub], self.params["qos_depth"])
-        self.state_sub = self.create_subscription(JointState, topics.STATE, self._on_state, qos)
+        self.state_sub = self.create_subscription(JointState, topics.STATE, self._on_state, qos, raw=True)
         self.reference_sub = self.create_subscription(Float64, topics.REFERENCE, self._on_reference, qos)
         self._fast = topics.FastWait(self, [self.state_sub, self.reference_sub])
         self._answer_taken = lambda msg, info: self._answer(msg)
@@ -90,9 +93,13 @@ class PDController(Node):
         any backlog are handled by the executor between turns)."""
         topics.serve(self.state_sub, self._answer_taken, limit=1)
 
-    def _answer(self, msg):
-        stamp = msg.header.stamp
-        t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+    def _answer(self, data):
+        state = self._reader.read(data)
+        if state is None:
+            self._refused.warning(f"a message on {self.state_sub.topic_name} is no JointState with a position "
+                                  "and a velocity; not answered")
+            return
+        t_ns, theta, q, _ = state
         previous = self._previous_ns
         if previous is None or t_ns < previous:
             self.law.reset()
@@ -100,8 +107,7 @@ class PDController(Node):
         else:
             gap = (t_ns - previous) / 1e9
         self._previous_ns = t_ns
-        self._command.data = self.law.moment(msg.position[0], msg.velocity[0], gap)
-        self.moment_pub.publish(self._command)
+        self.moment_pub.publish(float64_bytes(self.law.moment(theta, q, gap)))
         self.pacer.published()
 
     def _on_reference(self, msg):

@@ -51,6 +51,7 @@ from .plant_diagnostics import LatencyStats, diagnostic_array, status_name
 from .realtime import RealTime
 from .ros_params import Announcement, LoopPeers, ParameterSet, params_files
 from .spin import spin_node
+from .wire import StateWriter, clock_bytes
 
 #: Time [s] the start condition must hold before the first state goes out. The plant sees only
 #: its own side of each match; the subscriber's side (its reader matching our writer) may lag,
@@ -87,17 +88,17 @@ class Plant(Node):
 
         depth = self.params["qos_depth"]
         out = topics.writer_qos(depth)
-        self._state = topics.state_message()
-        self._clock_msg = ClockMsg()
-        self.state_pub = self.create_publisher(type(self._state), topics.STATE, out)
-        self.sample_pub = (self.create_publisher(type(self._state), topics.SAMPLE, out)
+        template = topics.state_message()
+        self._wire = StateWriter(template)  # states and /clock are published serialized (nodes/wire.py)
+        self._truth = None  # the newest true state (bytes) when pitch/truth is published
+        self.state_pub = self.create_publisher(type(template), topics.STATE, out)
+        self.sample_pub = (self.create_publisher(type(template), topics.SAMPLE, out)
                            if self.sim.control_period > 1 else None)
-        self._truth = topics.state_message()
-        self.truth_pub = (self.create_publisher(type(self._state), topics.TRUTH, out)
+        self.truth_pub = (self.create_publisher(type(template), topics.TRUTH, out)
                           if self.sim.flight is not None and self.sim.flight.sensor is not None else None)
         self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, out) if self.params["publish_clock"] else None
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.writer_qos(10))
-        self.display = DisplayCopy(self, type(self._state), self.truth_pub is not None)
+        self.display = DisplayCopy(self, type(template), self.truth_pub is not None)
         self._command = 0.0
         self.pacer = (topics.AckPacer([self.state_pub, self.sample_pub, self.truth_pub, self.clock_pub],
                                       self.params["qos_depth"])
@@ -150,18 +151,17 @@ class Plant(Node):
         sim = self.sim
         t_ns = topics.to_nanoseconds(sim.t)
         if self.clock_pub is not None and not again:  # every step, also before a subscriber: its history is the log's clock
-            topics.set_stamp(self._clock_msg.clock, t_ns)
-            self.clock_pub.publish(self._clock_msg)
+            self.clock_pub.publish(clock_bytes(t_ns))
         theta, q = sim.measured
-        topics.fill_state(self._state, t_ns, theta, q, sim.last_moment)
+        state = self._wire.state(t_ns, theta, q, sim.last_moment)
         self.published_ns = time.time_ns()
         if self.truth_pub is not None and not again:
-            topics.fill_state(self._truth, t_ns, sim.theta, sim.q, sim.last_moment)
+            self._truth = self._wire.state(t_ns, sim.theta, sim.q, sim.last_moment)
             self.truth_pub.publish(self._truth)
-        self.state_pub.publish(self._state)
-        self.display.offer(self._state, self._truth, self._command)
+        self.state_pub.publish(state)
+        self.display.offer(state, self._truth, self._command)
         if self.sample_pub is not None and sim.control_instant():
-            self.sample_pub.publish(self._state)
+            self.sample_pub.publish(state)
         if self.pacer is not None:
             timeouts = self.pacer.timeouts
             self.pacer.published()
