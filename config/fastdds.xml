@@ -12,14 +12,33 @@
   keep Fast DDS's 5 ms heartbeat response delay (answering at once measured no better). Measured
   against 2 ms and 40 ms periods and Fast DDS's defaults in bench/results/network.md.
 
-  Applies to every data writer of the process (the default profile), whatever its topic or
-  namespace. Why, and what it costs: doc/nodes.md "Over a network"; bench/results/network.md.
+  Discovery: a participant announces itself 10 times 100 ms apart when it starts (Fast DDS's
+  default: 5 times, then every 3 s). The nodes of a run start within a second of one another;
+  with the default, one whose first announcements went out before the others listened was
+  found only at the 3 s period: a short `pitch-sim run pd` took 3 s longer in 5 runs of 8,
+  against 0 of 8 with 10 (median wall 5.04 s against 2.36 s, CPU 2.29 s against 2.05 s:
+  bench/discovery.py, bench/results/discovery.md).
+
+  Applies to every participant and data writer of the process (the default profiles), whatever
+  its topic or namespace. Why, and what it costs: doc/nodes.md "Over a network"; bench/results/network.md.
   Every pitch_sim process loads it, however started (pitch_sim/dds.py; PITCH_SIM_DDS_PROFILE=none
   gives Fast DDS's defaults). Your own controller process on another computer loads it with
       export FASTRTPS_DEFAULT_PROFILES_FILE=<share/pitch_sim>/config/fastdds.xml
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
+    <participant profile_name="pitch_sim_participant" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <initialAnnouncements>
+              <count>10</count>
+              <period><sec>0</sec><nanosec>100000000</nanosec></period>
+            </initialAnnouncements>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
     <data_writer profile_name="pitch_sim_writer" is_default_profile="true">
       <times>
         <heartbeatPeriod><sec>0</sec><nanosec>10000000</nanosec></heartbeatPeriod>
