@@ -83,9 +83,9 @@ def test_another_loop_on_the_domain_is_named(tmp_path):
     first = start_run(tmp_path, "--no-record", "--real-time-factor", "0.1", name="first")  # (100 states/s is loop enough)
     assert wait_for(lambda: len(children_of(first.pid)) == 2, timeout=30)
     time.sleep(1.0)  # (discovery)
-    second = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--domain",
-                             str(DOMAIN_ID)], capture_output=True, text=True, env=ros_environment(), cwd=tmp_path,
-                            timeout=120)
+    second = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--duration", "2",
+                             "--domain", str(DOMAIN_ID)],  # (2 s: long enough to mix with the first loop)
+                            capture_output=True, text=True, env=ros_environment(), cwd=tmp_path, timeout=120)
     os.kill(first.pid, signal.SIGINT)
     first.wait(60)
     assert second.returncode != 0
