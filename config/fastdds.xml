@@ -12,11 +12,13 @@
   keep Fast DDS's 5 ms heartbeat response delay (answering at once measured no better). Measured
   against 2 ms and 40 ms periods and Fast DDS's defaults in bench/results/network.md.
 
-  Discovery: a participant announces itself 10 times 100 ms apart when it starts (Fast DDS's
-  default: 5 times, then every 3 s). The nodes of a run start within a second of one another;
-  with the default, one whose first announcements went out before the others listened was
-  found only at the 3 s period: a short `pitch-sim run pd` took 3 s longer in 5 runs of 8,
-  against 0 of 8 with 10 (median wall 5.04 s against 2.36 s, CPU 2.29 s against 2.05 s:
+  Discovery: a participant announces itself 10 times 100 ms apart when it starts, then every
+  1 s (Fast DDS's default: 5 times, then every 3 s; a participant does not answer a newcomer's
+  announcement, the newcomer learns of it at its next periodic one). The nodes of a run start
+  within a second of one another; with the default, one whose first announcements went out
+  before the others listened was found only at the 3 s period, and a node that joins a running
+  loop (a second controller, a recorder, a viewer) waited up to 3 s to be seen: a short `pitch-sim run pd` took 3 s longer in 4 runs of 8,
+  against 0 of 8 with this profile (median wall 4.07 s against 2.68 s, CPU 2.48 s against 2.36 s:
   bench/discovery.py, bench/results/discovery.md).
 
   Applies to every participant and data writer of the process (the default profiles), whatever
@@ -31,6 +33,7 @@
       <rtps>
         <builtin>
           <discovery_config>
+            <leaseAnnouncement><sec>1</sec><nanosec>0</nanosec></leaseAnnouncement>
             <initialAnnouncements>
               <count>10</count>
               <period><sec>0</sec><nanosec>100000000</nanosec></period>
