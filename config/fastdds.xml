@@ -13,13 +13,13 @@
   against 2 ms and 40 ms periods and Fast DDS's defaults in bench/results/network.md.
 
   Discovery: a participant announces itself 10 times 100 ms apart when it starts, then every
-  1 s (Fast DDS's default: 5 times, then every 3 s; a participant does not answer a newcomer's
-  announcement, the newcomer learns of it at its next periodic one). The nodes of a run start
-  within a second of one another; with the default, one whose first announcements went out
-  before the others listened was found only at the 3 s period, and a node that joins a running
-  loop (a second controller, a recorder, a viewer) waited up to 3 s to be seen: a short `pitch-sim run pd` took 3 s longer in 4 runs of 8,
-  against 0 of 8 with this profile (median wall 4.07 s against 2.68 s, CPU 2.48 s against 2.36 s:
-  bench/discovery.py, bench/results/discovery.md).
+  1 s (Fast DDS's default: 5 times, then every 3 s). A participant that missed another's first
+  announcements finds it at its next periodic one: with the default, the nodes of a run
+  (started within a second of one another) often waited 3 s for each other, and a node that
+  joins a running loop (a second controller, a recorder, a viewer) was seen up to 3 s late. A
+  short `pitch-sim run pd` took 3 s longer in 4 runs of 8 with the default, 0 of 8 with this
+  profile (median wall 4.07 s against 2.68 s, CPU 2.48 s against 2.36 s: bench/discovery.py,
+  bench/results/discovery.md).
 
   Applies to every participant and data writer of the process (the default profiles), whatever
   its topic or namespace. Why, and what it costs: doc/nodes.md "Over a network"; bench/results/network.md.
