@@ -4,7 +4,8 @@ Each node is a thin shell over named ROS-free parts: ``plant`` (over ``sim.plant
 ``sim.command_gate``, ``sim.command_mux``, with the timing policies ``lockstep`` and
 ``realtime``), ``pd_controller`` (over ``core.control``), ``recorder`` (over ``logs.writer`` and
 ``logs.completeness``), ``replay`` (over ``logs.reader``), ``composed`` (the loop's nodes in one
-process) and ``collector`` (what pitch-sim run receives). ``topics`` is the topic contract,
+process) and ``collector`` (what pitch-sim run receives). ``topics`` is the topic contract, ``wire`` its
+messages as CDR bytes on the loop's hot path,
 ``ros_params`` declares the parameter tables of ``core.parameters``, ``spin``/``stop``/``entry``
 are the common main. May import ``base``, ``core``, ``response``, ``sim`` and ``logs``.
 Importing it sets one BLAS thread for the process (``base.threads``), before rclpy and numpy.
