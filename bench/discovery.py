@@ -1,5 +1,5 @@
 """How long a run's nodes take to find one another: the wall time of a short ``pitch-sim run``
-with config/fastdds.xml as shipped (10 initial announcements, 100 ms apart) against the same
+with config/fastdds.xml as shipped (10 initial announcements 100 ms apart, then one a second) against the same
 profile without its participant section (Fast DDS's 5 initial announcements, then one every
 3 s), alternated in one run.
 
@@ -7,8 +7,9 @@ profile without its participant section (Fast DDS's 5 initial announcements, the
 
 The path a user runs: ``pitch-sim run pd --no-record --duration 0.2`` (plant and pd_controller
 processes, lockstep: 200 steps take 0.1 s, the rest is start-up, discovery and shutdown), its
-wall time and CPU seconds (the run and its nodes). Reported: median wall and CPU, and how many
-runs took longer than the fastest by more than 2 s (a discovery that waited for the 3 s period).
+wall time and CPU seconds (the run and its nodes). Reported: mean wall and CPU (a run either
+waits for an announcement period or not, so the median hides the waits), and how many runs
+took longer than the fastest by more than 2 s (a discovery that waited for the 3 s period).
 """
 
 import argparse
@@ -21,6 +22,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from report import header, publish
 
 ROOT = Path(__file__).resolve().parent.parent
 PROFILE = ROOT / "config" / "fastdds.xml"
@@ -58,21 +61,17 @@ def main():
             for case, case_env in cases.items():  # alternated: the box's speed drifts
                 got[case].append(one_run(case_env, tmp, args.domain))
     fastest = min(w for runs in got.values() for w, _ in runs)
-    base = statistics.median(w for w, _ in got["Fast DDS's announcements"])
+    base = statistics.mean(w for w, _ in got["Fast DDS's announcements"])
     lines = [f"{os.cpu_count()} cores, {args.repeat} alternated runs per case of `pitch-sim run pd --no-record "
              "--duration 0.2`:", "",
-             "| profile | median wall [s] | × baseline | median CPU [s] | runs > fastest + 2 s |", "|---|---|---|---|---|"]
+             "| profile | mean wall [s] | × baseline | mean CPU [s] | runs > fastest + 2 s |", "|---|---|---|---|---|"]
     for case, runs in got.items():
-        wall = statistics.median(w for w, _ in runs)
-        lines.append(f"| {case} | {wall:.2f} | {wall / base:.2f}× | {statistics.median(c for _, c in runs):.2f} | "
+        wall = statistics.mean(w for w, _ in runs)
+        lines.append(f"| {case} | {wall:.2f} | {wall / base:.2f}× | {statistics.mean(c for _, c in runs):.2f} | "
                      f"{sum(w > fastest + 2 for w, _ in runs)} of {len(runs)} |")
     lines += ["", "walls: " + "; ".join(f"{case}: " + ", ".join(f"{w:.2f}" for w, _ in runs) for case, runs in got.items())]
-    text = "\n".join(lines)
-    print(text)
-    if args.write:
-        args.write.write_text(f"# Discovery at the start of a run (bench/discovery.py)\n\nCommand: `.venv/bin/python "
-                              f"bench/discovery.py --repeat {args.repeat} --domain {args.domain}` "
-                              f"({time.strftime('%Y-%m-%d %H:%M')} UTC)\n\n" + text + "\n")
+    command = f".venv/bin/python bench/discovery.py --repeat {args.repeat} --domain {args.domain}" + f" ({time.strftime('%Y-%m-%d %H:%M')} UTC)"
+    publish(header("Discovery at the start of a run (bench/discovery.py)", __doc__, command) + lines, args.write)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from report import header, publish
+
 ROOT = Path(__file__).resolve().parent.parent
 NODES = ("plant", "pd_controller")
 
@@ -91,12 +93,8 @@ def main():
     lines += ["", "each repetition (baseline / this tree): " + "; ".join(
         f"{n} " + ", ".join(f"{b:.3f}/{p:.3f}" for b, p in zip(per_step[n, 'baseline'], per_step[n, 'product']))
         for n in NODES)]
-    text = "\n".join(lines)
-    print(text)
-    if args.write:
-        args.write.write_text(f"# CPU per lockstep step of the node processes (bench/node_step.py)\n\nCommand: "
-                              f"`.venv/bin/python bench/node_step.py --baseline {args.baseline} --repeat {args.repeat} "
-                              f"--domain {args.domain}` ({time.strftime('%Y-%m-%d %H:%M')} UTC)\n\n" + text + "\n")
+    command = f".venv/bin/python bench/node_step.py --baseline {args.baseline} --repeat {args.repeat} --domain {args.domain}" + f" ({time.strftime('%Y-%m-%d %H:%M')} UTC)"
+    publish(header("CPU per lockstep step of the node processes (bench/node_step.py)", __doc__, command) + lines, args.write)
 
 
 if __name__ == "__main__":

@@ -17,8 +17,8 @@
   announcements finds it at its next periodic one: with the default, the nodes of a run
   (started within a second of one another) often waited 3 s for each other, and a node that
   joins a running loop (a second controller, a recorder, a viewer) was seen up to 3 s late. A
-  short `pitch-sim run pd` took 3 s longer in 4 runs of 8 with the default, 0 of 8 with this
-  profile (median wall 4.07 s against 2.68 s, CPU 2.48 s against 2.36 s: bench/discovery.py,
+  short `pitch-sim run pd` took 3 s longer in 6 runs of 8 with the default, 0 of 8 with this
+  profile (mean wall 4.27 s against 2.11 s, CPU 1.88 s against 1.58 s: bench/discovery.py,
   bench/results/discovery.md).
 
   Applies to every participant and data writer of the process (the default profiles), whatever
