@@ -10,7 +10,8 @@ costs (CPU at 6 s − CPU at 1 s) / 5000 steps, so start-up and shutdown cancel 
 baseline is ``git archive REV`` in a temporary folder, imported instead of this tree
 (PYTHONPATH; every run starts in another temporary folder, so no current directory shadows
 either tree). Default baseline: the commit before the
-nodes published and read states as bytes (pitch_sim/nodes/wire.py).
+nodes published and read states as bytes (pitch_sim/nodes/wire.py). Beside it, the cost of one
+state written and read by rclpy's serialization and by nodes.wire, in this process.
 """
 
 import argparse
@@ -55,6 +56,27 @@ def node_cpu(argv, env, cwd):
     return {n: sum(v for (k, _), v in seen.items() if k == n) for n in NODES}
 
 
+def per_message():
+    """[(what, µs per message by rclpy's serialization, µs by nodes.wire)] for a state written
+    and a state read, in this process (timeit, best of 5 × 20,000)."""
+    import timeit
+
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+
+    from pitch_sim.nodes import topics, wire
+
+    msg, writer, reader = topics.state_message(), wire.StateWriter(topics.state_message()), wire.StateReader()
+    data = writer.state(2_000_000_000, 0.5, -0.25, 1.0)
+
+    def best(f):
+        return min(timeit.repeat(f, number=20000, repeat=5)) / 20000 * 1e6
+    return [("write a state", best(lambda: (topics.fill_state(msg, 2_000_000_000, 0.5, -0.25, 1.0),
+                                            serialize_message(msg))),
+             best(lambda: writer.state(2_000_000_000, 0.5, -0.25, 1.0))),
+            ("read a state", best(lambda: deserialize_message(data, JointState)), best(lambda: reader.read(data)))]
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", default="962f295")
@@ -90,6 +112,9 @@ def main():
     for n in NODES:
         b, p = statistics.median(per_step[n, "baseline"]), statistics.median(per_step[n, "product"])
         lines.append(f"| {n} | {b:.3f} | {p:.3f} | {p / b:.2f}× |")
+    lines += ["", "| per message (timeit, best of 5 × 20,000) | rclpy.serialization [µs] | nodes.wire [µs] | ratio |",
+              "|---|---|---|---|"]
+    lines += [f"| {what} | {a:.1f} | {b:.1f} | {b / a:.2f}× |" for what, a, b in per_message()]
     lines += ["", "each repetition (baseline / this tree): " + "; ".join(
         f"{n} " + ", ".join(f"{b:.3f}/{p:.3f}" for b, p in zip(per_step[n, 'baseline'], per_step[n, 'product']))
         for n in NODES)]

@@ -36,19 +36,6 @@ uav1:
 """
 
 
-def spin_until(executor, predicate, timeout, streams=None):
-    """Spin ``executor`` until ``predicate()`` or ``timeout`` s; ``streams`` (conftest.Streams): its
-    state subscriptions are taken in batches."""
-    import time
-
-    if streams is not None:
-        return streams.spin_until(executor, predicate, timeout)
-    deadline = time.monotonic() + timeout
-    while not predicate() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-    return predicate()
-
-
 def rclpy_overrides(path, namespace, node_name):
     """The parameters rclpy gives ``node_name`` in ``namespace`` from the params file ``path``."""
     import rclpy
@@ -138,9 +125,9 @@ def test_plant_process_in_a_namespace_runs_the_scenario(processes, ros):
     try:
         assert client.wait_for_service(timeout_sec=20), plant.log_path.read_text()
         future = client.call_async(GetParameters.Request(names=["input.type", "duration", "damping"]))
-        assert spin_until(executor, future.done, 20)
+        assert streams.spin_until(executor, future.done, 20)
         assert [parameter_value_to_python(v) for v in future.result().values] == ["step", 6.0, 0.5]
-        assert spin_until(executor, lambda: len(states) >= 6001, 60, streams), (len(states), plant.log_path.read_text())
+        assert streams.spin_until(executor, lambda: len(states) >= 6001, 60), (len(states), plant.log_path.read_text())
         plant_values, _ = load_params(ROOT / "config" / "step_c0.5.yaml", "/uav1")
         offline = Scenario.from_params(plant_values)
         from pitch_sim.sim.engine import simulate_scenario
@@ -173,7 +160,7 @@ def test_two_namespaced_loops_with_one_clock_owner(processes, ros):
         processes.node("plant", "-r", f"__ns:={ns}", "-p", f"publish_clock:={clock}", "-p", "stay_up:=true",
                        params_file=path, name=f"plant{ns.replace('/', '_')}")
     try:
-        assert spin_until(executor, lambda: all(len(s) >= 6001 for s in states.values()), 60, streams), \
+        assert streams.spin_until(executor, lambda: all(len(s) >= 6001 for s in states.values()), 60), \
             {ns: len(s) for ns, s in states.items()}
         clock_owners = {i.node_namespace for i in node.get_publishers_info_by_topic("/clock")}
         assert clock_owners == {"/uav1"}

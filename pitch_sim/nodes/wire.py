@@ -3,11 +3,11 @@ pitch/truth, /clock) and what the controller reads from it, without a Python mes
 per sample.
 
 rclpy converts a Python message to its C struct and back on every publish and take (for a
-JointState with its header, name list and three arrays ≈ 11 µs to serialize and 23 µs to read
-back here, against 1.3 and 2.6 µs this way). The DDS hand-offs between threads and processes
-cost more than that, so a lockstep step got only somewhat cheaper (bench/results/node_step.md:
-the controller 0.81× and 0.88× the CPU per step in two runs, the plant 1.01× and 0.98×, within
-the run-to-run spread). Here the bytes come from rclpy's own serializer once: a
+JointState with its header, name list and three arrays ≈ 9 µs to serialize and 18 µs to read
+back, against 1.1 and 2.1 µs this way: bench/results/node_step.md). The DDS hand-offs between
+threads and processes cost more than that, so a lockstep step got only somewhat cheaper (the
+same page: the controller 0.81–0.88× the CPU per step in three runs, the plant 0.88–1.01×,
+within the run-to-run spread). Here the bytes come from rclpy's own serializer once: a
 ``StateWriter`` serializes the contract's one-joint JointState (``topics.state_message``),
 finds its layout with ``logs.cdr_layouts.joint_state_layout`` (the log reader's) and then only
 writes the stamp and the three numbers into a copy at those offsets; publishing ``bytes`` is
