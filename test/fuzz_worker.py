@@ -40,7 +40,7 @@ def run_replay_loader(load_messages, errors, path, intact):
         return [2, f"replay: error: {exc}", 0]
     except BaseException:  # noqa: B902
         return ["traceback", traceback.format_exc(), 0]
-    return [0, note or "", sum(m not in intact for m in messages)]
+    return [0, note or "", len(messages) - sum(map(intact.__contains__, messages))]
 
 
 def main():

@@ -75,10 +75,12 @@ def load_messages(path, topics=(), publish_clock=True, start_offset=0.0, type_av
         raise ParameterError("topics", sorted(missing), "not in the log or not of an installed cdr type "
                              f"(it has: {', '.join(present) or 'no channels'})")
     by_id = {cid: info.topic for cid, info in log.channels.items() if info.topic in channels}
-    first = min((lt for s in log.series.values() for lt, _, _ in s.raw), default=0)
+    first = min((min(map(itemgetter(0), s.raw)) for s in log.series.values() if s.raw), default=0)
     start = first + int(round(start_offset * 1e9))
-    messages = sorted(((lt, by_id[cid], data) for cid in by_id for lt, _, data in log.series.get(cid, Series()).raw
-                       if lt >= start), key=itemgetter(0))
+    messages = []
+    for cid, topic in by_id.items():  # then one stable sort: equal log times keep this order
+        messages += [(lt, topic, data) for lt, _, data in log.series.get(cid, Series()).raw if lt >= start]
+    messages.sort(key=itemgetter(0))
     if not messages:
         raise LogError(f"{log.path}: no message to replay" + (" after the start offset" if start_offset else "")
                        + log.condition())
