@@ -218,6 +218,8 @@ def test_sigkill_mid_run_salvages_all_but_the_last_flush_interval(processes, tmp
     assert wait_for(lambda: "\n2000\n" in log_text(pub), timeout=60)
     killed_at = time.time_ns()
     assert processes.stop(rec, signal.SIGKILL) == -signal.SIGKILL
+    for proc in (plant, controller):  # the log is what it is now; the loop would step on to t = 30 s
+        processes.stop(proc)
     log = read_log(out)
     assert not log.complete and log.problem
     states = log.columns("pitch/state")
@@ -255,7 +257,7 @@ def test_sigkill_mid_run_leaves_a_log_analysed_like_a_complete_one(processes, tm
     out = tmp_path / "killed.mcap"
     recorder = {**recorder_params(out, scenario_file), "flush_interval": 0.2}
     before = time.time()
-    processes.start(node_command("pd_controller", scenario_file), name="pd_controller")
+    controller = processes.start(node_command("pd_controller", scenario_file), name="pd_controller")
     rec = processes.start(node_command("recorder", scenario_file, recorder), name="recorder")
     plant = processes.start(node_command("plant", scenario_file,
                                                   {"state_subscribers": 2, "qos_depth": 30001}), name="plant")
@@ -267,6 +269,8 @@ def test_sigkill_mid_run_leaves_a_log_analysed_like_a_complete_one(processes, tm
     assert wait_for(lambda: states_in_file() >= 5000 or plant.poll() is not None, timeout=90, period=0.2)
     killed = time.time()
     assert processes.stop(rec, signal.SIGKILL) == -signal.SIGKILL
+    for proc in (plant, controller):  # the log is what it is now; the loop would step on to t = 30 s
+        processes.stop(proc)
     log = read_log(out)
     n = len(log.columns("pitch/state")["position"])
     assert not log.complete and 5000 <= n < 30001, (n, log.problems)
