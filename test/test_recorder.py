@@ -218,8 +218,7 @@ def test_sigkill_mid_run_salvages_all_but_the_last_flush_interval(processes, tmp
     assert wait_for(lambda: "\n2000\n" in log_text(pub), timeout=60)
     killed_at = time.time_ns()
     assert processes.stop(rec, signal.SIGKILL) == -signal.SIGKILL
-    for proc in (plant, controller):  # the log is what it is now; the loop would step on to t = 30 s
-        processes.stop(proc)
+    processes.stop(pub)  # the log is what it is now; the publisher would go on to 100000
     log = read_log(out)
     assert not log.complete and log.problem
     states = log.columns("pitch/state")
