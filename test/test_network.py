@@ -15,6 +15,7 @@ from conftest import DOMAIN_ID, wait_for
 from loop_checks import assert_in_phase, recorded
 
 from pitch_sim.base import dds
+from pitch_sim.base.validation import LogError
 from pitch_sim.commands.run import SELF_CHECK
 from pitch_sim.core.scenario import Scenario
 from pitch_sim.logs.reader import read_log
@@ -78,9 +79,16 @@ def counters(text):
     return float(match["deviation"]), int(match["timeouts"])
 
 
-def wait_for_traffic(link, frames, timeout=60):
-    """Block until the plant has sent ``frames`` frames through its link (the run is under way)."""
-    assert wait_for(lambda: link.stats()["a>b"]["forwarded"] >= frames, timeout=timeout, period=0.05), link.stats()
+def wait_for_steps(log, steps, timeout=90):
+    """Block until the run's log holds ``steps`` states: the loop is stepping (the recorder
+    flushes every second). A count of the link's frames is no such sign: on a slow box
+    discovery alone sent 400 of them and the cut fell before the first step."""
+    def states():
+        try:
+            return len(read_log(log).columns("pitch/state").get("position", ()))
+        except LogError:  # not created or still empty
+            return 0
+    assert wait_for(lambda: states() >= steps, timeout=timeout, period=0.1), f"{log}: {states()} states"
 
 
 def test_three_hosts_over_a_lossy_link_match_the_engine(lab, processes, tmp_path):
@@ -109,9 +117,9 @@ def test_three_hosts_over_a_lossy_link_match_the_engine(lab, processes, tmp_path
         assert stats[direction]["forwarded"] > 500 and stats[direction]["dropped"] > 5, stats
 
 
-def run_with_a_cut(lab, processes, tmp_path, frames, duration, loss=0.0, **plant_values):
-    """pitch-sim run with the controller on a second host; after the plant sent ``frames``
-    frames the link is cut for 2 s. Returns (deviation, timeouts, the relay's counters at the
+def run_with_a_cut(lab, processes, tmp_path, steps, duration, loss=0.0, **plant_values):
+    """pitch-sim run with the controller on a second host; once its log holds ``steps`` states
+    the link is cut for 2 s. Returns (deviation, timeouts, the relay's counters at the
     restore, the recorder's (t, θ, q, effort, diagnostics))."""
     plant = lab.add_host("plant", delay=0.002, loss=loss, seed=3, impaired=True)
     control = lab.add_host("control")
@@ -119,7 +127,7 @@ def run_with_a_cut(lab, processes, tmp_path, frames, duration, loss=0.0, **plant
     out = tmp_path / "cut.mcap"
     start_node(processes, control, "pd_controller", scenario)
     run = start_run(processes, plant, scenario, "--external", "pd_controller", "--record", str(out))
-    wait_for_traffic(plant.link, frames)
+    wait_for_steps(out, steps)
     plant.link.cut()
     time.sleep(2.0)
     restored = plant.link.restore()
@@ -130,7 +138,7 @@ def run_with_a_cut(lab, processes, tmp_path, frames, duration, loss=0.0, **plant
 def test_link_cut_lockstep_waits_and_stays_exact(lab, processes, tmp_path):
     """A 2 s cut mid-run with command_timeout 5 s: lockstep waits it out; every step, exact."""
     deviation, timeouts, cut, (_, theta, _, _, diagnostics) = run_with_a_cut(
-        lab, processes, tmp_path, 400, 0.6, command_timeout=5.0)
+        lab, processes, tmp_path, 100, 0.6, command_timeout=5.0)
     assert deviation == 0.0 and timeouts == 0
     assert cut["a>b"]["cut"] > 0  # the cut dropped the plant's repair attempts
     assert theta.size == 601 and diagnostics["commands_stale"] == "0"
@@ -142,7 +150,7 @@ def test_link_cut_lockstep_timeout_policy_keeps_the_loop_in_phase(lab, processes
     late answers to those states arrive after the cut and are discarded as stale, so every
     later step uses the answer to its own state (u_n − input = PD(θ_n, q_n)), not an older one."""
     _, timeouts, _, (t, theta, q, effort, diagnostics) = run_with_a_cut(
-        lab, processes, tmp_path, 400, 0.6, command_timeout=0.5)
+        lab, processes, tmp_path, 100, 0.6, command_timeout=0.5)
     assert theta.size == 601  # no step lost
     assert timeouts >= 3 and int(diagnostics["commands_stale"]) == timeouts
     assert assert_in_phase(t, theta, q, effort, KP, KD, STEP_TIME) == timeouts
@@ -153,7 +161,7 @@ def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processe
     (every step), the hold policy applies once the input timed out, commands are used again
     after the cut."""
     _, timeouts, _, (t, theta, q, effort, diagnostics) = run_with_a_cut(
-        lab, processes, tmp_path, 1500, 5.0, loss=0.01, mode="realtime", command_timeout=0.5)
+        lab, processes, tmp_path, 100, 5.0, loss=0.01, mode="realtime", command_timeout=0.5)
     assert theta.size == 5001 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(5000))
     assert timeouts >= 1
     assert int(diagnostics["steps_without_command"]) > 1000  # the cut's steps held the last command
@@ -162,8 +170,8 @@ def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processe
     held = np.argmax(np.diff(changes))
     assert changes[held + 1] - changes[held] >= 1500  # held through the cut: the last command, then the policy's
     # the controller's commands are used again: after the hold (which ends when the restored link
-    # delivers again, at a time that depends on the load of the machine: the test cuts after a
-    # count of frames, not at a step) the command changes whenever an answer gets through, how
+    # delivers again, at a time that depends on the load of the machine: the test cuts once the
+    # log holds 100 states, at whatever step the loop has reached by then) the command changes whenever an answer gets through, how
     # often depending on the link's round trip against the 1 ms step
     resumed = changes[held + 1]
     assert resumed < command.size - 300, f"the hold ended at step {resumed} of {command.size}"
