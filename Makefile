@@ -7,8 +7,9 @@ PY := $(VENV)/bin/python
 SCENARIO ?= pd
 # pytest-xdist workers: the ROS tests wait on DDS and on their processes as much as they compute, so
 # more workers than cores keep 2 cores busy. With 3 the cores idled 14 % of the suite, with 4 they idle
-# 4 %; in two alternated sequences here (3,4,4,3 and 4,3,3,4) 4 took 0.95x the wall time of 3 and
-# 1.06x the CPU (see README "How long"). 3 beat 4 before discovery took less than a second.
+# 2-5 %; in three alternated sequences here (3,4,4,3 / 4,3,3,4 / 3,4,4,3) 4 took 0.88x the wall time
+# of 3 in sum (0.95x in middling hours for 1.06x the CPU, 0.78x in a slow one; README "How long").
+# 3 beat 4 before discovery took less than a second.
 TEST_WORKERS ?= 4
 export AMENT_PREFIX_PATH ?= $(abspath $(VENV))
 
