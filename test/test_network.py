@@ -171,8 +171,9 @@ def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processe
     assert changes[held + 1] - changes[held] >= 1500  # held through the cut: the last command, then the policy's
     # the controller's commands are used again: after the hold (which ends when the restored link
     # delivers again, at a time that depends on the load of the machine: the test cuts once the
-    # log holds 100 states, at whatever step the loop has reached by then) the command changes whenever an answer gets through, how
-    # often depending on the link's round trip against the 1 ms step
+    # log holds 100 states, at whatever step the loop has reached by then) the command changes
+    # whenever an answer gets through, how often depending on the link's round trip against the
+    # 1 ms step
     resumed = changes[held + 1]
     assert resumed < command.size - 300, f"the hold ended at step {resumed} of {command.size}"
     assert np.unique(command[resumed + 1:]).size > 5
