@@ -12,7 +12,6 @@ waits for an announcement period or not, so the median hides the waits), and how
 took longer than the fastest by more than 2 s (a discovery that waited for the 3 s period).
 """
 
-import argparse
 import os
 import re
 import resource
@@ -23,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from report import header, publish
+from report import arguments, header, publish, ros_environment, stamped
 
 ROOT = Path(__file__).resolve().parent.parent
 PROFILE = ROOT / "config" / "fastdds.xml"
@@ -42,13 +41,8 @@ def one_run(env, cwd, domain):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=8)
-    parser.add_argument("--domain", type=int, default=15)
-    parser.add_argument("--write", type=Path, default=None)
-    args = parser.parse_args()
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    args = arguments(__doc__, repeat=8, domain=15).parse_args()
+    env = ros_environment()
     with tempfile.TemporaryDirectory() as tmp:
         default = Path(tmp) / "writer_only.xml"
         text, n = re.subn(r"\s*<participant .*?</participant>", "", PROFILE.read_text(), flags=re.S)
@@ -70,7 +64,7 @@ def main():
         lines.append(f"| {case} | {wall:.2f} | {wall / base:.2f}× | {statistics.mean(c for _, c in runs):.2f} | "
                      f"{sum(w > fastest + 2 for w, _ in runs)} of {len(runs)} |")
     lines += ["", "walls: " + "; ".join(f"{case}: " + ", ".join(f"{w:.2f}" for w, _ in runs) for case, runs in got.items())]
-    command = f".venv/bin/python bench/discovery.py --repeat {args.repeat} --domain {args.domain}" + f" ({time.strftime('%Y-%m-%d %H:%M')} UTC)"
+    command = stamped(f".venv/bin/python bench/discovery.py --repeat {args.repeat} --domain {args.domain}")
     publish(header("Discovery at the start of a run (bench/discovery.py)", __doc__, command) + lines, args.write)
 
 

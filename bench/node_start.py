@@ -8,7 +8,6 @@ it. Baseline in the same run, alternated: ``OPENBLAS_NUM_THREADS`` set to the nu
     .venv/bin/python bench/node_start.py [--repeat 8] [--domain 12] [--write bench/results/node_start.md]
 """
 
-import argparse
 import os
 import resource
 import signal
@@ -18,6 +17,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from report import arguments, ros_environment
 
 ROOT = Path(__file__).resolve().parent.parent
 PD = ROOT / "config" / "pd.yaml"
@@ -47,14 +48,8 @@ def start_stop(node, env, folder):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=8)
-    parser.add_argument("--domain", type=int, default=12)
-    parser.add_argument("--write", type=Path, default=None)
-    args = parser.parse_args()
-    base = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                PYTHONUNBUFFERED="1")
-    base.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    args = arguments(__doc__, repeat=8, domain=12).parse_args()
+    base = ros_environment(ROS_DOMAIN_ID=str(args.domain), PYTHONUNBUFFERED="1")
     base.pop("OPENBLAS_NUM_THREADS", None)
     cases = {"baseline": {**base, "OPENBLAS_NUM_THREADS": str(os.cpu_count())}, "product": base}
     cpu = {(node, case): [] for node in READY for case in cases}

@@ -14,7 +14,6 @@ nodes published and read states as bytes (pitch_sim/nodes/wire.py). Beside it, t
 state written and read by rclpy's serialization and by nodes.wire, in this process.
 """
 
-import argparse
 import os
 import statistics
 import subprocess
@@ -23,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from report import header, publish
+from report import arguments, header, publish, ros_environment, stamped
 
 ROOT = Path(__file__).resolve().parent.parent
 NODES = ("plant", "pd_controller")
@@ -78,14 +77,10 @@ def per_message():
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = arguments(__doc__, repeat=3, domain=13)
     parser.add_argument("--baseline", default="962f295")
-    parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--domain", type=int, default=13)
-    parser.add_argument("--write", type=Path, default=None)
     args = parser.parse_args()
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env = ros_environment()
     with tempfile.TemporaryDirectory() as tmp:
         tree, out = Path(tmp) / "baseline", Path(tmp) / "out"
         tree.mkdir()
@@ -118,7 +113,8 @@ def main():
     lines += ["", "each repetition (baseline / this tree): " + "; ".join(
         f"{n} " + ", ".join(f"{b:.3f}/{p:.3f}" for b, p in zip(per_step[n, 'baseline'], per_step[n, 'product']))
         for n in NODES)]
-    command = f".venv/bin/python bench/node_step.py --baseline {args.baseline} --repeat {args.repeat} --domain {args.domain}" + f" ({time.strftime('%Y-%m-%d %H:%M')} UTC)"
+    command = stamped(f".venv/bin/python bench/node_step.py --baseline {args.baseline} --repeat {args.repeat} "
+                      f"--domain {args.domain}")
     publish(header("CPU per lockstep step of the node processes (bench/node_step.py)", __doc__, command) + lines, args.write)
 
 
