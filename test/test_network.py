@@ -162,21 +162,24 @@ def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processe
     after the cut."""
     _, timeouts, _, (t, theta, q, effort, diagnostics) = run_with_a_cut(
         lab, processes, tmp_path, 100, 5.0, loss=0.01, mode="realtime", command_timeout=0.5)
-    assert theta.size == 5001 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(5000))
-    assert timeouts >= 1
-    assert int(diagnostics["steps_without_command"]) > 1000  # the cut's steps held the last command
     command = effort[1:] - np.where(t[:-1] >= STEP_TIME, 1.0, 0.0)
     changes = np.flatnonzero(np.diff(command) != 0)
     held = np.argmax(np.diff(changes))
-    assert changes[held + 1] - changes[held] >= 1500  # held through the cut: the last command, then the policy's
+    resumed = changes[held + 1]
+    run = (f"{theta.size} states, {timeouts} timeouts, the command held from step {changes[held]} to {resumed} "
+           f"of {command.size}, {diagnostics['steps_without_command']} steps without a command, sim − wall "
+           f"{diagnostics['sim_minus_wall']} s")  # what a failure reports: which phase went wrong
+    assert theta.size == 5001 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(5000)), run
+    assert timeouts >= 1, run
+    assert int(diagnostics["steps_without_command"]) > 1000, run  # the cut's steps held the last command
+    assert resumed - changes[held] >= 1500, run  # held through the cut: the last command, then the policy's
     # the controller's commands are used again: after the hold (which ends when the restored link
     # delivers again, at a time that depends on the load of the machine: the test cuts once the
     # log holds 100 states, at whatever step the loop has reached by then) the command changes
     # whenever an answer gets through, how often depending on the link's round trip against the
     # 1 ms step
-    resumed = changes[held + 1]
-    assert resumed < command.size - 300, f"the hold ended at step {resumed} of {command.size}"
-    assert np.unique(command[resumed + 1:]).size > 5
+    assert resumed < command.size - 300, run
+    assert np.unique(command[resumed + 1:]).size > 5, run
     # kept the schedule through the 2 s cut (waiting it out would leave sim time 2 s behind the wall);
     # the bound leaves room for a loaded machine catching up on its last steps
-    assert abs(float(diagnostics["sim_minus_wall"])) < 0.5
+    assert abs(float(diagnostics["sim_minus_wall"])) < 0.5, run
