@@ -156,20 +156,39 @@ def test_link_cut_lockstep_timeout_policy_keeps_the_loop_in_phase(lab, processes
     assert assert_in_phase(t, theta, q, effort, KP, KD, STEP_TIME) == timeouts
 
 
+def answer_ages(command, theta, q, steps):
+    """For each step k of ``steps``: k − j for the newest state j ≤ k whose PD answer
+    Kp(0 − θ_j) − Kd·q_j is the command applied over step k (the run's length when none is)."""
+    pd = KP * (0.0 - theta[:-1]) - KD * q[:-1]
+    ages = []
+    for k in steps:
+        match = np.flatnonzero(np.abs(pd[:k + 1] - command[k]) <= 1e-12)
+        ages.append(int(k - match[-1]) if match.size else command.size)
+    return ages
+
+
 def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processes, tmp_path):
     """Real time at 1 kHz across a link with 1 % loss, cut for 2 s: the schedule keeps going
     (every step), the hold policy applies once the input timed out, commands are used again
-    after the cut."""
+    after the cut, and they answer fresh states again: from 2 s to 3 s after the hold ended each
+    applied command is the PD answer to a state at most 0.5 s old. (While pd_controller answered
+    every state, it answered the 2 000 states DDS repaired after the restore one by one: the
+    plant applied answers to states 2 s old for 1.5 s after the restore on an idle box, and for
+    the rest of a 5 s run in three runs at once; against a realtime plant it now answers the
+    newest state waiting, and the age was back to 30–90 ms within 0.75–1 s on an idle box,
+    1.25–2 s in three runs at once beside two busy loops: the repair through the relay.)"""
     _, timeouts, _, (t, theta, q, effort, diagnostics) = run_with_a_cut(
-        lab, processes, tmp_path, 100, 5.0, loss=0.01, mode="realtime", command_timeout=0.5)
+        lab, processes, tmp_path, 100, 7.0, loss=0.01, mode="realtime", command_timeout=0.5)
     command = effort[1:] - np.where(t[:-1] >= STEP_TIME, 1.0, 0.0)
     changes = np.flatnonzero(np.diff(command) != 0)
     held = np.argmax(np.diff(changes))
     resumed = changes[held + 1]
+    ages = answer_ages(command, theta, q, range(resumed + 2000, min(resumed + 3000, command.size)))
     run = (f"{theta.size} states, {timeouts} timeouts, the command held from step {changes[held]} to {resumed} "
            f"of {command.size}, {diagnostics['steps_without_command']} steps without a command, sim − wall "
-           f"{diagnostics['sim_minus_wall']} s")  # what a failure reports: which phase went wrong
-    assert theta.size == 5001 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(5000)), run
+           f"{diagnostics['sim_minus_wall']} s, answers 2–3 s after the hold to states up to "
+           f"{max(ages, default=None)} steps old")  # what a failure reports: which phase went wrong
+    assert theta.size == 7001 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(7000)), run
     assert timeouts >= 1, run
     assert int(diagnostics["steps_without_command"]) > 1000, run  # the cut's steps held the last command
     assert resumed - changes[held] >= 1500, run  # held through the cut: the last command, then the policy's
@@ -180,6 +199,7 @@ def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processe
     # 1 ms step
     assert resumed < command.size - 300, run
     assert np.unique(command[resumed + 1:]).size > 5, run
+    assert ages and max(ages) <= 500, run  # fresh: not the backlog of states the cut held back
     # kept the schedule through the 2 s cut (waiting it out would leave sim time 2 s behind the wall);
     # the bound leaves room for a loaded machine catching up on its last steps
     assert abs(float(diagnostics["sim_minus_wall"])) < 0.5, run

@@ -2,7 +2,12 @@
 
 Event-driven (no timer): every ``pitch/state`` is answered on ``pitch/moment`` with
 u = PDController.moment(θ, q, Δt), Δt = time since the previous state's stamp (0 for the
-first state, and after a reset, seen as a stamp that goes back). ``pitch/reference``
+first state, and after a reset, seen as a stamp that goes back). Against a plant that announced
+``mode: realtime``, states already waiting behind a newer one are skipped: the newest is
+answered (a sampled-data controller acts on the latest measurement; after a link outage DDS
+repairs the states the link held back, in order, and answering each would feed the plant
+commands computed from states seconds old). Lockstep needs every state answered (the plant
+counts answers), so there nothing is skipped. ``pitch/reference``
 sets θ_ref live; so do ``ros2 param set`` on the gains. A ``topics.AckPacer`` keeps the
 command writer from overwriting a command a subscriber (a recorder) has not acknowledged. The
 controller stays up when the plant ends (a restarted plant is answered as before).
@@ -49,6 +54,8 @@ class PDController(Node):
         self.reference_sub = self.create_subscription(Float64, topics.REFERENCE, self._on_reference, qos)
         self._fast = topics.FastWait(self, [self.state_sub, self.reference_sub])
         self._answer_taken = lambda msg, info: self._answer(msg)
+        self.skipped = 0  # states not answered because a newer one was waiting (realtime plant)
+        self._skips = RateLimited(self.get_logger(), 5.0)
         self.announcement.publish(dict(self.params.values))
         self.plant = LoopPeers(self, "plant", self._plant_announced)
         self.get_logger().info(
@@ -75,7 +82,7 @@ class PDController(Node):
 
     def _on_state(self, msg):
         """Answer this state, then the ones that follow within FAST_TURN s (see topics.FastWait)."""
-        self._answer(msg)
+        self._answer_newest(msg)
         if not self.fast_wait:
             return
         deadline = time.monotonic() + FAST_TURN
@@ -84,9 +91,25 @@ class PDController(Node):
             if taken is None:
                 return
             if taken[0] is self.state_sub:
-                self._answer(taken[1])
+                self._answer_newest(taken[1])
             else:
                 self._on_reference(taken[1])
+
+    def _answer_newest(self, data):
+        """Answer ``data``, or against a realtime plant the newest state already delivered
+        after it (module doc); the skipped ones are counted and reported."""
+        plant = self.plant.values
+        if plant is not None and plant.get("mode") == "realtime":
+            waiting = 0
+            sub = self.state_sub
+            while (newer := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                data, waiting = newer[0], waiting + 1
+            if waiting:
+                self.skipped += waiting
+                self._skips.warning(f"answered the newest of {waiting + 1} states waiting on "
+                                    f"{sub.topic_name} (a backlog after a link outage or a stall); "
+                                    f"{self.skipped} skipped so far")
+        self._answer(data)
 
     def serve(self):
         """Composed layout: answer the state just delivered (no executor turn; references and
@@ -121,6 +144,8 @@ class PDController(Node):
 
     def close(self, interrupted=False):
         """Before the process ends: let subscribers acknowledge the last commands (briefly)."""
+        if self.skipped:
+            self.get_logger().info(f"skipped {self.skipped} states that waited behind a newer one (realtime plant)")
         topics.wait_acknowledged([self.moment_pub], 2.0)
 
 

@@ -24,7 +24,7 @@ lossy link and 3,868 of 6,001 commands by a recorder started before the controll
 observer (the recorder, pitch-sim run's collector, ``observer_qos``) subscribes transient
 local and receives every sample still in the writer's history, from the first, whenever its
 side matches. The loop's inputs (a controller's states, the plant's commands: ``qos``) stay
-volatile: a controller answers every state it receives — the plant's lockstep accounting of
+volatile: a lockstep controller answers every state it receives — the plant's accounting of
 which state an answer belongs to relies on it (``sim.command_mux``) — and a controller joining a
 running loop must answer the next state, not a history. The one state a late match can cost a
 controller, the run's first, the plant publishes again (``nodes.lockstep``). A keep-last writer overwrites the oldest sample when its history is full,
