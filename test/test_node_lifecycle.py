@@ -225,15 +225,20 @@ def test_a_late_recorder_says_from_which_step_it_has_data(tmp_path, ros):
     out = tmp_path / "late.mcap"
     env = ros_environment()
     probe = Probe(ros, name="late_observer")
+    # the plant waits for the controller and this observer (state_subscribers 2), not for the
+    # recorder: a lockstep plant flies its 4 s in about a second, and once, on a loaded box, it had
+    # finished before the observer matched it
+    outputs = {name: open(tmp_path / f"{name}.log", "wb") for name in ("plant", "pd_controller")}
     plant = subprocess.Popen(node_argv("plant", "--params-file", str(PD), "-p", "duration:=4.0",
-                                       "-p", "qos_depth:=500", "-p", "linger:=0.0"),
-                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
+                                       "-p", "qos_depth:=500", "-p", "linger:=0.0", "-p", "state_subscribers:=2"),
+                             stdout=outputs["plant"], stderr=subprocess.STDOUT, env=env)
     controller = subprocess.Popen(node_argv("pd_controller", "--params-file", str(PD)),
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
+                                  stdout=outputs["pd_controller"], stderr=subprocess.STDOUT, env=env)
     log = open(tmp_path / "recorder.log", "wb")
     recorder = None
     try:
-        assert probe.spin_until(lambda: probe.states and probe.states[-1][0] >= 1.0, timeout=60)
+        assert probe.spin_until(lambda: probe.states and probe.states[-1][0] >= 1.0, timeout=60), \
+            "".join(f"--- {name}\n{(tmp_path / f'{name}.log').read_text()}" for name in outputs)
         # held at t ≥ 1 s while the recorder joins: late, but not after the plant's end (a lockstep
         # plant flies the last 3 s faster than a recorder process starts on a busy box)
         assert probe.call(probe.pause_client, SetBool.Request(data=True)).success
