@@ -80,15 +80,20 @@ def counters(text):
 
 
 def wait_for_steps(log, steps, timeout=90):
-    """Block until the run's log holds ``steps`` states: the loop is stepping (the recorder
-    flushes every second). A count of the link's frames is no such sign: on a slow box
-    discovery alone sent 400 of them and the cut fell before the first step."""
-    def states():
+    """Block until the run's log holds ``steps`` states and ``steps`` commands: the loop is
+    closed (the recorder flushes every second). A count of the link's frames is no such sign:
+    on a slow box discovery alone sent 400 of them and the cut fell before the first step; nor
+    are states alone: a realtime plant steps on its schedule, and once, on a loaded box, the
+    controller's side of the match came 3 s late, after the cut had begun."""
+    def counts():
         try:
-            return len(read_log(log).columns("pitch/state").get("position", ()))
+            log_ = read_log(log)
+            return (len(log_.columns("pitch/state").get("position", ())),
+                    len(log_.columns("pitch/moment").get("data", ())))
         except LogError:  # not created or still empty
-            return 0
-    assert wait_for(lambda: states() >= steps, timeout=timeout, period=0.1), f"{log}: {states()} states"
+            return 0, 0
+    assert wait_for(lambda: min(counts()) >= steps, timeout=timeout, period=0.1), \
+        f"{log}: (states, commands) {counts()}"
 
 
 def test_three_hosts_over_a_lossy_link_match_the_engine(lab, processes, tmp_path):
@@ -119,7 +124,7 @@ def test_three_hosts_over_a_lossy_link_match_the_engine(lab, processes, tmp_path
 
 def run_with_a_cut(lab, processes, tmp_path, steps, duration, loss=0.0, **plant_values):
     """pitch-sim run with the controller on a second host; once its log holds ``steps`` states
-    the link is cut for 2 s. Returns (deviation, timeouts, the relay's counters at the
+    and as many commands the link is cut for 2 s. Returns (deviation, timeouts, the relay's counters at the
     restore, the recorder's (t, θ, q, effort, diagnostics))."""
     plant = lab.add_host("plant", delay=0.002, loss=loss, seed=3, impaired=True)
     control = lab.add_host("control")
@@ -194,7 +199,7 @@ def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processe
     assert resumed - changes[held] >= 1500, run  # held through the cut: the last command, then the policy's
     # the controller's commands are used again: after the hold (which ends when the restored link
     # delivers again, at a time that depends on the load of the machine: the test cuts once the
-    # log holds 100 states, at whatever step the loop has reached by then) the command changes
+    # log holds 100 states and commands, at whatever step the loop has reached by then) the command changes
     # whenever an answer gets through, how often depending on the link's round trip against the
     # 1 ms step
     assert resumed < command.size - 300, run
