@@ -31,6 +31,9 @@ from .wire import StateReader, float64_bytes
 
 #: Longest time [s] the fast path keeps the executor waiting (parameter services stay responsive).
 FAST_TURN = 0.02
+#: States waiting at once that make a skip worth a warning (fewer: a link that delivers in bursts,
+#: as the test lab's relay does; counted, and reported at exit).
+BACKLOG = 10
 
 LAW_PARAMS = tuple(p.name for p in parameters.CONTROLLER if p.name not in ("qos_depth", "allow_unstable"))
 
@@ -104,10 +107,10 @@ class PDController(Node):
             sub = self.state_sub
             while (newer := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                 data, waiting = newer[0], waiting + 1
-            if waiting:
-                self.skipped += waiting
+            self.skipped += waiting
+            if waiting >= BACKLOG:
                 self._skips.warning(f"answered the newest of {waiting + 1} states waiting on "
-                                    f"{sub.topic_name} (a backlog after a link outage or a stall); "
+                                    f"{sub.topic_name} (a backlog: after a link outage or a stall); "
                                     f"{self.skipped} skipped so far")
         self._answer(data)
 
