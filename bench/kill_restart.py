@@ -14,7 +14,6 @@ Why: doc/nodes.md "Faults" (a controller that stayed deaf to a restarted plant o
 import random
 import signal
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -22,15 +21,15 @@ from pathlib import Path
 
 from report import arguments, header, publish, ros_environment, stamped
 
+from pitch_sim.runs.plan import node_command
+
 ROOT = Path(__file__).resolve().parent.parent
 PD = ROOT / "config" / "pd.yaml"
 
 
-def node(name, env, log, *params):
-    args = [sys.executable, "-m", f"pitch_sim.nodes.{name}", "--ros-args", "--params-file", str(PD)]
-    for p in params:
-        args += ["-p", p]
-    return subprocess.Popen(args, stdout=open(log, "wb"), stderr=subprocess.STDOUT, env=env)
+def node(name, env, log, **params):
+    with open(log, "wb") as out:
+        return subprocess.Popen(node_command(name, PD, params), stdout=out, stderr=subprocess.STDOUT, env=env)
 
 
 def wait_for_text(path, text, timeout):
@@ -47,18 +46,18 @@ def one_loop(domain, rounds, paced, env, folder, stalled):
     env = {**env, "ROS_DOMAIN_ID": str(domain)}
     rng = random.Random(domain)
     controller = node("pd_controller", env, folder / f"ctl.{domain}.log")
-    recorder = node("recorder", env, folder / f"rec.{domain}.log", f"output:={folder / f'rec.{domain}.mcap'}")
+    recorder = node("recorder", env, folder / f"rec.{domain}.log", output=folder / f"rec.{domain}.mcap")
     try:
         for r in range(rounds):
             log1, log2 = folder / f"p1.{domain}.{r}.log", folder / f"p2.{domain}.{r}.log"
-            first = node("plant", env, log1, "duration:=30.0", "linger:=0.0", "state_subscribers:=2",
-                         *(["real_time_factor:=1.0"] if paced else []))
+            first = node("plant", env, log1, duration=30.0, linger=0.0, state_subscribers=2,
+                         **({"real_time_factor": 1.0} if paced else {}))
             wait_for_text(log1, "starting:", 30)
             time.sleep(rng.uniform(0.05, 0.6))
             first.send_signal(signal.SIGKILL)
             first.wait()
-            second = node("plant", env, log2, "duration:=0.5", "linger:=0.0", "state_subscribers:=2",
-                          "start_timeout:=5.0", "command_timeout:=0.5")
+            second = node("plant", env, log2, duration=0.5, linger=0.0, state_subscribers=2,
+                          start_timeout=5.0, command_timeout=0.5)
             try:
                 second.wait(60)
             except subprocess.TimeoutExpired:

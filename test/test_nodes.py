@@ -318,9 +318,11 @@ def test_nan_inf_and_over_limit_commands_are_refused(processes, controlling_prob
     for bad in (math.nan, math.inf, -math.inf, 7.0):
         assert _step_once(probe, bad)[3] == 0.75, bad   # held last accepted command
     assert _step_once(probe, -0.5)[3] == -0.5
-    assert probe.spin_until(lambda: probe.diagnostics.get("commands_rejected") == "4", timeout=5)
+    # the diagnostics after the sixth step (one published between the fifth and the sixth already
+    # counts the 4 refusals, with 5 steps: it failed so once on a loaded box)
+    assert probe.spin_until(lambda: probe.diagnostics.get("steps") == "6", timeout=5), probe.diagnostics
+    assert probe.diagnostics["commands_rejected"] == "4"
     assert probe.diagnostics["commands_over_limit"] == "1"
-    assert probe.diagnostics["steps"] == "6"
 
 
 def test_command_timeout_policy_and_recovery(processes, probe):

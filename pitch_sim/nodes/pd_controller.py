@@ -58,6 +58,7 @@ class PDController(Node):
         self._fast = topics.FastWait(self, [self.state_sub, self.reference_sub])
         self._answer_taken = lambda msg, info: self._answer(msg)
         self.skipped = 0  # states not answered because a newer one was waiting (realtime plant)
+        self._realtime = False  # the plant announced mode: realtime (answer the newest state)
         self._skips = RateLimited(self.get_logger(), 5.0)
         self.announcement.publish(dict(self.params.values))
         self.plant = LoopPeers(self, "plant", self._plant_announced)
@@ -78,7 +79,9 @@ class PDController(Node):
         self.law.configure(**{name: values[name] for name in changed if name in LAW_PARAMS})
 
     def _plant_announced(self, plant):
-        """The plant's parameters arrived (or changed): warn when the loop is unstable with them."""
+        """The plant's parameters arrived (or changed): note its mode; warn when the loop is
+        unstable with them."""
+        self._realtime = plant.get("mode") == "realtime"
         why = instability(plant, self.params.values, plant.get("control_period", 1))
         if why:
             self.get_logger().warning(f"with the plant's parameters {why}")
@@ -101,16 +104,14 @@ class PDController(Node):
     def _answer_newest(self, data):
         """Answer ``data``, or against a realtime plant the newest state already delivered
         after it (module doc); the skipped ones are counted and reported."""
-        plant = self.plant.values
-        if plant is not None and plant.get("mode") == "realtime":
-            waiting = 0
-            sub = self.state_sub
-            while (newer := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                data, waiting = newer[0], waiting + 1
+        if self._realtime:
+            newest = [data]
+            waiting = topics.serve(self.state_sub, lambda msg, info: newest.__setitem__(0, msg))
+            data = newest[0]
             self.skipped += waiting
             if waiting >= BACKLOG:
                 self._skips.warning(f"answered the newest of {waiting + 1} states waiting on "
-                                    f"{sub.topic_name} (a backlog: after a link outage or a stall); "
+                                    f"{self.state_sub.topic_name} (a backlog: after a link outage or a stall); "
                                     f"{self.skipped} skipped so far")
         self._answer(data)
 
