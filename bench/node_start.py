@@ -1,9 +1,12 @@
-"""CPU a node process costs to start and stop, and the share of it that OpenBLAS's thread pool
-took (base.threads). The path a user runs: ``python -m pitch_sim.nodes.<node>`` with the pd
+"""CPU a node process costs to start and stop, and the shares of it that two things took before
+they were cut: OpenBLAS's thread pool (base.threads) and ROS's message code generator
+(base.message_codegen). The path a user runs: ``python -m pitch_sim.nodes.<node>`` with the pd
 scenario file, until it logs that it is up, then SIGINT, as pitch-sim run and ros2 launch end
-it. Baseline in the same run, alternated: ``OPENBLAS_NUM_THREADS`` set to the number of cores
-(numpy's default, what every process paid before base.threads); product: the variable unset
-(the node sets 1). Reported: median CPU seconds (user + system) per process start.
+it. Three cases in the same run, alternated: ``OPENBLAS_NUM_THREADS`` set to the number of cores
+(numpy's default, what every process paid before base.threads); the code generator loaded
+(``rosidl_generator_py`` imported before the node, so the skip does not apply: what every
+process paid before base.message_codegen); the product as shipped. Reported: median CPU seconds
+(user + system) per process start.
 
     .venv/bin/python bench/node_start.py [--repeat 8] [--domain 12] [--write bench/results/node_start.md]
 """
@@ -26,12 +29,17 @@ PD = ROOT / "config" / "pd.yaml"
 READY = {"pd_controller": "pd_controller", "plant": "waiting for", "recorder": "recording"}
 
 
-def start_stop(node, env, folder):
+#: How the node's module is started: as shipped, or after importing the code generator's package.
+STARTS = {"module": lambda node: ["-m", f"pitch_sim.nodes.{node}"],
+          "codegen": lambda node: ["-c", "import rosidl_generator_py, runpy; "
+                                         f"runpy.run_module('pitch_sim.nodes.{node}', run_name='__main__', alter_sys=True)"]}
+
+
+def start_stop(node, env, folder, start="module"):
     """CPU seconds of one start of ``node`` until it says it is up, then SIGINT and exit."""
-    args = [sys.executable, "-m", f"pitch_sim.nodes.{node}", "--ros-args", "--params-file", str(PD)]
-    if node == "recorder":
-        args = [sys.executable, "-m", "pitch_sim.nodes.recorder", "--ros-args", "-p",
-                f"output:={folder / f'{time.monotonic_ns()}.mcap'}"]
+    ros_args = (["--params-file", str(PD)] if node != "recorder" else
+                ["-p", f"output:={folder / f'{time.monotonic_ns()}.mcap'}"])
+    args = [sys.executable, *STARTS[start](node), "--ros-args", *ros_args]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryFile() as out:
         proc = subprocess.Popen(args, env=env, stdout=out, stderr=subprocess.STDOUT)
@@ -51,19 +59,21 @@ def main():
     args = arguments(__doc__, repeat=8, domain=12).parse_args()
     base = ros_environment(ROS_DOMAIN_ID=str(args.domain), PYTHONUNBUFFERED="1")
     base.pop("OPENBLAS_NUM_THREADS", None)
-    cases = {"baseline": {**base, "OPENBLAS_NUM_THREADS": str(os.cpu_count())}, "product": base}
+    cases = {"blas": ({**base, "OPENBLAS_NUM_THREADS": str(os.cpu_count())}, "module"),
+             "codegen": (base, "codegen"), "product": (base, "module")}
     cpu = {(node, case): [] for node in READY for case in cases}
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.repeat):
             for node in READY:
-                for case, env in cases.items():  # alternated: the box's speed drifts
-                    cpu[node, case].append(start_stop(node, env, Path(tmp)))
+                for case, (env, start) in cases.items():  # alternated: the box's speed drifts
+                    cpu[node, case].append(start_stop(node, env, Path(tmp), start))
     lines = [f"{os.cpu_count()} cores, {args.repeat} alternated starts per case; CPU s per process start (median):", ""]
-    lines.append("| node | OPENBLAS_NUM_THREADS=%d (before) | unset, the node sets 1 | ratio |" % os.cpu_count())
-    lines.append("|---|---|---|---|")
+    lines.append(f"| node | OPENBLAS_NUM_THREADS={os.cpu_count()} (before base.threads) | code generator loaded "
+                 "(before base.message_codegen) | as shipped | ratio to the first | ratio to the second |")
+    lines.append("|---|---|---|---|---|---|")
     for node in READY:
-        b, p = statistics.median(cpu[node, "baseline"]), statistics.median(cpu[node, "product"])
-        lines.append(f"| {node} | {b:.3f} | {p:.3f} | {p / b:.2f}× |")
+        b, g, p = (statistics.median(cpu[node, case]) for case in cases)
+        lines.append(f"| {node} | {b:.3f} | {g:.3f} | {p:.3f} | {p / b:.2f}× | {p / g:.2f}× |")
     text = "\n".join(lines)
     print(text)
     if args.write:

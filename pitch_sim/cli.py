@@ -9,9 +9,11 @@ import importlib
 import signal
 import sys
 
+from .base.message_codegen import skip_message_codegen
 from .base.threads import single_blas_thread
 
 single_blas_thread()  # (before numpy is imported: base.threads)
+skip_message_codegen()  # (before rclpy's first message type: base.message_codegen)
 
 from .base.budget import human, memory_budget
 from .base.outputs import OutputError, reason

@@ -18,9 +18,11 @@ import time
 
 import pytest
 
+from pitch_sim.base.message_codegen import skip_message_codegen
 from pitch_sim.base.threads import single_blas_thread
 
 single_blas_thread()  # (as the node executables and pitch-sim do; before numpy, inherited by the workers)
+skip_message_codegen()  # (as they do; before rclpy's first message type)
 
 from pitch_sim.runs import plan as run_plan  # noqa: E402
 from pitch_sim.runs.processes import stop_process

@@ -8,9 +8,12 @@ process) and ``collector`` (what pitch-sim run receives). ``topics`` is the topi
 messages as CDR bytes on the loop's hot path,
 ``ros_params`` declares the parameter tables of ``core.parameters``, ``spin``/``stop``/``entry``
 are the common main. May import ``base``, ``core``, ``response``, ``sim`` and ``logs``.
-Importing it sets one BLAS thread for the process (``base.threads``), before rclpy and numpy.
+Importing it sets one BLAS thread for the process (``base.threads``), before rclpy and numpy,
+and leaves ROS's message code generator unloaded (``base.message_codegen``).
 """
 
+from ..base.message_codegen import skip_message_codegen
 from ..base.threads import single_blas_thread
 
 single_blas_thread()
+skip_message_codegen()
