@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import DOMAIN_ID
+from conftest import DOMAIN_ID, CliRun, recorded_run
 
 from pitch_sim.base.resources import config_path
 from pitch_sim.core.scenario import Scenario
@@ -21,14 +21,19 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.mark.long(10)
 @pytest.mark.parametrize("layout", ["processes", "composed"])
-def test_noisy_run_equals_the_engine_and_logs_truth_and_measurement(layout, tmp_path):
-    log = tmp_path / "noisy.mcap"
-    out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd_noisy", "--record", str(log),
-                          "--out", str(tmp_path / "run"), "--no-plots",
-                          "--domain", str(DOMAIN_ID), *(["--composed"] if layout == "composed" else [])],
-                         capture_output=True, text=True, timeout=180, cwd=tmp_path)
-    assert out.returncode == 0, out.stdout + out.stderr
-    assert "max |θ_ros − θ_offline| = 0 rad over 6001 states" in out.stdout
+def test_noisy_run_equals_the_engine_and_logs_truth_and_measurement(layout, tmp_path, tmp_path_factory):
+    if layout == "composed":  # the session's composed pd_noisy run (also test_final_value_ros's, test_layouts')
+        done = recorded_run(tmp_path_factory, "pd_noisy")
+    else:
+        folder = tmp_path / "processes"
+        folder.mkdir()
+        done = CliRun(folder, "pd_noisy", subprocess.run(
+            [sys.executable, "-m", "pitch_sim.cli", "run", "pd_noisy", "--record", str(folder / "pd_noisy.mcap"),
+             "--out", str(folder / "out"), "--no-plots", "--domain", str(DOMAIN_ID)],
+            capture_output=True, text=True, timeout=180, cwd=folder))
+    log = done.log
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "max |θ_ros − θ_offline| = 0 rad over 6001 states" in done.stdout
     offline = simulate_scenario(Scenario.from_yaml(config_path("pd_noisy")))
     recorded = read_log(log)
     truth, measured = recorded.columns("/pitch/truth"), recorded.columns("/pitch/state")
@@ -38,7 +43,7 @@ def test_noisy_run_equals_the_engine_and_logs_truth_and_measurement(layout, tmp_
     np.testing.assert_array_equal(measured["velocity"], offline.q_measured)
     np.testing.assert_array_equal(truth["effort"][1:], offline.moment[:-1])  # the applied moment
     np.testing.assert_array_equal(recorded.columns("/pitch/moment")["data"][:6000], offline.command[:6000])
-    ran = np.genfromtxt(tmp_path / "run" / "trajectory.csv", delimiter=",", names=True)
+    ran = np.genfromtxt(done.out / "trajectory.csv", delimiter=",", names=True)
     np.testing.assert_array_equal(ran["theta"], offline.theta)  # the truth, collected from pitch/truth
     np.testing.assert_array_equal(ran["theta_measured"], offline.theta_measured)
     np.testing.assert_array_equal(ran["q_measured"], offline.q_measured)

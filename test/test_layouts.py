@@ -38,14 +38,11 @@ def test_layouts_for_a_namespace(tmp_path):
     assert xy and xy[0].getAttribute("curve_x") == "/uav2/pitch/state/pitch/position"
 
 
-def test_every_plotted_series_is_a_field_of_a_pitch_sim_log(tmp_path):
-    """The layouts' message paths resolved in the log of ``pitch-sim run pd_noisy --composed``: each
-    field numeric and finite in every state."""
-    from conftest import DOMAIN_ID
-    log = tmp_path / "noisy.mcap"
-    run = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd_noisy", "--composed", "--record", str(log),
-                          "--domain", str(DOMAIN_ID)], capture_output=True, text=True, timeout=180, cwd=tmp_path)
-    assert run.returncode == 0, run.stderr
+def test_every_plotted_series_is_a_field_of_a_pitch_sim_log(tmp_path_factory):
+    """The layouts' message paths resolved in the log of ``pitch-sim run pd_noisy --composed`` (the
+    session's, conftest.recorded_run): each field numeric and finite in every state."""
+    from conftest import recorded_run
+    log = recorded_run(tmp_path_factory, "pd_noisy").log
     from pitch_sim.logs.reader import read_log
     recorded = read_log(log)
     layout = json.loads(foxglove_layout())

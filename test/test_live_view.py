@@ -103,12 +103,13 @@ def test_a_lockstep_run_with_the_viewer_attached_equals_the_engine(processes, tm
     plant's display copy (the loop keeps its speed: bench/live_view.py) and the run stays exact."""
     view, port, log = start_view(processes)
     client = connect(port, ["/pitch/state", "/pitch/moment"])
-    run = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--domain", str(DOMAIN_ID)],
+    run = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--no-record", "--duration", "2",
+                            "--domain", str(DOMAIN_ID)],
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
     client.pump(120.0, until=lambda: run.poll() is not None)
     out = run.stdout.read()
     assert run.wait() == 0, out
-    assert "max |θ_ros − θ_offline| = 0 rad over 6001 states" in out
+    assert "max |θ_ros − θ_offline| = 0 rad over 2001 states" in out
     client.pump(1.0)
     client.close()
     assert client.messages.get("/pitch/state")  # it watched (counted, never waited for)

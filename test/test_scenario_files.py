@@ -4,6 +4,7 @@ parameter overrides (in-process nodes) in several namespaces; a plant process un
 ``__ns:=/uav1`` runs the scenario."""
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -156,16 +157,16 @@ def test_two_namespaced_loops_with_one_clock_owner(processes, ros):
                                                       lambda m, got=got: got.append(topics.from_state(m)),
                                                       topics.qos(100000)) for ns, got in states.items()])
     path = ROOT / "config" / "step_c0.5.yaml"
-    for ns, clock in (("/uav1", "true"), ("/uav2", "false")):
+    for ns, clock in (("/uav1", "true"), ("/uav2", "false")):  # 3 s of the scenario (its step at 2 s) show it
         processes.node("plant", "-r", f"__ns:={ns}", "-p", f"publish_clock:={clock}", "-p", "stay_up:=true",
-                       params_file=path, name=f"plant{ns.replace('/', '_')}")
+                       "-p", "duration:=3.0", params_file=path, name=f"plant{ns.replace('/', '_')}")
     try:
-        assert streams.spin_until(executor, lambda: all(len(s) >= 6001 for s in states.values()), 60), \
+        assert streams.spin_until(executor, lambda: all(len(s) >= 3001 for s in states.values()), 60), \
             {ns: len(s) for ns, s in states.items()}
         clock_owners = {i.node_namespace for i in node.get_publishers_info_by_topic("/clock")}
         assert clock_owners == {"/uav1"}
-        reference = list(simulate_scenario(Scenario.from_yaml(path)).theta)
-        assert all([s[1] for s in got[:6001]] == reference for got in states.values())
+        reference = list(simulate_scenario(replace(Scenario.from_yaml(path), duration=3.0)).theta)
+        assert all([s[1] for s in got[:3001]] == reference for got in states.values())
     finally:
         executor.shutdown()
         node.destroy_node()
