@@ -27,6 +27,7 @@ import numpy as np
 
 from ..base.validation import ParameterError, shown
 from ..core.integrator import rk4_map
+from ..core.linear_response import response
 
 #: Relative tolerance on the uniformity of the sample times.
 UNIFORM_RTOL = 1e-6
@@ -138,24 +139,13 @@ def segments(series, min_samples=MIN_SEGMENT):
 
 
 def simulate(params, moment, n, dt):
-    """(θ, q) arrays of n samples: x_{k+1} = Φ x_k + Γ (u_k + b) from (θ0, q0)."""
+    """(θ, q) arrays of n samples: x_{k+1} = Φ x_k + Γ (u_k + b) from (θ0, q0) (core.linear_response)."""
     inertia, damping, stiffness, bias, theta0, q0 = params
     a = np.array([[0.0, 1.0], [-stiffness / inertia, -damping / inertia]])
     b = np.array([0.0, 1.0 / inertia])
     phi, gamma = rk4_map(a, b, dt)
-    p00, p01, p10, p11 = (float(v) for v in phi.ravel())
-    g0, g1 = float(gamma[0]), float(gamma[1])
-    u = (np.asarray(moment[:n - 1], float) + bias).tolist()
-    th_out = [0.0] * n
-    q_out = [0.0] * n
-    th, q = float(theta0), float(q0)
-    th_out[0], q_out[0] = th, q
-    for k in range(n - 1):
-        uk = u[k]
-        th, q = p00 * th + p01 * q + g0 * uk, p10 * th + p11 * q + g1 * uk
-        th_out[k + 1] = th
-        q_out[k + 1] = q
-    return np.array(th_out), np.array(q_out)
+    x = response(phi, gamma, (theta0, q0), np.asarray(moment[:n - 1], float) + bias)
+    return x[:, 0].copy(), x[:, 1].copy()
 
 
 def noise_level(x):
