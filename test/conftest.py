@@ -206,19 +206,20 @@ class CliRun:
 PROCESS_LAYOUT = ("pd", "step_c0.5")
 
 
-def recorded_run(tmp_path_factory, name):
-    """``pitch-sim run NAME`` (real plant, controller and recorder nodes in lockstep, over DDS:
-    one process each for PROCESS_LAYOUT, ``--composed`` for the others) with its recording, as a
-    CliRun, once per test run."""
+def recorded_run(tmp_path_factory, name, *args):
+    """``pitch-sim run NAME [ARGS]`` (real plant, controller and recorder nodes in lockstep, over
+    DDS: one process each for PROCESS_LAYOUT, ``--composed`` for the others) with its recording,
+    as a CliRun, once per test run."""
 
-    return shared(tmp_path_factory, f"recorded-{name}", recorded_build(name))
+    key = "_".join([f"recorded-{name}", *(a.strip("-") for a in args)])
+    return shared(tmp_path_factory, key, recorded_build(name, args))
 
 
-def recorded_build(name):
+def recorded_build(name, args=()):
     """The build (for ``shared``) of ``recorded_run``'s CliRun of scenario NAME."""
 
     def build(folder):
-        layout = [] if name in PROCESS_LAYOUT else ["--composed"]
+        layout = ([] if name in PROCESS_LAYOUT else ["--composed"]) + list(args)
         done = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", name, "--record",
                                str(folder / f"{name}.mcap"), "--out", str(folder / "out"), "--no-plots",
                                "--domain", str(DOMAIN_ID), *layout], capture_output=True, text=True, timeout=240,

@@ -1,4 +1,4 @@
-"""Fuzz: damaged copies of a real recorded log (the ``pd`` run of plant, controller and
+"""Fuzz: damaged copies of a real recorded log (3 s of the ``pd`` run of plant, controller and
 recorder processes) and foreign files through ``pitch-sim analyze``, ``pitch-sim identify``
 and the replay node's loader, in a worker process under a 2 GiB address-space limit.
 
@@ -30,10 +30,14 @@ class Fuzz(types.SimpleNamespace):
 
 
 @pytest.fixture(scope="module")
-def fuzz(recorded, tmp_path_factory):
-    """The intact log, its layout and reference, the series.csv analyze makes of it, a worker."""
+def fuzz(tmp_path_factory):
+    """The intact log, its layout and reference, the series.csv analyze makes of it, a worker.
+    The log: 3 s of the pd run (past the step at 2 s and identify's window 1.9–2.4 s), half the
+    6 s run's bytes with every record kind the recorder writes, so each case costs half; paced at
+    real time, so the recorder's 1 s flushes cut it into several chunks."""
+    from conftest import recorded_run
     folder = tmp_path_factory.mktemp("fuzz")
-    log = recorded["pd"]
+    log = recorded_run(tmp_path_factory, "pd", "--duration", "3", "--real-time-factor", "1").log
     worker = Worker(log)
     reference = Reference(log)
     intact = worker.ask(log, folder / "intact")
@@ -81,7 +85,7 @@ def test_every_kind_of_damage_is_caught_and_reported(fuzz):
         "huge length": (mutate(fuzz.data, fuzz.layout, "huge_length", index, 0, 0), "bytes"),
         "repeated chunk": (mutate(fuzz.data, fuzz.layout, "duplicate_record", index, index + 1, 0), "repeats the chunk"),
         "garbage after the footer": (fuzz.data + b"\0garbage" * 99, "bytes after the end of the log"),
-        "zeroed range": (mutate(fuzz.data, fuzz.layout, "zero_range", chunks[2][0] - 5, 600, 0), "skipped"),
+        "zeroed range": (mutate(fuzz.data, fuzz.layout, "zero_range", chunks[-1][0] - 5, 600, 0), "skipped"),
     }
     for name, (data, note) in cases.items():
         path = damaged(fuzz, "kind.mcap", data)
