@@ -54,7 +54,7 @@ def damaged(fuzz, name, data):
     return path
 
 
-@pytest.mark.long(40)
+@pytest.mark.long(20)
 @settings(max_examples=250, **SETTINGS)
 @given(mutations=st.lists(MUTATION, min_size=1, max_size=2))
 def test_damaged_log_is_salvaged_with_a_note_or_refused_in_one_line(fuzz, mutations):

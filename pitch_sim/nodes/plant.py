@@ -57,6 +57,10 @@ from .wire import StateWriter, clock_bytes
 #: its own side of each match; the subscriber's side (its reader matching our writer) may lag,
 #: and a state sent before it would only be repaired at the next DDS heartbeat (3 s).
 START_SETTLE = 0.3
+#: Period [s] of the start-condition check while waiting to start: each check is an executor
+#: turn (≈ 0.5 ms of Python here), so a plant waiting for its controller costs 1–2 % of a core
+#: at 50 ms (6 % at 10 ms), and starts at most one period after the condition settled.
+START_POLL = 0.05
 #: Period [s] of the graph checks; diagnostics go out every DIAGNOSTICS_EVERY of them (1 Hz).
 HOUSEKEEPING = 0.25
 DIAGNOSTICS_EVERY = 4
@@ -109,7 +113,7 @@ class Plant(Node):
         self.inputs = CommandInputs(self, self.mux, self.timing.on_command, topics.qos(depth), self.gate.counts)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(HOUSEKEEPING, self._housekeeping, clock=steady)
-        self._start_timer = self.create_timer(0.01, self._try_start, clock=steady)
+        self._start_timer = self.create_timer(START_POLL, self._try_start, clock=steady)
         self.announcement.publish(dict(self.params.values))
         self.controller = LoopPeers(self, "pd_controller", self._controller_announced)
         self.get_logger().info(
