@@ -17,7 +17,10 @@ setup(
     ],
     # Only what rosdep cannot be assumed to provide and is safe to pip. Never the ROS
     # wheels: on a machine without ROS they come from requirements-ros.txt.
-    install_requires=['setuptools', 'numpy', 'scipy', 'matplotlib', 'pyyaml', 'mcap',
+    # Every non-ROS package pitch_sim imports is listed (test_package_layout checks): MCAP logs are read
+    # with mcap (zstd and lz4 chunks) and their other messages decoded with mcap_ros2.
+    install_requires=['setuptools', 'numpy', 'scipy', 'matplotlib', 'pyyaml', 'mcap', 'mcap-ros2-support',
+                      'zstandard', 'lz4',
                       # pitch-sim sweep: compiled kernel, blocks on Dask, Parquet tables, progress bar
                       'numba', 'dask', 'distributed', 'pyarrow', 'tqdm',
                       # live_view: the Foxglove WebSocket server (MIT, manylinux wheel)

@@ -65,3 +65,35 @@ def test_installed_cli_runs_a_shipped_scenario_from_share(install, tmp_path):
     import json
     metrics = json.loads((tmp_path / "metrics.json").read_text())["metrics"]
     assert metrics["overshoot"] == 0.0
+
+
+def test_every_third_party_import_is_a_declared_dependency():
+    """What ``pip install`` of the package brings is what pitch_sim imports: every import of a
+    non-ROS, non-stdlib package anywhere in pitch_sim is a distribution in setup.py's
+    install_requires (a pip user on a machine without ROS has nothing else), and no ROS package
+    is (ROS comes from the ROS install, or requirements-ros.txt)."""
+    import ast
+    import importlib.metadata
+    import re
+
+    from test_architecture import ROS_PACKAGES
+
+    setup = ast.parse((REPO / "setup.py").read_text())
+    call = next(node for node in ast.walk(setup) if isinstance(node, ast.Call)
+                and any(k.arg == "install_requires" for k in node.keywords))
+    requires = ast.literal_eval(next(k.value for k in call.keywords if k.arg == "install_requires"))
+    declared = {re.split(r"[<>=!\[; ]", r)[0].lower().replace("_", "-") for r in requires}
+    imported = set()
+    for path in (REPO / "pitch_sim").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported |= {alias.name.split(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                imported.add(node.module.split(".")[0])
+    third_party = imported - set(sys.stdlib_module_names) - {"pitch_sim"}
+    ros = {m for m in third_party if m in ROS_PACKAGES or m.endswith(("_msgs", "_srvs"))}
+    distributions = importlib.metadata.packages_distributions()
+    missing = {m: distributions.get(m) for m in third_party - ros
+               if not {d.lower().replace("_", "-") for d in distributions.get(m, [m])} & declared}
+    assert not missing, f"imported but not in install_requires: {missing}"
+    assert not {d for m in ros for d in distributions.get(m, [])} & declared
