@@ -75,10 +75,12 @@ def test_damaged_series_csv_is_read_or_refused_in_one_line(fuzz, mutation):
 
 def test_every_kind_of_damage_is_caught_and_reported(fuzz):
     """One case of each kind chosen to hit the data: a flipped bit in a chunk is a CRC
-    failure, a huge length is skipped past, a repeated chunk is used once, garbage after the
-    footer is ignored — each with its note, and the rest of the log is used."""
+    failure, a huge length is skipped past, a repeated chunk is used once (also when the copy
+    comes first), garbage after the footer is ignored — each with its note, and the rest of the
+    log is used."""
     chunks = [(pos, length) for pos, opcode, length in fuzz.layout if opcode == 0x06]
     index = next(i for i, (pos, opcode, _) in enumerate(fuzz.layout) if opcode == 0x06 and pos == chunks[1][0])
+    first, second, last = (next(i for i, (pos, _, _) in enumerate(fuzz.layout) if pos == chunks[k][0]) for k in (0, 1, -1))
     cases = {
         "bit flip in a chunk": (mutate(fuzz.data, fuzz.layout, "bit_flip", chunks[1][0] + 200, 0, 3),
                                 "chunk skipped"),
@@ -86,6 +88,13 @@ def test_every_kind_of_damage_is_caught_and_reported(fuzz):
         "repeated chunk": (mutate(fuzz.data, fuzz.layout, "duplicate_record", index, index + 1, 0), "repeats the chunk"),
         "garbage after the footer": (fuzz.data + b"\0garbage" * 99, "bytes after the end of the log"),
         "zeroed range": (mutate(fuzz.data, fuzz.layout, "zero_range", chunks[-1][0] - 5, 600, 0), "skipped"),
+        # the last chunk (the run's newest command) copied ahead of the second: read there, its
+        # original skipped as a repeat; the messages still come out in time order (same metrics)
+        "a chunk copied ahead": (mutate(fuzz.data, fuzz.layout, "duplicate_record", last, second, 0), "repeats the chunk"),
+        # ... and ahead of the first chunk, where no channel is defined yet: its messages are
+        # taken from the original when the walk reaches it
+        "a chunk copied ahead of the channels": (mutate(fuzz.data, fuzz.layout, "duplicate_record", last, first, 0),
+                                                 "read before its channels were defined"),
     }
     for name, (data, note) in cases.items():
         path = damaged(fuzz, "kind.mcap", data)
@@ -93,6 +102,8 @@ def test_every_kind_of_damage_is_caught_and_reported(fuzz):
         assert judge(answer, fuzz.reference, path, fuzz.folder / "kind") == "salvaged", name
         assert note in answer["analyze"][1].splitlines()[0], (name, answer["analyze"][1])
         assert answer["replay"][0] == 0 and note in answer["replay"][1], (name, answer["replay"])
+        if name.startswith("a chunk copied ahead"):  # every column as the intact log's, the newest command last
+            assert (fuzz.folder / "kind" / "series.csv").read_bytes() == fuzz.csv
 
 
 def foreign_log(path, topics, profile="ros2", encoding="cdr"):

@@ -13,7 +13,8 @@ with byte offsets):
 * a chunk whose decompression, size or CRC check fails is skipped and counted;
 * bytes that do not frame as records (a damaged length or opcode, zeroed or foreign bytes)
   are skipped up to the next intact chunk, metadata record, data end or footer;
-* a record whose fields do not fit its length is skipped; a repeated chunk is used once;
+* a record whose fields do not fit its length is skipped; a repeated chunk is used once (a
+  copy read before the channels of its messages were defined gives those from a later copy);
   message records outside the chunks of a chunked file are ignored;
 * a metadata record with a ``crc32`` entry (the recorder's ``pitch_sim`` record) that does
   not match it is not used; the summary (schemas, channels, statistics) is used only when
@@ -21,6 +22,9 @@ with byte offsets):
 * when nothing else was found, the data section's CRC (in its DataEnd record) is checked,
   so damage to bytes that no chunk CRC covers is reported too;
 * bytes after the closing magic are ignored;
+* each channel's messages come out in log-time order, as a sound file holds them (a chunk
+  moved ahead of the others, or a copy of it that is read first, would put them out of order:
+  the newest command, for one, would not be the last);
 * the chunks may decompress to at most ``INFLATE_BUDGET + INFLATE_RATIO`` × the file's size
   in total (each chunk at most ``mcap_records.MAX_CHUNK_BYTES``), so memory stays
   proportional to the file whatever its length fields say.
@@ -28,7 +32,7 @@ with byte offsets):
 
 import struct
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -50,6 +54,26 @@ INFLATE_RATIO = 16
 
 
 @dataclass
+class SeenChunk:
+    """A chunk already read (by its key): where, the channels taken from it, and how many of its
+    messages were on channels not defined when it was read (a later copy may still give them)."""
+
+    offset: int
+    used: set = field(default_factory=set)
+    orphaned: int = 0
+
+
+def in_time_order(columns):
+    """A channel's columns ordered by log time (stable), as the chunks hold them when the file
+    is sound; a chunk repeated or moved ahead puts its messages out of file order."""
+    log_time = columns.get("log_time")
+    if log_time is None or log_time.size < 2 or np.all(log_time[1:] >= log_time[:-1]):
+        return columns
+    order = np.argsort(log_time, kind="stable")
+    return {k: v[order] for k, v in columns.items()}
+
+
+@dataclass
 class ChannelInfo:
     """One channel: topic, schema (type) name, message encoding, channel metadata."""
 
@@ -67,7 +91,7 @@ class Salvage:
     def __init__(self, log):
         self.log = log
         self._decoders = {}
-        self._seen = {}  # chunk key -> offset
+        self._seen = {}  # chunk key -> SeenChunk
         self._loose = []  # top-level Message records (channel, log_time, publish_time, bytes)
         self._orphans = 0  # messages on channels without a channel record
         self._statistics = None
@@ -211,8 +235,9 @@ class Salvage:
     def _chunk(self, chunk, indexes, indexes_complete):
         """Decode one chunk (see module doc)."""
         where = f"chunk at byte {chunk.offset}"
-        if chunk.key() in self._seen:
-            self.log.problems.append(f"{where} repeats the chunk at byte {self._seen[chunk.key()]}; skipped")
+        earlier = self._seen.get(chunk.key())
+        if earlier is not None and not earlier.orphaned:
+            self.log.problems.append(f"{where} repeats the chunk at byte {earlier.offset}; skipped")
             return
         if self._inflated + chunk.size > self._budget:
             self.log.dropped_chunks += 1
@@ -228,7 +253,7 @@ class Salvage:
             listed = sum(o.size for o in indexes.values())
             self.log.problems.append(f"{exc.what}; chunk skipped" + (f" ({listed} messages by its index)" if listed else ""))
             return
-        self._seen[chunk.key()] = chunk.offset
+        seen = self._seen.setdefault(chunk.key(), SeenChunk(chunk.offset))
         checked = rec.indexed(data, indexes) if indexes else None
         if checked is not None:
             by_channel, others = checked
@@ -246,16 +271,30 @@ class Salvage:
             except Malformed as exc:
                 self.log.problems.append(f"{where}: {exc.what}; record skipped")
         buf = np.frombuffer(data, np.uint8)
+        taken = 0
         for channel_id, (offsets, lengths) in by_channel.items():
+            if channel_id in seen.used:
+                continue  # (from the earlier copy)
             if channel_id not in self.log.channels:
-                self._orphans += offsets.size
+                if earlier is None:
+                    self._orphans += offsets.size
+                    seen.orphaned += offsets.size
                 continue
+            if earlier is not None:  # ignored in the earlier copy: its channel was not defined yet
+                self._orphans -= offsets.size
+                seen.orphaned -= offsets.size
+                taken += offsets.size
+            seen.used.add(channel_id)
             series = self.log.series.setdefault(channel_id, Series())
             if self.log.raw:
                 keep_raw(buf, offsets, series)
             else:
                 self._decoder(channel_id).decode(buf, offsets, series, lengths)
-        self.log.chunks += 1
+        if earlier is None:
+            self.log.chunks += 1
+        else:
+            self.log.problems.append(f"{where} repeats the chunk at byte {earlier.offset}, read before its channels "
+                                     f"were defined: {taken} message(s) taken from here, the rest skipped")
 
     def _decoder(self, channel_id):
         dec = self._decoders.get(channel_id)
@@ -318,7 +357,9 @@ class Salvage:
         if orphans:
             self.log.problems.append(f"{orphans} message(s) on channels without a channel record ignored")
         for channel_id, series in self.log.series.items():
-            series.columns = {k: np.concatenate(v) for k, v in series.columns.items()}
+            series.columns = in_time_order({k: np.concatenate(v) for k, v in series.columns.items()})
+            if any(a[0] > b[0] for a, b in zip(series.raw, series.raw[1:])):
+                series.raw.sort(key=lambda m: m[0])  # (stable)
             info = self.log.channels.get(channel_id)
             if series.raw and info is not None and info.schema_name in FIXED_TYPES and not self.log.raw:
                 self._decode_raw(info, series)
