@@ -22,9 +22,8 @@ with byte offsets):
 * when nothing else was found, the data section's CRC (in its DataEnd record) is checked,
   so damage to bytes that no chunk CRC covers is reported too;
 * bytes after the closing magic are ignored;
-* each channel's messages come out in log-time order, as a sound file holds them (a chunk
-  moved ahead of the others, or a copy of it that is read first, would put them out of order:
-  the newest command, for one, would not be the last);
+* each channel's messages come out in log-time order, as a sound file holds them
+  (``series_assembly``: a chunk moved or copied ahead of the others is no reason to reorder them);
 * the chunks may decompress to at most ``INFLATE_BUDGET + INFLATE_RATIO`` × the file's size
   in total (each chunk at most ``mcap_records.MAX_CHUNK_BYTES``), so memory stays
   proportional to the file whatever its length fields say.
@@ -37,15 +36,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import mcap_records as rec
-from .cdr_layouts import (
-    FIXED_TYPES,
-    FixedDecoder,
-    Series,
-    describe,
-    fields_of,
-    keep_raw,
-)
+from .cdr_layouts import FixedDecoder, Series, keep_raw
 from .mcap_records import MAGIC, Malformed
+from .series_assembly import assemble
 
 #: The chunks of a file decompress to at most INFLATE_BUDGET + INFLATE_RATIO × its size
 #: [bytes]; a recorded pd log takes 1.9× (bench/results/fuzz.md), so more is a hostile file.
@@ -61,16 +54,6 @@ class SeenChunk:
     offset: int
     used: set = field(default_factory=set)
     orphaned: int = 0
-
-
-def in_time_order(columns):
-    """A channel's columns ordered by log time (stable), as the chunks hold them when the file
-    is sound; a chunk repeated or moved ahead puts its messages out of file order."""
-    log_time = columns.get("log_time")
-    if log_time is None or log_time.size < 2 or np.all(log_time[1:] >= log_time[:-1]):
-        return columns
-    order = np.argsort(log_time, kind="stable")
-    return {k: v[order] for k, v in columns.items()}
 
 
 @dataclass
@@ -345,69 +328,4 @@ class Salvage:
             at = stop
 
     def _finish(self):
-        if self._loose:
-            if self.log.chunks or self.log.dropped_chunks:
-                self.log.problems.append(f"{len(self._loose)} message record(s) outside the chunks of a chunked "
-                                     "file ignored (damaged records)")
-            else:
-                for channel_id, log_time, publish_time, data in self._loose:
-                    self.log.series.setdefault(channel_id, Series()).raw.append((log_time, publish_time, data))
-        orphans = self._orphans + sum(len(s) for cid, s in self.log.series.items() if cid not in self.log.channels)
-        self.log.series = {cid: s for cid, s in self.log.series.items() if cid in self.log.channels}
-        if orphans:
-            self.log.problems.append(f"{orphans} message(s) on channels without a channel record ignored")
-        for channel_id, series in self.log.series.items():
-            series.columns = in_time_order({k: np.concatenate(v) for k, v in series.columns.items()})
-            if any(a[0] > b[0] for a, b in zip(series.raw, series.raw[1:])):
-                series.raw.sort(key=lambda m: m[0])  # (stable)
-            info = self.log.channels.get(channel_id)
-            if series.raw and info is not None and info.schema_name in FIXED_TYPES and not self.log.raw:
-                self._decode_raw(info, series)
-        missing = {}
-        for channel_id, expected in (self._statistics or {}).items():
-            info, series = self.log.channels.get(channel_id), self.log.series.get(channel_id, Series())
-            got = len(series) + series.undecodable + series.unusable
-            if info is not None and got < expected:
-                missing[info.topic] = expected - got
-        if missing:
-            self.log.problems.append(f"{sum(missing.values())} of the {sum(self._statistics.values())} messages the "
-                                 "summary's statistics list are missing ("
-                                 + ", ".join(f"{k}: {v}" for k, v in sorted(missing.items())) + ")")
-
-    def _decode_raw(self, info, series):
-        """Decode raw messages of a fixed-layout type with the generic decoder, merge, sort."""
-        decode = self.log.generic_decoder(info)
-        extra = {k: [] for k in ("log_time", "publish_time")}
-        for log_time, publish_time, data in series.raw:
-            msg = decode(data) if decode else None
-            if msg is None:
-                series.undecodable += 1
-                continue
-            values = fields_of(info.schema_name, msg)
-            if values is None:
-                series.unusable += 1
-                series.unusable_example = series.unusable_example or describe(info.schema_name, msg)
-                continue
-            extra["log_time"].append(log_time)
-            extra["publish_time"].append(publish_time)
-            for k, v in values.items():
-                extra.setdefault(k, []).append(v)
-        series.fallback = len(extra["log_time"])
-        series.raw = []
-        if series.undecodable:
-            reason = self.log.decoder_failure(info) or "bytes not of its type"
-            self.log.problems.append(f"{info.topic}: {series.undecodable} message(s) could not be decoded ({reason}); "
-                                 "dropped")
-        if series.unusable:
-            self.log.problems.append(f"{info.topic}: {series.unusable} message(s) lack what the topic contract needs "
-                                     f"(e.g. {series.unusable_example}; a pitch state has a joint named "
-                                     f"'pitch' with position, velocity and effort); dropped")
-        if not series.fallback:
-            return
-        cols = series.columns
-        merged = {}
-        for k, v in extra.items():
-            dt = np.int64 if k.endswith("time") else (cols[k].dtype if k in cols else float)
-            merged[k] = np.concatenate([cols.get(k, np.empty(0, dt)), np.asarray(v, dt)])
-        order = np.argsort(merged["log_time"], kind="stable")
-        series.columns = {k: v[order] for k, v in merged.items()}
+        assemble(self.log, self._loose, self._orphans, self._statistics)
