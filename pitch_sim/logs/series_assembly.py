@@ -9,6 +9,9 @@ file without chunks; messages on channels without a channel record, and messages
 summary's statistics list but the file no longer holds, are counted in ``log.problems``.
 """
 
+from itertools import islice
+from operator import gt, itemgetter
+
 import numpy as np
 
 from .cdr_layouts import FIXED_TYPES, Series, describe, fields_of
@@ -40,8 +43,9 @@ def assemble(log, loose, orphans, statistics):
         log.problems.append(f"{orphans} message(s) on channels without a channel record ignored")
     for channel_id, series in log.series.items():
         series.columns = in_time_order({k: np.concatenate(v) for k, v in series.columns.items()})
-        if any(a[0] > b[0] for a, b in zip(series.raw, series.raw[1:])):
-            series.raw.sort(key=lambda m: m[0])  # (stable)
+        times = list(map(itemgetter(0), series.raw))
+        if any(map(gt, times, islice(times, 1, None))):
+            series.raw.sort(key=itemgetter(0))  # (stable)
         info = log.channels.get(channel_id)
         if series.raw and info is not None and info.schema_name in FIXED_TYPES and not log.raw:
             decode_raw(log, info, series)
