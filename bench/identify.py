@@ -63,11 +63,12 @@ def series_csv(folder, seconds):
 
 
 def cpu_of(path, simulate):
+    """CPU seconds of ``pitch-sim identify`` of ``path`` with ``simulate`` as identification's."""
     identification.simulate = simulate
     start = time.process_time()
-    with contextlib.redirect_stdout(io.StringIO()) as out:
+    with contextlib.redirect_stdout(io.StringIO()):
         assert cli(["identify", str(path)]) == 0
-    return time.process_time() - start, out.getvalue()
+    return time.process_time() - start
 
 
 def main():
@@ -89,8 +90,7 @@ def main():
             cpu = {"baseline": [], "product": []}
             for _ in range(args.repeat):
                 for case, simulate in (("baseline", recursion_simulate), ("product", product)):
-                    seconds_cpu, printed = cpu_of(path, simulate)
-                    cpu[case].append(seconds_cpu)
+                    cpu[case].append(cpu_of(path, simulate))
             identification.simulate = product
             moment = np.random.default_rng(2).normal(size=n)
             one = {}

@@ -78,9 +78,9 @@ def test_every_kind_of_damage_is_caught_and_reported(fuzz):
     failure, a huge length is skipped past, a repeated chunk is used once (also when the copy
     comes first), garbage after the footer is ignored — each with its note, and the rest of the
     log is used."""
-    chunks = [(pos, length) for pos, opcode, length in fuzz.layout if opcode == 0x06]
-    index = next(i for i, (pos, opcode, _) in enumerate(fuzz.layout) if opcode == 0x06 and pos == chunks[1][0])
-    first, second, last = (next(i for i, (pos, _, _) in enumerate(fuzz.layout) if pos == chunks[k][0]) for k in (0, 1, -1))
+    at = [i for i, (_, opcode, _) in enumerate(fuzz.layout) if opcode == 0x06]  # the chunks' record indexes
+    chunks = [fuzz.layout[i][::2] for i in at]  # (pos, length)
+    first, index, last = at[0], at[1], at[-1]
     cases = {
         "bit flip in a chunk": (mutate(fuzz.data, fuzz.layout, "bit_flip", chunks[1][0] + 200, 0, 3),
                                 "chunk skipped"),
@@ -90,7 +90,7 @@ def test_every_kind_of_damage_is_caught_and_reported(fuzz):
         "zeroed range": (mutate(fuzz.data, fuzz.layout, "zero_range", chunks[-1][0] - 5, 600, 0), "skipped"),
         # the last chunk (the run's newest command) copied ahead of the second: read there, its
         # original skipped as a repeat; the messages still come out in time order (same metrics)
-        "a chunk copied ahead": (mutate(fuzz.data, fuzz.layout, "duplicate_record", last, second, 0), "repeats the chunk"),
+        "a chunk copied ahead": (mutate(fuzz.data, fuzz.layout, "duplicate_record", last, index, 0), "repeats the chunk"),
         # ... and ahead of the first chunk, where no channel is defined yet: its messages are
         # taken from the original when the walk reaches it
         "a chunk copied ahead of the channels": (mutate(fuzz.data, fuzz.layout, "duplicate_record", last, first, 0),

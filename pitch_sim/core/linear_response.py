@@ -5,14 +5,15 @@ does, evaluated in blocks of ``BLOCK`` samples: inside a block, x_{jB+i+1} = Φ^
 Σ_{m≤i} Φ^{i−m} Γ u_{jB+m} (one matrix product over all blocks, with the block's Toeplitz matrix
 of Φ^l Γ), and only the block starts s_{j+1} = Φ^B s_j + (forced part at the block's end) run
 in sequence. The sums are the recursion's, in another order: the results agree with it to
-rounding (≤ 1e-13 relative over 10⁴ samples in test/test_linear_response.py), 4–5× faster for a
-2-state system on this machine (identification simulates the fitted model some 40 times per fit).
+rounding (≤ 1e-13 relative over 10⁴ samples in test/test_linear_response.py), and one simulation
+of 6,001 / 60,001 / 600,001 samples takes 0.39× / 0.13× / 0.12× the time of the recursion in
+Python (``bench/identify.py``; identification simulates the fitted model some 40 times per fit).
 """
 
 import numpy as np
 
-#: Samples per block: the matrix product grows with it, the sequential part shrinks (64: the
-#: fastest here for 10⁴–10⁶ samples of a 2-state system).
+#: Samples per block: the matrix product grows with it, the sequential part shrinks (64: a
+#: compromise between series of 10⁴ and 10⁶ samples; ``block`` is any size, the states the same).
 BLOCK = 64
 
 

@@ -58,8 +58,9 @@ from .wire import StateWriter, clock_bytes
 #: and a state sent before it would only be repaired at the next DDS heartbeat (3 s).
 START_SETTLE = 0.3
 #: Period [s] of the start-condition check while waiting to start: each check is an executor
-#: turn (≈ 0.5 ms of Python here), so a plant waiting for its controller costs 1–2 % of a core
-#: at 50 ms (6 % at 10 ms), and starts at most one period after the condition settled.
+#: turn, so a plant waiting for its controller cost 2.1 % of a core at 50 ms and 6.4 % at 10 ms
+#: here (its CPU in /proc/PID/stat over 10 s), and it starts at most one period after the
+#: condition settled.
 START_POLL = 0.05
 #: Period [s] of the graph checks; diagnostics go out every DIAGNOSTICS_EVERY of them (1 Hz).
 HOUSEKEEPING = 0.25
