@@ -59,3 +59,42 @@ def test_noisy_run_equals_the_engine_and_logs_truth_and_measurement(layout, tmp_
     np.testing.assert_array_equal(series["theta"], offline.theta)
     np.testing.assert_array_equal(series["q_measured"], offline.q_measured)
     np.testing.assert_array_equal(series["command"][:6000], offline.command[:6000])
+
+
+def test_a_plant_started_with_an_ideal_sensor_refuses_turning_it_on_live(processes, ros):
+    """A real plant process on pd.yaml publishes no pitch/truth, so ``ros2 param set /plant
+    sensor.q_noise 0.05`` would make pitch/state a measurement that the recorder and analyze take
+    for the truth: it is refused in the plant's one format and nothing changes. A plant started
+    with the sensor on changes its live noises (to 0 and back) and keeps publishing the truth."""
+    from test_nodes import PD, Probe, _step_once
+
+    probe = Probe(ros, name="test_controller", command=True)
+    try:
+        plant = processes.node("plant", params_file=PD, params={"duration": 0.0, "input.type": "none",
+                                                                "command_timeout": 60.0})
+        assert probe.spin_until(lambda: len(probe.states) >= 1), plant.log_path.read_text()
+        result = probe.set_parameter("sensor.q_noise", 0.05)
+        assert not result.successful
+        assert result.reason == ("sensor.q_noise=0.05 is invalid: the plant started with an ideal sensor and publishes "
+                                 "no pitch/truth; set sensor.* at start-up (e.g. --ros-args -p sensor.q_noise:=0.05)")
+        assert probe.get_parameter("sensor.q_noise") == 0.0
+        assert probe.node.count_publishers("/pitch/truth") == 0
+        assert probe.set_parameter("sensor.q_noise", 0.0).successful  # staying ideal is no change
+        _step_once(probe, 0.0)  # the plant steps on
+        processes.stop(plant)
+        assert "Traceback" not in plant.log_path.read_text()
+
+        probe.states.clear()
+        noisy = processes.node("plant", params_file=PD, name="noisy_plant",
+                               params={"duration": 0.0, "input.type": "none", "command_timeout": 60.0,
+                                       "sensor.q_noise": 0.01})
+        assert probe.spin_until(lambda: len(probe.states) >= 1 and probe.node.count_publishers("/pitch/truth") == 1), \
+            noisy.log_path.read_text()
+        for value in (0.05, 0.0, 0.02):  # live: stronger, off (the truth still published), on again
+            result = probe.set_parameter("sensor.q_noise", value)
+            assert result.successful, result.reason
+            assert probe.get_parameter("sensor.q_noise") == value
+            _step_once(probe, 0.0)
+        assert probe.node.count_publishers("/pitch/truth") == 1
+    finally:
+        probe.close()

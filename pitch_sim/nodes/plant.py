@@ -15,7 +15,10 @@ This node declares the parameters, owns the publishers, subscription and service
 for the loop to be wired (start gate) and watches the graph (several command publishers,
 ``allowed_controllers``). State n carries effort = u_{n−1} (0 for n = 0), the applied moment.
 With the sensor model on (``core.sensor``) ``pitch/state`` is the measurement and the true
-state goes out on ``pitch/truth`` with the same stamp, published first. Stepping starts
+state goes out on ``pitch/truth`` with the same stamp, published first. Whether ``pitch/truth``
+exists is decided at start-up: a plant started with an ideal sensor refuses a live change that
+would turn the sensor on (``sim.plant.ideal_sensor_kept``); one started with it on keeps
+publishing the truth, also while its live noises are set to 0. Stepping starts
 once ``command_publishers`` publishers on the inputs and ``state_subscribers``
 subscribers on ``pitch/state`` (or ``pitch/sample``) are matched and stayed so for ``start_settle`` s, or after
 ``start_timeout``. With ``control_period`` m > 1 the state of every control instant is also
@@ -42,7 +45,7 @@ from ..base.validation import ParameterError
 from ..core.closed_loop import instability
 from ..sim.command_gate import CommandGate
 from ..sim.command_mux import CommandMux
-from ..sim.plant import PlantSimulation
+from ..sim.plant import PlantSimulation, ideal_sensor_kept
 from . import topics
 from .command_inputs import CommandInputs
 from .display_copy import DisplayCopy
@@ -129,6 +132,8 @@ class Plant(Node):
             self.sim = PlantSimulation(values)
             self.mux = CommandMux(values["command_inputs"], values["command_timeout"], values["qos_depth"])
             return
+        if self.truth_pub is None:  # no pitch/truth: the sensor stays ideal (sensor.* at start-up)
+            ideal_sensor_kept(values, changed)
         controller = self.controller.values if self.controller is not None else None
         if controller is not None and changed & {"inertia", "damping", "stiffness", "dt"}:
             why = instability(values, controller, self.sim.control_period)

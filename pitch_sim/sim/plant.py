@@ -13,6 +13,8 @@ input(t_n) + air_n and ``measured`` is what the sensor publishes for the current
 ((θ_n, q_n) itself when the sensor is ideal); ``last_moment`` is the applied u_{n−1}. The models'
 sequences count steps from the run's start (a reset starts them again); a live change of dt,
 or one that switches a model on or off, starts that model afresh at the current step.
+``ideal_sensor_kept`` is the plant node's rule for the sensor: one that was ideal at start-up
+stays ideal (the node then publishes no ``pitch/truth`` beside the measurement).
 """
 
 import numpy as np
@@ -22,11 +24,25 @@ from ..core import flight
 from ..core.integrator import Stepper, check_dt
 from ..core.model import PitchPlant
 from ..core.scenario import input_from_params
+from ..core.sensor import Sensor
 
 PHYSICS = ("inertia", "damping", "stiffness", "allow_unstable", "dt")
 
 #: Steps of input(t) evaluated at once on the time grid.
 INPUT_BLOCK = 4096
+
+
+def ideal_sensor_kept(values, changed):
+    """Raise ParameterError when the change ``changed`` (names) of ``values`` turns the sensor
+    model on: for a plant that started with an ideal sensor, whose node publishes no
+    ``pitch/truth``, so its pitch/state would silently become a measurement that the recorder,
+    ``analyze`` and the metrics would take for the true state."""
+    if not Sensor.wanted(values):
+        return
+    name = next((n for n in sorted(changed) if n.startswith("sensor.") and values[n] != 0),
+                next(n for n in sorted(values) if n.startswith("sensor.") and values[n] != 0))
+    raise ParameterError(name, values[name], "the plant started with an ideal sensor and publishes no pitch/truth; "
+                         f"set sensor.* at start-up (e.g. --ros-args -p {name}:={values[name]!r})")
 
 
 def _parts(models):
