@@ -98,3 +98,73 @@ def test_a_plant_started_with_an_ideal_sensor_refuses_turning_it_on_live(process
         assert probe.node.count_publishers("/pitch/truth") == 1
     finally:
         probe.close()
+
+
+def without_truth(log, path):
+    """A copy of ``log`` without its /pitch/truth channel (as a recorder told to leave it out writes
+    it), every other message and metadata record kept: written with the mcap library."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    with open(log, "rb") as src, open(path, "wb") as dst:
+        reader = make_reader(src)
+        header = reader.get_header()
+        writer = Writer(dst, compression=CompressionType.ZSTD)
+        writer.start(profile=header.profile, library="test")
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, record.metadata)
+        schemas, channels = {}, {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.topic == "/pitch/truth":
+                continue
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(channel.topic, channel.message_encoding,
+                                                               schemas[schema.id], channel.metadata)
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time,
+                               message.sequence)
+        writer.finish()
+    return path
+
+
+def test_a_log_of_measurements_only_says_analyze_and_identify_judge_the_measurement(tmp_path, tmp_path_factory):
+    """pd_noisy recorded without /pitch/truth: analyze reads the measured state (as before) and says in
+    one line that it judges the measurement, why that biases the metrics; identify fits the
+    measurement and says the sensor's bias, walk and delay bias the estimate beyond its intervals."""
+    log = without_truth(recorded_run(tmp_path_factory, "pd_noisy").log, tmp_path / "measured.mcap")
+    offline = simulate_scenario(Scenario.from_yaml(config_path("pd_noisy")))
+    analyzed = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "analyze", str(log), "--out", str(tmp_path / "a"),
+                               "--no-plots"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert analyzed.returncode == 0, analyzed.stderr
+    notes = [line.strip() for line in analyzed.stdout.splitlines() if "the measured state" in line]
+    assert notes == [
+        "θ, q from /pitch/state, the measured state: the log has no /pitch/truth though the scenario's sensor model "
+        "is on (sensor.delay_steps=2, sensor.q_bias=0.0087, sensor.q_bias_walk=3.8785e-05, sensor.q_noise=0.0107, "
+        "sensor.quantization=0.00107, sensor.theta_noise=0.002), so the metrics judge the measurement, not the "
+        "truth: the noise and rounding on θ lift the peak and the overshoot and can hold θ outside the settling "
+        "band; the sensor's delay shifts every time by 0.002 s (2 steps)"], analyzed.stdout
+    series = np.genfromtxt(tmp_path / "a" / "series.csv", delimiter=",", names=True)
+    np.testing.assert_array_equal(series["theta"], offline.theta_measured)  # what it judged: the measurement
+    identified = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "identify", str(log)], capture_output=True,
+                                text=True, timeout=120, cwd=tmp_path)
+    assert identified.returncode == 0, identified.stderr
+    assert ("  fitted on the measured state (the log has no pitch/truth; the scenario's sensor model is on: "
+            "sensor.delay_steps=2, sensor.q_bias=0.0087, sensor.q_bias_walk=3.8785e-05, sensor.q_noise=0.0107, "
+            "sensor.quantization=0.00107, sensor.theta_noise=0.002): white noise in θ and q does not bias this "
+            "output-error fit (the recorded moment is exact); sensor.q_bias, sensor.q_bias_walk, "
+            "sensor.delay_steps are not in its model and bias the estimate: the intervals below do not include "
+            "that bias (record pitch/truth for an unbiased fit)") in identified.stdout.splitlines(), identified.stdout
+    whole = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "analyze", str(recorded_run(tmp_path_factory,
+                            "pd_noisy").log), "--out", str(tmp_path / "b"), "--no-plots"], capture_output=True,
+                           text=True, timeout=120, cwd=tmp_path)
+    assert whole.returncode == 0 and "the measured state:" not in whole.stdout, whole.stdout  # the truth: no such note
+
+
+def test_the_measured_fit_note_names_what_biases_the_estimate():
+    from pitch_sim.analysis.recorded_series import measured_fit_note
+
+    white = measured_fit_note({"sensor.q_noise": 0.01})
+    assert white.endswith("white noise in θ and q does not bias this output-error fit (the recorded moment is "
+                          "exact); the intervals below include it")
+    assert "sensor.q_bias is not in its model and biases the estimate" in measured_fit_note({"sensor.q_bias": 0.01})

@@ -6,7 +6,10 @@ Series of a run, rebuilt from the loop's ``pitch/state`` (``analysis.state_serie
 run of the log, re-sent copies counted once, stamps that go backwards and values that are not
 finite or beyond ±1e100 refused), or from ``pitch/truth`` when the plant published the true
 state beside a measured one (the sensor model is on): then θ, q are the truth and
-``theta_measured``/``q_measured`` what the controller saw.
+``theta_measured``/``q_measured`` what the controller saw. A log without ``pitch/truth`` whose
+scenario has the sensor model on (recorded without that topic) gives the measured state as θ, q:
+``Run.measured_sensor`` holds the sensor's parameters and a note says what that does to the
+metrics (``measured_only_note``).
 
 * t_n [s] from header.stamp (simulation time), θ_n = position [rad], q_n = velocity [rad/s].
 * moment[n] [N·m] = the moment applied over [t_n, t_{n+1}) = effort of state n+1 (the plant
@@ -42,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from ..base.outputs import replaced
+from ..base.validation import shown
 from ..logs import loops as loop_topics
 from ..logs.reader import FLOAT64, LogError, read_log
 from ..sim.trajectory import command_per_state
@@ -76,6 +80,7 @@ class Run:
     theta_measured: np.ndarray | None = None  # what the controller saw (pitch/state) when pitch/truth is logged
     q_measured: np.ndarray | None = None
     command: np.ndarray | None = None  # pitch/moment per state, as sent (with the flight-like models on)
+    measured_sensor: dict | None = None  # θ, q are a measurement: the scenario's sensor parameters, no pitch/truth
 
     def trajectory(self):
         """The series as an engine Trajectory."""
@@ -155,6 +160,11 @@ def _run(log, loop, scenario, t_step, name):
     if scenario is None:
         scenario, source, more = scenario_of(log, loop, int(states.publish_time[0]))
         notes += more
+    measured_sensor = None
+    if not truth and scenario is not None:
+        measured_sensor = {k: v for k, v in sorted(scenario.flight.items()) if k.startswith("sensor.")} or None
+        if measured_sensor:
+            notes.append(measured_only_note(loop, measured_sensor, scenario.dt))
     t = stamp / 1e9
     if scenario is not None:
         n = np.rint(stamp / (scenario.dt * 1e9)).astype(np.int64)
@@ -224,7 +234,26 @@ def _run(log, loop, scenario, t_step, name):
                float(step), reference, log.complete, "; ".join(problems) or None, log.message_count(), counts,
                problems=problems, recording=recorder_accounting(log), notes=notes, namespace=loop.namespace,
                scenario_source=source, theta_measured=measured_theta, q_measured=measured_q,
-               command=command)
+               command=command, measured_sensor=measured_sensor)
+
+
+def measured_only_note(loop, sensor, dt):
+    """One line: θ, q of this run are the measured state (the log has no pitch/truth though the
+    scenario's sensor model is on, ``sensor`` {name: value}), and what that does to the metrics,
+    which are judged on θ."""
+    on = ", ".join(f"{name}={shown(value)}" for name, value in sensor.items())
+    effects = []
+    if sensor.get("sensor.theta_noise", 0) or sensor.get("sensor.quantization", 0):
+        effects.append("the noise and rounding on θ lift the peak and the overshoot and can hold θ outside the "
+                       "settling band")
+    delay = int(sensor.get("sensor.delay_steps", 0))
+    if delay:
+        effects.append(f"the sensor's delay shifts every time by {delay * dt:g} s ({delay} steps)")
+    if not effects:
+        effects.append("θ itself is measured without error (the model acts on q only), so the step metrics are "
+                       "the truth's; q is the gyro's")
+    return (f"θ, q from {loop.state}, the measured state: the log has no {loop.truth} though the scenario's sensor "
+            f"model is on ({on}), so the metrics judge the measurement, not the truth: {'; '.join(effects)}")
 
 
 def measurement_note(theta, q, theta_measured, q_measured, scenario=None):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..base.validation import LogError
+from ..base.validation import LogError, shown
 from ..logs.reader import is_mcap, regular_file
 from .identification import Series
 
@@ -78,8 +78,34 @@ def read_mcap(path, namespace=None):
     if run.theta_measured is not None:  # errors in the regressors would bias a least-squares fit
         notes.append("fitted on the true state (pitch/truth) and the applied moment the log holds: the sensor's "
                      "noise, bias and delay on pitch/state do not bias the estimate")
+    elif run.measured_sensor:
+        notes.append(measured_fit_note(run.measured_sensor))
     return Series(np.asarray(run.t, float), np.asarray(run.theta, float), np.asarray(run.q, float),
                   np.asarray(run.moment, float), str(path), "; ".join(notes) or None)
+
+
+def measured_fit_note(sensor):
+    """One line for a fit on the measured state of a log without pitch/truth whose scenario has the
+    sensor model on (``sensor`` {name: value}): what biases the estimate and what the intervals hold.
+    The fit simulates the model with the recorded (applied, exact) moment against the data, so
+    white noise on θ and q is in the outputs only and does not bias it; a bias, its walk and a
+    delay are not in its model (q̃ − q is not zero-mean, θ̃ lags θ) and bias it by an amount the
+    intervals, which assume white residuals, do not include."""
+    on = ", ".join(f"{name}={shown(value)}" for name, value in sensor.items())
+    white = [n for n in ("sensor.theta_noise", "sensor.q_noise") if sensor.get(n, 0)]
+    biasing = [n for n in ("sensor.q_bias", "sensor.q_bias_walk", "sensor.delay_steps") if sensor.get(n, 0)]
+    head = f"fitted on the measured state (the log has no pitch/truth; the scenario's sensor model is on: {on}): "
+    if white:
+        head += "white noise in θ and q does not bias this output-error fit (the recorded moment is exact); "
+    if biasing:
+        one = len(biasing) == 1
+        return head + (f"{', '.join(biasing)} {'is' if one else 'are'} not in its model and "
+                       f"{'biases' if one else 'bias'} the estimate: the intervals below do not include that bias "
+                       "(record pitch/truth for an unbiased fit)")
+    if sensor.get("sensor.quantization", 0):
+        return head + ("the quantization is counted as white noise, true only while θ and q cross many of its "
+                       "steps between samples: the intervals below do not include a bias beyond that")
+    return head + "the intervals below include it"
 
 
 def read_series(path, namespace=None):
