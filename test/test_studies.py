@@ -245,3 +245,28 @@ def test_via_ros_metrics_equal_offline(tmp_path):
     assert row["max_theta_difference"] == 0.0 and row["max_q_difference"] == 0.0
     assert row["max_metric_difference"] <= via_ros.TOLERANCE and row["equal"]
     assert row["metrics_ros"]["overshoot"] == row["metrics_offline"]["overshoot"]
+
+
+def test_noise_reading_follows_its_own_table(study):
+    """Every statement of the noise study's reading is the grid's: the RMS command falls with Kd at
+    Kp = 8 and 16, grows at Kp = 1, is least inside at Kp = 2 and 4 (the Kd·σ_q gust-rate term
+    against the damped Kp·σ_θ one; the sensor's noise a few percent of it), and no cell is
+    called unstable when every one is stable (the earlier text said the opposite of both)."""
+    from pitch_sim.studies.noise import grid_reading
+
+    result = study[1]["noise"]
+    m, text = result.metrics, result.reading[1]
+    command = np.array(m["command_rms"])
+    assert np.all(np.isfinite(command)) and np.all(np.array(m["loop_spectral_radius"]) < 1)
+    for j, kp in enumerate(m["kp"]):
+        steps = np.diff(command[:, j])
+        kind = "grows with Kd" if np.all(steps > 0) else "falls with Kd" if np.all(steps < 0) else "falls, then grows"
+        assert f"Kp = {kp:g} (" in text.split(kind, 1)[1].split(";")[0], (kp, kind, text)
+    assert "falls with Kd at Kp = 8 (0.454 → 0.268 N·m) and Kp = 16" in text
+    assert "Every cell of the grid is stable" in text and "unstable" not in text.lower()
+    assert "grows with Kd at Kp = 1 (" in text and np.max(m["command_sensor_share"]) < 0.1
+    unstable = np.array(m["command_rms"])
+    unstable[0, -1] = np.nan
+    assert grid_reading(m["kp"], m["kd"], np.array(m["theta_rms"]), np.array(m["q_rms"]), unstable,
+                        np.array(m["command_sensor_share"]), np.array(m["loop_spectral_radius"])).endswith(
+        "Unstable with the delays and lag on (n/a in the table): (Kp = 16, Kd = 0.25).")

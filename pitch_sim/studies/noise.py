@@ -3,7 +3,12 @@ delays, a servo lag and turbulence (the numbers of config/pd_noisy.yaml).
 
 Theory (``core.delayed_loop``): the stationary standard deviations from the discrete Lyapunov
 equation of the augmented loop, over a Kp × Kd grid (n/a where the loop is unstable). The
-trade-off a user tunes: Kd damps the gusts, and multiplies gyro noise into the servo.
+trade-off a user tunes: Kd multiplies the measured rate into the command — the gyro noise on it,
+and the rate the gusts drive — and damps the loop, which shrinks the gust response most where Kp
+leaves it lightly damped; which wins depends on the mix of noise and gusts. The report's reading
+of the grid (``grid_reading``) is derived from the computed numbers: the trend of each column,
+the share of the command's variance that the sensor's noise causes, the loop's own spectral
+radius (without the gust filter, a disturbance whose pole e^(−VΔt/L_w) no gain moves).
 Measurement: a Monte Carlo of independent simulations (seeds s … s + members − 1 of the
 scenario's seed s) through the plant's own step at the study's gains, for the gyro noise alone
 and for every noise of pd_noisy (quantization counted as white noise δ²/12, the gyro bias and its
@@ -72,6 +77,75 @@ def compare(scenario, members):
     return out
 
 
+def _trend(values, kd, unit):
+    """(kind, detail) of how one column (Kp fixed) of RMS values changes along Kd: kind 'grows
+    with Kd', 'falls with Kd', 'falls, then grows' or 'changes both ways'."""
+    v = np.asarray(values, float)
+    low = int(np.argmin(v))
+    steps = np.diff(v)
+    if np.all(steps > 0):
+        return "grows with Kd", f"{v[0]:.3g} → {v[-1]:.3g} {unit}"
+    if np.all(steps < 0):
+        return "falls with Kd", f"{v[0]:.3g} → {v[-1]:.3g} {unit}"
+    kind = "falls, then grows" if np.all(steps[:low] < 0) and np.all(steps[low:] > 0) else "changes both ways"
+    return kind, f"least {v[low]:.3g} {unit} at Kd = {kd[low]:g}"
+
+
+def _falls(values, axis):
+    """True when every column (axis 0: along Kd) or row (axis 1: along Kp) of ``values`` falls."""
+    steps = np.diff(values, axis=axis)
+    return bool(np.all(steps[np.isfinite(steps)] < 0))
+
+
+def grid_reading(kp, kd, theta_map, q_map, moment_map, sensor_share, loop_rho):
+    """The reading of the Kp × Kd grid, every statement derived from its numbers: maps [Kd, Kp] of
+    the stationary RMS θ [rad], q [rad/s] and command [N·m], the share of the command's variance
+    the sensor's noise causes (gyro and θ noise, quantization) and the loop's spectral radius
+    without the gust filter; NaN where unstable. θ and q are uncorrelated in the stationary state,
+    so the command's variance is about Kp²σ_θ² + Kd²σ_q² plus the noise's."""
+    kp, kd = list(kp), list(kd)
+    stable = np.isfinite(moment_map)
+    parts = ["The RMS θ error falls as Kd grows in every column and as Kp grows in every row."
+             if _falls(theta_map, 0) and _falls(theta_map, 1) else
+             "The RMS θ error does not fall with both gains everywhere (table)."]
+    groups = {}
+    for j, gain in enumerate(kp):
+        if np.all(stable[:, j]):
+            kind, detail = _trend(moment_map[:, j], kd, "N·m")
+            groups.setdefault(kind, []).append(f"Kp = {gain:g} ({detail})")
+    if groups:
+        parts.append("Along a column (Kp fixed) the RMS command " + "; ".join(
+            f"{kind} at {' and '.join(items)}" for kind, items in groups.items()) + ".")
+    j = len(kp) // 2
+    if np.all(stable[:, j]):
+        th, rate = kp[j] * theta_map[:, j], np.asarray(kd) * q_map[:, j]
+        lowers = ("lowers both σ_θ and σ_q, so Kp·σ_θ falls with Kd" if _falls(theta_map, 0) and _falls(q_map, 0)
+                  else "lowers σ_θ, so Kp·σ_θ falls with Kd" if _falls(theta_map, 0) else "changes σ_θ and σ_q")
+        parts.append(
+            f"Why: more Kd damps the loop and {lowers}, while Kd·σ_q, "
+            f"the gain times the rate the gusts drive, {'grows' if rate[-1] > rate[0] else 'falls'} (at Kp = "
+            f"{kp[j]:g}: Kp·σ_θ {th[0]:.3g} → {th[-1]:.3g} N·m, Kd·σ_q {rate[0]:.3g} → {rate[-1]:.3g} N·m); with θ "
+            "and q uncorrelated the command's variance is about their sum, so the command falls with Kd where "
+            "Kp·σ_θ dominates (a high Kp, lightly damped) and grows where Kd·σ_q does (a low Kp, a high Kd).")
+    share = sensor_share[stable]
+    if share.size:
+        parts.append(
+            f"Kd also multiplies the gyro noise into the command, but with pd_noisy's numbers the sensor's noise "
+            f"causes only {100 * share.min():.2g}–{100 * share.max():.2g} % of the command's variance over the "
+            "grid (the gusts the rest); a stronger gyro noise or calmer air adds Kd²·σ_noise² and tilts the grid "
+            "towards growth with Kd.")
+    if np.all(stable):
+        worst = np.unravel_index(int(np.nanargmax(loop_rho)), loop_rho.shape)
+        parts.append(
+            f"Every cell of the grid is stable with the delays and lag on: the loop's spectral radius (without the "
+            f"gust filter, whose pole e^(−VΔt/L_w) no gain moves) is at most {loop_rho[worst]:.5f}, at Kp = "
+            f"{kp[worst[1]]:g}, Kd = {kd[worst[0]]:g}.")
+    else:
+        cells = ", ".join(f"(Kp = {kp[c]:g}, Kd = {kd[r]:g})" for r, c in zip(*np.nonzero(~stable)))
+        parts.append(f"Unstable with the delays and lag on (n/a in the table): {cells}.")
+    return " ".join(parts)
+
+
 def run(out_dir, quick=False, progress=None):
     import matplotlib.pyplot as plt
 
@@ -79,12 +153,19 @@ def run(out_dir, quick=False, progress=None):
     loop = FlightLoop.of_scenario(base)
     theta_map = np.full((len(KD), len(KP)), np.nan)
     moment_map = np.full((len(KD), len(KP)), np.nan)
+    q_map = np.full((len(KD), len(KP)), np.nan)
+    sensor_share = np.full((len(KD), len(KP)), np.nan)
+    loop_rho = np.full((len(KD), len(KP)), np.nan)
     for i, kd in enumerate(KD):
         for j, kp in enumerate(KP):
             gains = replace(loop, kp=kp, kd=kd)
+            loop_rho[i, j] = replace(gains, gust_intensity=0.0).spectral_radius()
             if gains.stable():
                 var = gains.stationary_covariance()
                 theta_map[i, j], moment_map[i, j] = np.sqrt(var["theta"]), np.sqrt(var["command"])
+                q_map[i, j] = np.sqrt(var["q"])
+                sensor = replace(gains, gust_intensity=0.0, moment_noise=0.0).stationary_covariance()
+                sensor_share[i, j] = sensor["command"] / var["command"]
     members, seconds = MONTE_CARLO[quick]
     duration = SKIP + seconds
     checks = {"gyro noise only": compare(noisy_scenario(duration, only=("seed", "sensor.q_noise")), members),
@@ -126,10 +207,10 @@ def run(out_dir, quick=False, progress=None):
     worst = max(abs(r[-1]) for r in rows)
     reading = [f"At the study's gains the predicted standard deviations agree with the simulations within "
                f"{worst:.1f} standard errors.",
-               "Raising Kd damps the turbulence's θ error but feeds the gyro noise into the moment: along a row the "
-               "RMS command grows with Kd; the loop becomes unstable at high gains with the delays and lag on."]
+               grid_reading(KP, KD, theta_map, q_map, moment_map, sensor_share, loop_rho)]
     return StudyResult(NAME, TITLE, reading, [figure], [grid, table],
                        {"checks": cases, "theta_rms": theta_map.tolist(), "command_rms": moment_map.tolist(),
+                        "q_rms": q_map.tolist(), "command_sensor_share": sensor_share.tolist(), "loop_spectral_radius": loop_rho.tolist(),
                         "kp": list(KP), "kd": list(KD)},
                        {"scenario": "pd_noisy (no step, no bias)", "members": members, "seconds each": seconds,
                         "skip": SKIP})
