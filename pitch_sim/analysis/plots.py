@@ -3,6 +3,8 @@
 Uses matplotlib's non-interactive Agg backend; every axis is labelled with its unit.
 """
 
+import math
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -14,16 +16,7 @@ def response_figure(t, theta, q, moment, metrics=None, t_step=0.0, title="", set
     fig, (ax_th, ax_q, ax_u) = plt.subplots(3, 1, sharex=True, figsize=(8, 7.5))
     ax_th.plot(t, theta, lw=1.4, label="θ")
     if metrics:
-        yf = metrics["y_final"]
-        # no step: the band is relative to the largest deviation (evaluation.judge)
-        dy = abs(metrics["step_size"]) if metrics.get("step", True) else abs(metrics["peak"] - yf)
-        source = metrics.get("final_value_source", "given").replace("_", " ")
-        ax_th.axhline(yf, color="k", lw=0.8, ls="--", label=f"θ_final ({source})")
-        ax_th.axhspan(yf - settling_band * dy, yf + settling_band * dy, color="tab:green", alpha=0.15,
-                      label=f"±{settling_band:.0%} band")
-        ax_th.plot(t_step + metrics["peak_time"], metrics["peak"], "rv", label="peak")
-        if metrics.get("settling_time") is not None:
-            ax_th.axvline(t_step + metrics["settling_time"], color="tab:green", lw=0.8, label="settled")
+        _mark_metrics(ax_th, metrics, t_step, settling_band)
     ax_th.set_ylabel("θ [rad]")
     ax_th.legend(loc="best", fontsize=8)
     ax_q.plot(t, q, color="tab:orange", lw=1.2)
@@ -39,11 +32,41 @@ def response_figure(t, theta, q, moment, metrics=None, t_step=0.0, title="", set
     return fig
 
 
+def _finite(value):
+    """True for a finite number (metrics that do not apply are None)."""
+    return value is not None and math.isfinite(value)
+
+
+def _mark_metrics(ax, metrics, t_step, settling_band):
+    """θ_final, the settling band, the peak and the settling instant on ``ax``, each only where
+    it applies: a response without a post-step window (``not_applicable``: the data end before
+    the step, begin after it, or hold fewer than 3 samples after it) has no band, peak or
+    settling; a θ_final that is not a finite number is not drawn."""
+    yf = metrics.get("y_final")
+    if not _finite(yf):
+        return
+    source = (metrics.get("final_value_source") or "given").replace("_", " ")
+    ax.axhline(yf, color="k", lw=0.8, ls="--", label=f"θ_final ({source})")
+    peak, peak_time = metrics.get("peak"), metrics.get("peak_time")
+    if not (_finite(peak) and _finite(peak_time)):
+        return
+    # no step: the band is relative to the largest deviation (evaluation.judge)
+    dy = abs(metrics["step_size"]) if metrics.get("step", True) else abs(peak - yf)
+    if _finite(dy):
+        ax.axhspan(yf - settling_band * dy, yf + settling_band * dy, color="tab:green", alpha=0.15,
+                   label=f"±{settling_band:.0%} band")
+    ax.plot(t_step + peak_time, peak, "rv", label="peak")
+    if _finite(metrics.get("settling_time")):
+        ax.axvline(t_step + metrics["settling_time"], color="tab:green", lw=0.8, label="settled")
+
+
 def phase_figure(curves, title="Phase portrait"):
     """θ–q portrait of ``curves`` {label: (θ, q)}, start (○) and end (×) marked."""
     fig, ax = plt.subplots(figsize=(6.5, 5.5))
     for label, (theta, q) in curves.items():
         line, = ax.plot(theta, q, lw=1.2, label=label)
+        if not len(theta):
+            continue  # (no samples: nothing to mark)
         ax.plot(theta[0], q[0], "o", color=line.get_color(), mfc="none")
         ax.plot(theta[-1], q[-1], "x", color=line.get_color())
     ax.set_xlabel("θ [rad]")
