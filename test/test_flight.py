@@ -191,6 +191,45 @@ def test_delay_margin_of_the_study_loop_and_simulations_on_both_sides():
         FlightLoop(actuator_delay=400).delay_margin()
 
 
+def _exact_cascade(delay, tau=0.02, dt=1e-3, kp=4.0, kd=1.0):
+    """The study's PD loop with the servo lag τ as the exact zero-order-hold discretisation of the
+    continuous cascade θ, q, servo output (matrix exponential), the command delayed ``delay``
+    steps: (its spectral radius, its sampled response c → θ as a function of z)."""
+    import scipy.linalg
+
+    a = np.array([[0.0, 1.0, 0.0], [-2.0, -0.5, 1.0], [0.0, 0.0, -1.0 / tau]])
+    m = np.zeros((4, 4))
+    m[:3, :3], m[2, 3] = a, 1.0 / tau
+    e = scipy.linalg.expm(m * dt)
+    ad, bd = e[:3, :3], e[:3, 3]
+    big = np.zeros((3 + delay, 3 + delay))
+    big[:3, :3], big[:3, 2 + delay] = ad, bd
+    big[3, :2] = (-kp, -kd)
+    for j in range(1, delay):
+        big[3 + j, 2 + j] = 1.0
+    response = lambda z: np.linalg.solve(z * np.eye(3) - ad, bd)[0]  # noqa: E731
+    return float(np.max(np.abs(np.linalg.eigvals(big)))), response
+
+
+def test_the_lag_convention_against_the_exact_cascade():
+    """doc/flight.md, *Lag*: the lag's end-of-step value held over the whole step leads the exact
+    cascade servo → airframe by Δt/2 − Δt²/(12τ), so the delay margin with τ = 20 ms is 310 steps
+    by the project's convention and 309 for the exact discretisation of the cascade."""
+    from pitch_sim.core.integrator import rk4_map
+
+    assert FlightLoop(time_constant=0.02).delay_margin() == 310
+    assert _exact_cascade(308)[0] < 1.0 <= _exact_cascade(309)[0]
+    dt, tau = 1e-3, 0.02
+    phi, gamma = rk4_map(np.array([[0.0, 1.0], [-2.0, -0.5]]), np.array([0.0, 1.0]), dt)
+    alpha = math.exp(-dt / tau)
+    response = _exact_cascade(1)[1]
+    for w in (2.0, 4.3, 10.0):
+        z = np.exp(1j * w * dt)
+        ours = np.linalg.solve(z * np.eye(2) - phi, gamma)[0] * (1 - alpha) / (1 - alpha / z)
+        lead = (np.angle(ours) - np.angle(response(z))) / (w * dt)
+        assert lead == pytest.approx(0.5 - dt / (12 * tau), abs=1e-4), w
+
+
 def test_predicted_theta_std_under_gyro_noise_agrees_with_a_long_simulation():
     sc = pd_scenario(duration=1000.0, **{"input.type": "none", "sensor.q_noise": 0.01})
     predicted = math.sqrt(FlightLoop.of_scenario(sc).stationary_covariance()["theta"])
@@ -204,6 +243,173 @@ def test_the_model_final_value_includes_the_gyro_bias():
     from pitch_sim.response.final_value import model_final_value
     final, _ = model_final_value(pd_scenario(**{"sensor.q_bias": 0.06}))
     assert final.value == pytest.approx((1.0 - 1.0 * 0.06) / 6.0, rel=1e-6)
+
+
+def test_the_augmented_loop_map_steps_as_the_engine():
+    """core.delayed_loop's step maps (sensor and actuator delay lines, lag, integral, held command
+    over a control period m > 1) propagate the same states as the engine's flight-like loop,
+    linear throughout (no saturation, no noise), to rounding."""
+    from pitch_sim.core.closed_loop import plant_step_map
+    from pitch_sim.core.delayed_loop import Layout, step_maps
+
+    ki, m, ds, da, tau = 1.5, 3, 2, 4, 0.01
+    plant, law = load_params(config_path("pd"))
+    sc = Scenario.from_params({**plant, "duration": 3.0, "input.time": 0.05, "sensor.delay_steps": ds,
+                               "actuator.delay_steps": da, "actuator.time_constant": tau, "control_period": m},
+                              {**law, "ki": ki})
+    traj = simulate_scenario(sc)
+    phi, gamma = plant_step_map(1.0, 0.5, 2.0, sc.dt)
+    lay = Layout(ds, da, True, True, True)
+    a_control, a_hold, _, _ = step_maps(phi, gamma, *(np.float64(v) for v in (4.0, 1.0, ki, m * sc.dt,
+                                                                             math.exp(-sc.dt / tau))), lay)
+    z, theta = np.zeros(lay.size), []
+    for n, u in enumerate(sc.inputs(traj.t)):
+        theta.append(z[0])
+        z = (a_control if n % m == 0 else a_hold) @ z
+        z[:2] += gamma * u
+    np.testing.assert_allclose(theta, traj.theta, rtol=0, atol=1e-12 * np.max(np.abs(traj.theta)))
+
+
+def test_one_stability_test_with_delays_and_lag():
+    """delayed_loop.spectral_radius: closed_loop's where there is neither delay nor lag (the same
+    bits), FlightLoop's otherwise, member by member in a batch; NaN past MAX_ORDER."""
+    from pitch_sim.core import closed_loop, delayed_loop
+
+    kd = np.array([1.0, 1.0, 2.0, 1.0, 1.0])
+    ds, da = np.array([0, 200, 0, 3, 0]), np.array([0, 129, 329, 10, 2000])
+    tau = np.array([0.0, 0.0, 0.0, 0.02, 0.0])
+    rho = delayed_loop.spectral_radius(1.0, 0.5, 2.0, 0.001, 4.0, kd, sensor_delay=ds, actuator_delay=da,
+                                       time_constant=tau)
+    assert rho[0] == closed_loop.spectral_radius(1.0, 0.5, 2.0, 0.001, kp=4.0, kd=1.0)
+    for j in (1, 2, 3):
+        assert rho[j] == pytest.approx(FlightLoop(kd=kd[j], sensor_delay=int(ds[j]), actuator_delay=int(da[j]),
+                                                  time_constant=tau[j]).spectral_radius(), rel=1e-12)
+    assert rho[1] > 1.0 > rho[3] and np.isnan(rho[4])
+    # with a control period and an integral the map over one period (FlightLoop without delays = closed_loop)
+    assert FlightLoop(ki=2.0, control_period=50).spectral_radius() == pytest.approx(
+        closed_loop.spectral_radius(1.0, 0.5, 2.0, 0.001, kp=4.0, kd=1.0, ki=2.0, control_period=50), rel=1e-12)
+    assert delayed_loop.spectral_radius(1.0, 0.5, 2.0, 0.001, 4.0, 1.0, ki=2.0, control_period=50, actuator_delay=1,
+                                        time_constant=0.001) < 1.0
+
+
+@pytest.mark.parametrize("plant, stable", [
+    ({"actuator.delay_steps": 328}, True),
+    ({"actuator.delay_steps": 329}, False),
+    ({"actuator.delay_steps": 400}, False),
+    ({"sensor.delay_steps": 200, "actuator.delay_steps": 200}, False),
+    ({"sensor.delay_steps": 200, "actuator.delay_steps": 110, "actuator.time_constant": 0.02}, False),  # margin 310
+    ({"actuator.delay_steps": 300, "actuator.time_constant": 0.02}, True),
+    ({"actuator.delay_steps": 300, "actuator.rate_limit": 0.5}, True),  # (the rate limit: left out, as saturation)
+])
+def test_the_final_value_is_the_models_only_when_the_delayed_loop_is_stable(plant, stable):
+    from pitch_sim.response.evaluation import evaluate
+    from pitch_sim.response.final_value import model_final_value
+
+    found, why = model_final_value(pd_scenario(**plant))
+    assert (found is not None) == stable, why
+    if stable:
+        assert found.value == pytest.approx(1.0 / 6.0, rel=1e-12) and "steps of actuator delay" in found.note
+    else:
+        assert "is not asymptotically stable" in why and "steps of" in why
+    if plant == {"actuator.delay_steps": 400}:  # simulate's rule: the last sample, and a note that says why
+        m = evaluate(pd_scenario(duration=60.0, **plant), simulate_scenario(pd_scenario(duration=60.0, **plant)))
+        assert m.final_value_source == "last_sample" and "(with 400 steps of actuator delay) is not " \
+            "asymptotically stable" in m.final_value_note and "θ_final = last sample" in m.final_value_note
+
+
+def test_past_max_order_the_delayed_loop_has_no_verdict():
+    from pitch_sim.response.final_value import model_final_value
+
+    found, why = model_final_value(pd_scenario(**{"actuator.delay_steps": 1500}))
+    assert found is None and "is not computed: its augmented state would exceed 1200 states" in why
+
+
+@pytest.mark.parametrize("bias, limit, expected", [
+    (0.5, 0.2, (-0.2 + 1.0) / 2.0),          # saturated: k·θ = −lim + d, the law (−Kd·b inside it) at −lim
+    (-0.5, 0.9, (1.0 + 0.5) / 6.0),          # linear: |u| = 0.5 < lim (with the bias outside the law: saturated)
+    (0.06, 0.5, (-0.5 + 1.0) / 2.0),         # saturated (with the bias outside the law: θ = 0.22)
+    (-2.0, 0.5, (1.0 + 2.0) / 6.0),          # linear at u = 0 (with the bias outside the law: saturated, 1.25)
+])
+def test_the_saturated_final_value_with_a_gyro_bias_is_the_fixed_point_of_the_saturated_law(bias, limit, expected):
+    from pitch_sim.response.final_value import model_final_value
+    from pitch_sim.sweep import space
+    from pitch_sim.sweep.run import recheck, run_sweep
+
+    p, c = load_params(config_path("pd"))
+    sc = Scenario.from_params({**p, "duration": 60.0, "sensor.q_bias": bias}, {**c, "moment_limit": limit})
+    found, why = model_final_value(sc)
+    assert found is not None, why
+    assert found.value == pytest.approx(expected, abs=1e-12)
+    assert simulate_scenario(sc).theta[-1] == pytest.approx(expected, abs=1e-6)  # where the run settles
+    sweep = run_sweep(replace_duration(sc, 10.0), [space.parse_axis("sensor.q_bias", f"{bias},0")], scheduler="sync")
+    assert sweep.results["y_final"][0] == pytest.approx(expected, abs=1e-12)
+    assert recheck(sweep, 0) < 1e-12
+
+
+def replace_duration(scenario, duration):
+    from dataclasses import replace
+    return replace(scenario, duration=duration)
+
+
+def test_sweep_stability_and_final_values_follow_the_delayed_loop():
+    from pitch_sim.sweep import space
+    from pitch_sim.sweep.run import run_sweep
+
+    sweep = run_sweep(pd_scenario(duration=20.0), [space.parse_axis("actuator.delay_steps", "328,329,400")],
+                      scheduler="sync")
+    assert sweep.results["stable"].tolist() == [True, False, False]
+    assert sweep.results["final_value_source"].tolist() == ["model", "none", "none"]
+    assert sweep.results["final_value_case"].tolist() == ["linear", "unstable", "unstable"]
+    assert sweep.results["y_final"][0] == pytest.approx(1.0 / 6.0, rel=1e-12) and np.isnan(sweep.results["y_final"][1:]).all()
+
+
+def test_sweep_seed_is_the_models_seed_as_in_simulate(tmp_path):
+    """sweep --seed N: the models' seed of every member (the same run as simulate --seed N) and the
+    draws' seed; --noise-seed sweeps the models' seed instead."""
+    from pitch_sim.sweep import space
+    from pitch_sim.sweep.run import member_scenario, run_sweep
+
+    out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "sweep", "pd_noisy", "--seed", "9", "--no-plots",
+                          "--scheduler", "sync", "--out", str(tmp_path / "sweep")], capture_output=True, text=True,
+                         timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    single = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "simulate", "pd_noisy", "--seed", "9",
+                             "--no-plots", "--out", str(tmp_path / "sim")], capture_output=True, text=True,
+                            timeout=120, cwd=ROOT)
+    assert single.returncode == 0, single.stderr
+    import csv
+    import json
+    with open(tmp_path / "sweep" / "members.csv", newline="") as fh:
+        (member,) = list(csv.DictReader(fh))
+    metrics = json.loads((tmp_path / "sim" / "metrics.json").read_text())["metrics"]
+    for name in ("overshoot", "iae", "effort_max", "y_final"):
+        assert float(member[name]) == pytest.approx(metrics[name], rel=1e-12, abs=1e-15), name
+    sc = Scenario.from_yaml(config_path("pd_noisy"))
+    axes, seed = space.run_seed([space.parse_axis("inertia", "normal:1:0.1")], "9")
+    sweep = run_sweep(sc, axes, samples=2, seed=seed, scheduler="sync")
+    assert member_scenario(sweep, 1).flight["seed"] == 9
+    again = run_sweep(sc, axes, samples=2, seed=seed, scheduler="sync")  # the draws: reproducible from it
+    assert np.array_equal(sweep.members["inertia"], again.members["inertia"])
+    axes, seed = space.run_seed([space.parse_axis("seed", "1:3:3")], "5")  # --noise-seed 1:3:3 --seed 5
+    assert seed == 5 and [a.name for a in axes] == ["seed"] and axes[0].values == (1.0, 2.0, 3.0)
+    assert space.run_seed([], None) == ([], 0)  # unset: the scenario's seed, draws from 0
+
+
+def test_whole_valued_axes_take_distributions_rounded_and_clipped():
+    from pitch_sim.sweep import space
+    from pitch_sim.sweep.run import base_values, recheck, run_sweep
+
+    base = base_values(pd_scenario())
+    axes = [space.parse_axis("actuator.delay_steps", "normal:5:3"), space.parse_axis("seed", "uniform:0:10")]
+    members, *_ = space.build(axes, base, samples=4000, seed=3)
+    delay, seeds = members["actuator.delay_steps"], members["seed"]
+    assert np.array_equal(delay, np.round(delay)) and delay.min() == 0.0 and 4.8 < delay.mean() < 5.4
+    assert np.array_equal(seeds, np.round(seeds)) and set(seeds.tolist()) == set(range(11))
+    again, *_ = space.build(axes, base, samples=4000, seed=3)
+    assert np.array_equal(again["actuator.delay_steps"], delay)
+    sweep = run_sweep(Scenario.from_yaml(config_path("pd_noisy")), [space.parse_axis("sensor.delay_steps", "uniform:0:6"),
+                      space.parse_axis("seed", "normal:100:30")], samples=3, seed=1, scheduler="sync")
+    assert max(recheck(sweep, i) for i in range(3)) < 1e-12
 
 
 @pytest.mark.parametrize("args, message", [
@@ -273,7 +479,9 @@ def test_sweep_members_with_different_models_in_one_chunk_equal_single_runs():
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--noise-seed", "uniform:0:10"], "--noise-seed='uniform:0:10' is invalid: takes whole values or a range"),
+    (["--noise-seed", "normal:-5:1"], "--noise-seed='normal:-5:1' is invalid: needs its MEAN in [0, 9.0072e+15]"),
+    (["--actuator-delay-steps", "uniform:-2:3"], "needs its LOW and HIGH in [0, 100000] (draws are rounded"),
+    (["--seed", "0:9:10"], "--seed='0:9:10' is invalid: must be a whole number in [0, 2^53]"),
     (["--actuator-delay-steps", "0:3:5"], "is invalid: must be whole numbers (first: 0.75)"),
     (["--sensor-q-noise=-1,0"], "1 of 2 members fall outside [0, 1000] rad/s"),
 ])

@@ -9,8 +9,10 @@ controller's saturation), the actuator applies
 
 with y_{−1} = a_{−1} = 0 and y_n := a_n after the limit (the servo's output is its state). The lag
 is the exact (step-invariant) discretisation of τ y' + y = c with c held over a step, taken at
-the step's end, so τ = 0 is the ideal actuator and adds no step of delay. τ [s], R [N·m/s]
-(inf: no limit).
+the step's end, so τ = 0 is the ideal actuator and adds no step of delay. That end value is the
+moment applied over the whole step [t_n, t_{n+1}): exact for the lag alone, not for the cascade
+lag → plant, whose moment it leads by Δt/2 − Δt²/(12τ) (O(Δt); doc/flight.md, *Lag*: a delay margin of
+310 steps against the exact cascade's 309 for the study's loop). τ [s], R [N·m/s] (inf: no limit).
 """
 
 import math
