@@ -17,7 +17,7 @@ skip_message_codegen()  # (before rclpy's first message type: base.message_codeg
 
 from .base.budget import human, memory_budget
 from .base.outputs import OutputError, reason
-from .base.validation import LogError, ParameterError
+from .base.validation import LogError, ParameterError, advice, scenario_setting
 
 COMMANDS = {
     "simulate": "Run a scenario offline (no ROS): metrics table, CSV, JSON, figures",
@@ -51,7 +51,9 @@ def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(argv[0] if argv and argv[0] in COMMANDS else None).parse_args(argv)
     try:
-        return int(args._main(args) or 0)
+        # advice in messages names this command's option (--allow-unstable), else the file's key
+        with advice(getattr(args, "_setting", scenario_setting)):
+            return int(args._main(args) or 0)
     except (ParameterError, LogError, OutputError) as exc:
         return _error(args.command, exc)
     except OSError as exc:  # the one place an I/O error becomes a line (a path in a message, ENOSPC, …)

@@ -286,3 +286,16 @@ def test_scenario_recorded_in_a_log_is_checked_like_a_scenario_file(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "file damaged (metadata record 'pitch_sim' at byte 33 fails its CRC (damaged); not used)" in done.stdout
     assert "no scenario" in done.stdout
+
+
+def test_t_step_near_the_end_or_not_finite_is_named(tmp_path):
+    """--t-step leaving one sample after it says so (not "the data end before it"); nan is refused in one line."""
+    engine_log(tmp_path / "pd.mcap", Scenario.from_yaml(config_path("pd")))
+    done = analyze(tmp_path / "pd.mcap", "--t-step", "5.9995", "--no-plots", "--out", tmp_path / "late")
+    assert done.returncode == 0, done.stderr
+    assert "only 1 sample lies at or after the step at 5.9995 s (t = 6 s; the metrics after the step need " \
+           "at least 3): overshoot" in done.stdout, done.stdout
+    for bad in ("nan", "inf"):
+        done = analyze(tmp_path / "pd.mcap", "--t-step", bad, "--no-plots", "--out", tmp_path / "bad")
+        assert done.returncode == 2 and done.stderr.splitlines() == [
+            f"pitch-sim analyze: error: t_step={bad} is invalid: must be finite"], done.stderr

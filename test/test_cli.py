@@ -44,7 +44,8 @@ def test_flags_override_the_scenario(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--damping", "-1"], "damping=-1.0 is invalid"),
+    (["--damping", "-1"], "damping=-1.0 is invalid: must be >= 0 (negative damping is dynamically unstable; set "
+                          "allow_unstable to true to simulate it, e.g. --allow-unstable)"),  # this tool's option
     (["--dt", "3.0", "--duration", "30"], "plant.dt=3.0 is invalid: must be in [1e-07, 1] s"),
     (["--damping", "10", "--dt", "0.5", "--duration", "30"], "dt=0.5 is invalid: must be <= 0.284335 s: RK4"),  # RK4 limit, c = 10
     (["--inertia", "1e-300"], "plant.inertia=1e-300 is invalid: must be in [1e-09, 1e+09] kg·m²"),
@@ -56,3 +57,23 @@ def test_bad_input_exits_2_with_a_named_error(args, message, tmp_path):
                            "--out", str(tmp_path), *args], capture_output=True, text=True)
     assert proc.returncode == 2
     assert message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_allow_unstable_is_an_option_as_its_advice_says(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "simulate", "step_c0.5", "--damping", "-0.1",
+                           "--allow-unstable", "--no-plots", "--out", str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["parameters"]["plant"]["allow_unstable"] is True and m["plant"]["regime"] == "unstable"
+
+
+@pytest.mark.parametrize("duration, why", [
+    ("2.001", "only 2 samples lie at or after the step at 2 s (t = 2 … 2.001 s; the metrics after the step need "
+              "at least 3)"),
+    ("1.5", "the data end at t = 1.5 s, before the step at 2 s"),
+])
+def test_a_run_without_a_post_step_window_says_the_true_cause(duration, why, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "simulate", "pd", "--duration", duration,
+                           "--no-plots", "--out", str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert f"note: pd: {why}: overshoot, undershoot, peak, rise, settling" in proc.stdout, proc.stdout

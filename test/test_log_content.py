@@ -16,7 +16,7 @@ from pitch_sim.base.resources import config_path
 from pitch_sim.base.validation import LogError, ParameterError
 from pitch_sim.core.scenario import Scenario
 from pitch_sim.logs import rosbag_schema
-from pitch_sim.logs.replay_plan import due, load_messages, parse_remaps
+from pitch_sim.logs.replay_plan import due, load_messages, parse_remaps, plan
 
 pytest.importorskip("rclpy")  # (rclpy's serializer writes the test logs; the code under test never imports it)
 
@@ -162,12 +162,28 @@ def test_several_loops_in_one_log_each_analysed_or_chosen_by_namespace(tmp_path)
         recorded_run.load_run(path)
     with pytest.raises(LogError, match="no loop in namespace /uav3; the log has /uav1, /uav2"):
         recorded_run.load_run(path, namespace="/uav3")
+    # --compare of two loops of one log: LOG@NS chooses each file's loop, the runs are named after both
+    done = cli("analyze", "--compare", f"{path}@/uav1", f"{path}@uav2", "--scenario", "pd", "--no-plots",
+               "--out", tmp_path / "cmp")
+    assert done.returncode == 0, done.stderr
+    compared = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    assert (compared["a"], compared["b"]) == ("fleet_uav1", "fleet_uav2")
+    a, b = compared["metrics"]["fleet_uav1"], compared["metrics"]["fleet_uav2"]
+    assert b["peak"] == pytest.approx(2 * a["peak"], rel=1e-9) and a["peak"] > 0
+    assert compared["difference_b_minus_a"]["peak"] == pytest.approx(b["peak"] - a["peak"])
+    done = cli("analyze", "--compare", path, path, "--no-plots", "--out", tmp_path / "cmp2")
+    assert done.returncode == 2 and "choose one with --namespace NS, or per log with LOG.mcap@NS" in done.stderr
+    done = cli("analyze", "--compare", f"{path}@/uav1", f"{path}@/uav3", "--no-plots", "--out", tmp_path / "cmp3")
+    assert done.returncode == 2 and "no loop in namespace /uav3; the log has /uav1, /uav2" in done.stderr
     done = cli("identify", path)
     assert done.returncode == 2 and "--namespace" in done.stderr
     assert cli("identify", path, "--namespace", "uav1").returncode == 0
     with pytest.raises(ParameterError, match="relative and the log holds the loops /uav1, /uav2"):
         load_messages(path, topics=["pitch/state"])
     channels, messages, _ = load_messages(path, topics=["/uav2/pitch/state"])
+    with pytest.raises(ParameterError, match=r"remap='pitch/state:=/x' is invalid: is relative and the log holds "
+                                             r"the loops /uav1, /uav2: give the absolute name"):
+        plan(path, remap=["pitch/state:=/x"])
     assert list(channels) == ["/uav2/pitch/state"] and len(messages) == 6001
 
 
@@ -214,6 +230,27 @@ def test_replay_reads_hostile_files_without_a_ros_graph(tmp_path):
     _, some, _ = load_messages(log, topics=["pitch/moment"], start_offset=1000e-9)  # (the test log spans 12 µs)
     assert len(some) == 6001 - 500 and all(topic == "/pitch/moment" for _, topic, _ in some)
     assert due(messages[:3], 2.0) == [0.0, 0.5e-9, 1.0e-9]
-    assert parse_remaps(["pitch/moment:=other", ""]) == {"/pitch/moment": "/other"}
+    assert parse_remaps(["pitch/moment:=other", ""]) == {"pitch/moment": "/other"}
     with pytest.raises(ParameterError, match="from:=to"):
         parse_remaps(["nonsense"])
+
+
+def test_replay_remaps_resolve_like_topics_and_none_is_ignored(tmp_path):
+    """On a log of /uav1 a relative remap source is /uav1's topic, as a relative ``topics`` entry
+    is; a source the replay would not publish is refused in one line naming it."""
+    tr, states = pd_states()
+    log = write_log(tmp_path / "uav1.mcap", states, namespace="/uav1", moments=tr.moment)
+    channels, remaps, messages, _ = plan(log, topics=["pitch/moment"], remap=["pitch/moment:=/uav3/pitch/moment"])
+    assert list(channels) == ["/uav1/pitch/moment"] and remaps == {"/uav1/pitch/moment": "/uav3/pitch/moment"}
+    assert len(messages) == 6001
+    assert plan(log, remap=["/uav1/pitch/state:=/x/state"])[1] == {"/uav1/pitch/state": "/x/state"}
+    cases = [({"remap": ["nothere:=/x"]}, "remap='nothere:=/x' is invalid: /uav1/nothere is not in the log (it has: "
+                                          "/uav1/pitch/moment, /uav1/pitch/parameters, /uav1/pitch/state)"),
+             ({"topics": ["pitch/moment"], "remap": ["pitch/state:=/x"]},
+              "remap='pitch/state:=/x' is invalid: /uav1/pitch/state is not replayed (replayed: /uav1/pitch/moment)"),
+             ({"remap": ["pitch/state:=/a", "/uav1/pitch/state:=/b"]},
+              "remap='/uav1/pitch/state:=/b' is invalid: /uav1/pitch/state is remapped twice")]
+    for options, message in cases:
+        with pytest.raises(ParameterError) as refused:
+            plan(log, **options)
+        assert str(refused.value) == message

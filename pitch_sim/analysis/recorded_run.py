@@ -138,7 +138,8 @@ def load_run(path, scenario=None, t_step=None, name=None, namespace=None):
     loops = loop_topics.select(log, namespace)
     if len(loops) > 1:
         raise LogError(f"{log.path}: the log holds {len(loops)} loops, in "
-                       + ", ".join(loop.namespace for loop in loops) + ": choose one with --namespace NS")
+                       + ", ".join(loop.namespace for loop in loops)
+                       + ": choose one with --namespace NS, or per log with LOG.mcap@NS")
     return _run(log, loops[0], scenario, t_step, name or Path(path).stem)
 
 

@@ -1,7 +1,9 @@
 """Parameter validation with errors that name the parameter, the value and the rule, and
 the error of an input file (a log) that cannot be used."""
 
+import contextvars
 import math
+from contextlib import contextmanager
 
 
 class LogError(ValueError):
@@ -19,8 +21,75 @@ def shown(value):
         return f"[{head}, … ({len(value)} values)]"
     if isinstance(value, list):
         return "[" + ", ".join(shown(v) for v in value) + "]"
+    if isinstance(value, bool):  # as a params file, ``-p`` and ``ros2 param set`` write it
+        return "true" if value else "false"
     text = repr(value)
     return text if len(text) <= 200 else text[:197] + "..."
+
+
+def yaml_float(text):
+    """``text`` written as a float that YAML 1.1 (``-p``, ros2 param set) reads as one, or None."""
+    try:
+        x = float(text)
+    except (TypeError, ValueError):
+        return None
+    if not math.isfinite(x):
+        return ".nan" if math.isnan(x) else (".inf" if x > 0 else "-.inf")
+    mantissa, _, exponent = repr(x).partition("e")
+    if not exponent:
+        return mantissa
+    mantissa = mantissa if "." in mantissa else mantissa + ".0"
+    return f"{mantissa}e{'' if exponent[0] in '+-' else '+'}{exponent}"
+
+
+def ros_text(value):
+    """``value`` as ``-p NAME:=…`` and ``ros2 param set`` read it back (YAML 1.1): true/false,
+    floats with a dot (``1.0e+6``, ``.inf``), strings bare, lists in brackets."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return yaml_float(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(ros_text(v) for v in value) + "]"
+    return str(value)
+
+
+def ros_setting(name, value):
+    """``-p NAME:=VALUE``: how a ROS node takes a parameter (``setting``)."""
+    return f"-p {name}:={ros_text(value)}"
+
+
+def scenario_setting(name, value):
+    """``NAME: VALUE`` in a scenario file: the setting where a command has no option for it."""
+    return f"{name}: {ros_text(value)} in the scenario's plant section"
+
+
+def option_setting(name, value):
+    """``--name`` (a flag set true) or ``--name VALUE``: pitch-sim's options of parameters
+    (``commands.simulate``: the parameter's name, '_' and '.' written '-')."""
+    flag = "--" + name.replace("_", "-").replace(".", "-")
+    return flag if value is True else f"{flag} {ros_text(value)}"
+
+
+#: How the tool that runs spells setting a parameter in advice (``setting``): the ROS nodes'
+#: ``-p NAME:=VALUE`` unless a command line with its own options says otherwise (``advice``).
+_SETTING = contextvars.ContextVar("pitch_sim_setting", default=ros_setting)
+
+
+def setting(name, value):
+    """The option that sets parameter ``name`` to ``value`` in the running tool, for advice in a
+    message (``-p allow_unstable:=true`` in a node, ``--allow-unstable`` in pitch-sim)."""
+    return _SETTING.get()(name, value)
+
+
+@contextmanager
+def advice(how):
+    """Messages raised inside spell settings with ``how(name, value)`` (``setting``)."""
+    token = _SETTING.set(how)
+    try:
+        yield
+    finally:
+        _SETTING.reset(token)
 
 
 class ParameterError(ValueError):

@@ -1,23 +1,43 @@
 """``pitch-sim analyze``: metrics, series CSV and figures from recorded MCAP logs (no ROS needed)."""
 
 import json
+import re
 from pathlib import Path
 
 from ..base import outputs
 
+#: ``LOG@NS``: a log and the namespace of the loop in it (``both.mcap@/uav1``, ``both.mcap@uav2``).
+_AT_NAMESPACE = re.compile(r"(?P<path>.+)@(?P<ns>/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*/?|/)")
+
+
+def log_and_namespace(text, namespace=None):
+    """(path, namespace, name) of a LOG or LOG@NS argument: ``@NS`` chooses the loop of that
+    file (over ``namespace``, the --namespace of every file) and names the run after both
+    (``both_uav1``; None: the log's stem); a file whose own name ends like that is the file."""
+    match = _AT_NAMESPACE.fullmatch(str(text))
+    if match is None or Path(text).exists():
+        return str(text), namespace, None
+    from ..logs.loops import normalize
+
+    ns = normalize(match["ns"])
+    return match["path"], ns, Path(match["path"]).stem + ("" if ns == "/" else "_" + ns.strip("/").replace("/", "_"))
+
 
 def add_arguments(parser):
-    parser.add_argument("logs", nargs="*", metavar="LOG.mcap", help="recorded log(s) to analyze")
+    parser.add_argument("logs", nargs="*", metavar="LOG.mcap", help="recorded log(s) to analyze; LOG.mcap@NS: "
+                        "only the loop of namespace NS in it")
     parser.add_argument("--compare", nargs=2, metavar=("A.mcap", "B.mcap"), default=None,
-                        help="overlay two runs and tabulate the metric differences (B − A)")
+                        help="overlay two runs and tabulate the metric differences (B − A); A.mcap@NS, "
+                             "B.mcap@NS choose the loop of each (two loops of one log: both.mcap@/uav1 "
+                             "both.mcap@/uav2)")
     parser.add_argument("--scenario", default=None,
                         help="scenario YAML (path or config name) to use instead of the one recorded in the log")
     parser.add_argument("--t-step", dest="t_step", type=float, default=None,
                         help="step instant [s] (default: from the scenario, else the first reference "
                              "or moment change)")
     parser.add_argument("--namespace", default=None, metavar="NS",
-                        help="the loop of this namespace (e.g. /uav1); default: every loop in the log, each "
-                             "in its own row and folder")
+                        help="the loop of this namespace (e.g. /uav1) in every log without its own @NS; "
+                             "default: every loop in the log, each in its own row and folder")
     parser.add_argument("--out", default=None, help="output folder (default: out/<log name>)")
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
 
@@ -47,8 +67,10 @@ def _report(run):
 def main(args):
     from ..analysis import recorded_run
     from ..analysis.tables import metrics_table
-    from ..base.validation import LogError, ParameterError
+    from ..base.validation import LogError, ParameterError, finite
 
+    if args.t_step is not None:
+        finite("t_step", args.t_step)  # (--t-step nan: one line before any log is read)
     scenario = None
     if args.scenario:
         from ..base.resources import config_path
@@ -57,12 +79,13 @@ def main(args):
     paths = list(args.compare) if args.compare else args.logs
     if not paths:
         raise ParameterError("LOG.mcap", "", "give at least one log (or --compare A.mcap B.mcap)")
+    chosen = [log_and_namespace(p, args.namespace) for p in paths]
     if args.compare:
-        runs = [recorded_run.load_run(p, scenario=scenario, t_step=args.t_step, namespace=args.namespace)
-                for p in paths]
+        runs = [recorded_run.load_run(p, scenario=scenario, t_step=args.t_step, namespace=ns, name=name)
+                for p, ns, name in chosen]
     else:
-        runs = [run for p in paths for run in recorded_run.load_runs(p, scenario=scenario, t_step=args.t_step,
-                                                                     namespace=args.namespace)]
+        runs = [run for p, ns, name in chosen for run in recorded_run.load_runs(
+            p, scenario=scenario, t_step=args.t_step, namespace=ns, name=name)]
     labels = []
     for run in runs:
         label = run.name

@@ -35,7 +35,12 @@ def add_scenario_arguments(parser):
         parser.add_argument(f"--{flag.replace('_', '-')}", dest=flag, type=kind, default=None,
                             metavar="TYPE" if kind is str else "VALUE",
                             help=f"override {node} {name}: {param.describe()}")
+    allow = tables["plant"]["allow_unstable"]
+    parser.add_argument("--allow-unstable", dest="allow_unstable", action="store_true", default=None,
+                        help=f"override plant allow_unstable with true: {allow.describe()}")
     parser.add_argument("--open-loop", action="store_true", help="drop the controller section")
+    from ..base.validation import option_setting
+    parser.set_defaults(_setting=option_setting)  # (advice in messages names these options: cli.main)
 
 
 def scenario_params(args):
@@ -56,6 +61,8 @@ def scenario_params(args):
             plant_values[name] = value
         else:
             controller_values = {**(controller_values or {}), name: value}
+    if args.allow_unstable:
+        plant_values["allow_unstable"] = True
     return path, plant_values, controller_values
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base.validation import ParameterError, finite, positive
+from ..base.validation import ParameterError, finite, positive, setting
 
 #: |ζ − 1| at or below this counts as critically damped.
 CRITICAL_TOLERANCE = 1e-9
@@ -44,12 +44,12 @@ class PitchPlant:
                 raise ParameterError(
                     "damping", self.damping,
                     "must be >= 0 (negative damping is dynamically unstable; set allow_unstable "
-                    "to true to simulate it, e.g. -p allow_unstable:=true)")
+                    f"to true to simulate it, e.g. {setting('allow_unstable', True)})")
             if self.stiffness < 0.0:
                 raise ParameterError(
                     "stiffness", self.stiffness,
                     "must be >= 0 (negative stiffness is statically unstable; set allow_unstable "
-                    "to true to simulate it, e.g. -p allow_unstable:=true)")
+                    f"to true to simulate it, e.g. {setting('allow_unstable', True)})")
 
     @property
     def decay_rate(self):

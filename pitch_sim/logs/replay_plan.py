@@ -8,7 +8,10 @@ absolute name, or a relative one (``pitch/moment``) that matches that topic of t
 loop in whatever namespace it was recorded (``logs.loops``; a log with several loops needs the
 absolute name). ``type_available(type_name)`` says whether a message type can be published here
 (the node passes a check of the installed ROS message packages; channels of other types are
-left out and named in the note). ``parse_remaps`` reads the ``remap`` parameter and
+left out and named in the note). ``parse_remaps`` reads the ``remap`` parameter; ``plan`` also
+resolves its sources as ``topics`` resolves its entries (``pitch/moment:=/uav3/pitch/moment`` on a
+log of /uav1 renames /uav1/pitch/moment) and refuses a source the replay would not publish (not in
+the log, or not selected), so no remap is ignored silently; destinations are absolute. And
 ``due(messages, rate)`` gives each message's wall time offset [s] from the first: message k is
 due (log_time_k − log_time_0) / rate after it.
 """
@@ -23,7 +26,7 @@ CLOCK = "/clock"
 
 
 def parse_remaps(entries):
-    """['from:=to', ...] -> {from: to} (names as written; leading '/' added)."""
+    """['from:=to', ...] -> {from: to}: from as written (``plan`` resolves it), to absolute."""
     out = {}
     for entry in entries:
         if not entry:
@@ -33,7 +36,7 @@ def parse_remaps(entries):
         src, dst = (s.strip() for s in entry.split(":=", 1))
         if not src or not dst:
             raise ParameterError("remap", entry, "must name both topics (from:=to)")
-        out["/" + src.lstrip("/")] = "/" + dst.lstrip("/")
+        out[src] = "/" + dst.lstrip("/")
     return out
 
 
@@ -54,10 +57,38 @@ def resolve_topics(log, topics):
     return wanted
 
 
+def resolve_remaps(log, remaps, channels):
+    """{log topic: published name} for ``parse_remaps``'s {from: to}: each ``from`` resolved as a
+    ``topics`` entry; ParameterError naming the entry when the replay does not publish it."""
+    out = {}
+    present = sorted(info.topic for info in log.channels.values())
+    for src, dst in remaps.items():
+        entry = f"{src}:={dst}"
+        try:
+            (topic,) = resolve_topics(log, [src])
+        except ParameterError as exc:
+            raise ParameterError("remap", entry, exc.rule) from None
+        if topic not in present:
+            raise ParameterError("remap", entry, f"{topic} is not in the log (it has: {', '.join(present) or 'no channels'})")
+        if topic not in channels:
+            raise ParameterError("remap", entry, f"{topic} is not replayed (replayed: {', '.join(sorted(channels))})")
+        if topic in out:
+            raise ParameterError("remap", entry, f"{topic} is remapped twice")
+        out[topic] = dst
+    return out
+
+
 def load_messages(path, topics=(), publish_clock=True, start_offset=0.0, type_available=lambda name: True):
     """(channels {topic: type}, [(log_time_ns, topic, bytes)] in log-time order, note or None)
     of a log (module doc); LogError when nothing can be read, ParameterError for a selected
     topic the log does not have."""
+    channels, _, messages, note = plan(path, topics, publish_clock, start_offset, type_available)
+    return channels, messages, note
+
+
+def plan(path, topics=(), publish_clock=True, start_offset=0.0, type_available=lambda name: True, remap=()):
+    """``load_messages``'s (channels, messages, note) with the ``remap`` entries resolved between
+    them: (channels, {log topic: published name}, messages, note)."""
     log = read_log(path, raw=True)
     wanted = resolve_topics(log, topics)
     present = sorted(info.topic for info in log.channels.values())
@@ -74,6 +105,7 @@ def load_messages(path, topics=(), publish_clock=True, start_offset=0.0, type_av
     if missing:
         raise ParameterError("topics", sorted(missing), "not in the log or not of an installed cdr type "
                              f"(it has: {', '.join(present) or 'no channels'})")
+    remaps = resolve_remaps(log, parse_remaps(remap), channels)
     by_id = {cid: info.topic for cid, info in log.channels.items() if info.topic in channels}
     first = min((min(map(itemgetter(0), s.raw)) for s in log.series.values() if s.raw), default=0)
     start = first + int(round(start_offset * 1e9))
@@ -88,7 +120,7 @@ def load_messages(path, topics=(), publish_clock=True, start_offset=0.0, type_av
         if skipped else []
     if log.problems:
         notes.insert(0, f"file {'damaged' if log.complete else 'incomplete'} ({log.note()})")
-    return channels, messages, "; ".join(notes) or None
+    return channels, remaps, messages, "; ".join(notes) or None
 
 
 def due(messages, rate):

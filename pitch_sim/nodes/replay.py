@@ -36,9 +36,9 @@ def type_available(type_name):
     return True
 
 
-def load_messages(path, topics=(), publish_clock=True, start_offset=0.0):
-    """``logs.replay_plan.load_messages`` with the installed message types."""
-    return replay_plan.load_messages(path, topics, publish_clock, start_offset, type_available)
+def plan(path, topics=(), publish_clock=True, start_offset=0.0, remap=()):
+    """``logs.replay_plan.plan`` (messages and resolved remaps) with the installed message types."""
+    return replay_plan.plan(path, topics, publish_clock, start_offset, type_available, remap)
 
 
 class Replay(Node):
@@ -50,8 +50,9 @@ class Replay(Node):
         if not p["path"]:
             raise ParameterError("path", p["path"], "must name an MCAP log")
         self.rate, self.loop = p["rate"], p["loop"]
-        self.remaps = replay_plan.parse_remaps(p["remap"])
-        channels, self.messages, note = load_messages(p["path"], p["topics"], p["publish_clock"], p["start_offset"])
+        replay_plan.parse_remaps(p["remap"])  # (its form first, before the log is read)
+        channels, self.remaps, self.messages, note = plan(p["path"], p["topics"], p["publish_clock"],
+                                                          p["start_offset"], p["remap"])
         if note:
             self.get_logger().warning(f"{p['path']}: {note}")
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,  # like the loop's writers (nodes.topics)

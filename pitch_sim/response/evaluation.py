@@ -24,7 +24,8 @@ Every command calls ``evaluate`` (a run under a scenario) or ``judge`` (any seri
   pd_controller's law on the recorded states at all but LAW_TOLERANCE of the steps (else an
   external controller, changed gains or many command timeouts closed the loop). When either
   fails the model does not describe the run: θ_final is estimated and the note says why.
-* A run whose data end at or before the step (or begin after it) has no post-step window:
+* A run whose data end before the step, hold fewer than 3 samples at or after it, or begin
+  after it has no post-step window:
   the StepMetrics holds θ_final and the steady-state error where the model gives them, the
   rest is None, and ``not_applicable`` says which metrics do not apply and why.
 """
@@ -34,6 +35,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..base.validation import finite
 from ..core.inputs import Zero, step_time
 from ..core.integrator import Stepper
 from .final_value import final_value
@@ -61,10 +63,20 @@ def scenario_step(scenario):
 def no_window(t, theta, t_step, final, reference=None):
     """The StepMetrics of data without a post-step window (module doc), or None when there is one."""
     t = np.asarray(t, float)
-    if t.size and t[0] <= t_step and np.count_nonzero(t >= t_step - WINDOW_EPS) >= 3:
+    finite("t_step", t_step)
+    after = int(np.count_nonzero(t >= t_step - WINDOW_EPS))  # (step_window's post-step samples)
+    if t.size and t[0] <= t_step and after >= 3:
         return None
-    where = (f"the data end at t = {t[-1]:g} s, at or before the step at {t_step:g} s" if t.size and t_step >= t[0]
-             else f"the data begin at t = {t[0]:g} s, after the step at {t_step:g} s" if t.size else "there are no data")
+    if not t.size:
+        where = "there are no data"
+    elif t[0] > t_step:
+        where = f"the data begin at t = {t[0]:g} s, after the step at {t_step:g} s"
+    elif not after:
+        where = f"the data end at t = {t[-1]:g} s, before the step at {t_step:g} s"
+    else:
+        span = f"{t[-after]:g} … {t[-1]:g}" if after > 1 else f"{t[-1]:g}"
+        where = (f"only {after} sample{'s lie' if after > 1 else ' lies'} at or after the step at {t_step:g} s "
+                 f"(t = {span} s; the metrics after the step need at least 3)")
     why = (f"{where}: overshoot, undershoot, peak, rise, settling, the error integrals and the effort after "
            "the step do not apply")
     y0 = float(np.interp(t_step, t, theta)) if t.size else float("nan")

@@ -98,7 +98,7 @@ class StepMetrics:
     final_value_uncertainty: float | None = None
     final_value_note: str = ""
     #: Why the step metrics (overshoot … settling, the error integrals) do not apply, e.g. the
-    #: data end at or before the step; '' when they do.
+    #: data end before the step or hold fewer than 3 samples after it; '' when they do.
     not_applicable: str = ""
 
     def as_dict(self):
