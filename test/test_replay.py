@@ -127,6 +127,10 @@ def test_replay_unknown_topic_is_a_named_error(processes, log):
     assert proc.wait(30) == 2
     text = proc.log_path.read_text()
     assert "topics=['/nope']" in text and "not in the log" in text and "/pitch/state" in text
+    proc = processes.node("replay", params={"path": str(path), "remap": "['nothere:=/x']"}, name="replay_bad_remap")
+    assert proc.wait(30) == 2  # (a remap the replay would not use is refused, not ignored)
+    assert proc.log_path.read_text().strip().splitlines() == [
+        "replay: error: remap='nothere:=/x' is invalid: /nothere is not in the log (it has: /pitch/moment, /pitch/state)"]
 
 
 def test_replayed_moment_stream_drives_a_plant_open_loop(processes, tmp_path):
