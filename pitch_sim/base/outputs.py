@@ -3,6 +3,8 @@
 Each output is written to a temporary name beside it (``.<name>.partial-<pid>``), flushed and
 then renamed over the final name, so a full disk, a kill or an error mid-way never leaves a
 truncated file that looks complete: the final name holds the previous complete file or none.
+An existing target that is not a regular file (a device such as /dev/null, a FIFO, a socket, a
+symbolic link) is refused: the rename would replace the node or the link itself.
 Every ``OSError`` (ENOSPC, EACCES, EROFS, a file where a folder should be, a folder where a
 file should be, /proc) becomes an ``OutputError``: one line naming the path, the error and its
 errno name, which the command line prints with exit status 2 (``cli.main``).
@@ -41,14 +43,26 @@ def folder(path):
     return path
 
 
+def target(path):
+    """``path`` checked as an output file before anything is written (``replaced`` checks it again):
+    its folder made and writable, no folder and nothing but a regular file at ``path`` (module doc);
+    OutputError otherwise."""
+    path = Path(path)
+    folder(path.parent)
+    kind = _kind(path)
+    if kind == "folder":
+        raise OutputError(f"cannot write {path}: it is a folder")
+    if kind is not None:
+        raise OutputError(f"cannot write {path}: it is {kind}, not a regular file (an output replaces only "
+                          "a regular file or makes a new one)")
+    return path
+
+
 @contextmanager
 def replaced(path, mode="wb", newline=None):
     """A file object whose content replaces ``path`` when the block ends without an error
     (module doc); its folder is made first."""
-    path = Path(path)
-    folder(path.parent)
-    if path.is_dir():
-        raise OutputError(f"cannot write {path}: it is a folder")
+    path = target(path)
     tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
     try:
         with open(tmp, mode, **({"newline": newline} if "b" not in mode else {})) as fh:
@@ -64,6 +78,26 @@ def replaced(path, mode="wb", newline=None):
     except BaseException:
         _remove(tmp)
         raise
+
+
+def _kind(path):
+    """None for a regular file or no file at ``path``, else what is there ('folder', 'a symbolic
+    link', 'a FIFO', 'a character device', ...): a rename over it would replace it (a device node,
+    a FIFO, a link and not its target) instead of writing the file it stands for."""
+    import stat
+
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {reason(exc)}") from None
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISDIR(mode):
+        return "folder"
+    return {stat.S_IFLNK: "a symbolic link", stat.S_IFIFO: "a FIFO", stat.S_IFCHR: "a character device",
+            stat.S_IFBLK: "a block device", stat.S_IFSOCK: "a socket"}.get(stat.S_IFMT(mode), "a special file")
 
 
 def _remove(tmp):

@@ -37,8 +37,8 @@ def main(args):
     for option, path in (("--json", args.json), ("--plot", args.plot)):  # outputs checked before the fit
         if path and Path(path).is_dir():
             raise ParameterError(option, path, "is a folder; give a file name")
-        if path:
-            outputs.folder(Path(path).parent)
+    for path in ([args.json] if args.json else []) + ([f"{args.plot}.png", f"{args.plot}.svg"] if args.plot else []):
+        outputs.target(path)
     series = read_series(args.log, args.namespace)
     result = identify(series, fit_bias=not args.no_bias, t_start=args.t_start, t_end=args.t_end)
     print(f"log {args.log}: {result.samples} samples, Δt = {result.dt:g} s, "
