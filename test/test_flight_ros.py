@@ -168,3 +168,15 @@ def test_the_measured_fit_note_names_what_biases_the_estimate():
     assert white.endswith("white noise in θ and q does not bias this output-error fit (the recorded moment is "
                           "exact); the intervals below include it")
     assert "sensor.q_bias is not in its model and biases the estimate" in measured_fit_note({"sensor.q_bias": 0.01})
+
+
+@pytest.mark.parametrize("name", ["pd", "pd_noisy"])
+def test_the_runs_trajectory_csv_ends_with_the_moment_simulate_writes(name, tmp_path_factory):
+    """The last row's moment is u_N, the one the step after the last state would apply (README's
+    sampling convention), in ``pitch-sim run``'s trajectory.csv as in ``simulate``'s: a lockstep run
+    that equals the engine in every state and command has the engine's u_N (it held u_{N−1})."""
+    done = recorded_run(tmp_path_factory, name)
+    ran = np.genfromtxt(done.out / "trajectory.csv", delimiter=",", names=True)
+    offline = simulate_scenario(Scenario.from_yaml(config_path(name)))
+    np.testing.assert_array_equal(ran["moment"], offline.moment)
+    assert ran["moment"][-1] != ran["moment"][-2]

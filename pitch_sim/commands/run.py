@@ -111,6 +111,28 @@ def stop_viewer(viewer):
             print("live_view: " + line.split("]: ", 1)[-1])
 
 
+def next_moment(traj, offline):
+    """moment[N] of the run's trajectory, the engine's convention (README, sampling): u_N, the moment
+    the step after the last state would apply over [t_N, t_{N+1}), as ``simulate`` writes it. The
+    ROS run never takes that step; in lockstep its moments are a function of the scenario and the
+    states and commands alone, so when every state (true and measured) and every command equals
+    the offline engine's, u_N is the engine's. Otherwise (real time, a deviation) the last applied
+    moment u_{N−1}, held."""
+    import numpy as np
+
+    def same(a, b, last=True):
+        return a.size == b.size and np.array_equal(a if last else a[:-1], b if last else b[:-1])
+
+    def measured(t):  # the state the controller saw (the true one with an ideal sensor)
+        return (t.theta if t.theta_measured is None else t.theta_measured,
+                t.q if t.q_measured is None else t.q_measured)
+
+    exact = (same(traj.theta, offline.theta) and same(traj.q, offline.q)
+             and all(same(a, b) for a, b in zip(measured(traj), measured(offline)))
+             and (traj.command is None or offline.command is None or same(traj.command, offline.command, last=False)))
+    return float(offline.moment[-1]) if exact else float(traj.moment[-2])
+
+
 def check_options(args):
     """The options that need no scenario, checked before anything starts (one line, exit 2)."""
     if args.no_record and args.record:
@@ -210,8 +232,7 @@ def main(args):
               + (said[-1].split("error:", 1)[1].strip() if said else f"the recorder exited with code "
                  f"{result.returncodes['recorder']}"), file=sys.stderr)
         return 2
-    # The last state's moment is never applied; hold the previous one for the effort metrics.
-    traj.moment[-1] = traj.moment[-2]
+    traj.moment[-1] = next_moment(traj, offline)
     metrics = evaluate(scenario, traj)
     print(metrics_table({f"{scenario.name} (ros)": metrics.as_dict(),
                          f"{scenario.name} (offline)": evaluate(scenario, offline).as_dict()}))
