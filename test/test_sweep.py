@@ -154,6 +154,19 @@ def test_cli_grid_writes_map_and_best(tmp_path, capsys):
     assert (out / "map.png").stat().st_size > 10_000 and (out / "members.csv").exists()
 
 
+def test_a_small_sweep_prints_a_rate_with_a_sensible_unit(tmp_path, capsys):
+    """12 members of 6001 states: '72 k traj-steps … = … k traj-steps/s', not '0.1 M … = 0 M traj-steps/s'."""
+    import re
+
+    from pitch_sim.commands.sweep import scaled
+
+    assert [scaled(v) for v in (72_012, 38_312.4, 223.4e6, 1.5e9, 12.0)] == ["72 k", "38.3 k", "223 M", "1.5 G", "12"]
+    assert main(["sweep", "pd", "--kp", "1:12:12", "--no-plots", "--scheduler", "sync", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert re.search(r"^72 k traj-steps with metrics in \S+ s = \d[\d.]* [kM]? ?traj-steps/s \(sync\)$", text, re.M), text
+    assert " 0 M traj-steps/s" not in text
+
+
 def test_cli_monte_carlo_writes_histograms(tmp_path, capsys):
     out = tmp_path / "mc"
     assert main(["sweep", "pd", "--inertia", "normal:1.0:0.1", "--damping", "uniform:0.3:0.7",

@@ -30,6 +30,15 @@ def add_arguments(parser):
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
 
 
+def scaled(value):
+    """A count or rate with three significant digits and its SI prefix (k, M, G): '72 k', '38.3 k',
+    '223 M' — a small sweep is not '0 M traj-steps/s'."""
+    for factor, prefix in ((1e9, " G"), (1e6, " M"), (1e3, " k")):
+        if value >= factor:
+            return f"{value / factor:.3g}{prefix}"
+    return f"{value:.3g}"
+
+
 def main(args):
     import math
 
@@ -78,8 +87,8 @@ def main(args):
     steps = ", ".join(f"{n} steps at dt = {dt:g} s" for dt, n in sweep.steps.items())
     print(f"sweep {scenario.name}: {sweep.size} members ({shape or 'one member'}), {steps}; "
           f"spec: {args.spec or 'none'} (and stable, settled)")
-    print(f"{sweep.traj_steps / 1e6:.1f} M traj-steps with metrics in {sweep.seconds:.2f} s = "
-          f"{sweep.traj_steps / sweep.seconds / 1e6:.0f} M traj-steps/s ({args.scheduler})")
+    print(f"{scaled(sweep.traj_steps)} traj-steps with metrics in {sweep.seconds:.3g} s = "
+          f"{scaled(sweep.traj_steps / sweep.seconds) if sweep.seconds > 0 else 'n/a'} traj-steps/s ({args.scheduler})")
     print(_percentile_table(info))
     print(f"stable {info['stable']}/{info['members']}, settled {info['settled']}, meet the spec "
           f"{info['meet_spec']} ({100 * info['fraction_meeting_spec']:.1f} %)")
