@@ -45,10 +45,10 @@ def best(scenario, axes, samples, scheduler, repeat):
 
 
 @njit(nogil=True)
-def _vectorised(keys, steps, out, fa, ia, fb, ib):
+def _vectorised(keys, steps, out, fa, ia, fb, ib, fc):
     odd = np.empty_like(out)
     for m in range(steps // 2):
-        normals.fill_pair(keys, m, out, odd, fa, ia, fb, ib)
+        normals.fill_pair(keys, m, out, odd, fa, ia, fb, ib, fc)
 
 
 @njit(nogil=True)
@@ -79,7 +79,8 @@ def normal_costs(members=1024, steps=2000):
     (libm, scalar), one core."""
     keys = np.array([noise.stream_key(seed, 1) for seed in range(members)], dtype=np.uint64)
     out, a, b = np.zeros(members), np.zeros(members), np.zeros(members)
-    runs = {"vectorised": lambda k: _vectorised(keys, k, out, a, a.view(np.uint64), b, b.view(np.uint64)),
+    runs = {"vectorised": lambda k: _vectorised(keys, k, out, a, a.view(np.uint64), b, b.view(np.uint64),
+                                                  np.zeros(members)),
             "scalar": lambda k: _scalar(keys, k, out)}
     costs = {}
     for name, run in runs.items():

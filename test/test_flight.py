@@ -72,7 +72,7 @@ def test_the_kernels_vectorised_normals_equal_numpys_to_rounding():
 
     def scratch(size):
         a, b = np.zeros(size), np.zeros(size)
-        return a, a.view(np.uint64), b, b.view(np.uint64)
+        return a, a.view(np.uint64), b, b.view(np.uint64), np.zeros(size)
     keys = np.array([noise.stream_key(seed, stream) for seed in range(64) for stream in range(6)], np.uint64)
     for m in (0, 1, 2047, 2048, 10 ** 9):
         even, odd = np.zeros(keys.size), np.zeros(keys.size)
@@ -86,9 +86,9 @@ def test_the_kernels_vectorised_normals_equal_numpys_to_rounding():
     u1 = np.array([1.0, 2.0 ** -53, math.sqrt(2) / 2, np.nextafter(math.sqrt(2) / 2, 1), 0.5, 0.75, 1e-9, 0.3])
     u2 = np.array([0.0, 0.125, 0.25, 0.5, 0.75, 1.0 - 2.0 ** -53, 0.375, 0.625, 0.875, 0.1, 0.6, 0.9])
     grid_1, grid_2 = (g.ravel() for g in np.meshgrid(u1, u2))
-    even, odd, (fa, ia, fb, ib) = grid_2.copy(), np.zeros(grid_1.size), scratch(grid_1.size)
+    even, odd, (fa, ia, fb, ib, fc) = grid_2.copy(), np.zeros(grid_1.size), scratch(grid_1.size)
     fa[:] = grid_1
-    normals.box_muller(even, odd, fa, ia, fb, ib)
+    normals.box_muller(even, odd, fa, ia, fb, ib, fc)
     radius = np.sqrt(-2.0 * np.log(grid_1))
     np.testing.assert_allclose(even, radius * np.cos(2.0 * math.pi * grid_2), rtol=0, atol=4e-15)
     np.testing.assert_allclose(odd, radius * np.sin(2.0 * math.pi * grid_2), rtol=0, atol=4e-15)

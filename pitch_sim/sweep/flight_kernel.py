@@ -11,11 +11,13 @@ and ``actuator_ring`` slots.
 """
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
 from . import normals
+from .running import HELD, PAD, Q, THETA, rows
 
 #: Rows of the flight parameter array, one column per member.
 FPARAMS = ("sensor_on", "theta_noise", "q_noise", "q_bias", "walk_sd", "quantization", "sensor_delay",
@@ -23,6 +25,27 @@ FPARAMS = ("sensor_on", "theta_noise", "q_noise", "q_bias", "walk_sd", "quantiza
            "phi00", "phi01", "phi10", "phi11", "lq00", "lq10", "lq11", "lp00", "lp10", "lp11", "c0", "c1",
            "gust_moment", "moment_noise")
 F = {name: i for i, name in enumerate(FPARAMS)}
+#: Rows of the models' per-member state (one 2-D array: one base pointer for the compiler): the
+#: gyro bias b_n, the state the controller sees, the actuator's output a_{n−1} → a_n, the moment
+#: applied, the air's moment d_n and the gust filter's state.
+ROWS = ("bias", "seen_th", "seen_q", "a_out", "applied", "d", "gx0", "gx1")
+BIAS, SEEN_TH, SEEN_Q, A_OUT, APPLIED, D, GX0, GX1 = range(8)
+#: A chunk's model state: ``rows`` (ROWS), the delay lines' rings (slot, member), the streams in
+#: use, the step's normals ``e`` (stream, member), the pairs made (``fill_normals``), scratch
+#: arrays with their uint64 views, and ``chunk_plan``.
+FlightState = namedtuple("FlightState", "rows ring_th ring_q ring_a on pairs paired fa ia fb ib fc plan")
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def new_state(fpar, keys, sensor_ring, actuator_ring):
+    """The models' state of a chunk at step 0 (``start``)."""
+    b = fpar.shape[1]
+    fa, fb = np.zeros(b), np.zeros(b)
+    fs = FlightState(rows(len(ROWS), b), rows(sensor_ring, b), rows(sensor_ring, b), rows(actuator_ring, b),
+                     streams_on(fpar), np.zeros((2, 6, b + PAD)),
+                     np.full(6, -1), fa, fa.view(np.uint64), fb, fb.view(np.uint64), np.zeros(b), chunk_plan(fpar))
+    start(fpar, keys, fs.rows)
+    return fs
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -41,28 +64,28 @@ def streams_on(fpar):
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def fill_normals(keys, on, n, e, pairs, paired, fa, ia, fb, ib):
+def fill_normals(keys, n, fs):
     """Row s of ``e``: stream s's value of step n for every member (n + 1 for the gust filter's
     inputs, streams 3 and 4), for the streams ``on``. A pair's two values are made at once
     (``normals.fill_pair``) and kept in ``pairs[0 or 1, s]``; ``paired[s]``: the pair there."""
+    on, pairs, paired, fa, ia, fb, ib, fc = fs.on, fs.pairs, fs.paired, fs.fa, fs.ia, fs.fb, fs.ib, fs.fc
     for stream in range(6):
         if on[stream]:
             i = n + 1 if stream == 3 or stream == 4 else n
             if paired[stream] != i >> 1:
-                normals.fill_pair(keys[stream], i >> 1, pairs[0, stream], pairs[1, stream], fa, ia, fb, ib)
+                normals.fill_pair(keys[stream], i >> 1, pairs[0, stream], pairs[1, stream], fa, ia, fb, ib, fc)
                 paired[stream] = i >> 1
-            e[stream] = pairs[i & 1, stream]
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def start(fpar, keys, bias, gx0, gx1):
+def start(fpar, keys, rows):
     """The models' state at step 0: the bias b_0 and the gust filter's stationary start."""
-    for r in range(bias.size):
-        bias[r] = fpar[3, r]
+    for r in range(fpar.shape[1]):
+        rows[BIAS, r] = fpar[3, r]
         if fpar[11, r] != 0.0 and fpar[12, r] > 0.0:
             e0, e1 = normals.normal(keys[3, r], 0), normals.normal(keys[4, r], 0)
-            gx0[r] = fpar[20, r] * e0
-            gx1[r] = fpar[21, r] * e0 + fpar[22, r] * e1
+            rows[GX0, r] = fpar[20, r] * e0
+            rows[GX1, r] = fpar[21, r] * e0 + fpar[22, r] * e1
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -92,92 +115,96 @@ def _back(n, slot, d, size):
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def measure(fpar, e, n, th, q, bias, ring_th, ring_q, seen_th, seen_q, plan):
-    """The sensor's published state of step n for every member (``Sensor.measure``); ``e``: the
-    step's normals (``fill_normals``); ``plan``: ``chunk_plan``. A member without sensor sees
-    the true state."""
+def measure(fpar, n, m, fs):
+    """The sensor's published state of step n for every member (``Sensor.measure``) in rows
+    SEEN_TH, SEEN_Q; the true state is rows THETA, Q of the kernel's ``m``; the step's normals
+    are ``fs.e`` (``fill_normals``). A member without sensor sees the true state."""
+    e, x, ring_th, ring_q, plan = fs.pairs[n & 1], fs.rows, fs.ring_th, fs.ring_q, fs.plan
     size = ring_th.shape[0]
     slot = n % size  # (once a step: the members' ring positions follow by a conditional add)
-    for r in range(th.size):  # (selects, not branches: one SIMD loop)
+    for r in range(fpar.shape[1]):  # (selects, not branches: one SIMD loop)
+        th = m[THETA, r]
         sd = fpar[1, r]
-        y = th[r] + sd * e[0, r] if sd != 0.0 else th[r]
-        rate = q[r] + bias[r]
+        y = th + sd * e[0, r] if sd != 0.0 else th
+        rate = m[Q, r] + x[BIAS, r]
         sd = fpar[2, r]
         rate = rate + sd * e[1, r] if sd != 0.0 else rate
         sd = fpar[4, r]
-        bias[r] = bias[r] + sd * e[2, r] if sd != 0.0 else bias[r]
+        x[BIAS, r] = x[BIAS, r] + sd * e[2, r] if sd != 0.0 else x[BIAS, r]
         ring_th[slot, r] = y
         ring_q[slot, r] = rate
     if plan[2]:
-        for r in range(th.size):
+        for r in range(fpar.shape[1]):
             step = fpar[5, r]
             ring_th[slot, r] = step * np.rint(ring_th[slot, r] / step) if step > 0.0 else ring_th[slot, r]
             ring_q[slot, r] = step * np.rint(ring_q[slot, r] / step) if step > 0.0 else ring_q[slot, r]
     if plan[0] >= 0:
         back = _back(n, slot, plan[0], size)
-        for r in range(th.size):
+        for r in range(fpar.shape[1]):
             sensing = fpar[0, r] != 0.0
-            seen_th[r] = ring_th[back, r] if sensing else th[r]
-            seen_q[r] = ring_q[back, r] if sensing else q[r]
+            x[SEEN_TH, r] = ring_th[back, r] if sensing else m[THETA, r]
+            x[SEEN_Q, r] = ring_q[back, r] if sensing else m[Q, r]
     else:
-        for r in range(th.size):
+        for r in range(fpar.shape[1]):
             back = _back(n, slot, int(fpar[6, r]), size)
             sensing = fpar[0, r] != 0.0
-            seen_th[r] = ring_th[back, r] if sensing else th[r]
-            seen_q[r] = ring_q[back, r] if sensing else q[r]
+            x[SEEN_TH, r] = ring_th[back, r] if sensing else m[THETA, r]
+            x[SEEN_Q, r] = ring_q[back, r] if sensing else m[Q, r]
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def actuate(fpar, n, command, ring, out, applied, plan):
-    """``applied``: the moment a_n each member's actuator applies for its command c_n
-    (``Actuator.apply``); ``out`` holds a_{n−1} and becomes a_n; ``plan``: ``chunk_plan``. A
+def actuate(fpar, n, m, fs):
+    """Row APPLIED: the moment a_n each member's actuator applies for its command c_n (row HELD
+    of the kernel's ``m``; ``Actuator.apply``); row A_OUT holds a_{n−1} and becomes a_n. A
     member without actuator has no delay, α = 0 and an infinite rate limit: a_n = c_n."""
+    x, ring, plan = fs.rows, fs.ring_a, fs.plan
     size = ring.shape[0]
     slot = n % size
     d = plan[1]
     if d > 0:
         back = slot - d if slot >= d else slot - d + size
-        for r in range(command.size):
-            ring[slot, r] = command[r]
-            applied[r] = 0.0 if n < d else ring[back, r]
+        for r in range(fpar.shape[1]):
+            ring[slot, r] = m[HELD, r]
+            x[APPLIED, r] = 0.0 if n < d else ring[back, r]
     elif d == 0:
-        for r in range(command.size):
-            applied[r] = command[r]
+        for r in range(fpar.shape[1]):
+            x[APPLIED, r] = m[HELD, r]
     else:
-        for r in range(command.size):
+        for r in range(fpar.shape[1]):
             dr = int(fpar[8, r]) if fpar[7, r] != 0.0 else 0
-            ring[slot, r] = command[r]
-            applied[r] = command[r] if dr == 0 else (0.0 if n < dr else ring[slot - dr if slot >= dr else
-                                                                              slot - dr + size, r])
-    for r in range(command.size):
-        c = applied[r]
+            ring[slot, r] = m[HELD, r]
+            x[APPLIED, r] = m[HELD, r] if dr == 0 else (0.0 if n < dr else ring[slot - dr if slot >= dr else
+                                                                                slot - dr + size, r])
+    for r in range(fpar.shape[1]):
+        c = x[APPLIED, r]
         alpha = fpar[9, r]
-        y = alpha * out[r] + (1.0 - alpha) * c if alpha != 0.0 else c
+        y = alpha * x[A_OUT, r] + (1.0 - alpha) * c if alpha != 0.0 else c
         limit = fpar[10, r]
-        change = y - out[r]
+        change = y - x[A_OUT, r]
         change = -limit if -limit > change else change
         change = limit if limit < change else change
-        y = out[r] + change if limit != np.inf else y
-        out[r] = y
-        applied[r] = y
+        y = x[A_OUT, r] + change if limit != np.inf else y
+        x[A_OUT, r] = y
+        x[APPLIED, r] = y
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def air(fpar, e, gx0, gx1, d):
-    """``d``: the air's moment d_n of every member, then its gust filter advanced
-    (``Air.moment``); ``e``: the step's normals (``fill_normals``)."""
-    for r in range(gx0.size):
+def air(fpar, n, fs):
+    """Row D: the air's moment d_n of every member, then its gust filter advanced
+    (``Air.moment``); the step's normals are ``fs.e`` (``fill_normals``)."""
+    e, ahead, x = fs.pairs[n & 1], fs.pairs[(n + 1) & 1], fs.rows
+    for r in range(fpar.shape[1]):
         gust = fpar[12, r] > 0.0
-        x0, x1 = gx0[r], gx1[r]
+        x0, x1 = x[GX0, r], x[GX1, r]
         value = fpar[25, r] * (fpar[12, r] * (fpar[23, r] * x0 + fpar[24, r] * x1)) if gust else 0.0
         noise = fpar[26, r]
         value = value + noise * e[5, r] if noise != 0.0 else value
-        e0, e1 = e[3, r], e[4, r]
+        e0, e1 = ahead[3, r], ahead[4, r]
         n0 = fpar[13, r] * x0 + fpar[14, r] * x1 + fpar[17, r] * e0
         n1 = fpar[15, r] * x0 + fpar[16, r] * x1 + fpar[18, r] * e0 + fpar[19, r] * e1
-        gx0[r] = n0 if gust else x0
-        gx1[r] = n1 if gust else x1
-        d[r] = value if fpar[11, r] != 0.0 else 0.0
+        x[GX0, r] = n0 if gust else x0
+        x[GX1, r] = n1 if gust else x1
+        x[D, r] = value if fpar[11, r] != 0.0 else 0.0
 
 
 def pack_flight(members, index, dt):

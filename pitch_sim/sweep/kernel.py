@@ -10,8 +10,12 @@ measured state, the command through the actuator, the air's moment added. ``satu
 percent of the window's steps whose command is at the moment limit.
 
 Members are taken ``MEMBERS`` at a time; time runs in the outer loop and every update is a
-short loop over the members of the chunk (one array per quantity, SIMD across members, all
-of a chunk's state in cache). The effort is the command, as in ``evaluation.evaluate``
+short loop over the members of the chunk (SIMD across members, all of a chunk's state in
+cache). A chunk's state is one 2-D array, a row per quantity (``running.STATE``), rows
+``running.PAD`` columns longer than the chunk: with one base pointer the compiler needs no
+run-time overlap check per pair of arrays (with a dozen separate arrays it gave up
+vectorising), and rows not 4 KiB apart do not fight for the same L1 cache sets. A chunk whose
+members all have Ki = 0 runs the PD law without the integral (same numbers to the bit). The effort is the command, as in ``evaluation.evaluate``
 (open loop the input moment, via the ``effort_input`` row = magnitude).
 Member parameters come in the rows of ``par`` (``PARAMS``), results in the rows of the
 returned array (``RESULTS``): the ``StepMetrics`` fields plus ``zero_step`` (1 where
@@ -65,57 +69,43 @@ def run_block(par, t, shape_in, dt, period, first, j, w_j, t_step, band, lo, hi,
 def _run_chunk(par, t, shape_in, dt, period, first, j, w_j, t_step, weights, band, lo, hi, hold, zero_rtol,
                flight, fpar, keys, sensor_ring, actuator_ring):
     b = par.shape[1]
-    lim = par[11]
-    saturated = np.zeros(b)
-    scratch_a, scratch_b = np.zeros(b), np.zeros(b)  # (seen as float64 and as uint64 by fill_normals)
-    state = (np.zeros(b), np.zeros((sensor_ring, b)), np.zeros((sensor_ring, b)), np.zeros(b), np.zeros(b),
-             np.zeros((actuator_ring, b)), np.zeros(b), np.zeros(b), np.zeros(b), flight_kernel.streams_on(fpar),
-             np.zeros((6, b)), scratch_a, scratch_a.view(np.uint64), scratch_b, scratch_b.view(np.uint64),
-             flight_kernel.chunk_plan(fpar), np.zeros(b), np.zeros(b), np.zeros((2, 6, b)), np.full(6, -1))
-    if flight:
-        flight_kernel.start(fpar, keys, state[0], state[7], state[8])
+    m = running.new_state(b, par[14], par[15])    # (θ0, q0)
+    fstate = flight_kernel.new_state(fpar, keys, sensor_ring, actuator_ring)
     last = t.size - 1
-    yf, target = par[16], par[17]
-    th = par[14].copy()
-    q = par[15].copy()
-    integ, held, effort = np.zeros(b), np.zeros(b), np.zeros(b)
-    y_cur, y_prev = np.zeros(b), np.zeros(b)          # θ_n and θ_{n−1}; th holds θ_{n+1} after a step
-    y0, s, size, sy0, inv = np.zeros(b), np.zeros(b), np.ones(b), np.zeros(b), np.zeros(b)
-    max_sy, k_max, before, after, min_sy = np.zeros(b), np.zeros(b), np.zeros(b), np.zeros(b), np.zeros(b)
-    k_lo, lo_a, lo_b = np.full(b, -1.0), np.zeros(b), np.zeros(b)
-    k_hi, hi_a, hi_b = np.full(b, -1.0), np.zeros(b), np.zeros(b)
-    k_out, out_a, out_b = np.full(b, -1.0), np.zeros(b), np.zeros(b)
-    iae, ise, itae = np.zeros(b), np.zeros(b), np.zeros(b)
-    e_abs, e_sq, e_max, a_max = np.zeros(b), np.zeros(b), np.zeros(b), np.zeros(b)
+    lim, yf, target, given = par[11], par[16], par[17], par[19]
     rising = b
+    integral = False       # (some member with Ki ≠ 0: the full law; else the PD law alone)
+    for r in range(b):
+        integral = integral or par[10, r] != 0.0
     for n in range(last + 1):
-        y_cur, y_prev = y_prev, y_cur
+        cur, prev = (running.Y_A, running.Y_B) if n % 2 == 0 else (running.Y_B, running.Y_A)
+        gap = period * dt if n > 0 else 0.0
         if flight:
-            _step_flight(par, fpar, keys, n, th, q, integ, held, n % period == 0, shape_in[n],
-                         period * dt if n > 0 else 0.0, y_cur, effort, state)
+            _step_flight(par, m, fpar, keys, n, n % period == 0, integral, shape_in[n], gap, cur, fstate)
+        elif n % period == 0 and not integral:
+            _step_pd(par, m, shape_in[n], cur)
+        elif n % period == 0:
+            _step_members(par, m, shape_in[n], gap, cur)
         else:
-            _step_members(par, th, q, integ, held, n % period == 0, shape_in[n], period * dt if n > 0 else 0.0,
-                          y_cur, effort)
+            _step_held(par, m, shape_in[n], cur)
         if n < first:
-            running.abs_max(y_cur, a_max)
+            running.abs_max(m, b, cur)
         if n == j:
-            running.initial(y_cur, th, w_j, par[19], yf, y0, s, size, sy0, inv, max_sy, min_sy)
+            running.initial(m, cur, w_j, given, yf)
         if n >= first:
             k = float(n - first)
-            running.error_integrals(y_cur, target, iae, ise, itae, weights[0, n], weights[1, n])
-            running.effort_sums(effort, e_abs, e_sq, e_max, weights[2, n])
-            running.running_max(y_cur, y_prev, th, s, max_sy, k, k_max, before, after)
-            running.running_min(y_cur, s, min_sy)
+            running.window_sample(m, cur, prev, target, k, weights[0, n], weights[1, n], weights[2, n], band)
             if rising:
-                rising = running.crossing_levels(y_cur, y_prev, s, sy0, size, inv, lo, hi, k, k_lo, lo_a, lo_b,
-                                          k_hi, hi_a, hi_b)
-            running.band_exits(y_cur, th, s, sy0, size, inv, band, k, k_out, out_a, out_b)
+                rising = running.crossing_levels(m, b, cur, prev, lo, hi, k)
             for r in range(b):
-                saturated[r] += 1.0 if abs(held[r]) >= lim[r] else 0.0
-    out = running.finish(t, first, t_step, band, lo, hi, hold, zero_rtol, yf, y0, s, size, max_sy, k_max,
-                         before, after, min_sy, k_lo, lo_a, lo_b, k_hi, hi_a, hi_b, k_out, out_a, out_b,
-                         iae, ise, itae, e_abs, e_sq, e_max, a_max)
-    out[SATURATED] = 100.0 * saturated / (last + 1 - first)
+                m[running.SATURATED, r] += 1.0 if abs(m[running.HELD, r]) >= lim[r] else 0.0
+    R_ = running
+    out = R_.finish(t, first, t_step, band, lo, hi, hold, zero_rtol, yf, m[R_.Y0, :b], m[R_.S, :b], m[R_.SIZE, :b],
+                         m[R_.MAX_SY, :b], m[R_.K_MAX, :b], m[R_.BEFORE, :b], m[R_.AFTER, :b], m[R_.MIN_SY, :b], m[R_.K_LO, :b],
+                         m[R_.LO_A, :b], m[R_.LO_B, :b], m[R_.K_HI, :b], m[R_.HI_A, :b], m[R_.HI_B, :b], m[R_.K_OUT, :b], m[R_.OUT_A, :b],
+                         m[R_.OUT_B, :b], m[R_.IAE, :b], m[R_.ISE, :b], m[R_.ITAE, :b], m[R_.E_ABS, :b], m[R_.E_SQ, :b], m[R_.E_MAX, :b],
+                         m[R_.A_MAX, :b])
+    out[SATURATED] = 100.0 * m[running.SATURATED, :b] / (last + 1 - first)
     return out
 
 
@@ -138,57 +128,86 @@ def _pd_law(kp, kd, ref, ffm, ki, lim, ibound, y, v, z, gap):
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def _step_members(par, th, q, integ, held, control, u_shape, gap, theta_out, effort_out):
-    """One engine step of every member: θ_n and the effort recorded, then (θ, q) advanced in place.
-
-    At a control instant (``control``) the law runs with ``gap`` = time since its previous
-    run (0 the first time) and its command is kept in ``held``; otherwise ``held`` is applied.
-    """
-    p00, p01, p10, p11, g0, g1 = par[0], par[1], par[2], par[3], par[4], par[5]
-    kp, kd, ref, ffm, ki, lim, ibound, mag = par[6], par[7], par[8], par[9], par[10], par[11], par[12], par[13]
-    effort_input = par[18]
-    for r in range(th.size):
-        y = th[r]
-        v = q[r]
-        if control:
-            u, integ[r] = _pd_law(kp[r], kd[r], ref[r], ffm[r], ki[r], lim[r], ibound[r], y, v, integ[r], gap)
-            held[r] = u
-        else:
-            u = held[r]
-        total = u + mag[r] * u_shape
-        theta_out[r] = y
-        effort_out[r] = u + effort_input[r] * u_shape
-        th[r] = p00[r] * y + p01[r] * v + g0[r] * total
-        q[r] = p10[r] * y + p11[r] * v + g1[r] * total
+def _step_members(par, m, u_shape, gap, cur):
+    """One engine step of every member at a control instant: θ_n (row ``cur``) and the effort
+    recorded, the law run with ``gap`` = time since its previous run (0 the first time), its
+    command kept in row HELD, then (θ, q) advanced in place."""
+    for r in range(par.shape[1]):
+        y = m[running.THETA, r]
+        v = m[running.Q, r]
+        u, m[running.INTEGRAL, r] = _pd_law(par[6, r], par[7, r], par[8, r], par[9, r], par[10, r], par[11, r],
+                                            par[12, r], y, v, m[running.INTEGRAL, r], gap)
+        m[running.HELD, r] = u
+        _advance(par, m, r, y, v, u, u_shape, cur)
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def _step_flight(par, fpar, keys, n, th, q, integ, held, control, u_shape, gap, theta_out, effort_out, state):
+def _step_pd(par, m, u_shape, cur):
+    """``_step_members`` for a chunk whose members all have Ki = 0: ``_pd_law`` without the
+    integral (which stays 0 and adds +0.0, kept, so the numbers are the same to the bit)."""
+    for r in range(par.shape[1]):
+        y = m[running.THETA, r]
+        v = m[running.Q, r]
+        u = _pd_only(par, r, y, v)
+        m[running.HELD, r] = u
+        _advance(par, m, r, y, v, u, u_shape, cur)
+
+
+@njit(inline="always", nogil=True, cache=True, error_model="numpy")
+def _pd_only(par, r, y, v):
+    """``_pd_law`` of member r with Ki = 0 (the integral stays 0 and adds +0.0, kept)."""
+    u = par[6, r] * (par[8, r] - y) - par[7, r] * v
+    u = u + par[9, r]
+    u = u + 0.0
+    lim = par[11, r]
+    return lim if u > lim else (-lim if u < -lim else u)
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def _step_held(par, m, u_shape, cur):
+    """One engine step of every member between control instants: the held command applied."""
+    for r in range(par.shape[1]):
+        _advance(par, m, r, m[running.THETA, r], m[running.Q, r], m[running.HELD, r], u_shape, cur)
+
+
+@njit(inline="always", nogil=True, cache=True, error_model="numpy")
+def _advance(par, m, r, y, v, u, u_shape, cur):
+    """θ_n and the effort of member r recorded, then its (θ, q) advanced by the RK4 map with
+    u + magnitude·shape held over the step."""
+    total = u + par[13, r] * u_shape
+    m[cur, r] = y
+    m[running.EFFORT, r] = u + par[18, r] * u_shape
+    m[running.THETA, r] = par[0, r] * y + par[1, r] * v + par[4, r] * total
+    m[running.Q, r] = par[2, r] * y + par[3, r] * v + par[5, r] * total
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def _step_flight(par, m, fpar, keys, n, control, integral, u_shape, gap, cur, fs):
     """One step of ``PlantSimulation`` with the flight-like models (``flight_kernel``): the law on
     the measured state, its command through the actuator, the air's moment added, then the plant."""
-    bias, ring_th, ring_q, seen_th, seen_q, ring_a, a_out, gx0, gx1, on, e, fa, ia, fb, ib, plan, applied, d, pairs, \
-        paired = state
-    flight_kernel.fill_normals(keys, on, n, e, pairs, paired, fa, ia, fb, ib)
-    flight_kernel.measure(fpar, e, n, th, q, bias, ring_th, ring_q, seen_th, seen_q, plan)
-    kp, kd, ref, ffm, ki, lim, ibound, mag = par[6], par[7], par[8], par[9], par[10], par[11], par[12], par[13]
-    if control:
-        for r in range(th.size):
-            held[r], integ[r] = _pd_law(kp[r], kd[r], ref[r], ffm[r], ki[r], lim[r], ibound[r], seen_th[r],
-                                        seen_q[r], integ[r], gap)
-    flight_kernel.actuate(fpar, n, held, ring_a, a_out, applied, plan)
-    flight_kernel.air(fpar, e, gx0, gx1, d)
-    p00, p01, p10, p11, g0, g1 = par[0], par[1], par[2], par[3], par[4], par[5]
-    effort_input = par[18]
-    for r in range(th.size):
-        y = th[r]
-        v = q[r]
-        u_in = mag[r] * u_shape
-        total = applied[r] + u_in
-        total += d[r]
-        theta_out[r] = y
-        effort_out[r] = total - u_in if effort_input[r] == 0.0 else total
-        th[r] = p00[r] * y + p01[r] * v + g0[r] * total
-        q[r] = p10[r] * y + p11[r] * v + g1[r] * total
+    F_ = flight_kernel
+    F_.fill_normals(keys, n, fs)
+    F_.measure(fpar, n, m, fs)
+    if control and not integral:
+        for r in range(par.shape[1]):
+            m[running.HELD, r] = _pd_only(par, r, fs.rows[F_.SEEN_TH, r], fs.rows[F_.SEEN_Q, r])
+    elif control:
+        for r in range(par.shape[1]):
+            m[running.HELD, r], m[running.INTEGRAL, r] = _pd_law(
+                par[6, r], par[7, r], par[8, r], par[9, r], par[10, r], par[11, r], par[12, r],
+                fs.rows[F_.SEEN_TH, r], fs.rows[F_.SEEN_Q, r], m[running.INTEGRAL, r], gap)
+    F_.actuate(fpar, n, m, fs)
+    F_.air(fpar, n, fs)
+    for r in range(par.shape[1]):
+        y = m[running.THETA, r]
+        v = m[running.Q, r]
+        u_in = par[13, r] * u_shape
+        total = fs.rows[F_.APPLIED, r] + u_in
+        total += fs.rows[F_.D, r]
+        m[cur, r] = y
+        m[running.EFFORT, r] = total - u_in if par[18, r] == 0.0 else total
+        m[running.THETA, r] = par[0, r] * y + par[1, r] * v + par[4, r] * total
+        m[running.Q, r] = par[2, r] * y + par[3, r] * v + par[5, r] * total
 
 
 def drop_stale_cache():

@@ -50,33 +50,33 @@ TWO_PI = 2.0 * math.pi
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def fill_pair(key, m, even, odd, fa, ia, fb, ib):
+def fill_pair(key, m, even, odd, fa, ia, fb, ib, fc):
     """even[r], odd[r] = e(key[r], 2m), e(key[r], 2m + 1) for every member r (``normal``,
     vectorised); ``fa``/``ia`` and ``fb``/``ib`` are float64 and uint64 views of two scratch
-    arrays of even's size."""
+    arrays of key's size, ``fc`` a third (even and odd may be longer)."""
     c = np.uint64(m)
     o1 = (TWO * c + ONE) * GAMMA
     o2 = (TWO * c + TWO) * GAMMA
-    for r in range(even.size):
+    for r in range(key.size):
         fa[r] = (np.float64(np.int64(_mix(key[r] + o1) >> S11)) + 1.0) * 2.0 ** -53
         even[r] = np.float64(np.int64(_mix(key[r] + o2) >> S11)) * 2.0 ** -53
-    box_muller(even, odd, fa, ia, fb, ib)
+    box_muller(even, odd, fa, ia, fb, ib, fc)
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def box_muller(even, odd, fa, ia, fb, ib):
+def box_muller(even, odd, fa, ia, fb, ib, fc):
     """even[r], odd[r] = √(−2 ln u₁)·(cos, sin) 2πu₂ for u₁ = fa[r] ∈ (0, 1] and u₂ = even[r] ∈
     [0, 1): u₁ = 2ᵏ·x with x ∈ [√½, √2) from its bits, ln u₁ = k·ln 2 + ln x; 2πu₂ folded exactly
-    in u to [0, ⅛] (cos and sin there, swapped for the rest of [0, ¼]). ``fa`` and ``fb`` are
-    overwritten."""
-    for r in range(even.size):
+    in u to [0, ⅛] (cos and sin there, swapped for the rest of [0, ¼]). ``fb`` and ``fc`` are
+    overwritten (each loop writes memory it does not read, so that it vectorises)."""
+    for r in range(fa.size):
         bits = ia[r]
         mantissa = bits & MANTISSA
         big = mantissa > SQRT2_MANTISSA
         ib[r] = mantissa | (EXPONENT_HALF if big else EXPONENT_ONE)
-        fa[r] = np.float64(np.int64(bits >> S52) - (1022 if big else 1023))
-    for r in range(even.size):
-        k = fa[r]
+        fc[r] = np.float64(np.int64(bits >> S52) - (1022 if big else 1023))
+    for r in range(fa.size):
+        k = fc[r]
         f = fb[r] - 1.0
         s = f / (2.0 + f)
         z = s * s

@@ -1,7 +1,8 @@
 """Running step metrics over a chunk of members: the per-sample updates and the definitions.
 
-Each update is a loop over the members of a chunk, one array per quantity (SIMD across
-members), called once per sample by ``kernel``. From these running quantities ``finish``
+Each update is a loop over the members of a chunk (SIMD across members) on the chunk's state
+``m``, one 2-D array with a row per quantity (``STATE``), called once per sample by ``kernel``;
+``window_sample`` makes every update of a window sample in one pass but the level crossings. From these running quantities ``finish``
 applies the definitions of ``metrics.step_metrics_batch``: y_initial, overshoot and
 undershoot from the running extremes of s·y (s = sign(y_final − y_initial)), the
 parabola-refined peak from the first maximum and its neighbours, the rise time from the first
@@ -21,6 +22,38 @@ RESULTS = ("y_initial", "y_final", "step_size", "overshoot", "undershoot", "peak
 #: |z − level| below which a level decision is made with the exact z (z is O(1)).
 NEAR = 1e-12
 R = {name: i for i, name in enumerate(RESULTS)}
+#: Rows of a chunk's state array (one 2-D array, so that the compiler sees one base pointer and
+#: vectorises every loop over members; separate arrays need a run-time overlap check per pair).
+#: Y_A and Y_B hold θ_n and θ_{n−1} in turn; THETA, Q hold the state after the step (θ_{n+1}).
+STATE = ("theta", "q", "y_a", "y_b", "integral", "held", "effort", "y0", "s", "size", "sy0", "inv",
+         "max_sy", "k_max", "before", "after", "min_sy", "k_lo", "lo_a", "lo_b", "k_hi", "hi_a", "hi_b",
+         "k_out", "out_a", "out_b", "iae", "ise", "itae", "e_abs", "e_sq", "e_max", "a_max", "saturated")
+(THETA, Q, Y_A, Y_B, INTEGRAL, HELD, EFFORT, Y0, S, SIZE, SY0, INV, MAX_SY, K_MAX, BEFORE, AFTER, MIN_SY, K_LO,
+ LO_A, LO_B, K_HI, HI_A, HI_B, K_OUT, OUT_A, OUT_B, IAE, ISE, ITAE, E_ABS, E_SQ, E_MAX, A_MAX, SATURATED) = range(34)
+
+
+#: Spare columns after a chunk's members in every row of a 2-D state array, so that rows are not
+#: a multiple of 4 KiB apart (with 512 members they would all fall in the same L1 cache sets).
+PAD = 8
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def rows(count, b):
+    """A zero (count, b + PAD) array: the 2-D state of b members (loops run over the first b)."""
+    return np.zeros((count, b + PAD))
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def new_state(b, theta0, q0):
+    """A chunk's state for b members starting at (θ0, q0): zeros, the level and band-exit
+    indices −1."""
+    m = rows(len(STATE), b)
+    m[THETA, :b] = theta0
+    m[Q, :b] = q0
+    m[K_LO] = -1.0
+    m[K_HI] = -1.0
+    m[K_OUT] = -1.0
+    return m
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -38,101 +71,86 @@ def time_weights(t, first, t_step):
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def abs_max(y, a_max):
+def abs_max(m, b, cur):
     """Running max |θ| (before the window; inside it max |θ| follows from the extremes)."""
-    for r in range(y.size):
-        a = abs(y[r])
-        a_max[r] = a if a > a_max[r] else a_max[r]
+    for r in range(b):
+        a = abs(m[cur, r])
+        m[A_MAX, r] = a if a > m[A_MAX, r] else m[A_MAX, r]
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def initial(y_j, y_next, w_j, given, yf, y0, s, size, sy0, inv, max_sy, min_sy):
+def initial(m, cur, w_j, given, yf):
     """y_initial = (1 − w)·y_j + w·y_{j+1} (or ``given`` where it is not NaN), s = sign(Δ)
-    (+1 for Δ = 0, a zero step), |Δ| and the step-direction origin."""
-    for r in range(y_j.size):
-        y0[r] = given[r] if given[r] == given[r] else (1.0 - w_j) * y_j[r] + w_j * y_next[r]
-        delta = yf[r] - y0[r]
-        s[r] = -1.0 if delta < 0.0 else 1.0
-        size[r] = abs(delta)
-        sy0[r] = s[r] * y0[r]
-        inv[r] = 1.0 / size[r]
-        max_sy[r] = -np.inf
-        min_sy[r] = np.inf
+    (+1 for Δ = 0, a zero step), |Δ| and the step-direction origin; y_{j+1} is row ``THETA``."""
+    for r in range(given.size):
+        y0 = given[r] if given[r] == given[r] else (1.0 - w_j) * m[cur, r] + w_j * m[THETA, r]
+        delta = yf[r] - y0
+        s = -1.0 if delta < 0.0 else 1.0
+        m[Y0, r] = y0
+        m[S, r] = s
+        m[SIZE, r] = abs(delta)
+        m[SY0, r] = s * y0
+        m[INV, r] = 1.0 / abs(delta)
+        m[MAX_SY, r] = -np.inf
+        m[MIN_SY, r] = np.inf
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def error_integrals(theta, target, iae, ise, itae, w_trap, w_time):
-    """Trapezoid terms of ∫|e|, ∫e², ∫(t − t_step)|e| at one window sample, e = target − θ."""
-    for r in range(theta.size):
-        err = abs(target[r] - theta[r])
-        iae[r] += err * w_trap
-        ise[r] += err * err * w_trap
-        itae[r] += err * w_time
+def window_sample(m, cur, prev, target, k, w_trap, w_time, w_left, band):
+    """Every running quantity of one window sample k, θ_n in row ``cur``, θ_{n−1} in ``prev``,
+    θ_{n+1} in ``THETA``: the trapezoid terms of ∫|e|, ∫e², ∫(t − t_step)|e| (e = target − θ),
+    the left-sum terms of ∫|u|, ∫u² and the running max |u| (u: row ``EFFORT``), the first
+    maximum of s·y with its neighbours (for the parabola), the minimum of s·y, and the last
+    sample outside |z − 1| ≤ band (s·y of it and of the sample after)."""
+    for r in range(target.size):
+        y = m[cur, r]
+        err = abs(target[r] - y)
+        m[IAE, r] += err * w_trap
+        m[ISE, r] += err * err * w_trap
+        m[ITAE, r] += err * w_time
+        c = abs(m[EFFORT, r])
+        m[E_ABS, r] += c * w_left
+        m[E_SQ, r] += c * c * w_left
+        m[E_MAX, r] = c if c > m[E_MAX, r] else m[E_MAX, r]
+        s = m[S, r]
+        sy = s * y
+        up = sy > m[MAX_SY, r]
+        m[MAX_SY, r] = sy if up else m[MAX_SY, r]
+        m[K_MAX, r] = k if up else m[K_MAX, r]
+        m[BEFORE, r] = s * m[prev, r] if up else m[BEFORE, r]
+        m[AFTER, r] = s * m[THETA, r] if up else m[AFTER, r]
+        m[MIN_SY, r] = sy if sy < m[MIN_SY, r] else m[MIN_SY, r]
+        z = (sy - m[SY0, r]) * m[INV, r]
+        if abs(abs(z - 1.0) - band) <= NEAR:
+            z = (sy - m[SY0, r]) / m[SIZE, r]
+        out = abs(z - 1.0) > band
+        m[K_OUT, r] = k if out else m[K_OUT, r]
+        m[OUT_A, r] = sy if out else m[OUT_A, r]
+        m[OUT_B, r] = s * m[THETA, r] if out else m[OUT_B, r]
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def effort_sums(effort, e_abs, e_sq, e_max, w_left):
-    """Left-sum terms of ∫|u|, ∫u² and the running max |u| at one window sample."""
-    for r in range(effort.size):
-        c = abs(effort[r])
-        e_abs[r] += c * w_left
-        e_sq[r] += c * c * w_left
-        e_max[r] = c if c > e_max[r] else e_max[r]
-
-
-@njit(nogil=True, cache=True, error_model="numpy")
-def running_max(y, y_prev, y_next, s, max_sy, k, k_max, before, after):
-    """First maximum of s·y over the window, its index and its neighbours (for the parabola)."""
-    for r in range(y.size):
-        sy = s[r] * y[r]
-        up = sy > max_sy[r]
-        max_sy[r] = sy if up else max_sy[r]
-        k_max[r] = k if up else k_max[r]
-        before[r] = s[r] * y_prev[r] if up else before[r]
-        after[r] = s[r] * y_next[r] if up else after[r]
-
-
-@njit(nogil=True, cache=True, error_model="numpy")
-def running_min(y, s, min_sy):
-    for r in range(y.size):
-        sy = s[r] * y[r]
-        min_sy[r] = sy if sy < min_sy[r] else min_sy[r]
-
-
-@njit(nogil=True, cache=True, error_model="numpy")
-def crossing_levels(y, y_prev, s, sy0, size, inv, lo, hi, k, k_lo, lo_a, lo_b, k_hi, hi_a, hi_b):
+def crossing_levels(m, b, cur, prev, lo, hi, k):
     """First samples with z ≥ lo and z ≥ hi (s·y of it and of the sample before); returns how
     many members have not reached hi yet."""
     open_members = 0
-    for r in range(y.size):
-        sy = s[r] * y[r]
-        z = (sy - sy0[r]) * inv[r]
+    for r in range(b):
+        s = m[S, r]
+        sy = s * m[cur, r]
+        z = (sy - m[SY0, r]) * m[INV, r]
         if abs(z - lo) <= NEAR or abs(z - hi) <= NEAR:
-            z = (sy - sy0[r]) / size[r]
-        new_lo = k_lo[r] < 0.0 and z >= lo
-        k_lo[r] = k if new_lo else k_lo[r]
-        lo_a[r] = s[r] * y_prev[r] if new_lo else lo_a[r]
-        lo_b[r] = sy if new_lo else lo_b[r]
-        new_hi = k_hi[r] < 0.0 and z >= hi
-        k_hi[r] = k if new_hi else k_hi[r]
-        hi_a[r] = s[r] * y_prev[r] if new_hi else hi_a[r]
-        hi_b[r] = sy if new_hi else hi_b[r]
-        open_members += 1 if k_hi[r] < 0.0 else 0
+            z = (sy - m[SY0, r]) / m[SIZE, r]
+        before = s * m[prev, r]
+        new_lo = m[K_LO, r] < 0.0 and z >= lo
+        m[K_LO, r] = k if new_lo else m[K_LO, r]
+        m[LO_A, r] = before if new_lo else m[LO_A, r]
+        m[LO_B, r] = sy if new_lo else m[LO_B, r]
+        new_hi = m[K_HI, r] < 0.0 and z >= hi
+        m[K_HI, r] = k if new_hi else m[K_HI, r]
+        m[HI_A, r] = before if new_hi else m[HI_A, r]
+        m[HI_B, r] = sy if new_hi else m[HI_B, r]
+        open_members += 1 if m[K_HI, r] < 0.0 else 0
     return open_members
-
-
-@njit(nogil=True, cache=True, error_model="numpy")
-def band_exits(y, y_next, s, sy0, size, inv, band, k, k_out, out_a, out_b):
-    """Last sample outside |z − 1| ≤ band (s·y of it and of the sample after)."""
-    for r in range(y.size):
-        sy = s[r] * y[r]
-        z = (sy - sy0[r]) * inv[r]
-        if abs(abs(z - 1.0) - band) <= NEAR:
-            z = (sy - sy0[r]) / size[r]
-        out = abs(z - 1.0) > band
-        k_out[r] = k if out else k_out[r]
-        out_a[r] = sy if out else out_a[r]
-        out_b[r] = s[r] * y_next[r] if out else out_b[r]
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
