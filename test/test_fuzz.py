@@ -164,7 +164,7 @@ FOREIGN = {
     "zstd bombs past the file's budget": (lambda p: zstd_bomb(p, chunks=3), "which no log needs; chunk skipped"),
     "garbage schema and payloads": (lambda p: foreign_log(p, [("/pitch/state", "sensor_msgs/msg/JointState",
                                                                "float64[ x\n\0", [b"\0\1\0\0" + bytes(7)] * 5)]),
-                                    "could not be decoded"),
+                                    "but its definition declares x, not header, name, position, velocity, effort"),
 }
 
 

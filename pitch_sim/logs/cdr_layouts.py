@@ -182,9 +182,47 @@ class FixedDecoder:
         keep_raw(buf, np.sort(np.concatenate([offsets[~same], good[~ok]])), series)
 
 
+#: The top-level fields a fixed-layout type's definition declares, in order (its .msg file).
+DECLARED = {JOINT_STATE: ("header", "name", "position", "velocity", "effort"), FLOAT64: ("data",),
+            CLOCK: ("clock",)}
+
+
+def declared_fields(text):
+    """The field names of the first message of a ``ros2msg`` definition (up to rosbag2's
+    ``====`` separator; comments and constants left out)."""
+    names = []
+    for line in text.splitlines():
+        if line.startswith("=" * 10):
+            break
+        parts = line.split("#", 1)[0].split()
+        if len(parts) < 2 or "=" in parts[1] or (len(parts) > 2 and parts[2].startswith("=")):
+            continue  # (blank, a comment or a constant NAME=VALUE)
+        names.append(parts[1])
+    return tuple(names)
+
+
+def schema_mismatch(schema):
+    """None when a channel's ``schema`` (mcap Schema or None) may be read by its name, else one
+    line: a fixed-layout type's ``ros2msg`` definition must declare that type's fields (a schema
+    named std_msgs/msg/Float64 holding JointState's definition would be decoded as one type and
+    read as the other). An empty definition (the recorder found none) or another encoding is
+    not checked."""
+    if schema is None or schema.name not in DECLARED or schema.encoding != "ros2msg" or not schema.data:
+        return None
+    got = declared_fields(bytes(schema.data).decode("utf-8", "replace"))
+    want = DECLARED[schema.name]
+    if got == want:
+        return None
+    shown = ", ".join(got[:6]) + (", …" if len(got) > 6 else "") if got else "no fields"
+    return (f"its schema is named {schema.name} but its definition declares {shown}, not "
+            f"{', '.join(want)} (a channel's definition must declare its type's fields)")
+
+
 def fields_of(schema_name, msg):
     """The fixed-layout columns of a generically decoded message, or None if it lacks them (a
     JointState without a joint named JOINT, or without its position, velocity and effort)."""
+    if schema_name in DECLARED and not all(hasattr(msg, name) for name in DECLARED[schema_name]):
+        return None  # (decoded by a definition of another type: ``schema_mismatch``)
     if schema_name == JOINT_STATE:
         names = list(msg.name)
         if JOINT not in names:
@@ -203,7 +241,7 @@ def fields_of(schema_name, msg):
 
 def describe(schema_name, msg):
     """What a message that ``fields_of`` cannot use holds instead (for the problem line)."""
-    if schema_name == JOINT_STATE:
+    if schema_name == JOINT_STATE and hasattr(msg, "name"):
         return f"joints {list(msg.name)[:4]}"
     return type(msg).__name__
 

@@ -73,6 +73,7 @@ class Log:
         self.library = None
         self.schemas = {}
         self.channels = {}
+        self.refused = {}  # channel id -> [topic, why, messages]: channels not read (salvage)
         self.metadata = {}
         self.series = {}
         self.complete = False  # footer and closing magic reached

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import mcap_records as rec
-from .cdr_layouts import FixedDecoder, Series, keep_raw
+from .cdr_layouts import FixedDecoder, Series, keep_raw, schema_mismatch
 from .mcap_records import MAGIC, Malformed
 from .series_assembly import assemble
 
@@ -210,6 +210,10 @@ class Salvage:
             return
         cid, schema_id, topic, encoding, meta = record
         schema = self.log.schemas.get(schema_id)
+        mismatch = schema_mismatch(schema)
+        if mismatch is not None and cid not in self.log.channels:
+            self.log.refused.setdefault(cid, [topic, mismatch, 0])  # (its messages counted, not read)
+            return
         info = ChannelInfo(cid, topic, schema.name if schema else "", encoding, meta, schema)
         known = self.log.channels.setdefault(cid, info)
         if (known.topic, known.schema_name, known.message_encoding) != (topic, info.schema_name, encoding):
@@ -258,6 +262,10 @@ class Salvage:
         for channel_id, (offsets, lengths) in by_channel.items():
             if channel_id in seen.used:
                 continue  # (from the earlier copy)
+            if channel_id in self.log.refused:
+                seen.used.add(channel_id)
+                self.log.refused[channel_id][2] += offsets.size
+                continue
             if channel_id not in self.log.channels:
                 if earlier is None:
                     self._orphans += offsets.size

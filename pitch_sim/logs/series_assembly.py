@@ -6,7 +6,9 @@ others would put its messages out of file order, and the newest command, for one
 be the last. Messages of a fixed-layout type that its fast decoder could not read are decoded
 with the generic one (mcap_ros2) and merged in; top-level Message records are used only in a
 file without chunks; messages on channels without a channel record, and messages the
-summary's statistics list but the file no longer holds, are counted in ``log.problems``.
+summary's statistics list but the file no longer holds, are counted in ``log.problems``, as
+are the messages of a channel refused for a schema whose definition is not of its name
+(``cdr_layouts.schema_mismatch``).
 """
 
 from itertools import islice
@@ -37,7 +39,12 @@ def assemble(log, loose, orphans, statistics):
         else:
             for channel_id, log_time, publish_time, data in loose:
                 log.series.setdefault(channel_id, Series()).raw.append((log_time, publish_time, data))
-    orphans += sum(len(s) for cid, s in log.series.items() if cid not in log.channels)
+    for cid, s in log.series.items():
+        if cid in log.refused:  # (loose messages of a refused channel)
+            log.refused[cid][2] += len(s)
+    for topic, why, count in log.refused.values():
+        log.problems.append(f"channel {topic}: {why}; the channel and its {count} message(s) not used")
+    orphans += sum(len(s) for cid, s in log.series.items() if cid not in log.channels and cid not in log.refused)
     log.series = {cid: s for cid, s in log.series.items() if cid in log.channels}
     if orphans:
         log.problems.append(f"{orphans} message(s) on channels without a channel record ignored")
