@@ -21,6 +21,7 @@ from pitch_sim.logs.replay_plan import due, load_messages, parse_remaps, plan
 pytest.importorskip("rclpy")  # (rclpy's serializer writes the test logs; the code under test never imports it)
 
 PD = Scenario.from_yaml(config_path("pd"))
+JS, F64 = "sensor_msgs/msg/JointState", "std_msgs/msg/Float64"
 
 
 def cli(*args):
@@ -29,11 +30,12 @@ def cli(*args):
     return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True, timeout=120)
 
 
-def write_log(path, states, namespace="", moments=None, announcements=(), scenario=None):
+def write_log(path, states, namespace="", moments=None, announcements=(), scenario=None, schemas=None):
     """A log of JointState ``states`` [(stamp_ns, names, positions, velocities, efforts)] on
     ``<namespace>/pitch/state`` (in that order; state k published at 1 s + 2k ns), optional
     Float64 moments, pitch/parameters announcements [(node, {name: value}[, publish time ns])]
-    and the scenario in the metadata record."""
+    and the scenario in the metadata record. ``schemas``: {type: (schema name, type whose
+    definition it holds)} to write other schemas than the types' own."""
     from mcap.writer import CompressionType, Writer
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
@@ -47,7 +49,8 @@ def write_log(path, states, namespace="", moments=None, announcements=(), scenar
         ids = {}
         for name, type_name in (("pitch/state", "sensor_msgs/msg/JointState"), ("pitch/moment", "std_msgs/msg/Float64"),
                                 ("pitch/parameters", "std_msgs/msg/String")):
-            sid = w.register_schema(type_name, "ros2msg", rosbag_schema.full_definition(type_name).encode())
+            schema_name, defined = (schemas or {}).get(type_name, (type_name, type_name))
+            sid = w.register_schema(schema_name, "ros2msg", rosbag_schema.full_definition(defined).encode())
             ids[name] = w.register_channel(f"{namespace}/{name}", "cdr", sid,
                                            rosbag_schema.channel_metadata([rosbag_schema.qos_dict()]))
         for k, (node, values, *when) in enumerate(announcements):
@@ -112,6 +115,26 @@ def test_values_beyond_the_bound_are_refused_naming_the_state(tmp_path):
     csv.write_text("t,theta,q,moment\n" + "".join(f"{k * 0.01},{1e308 if k == 50 else 0.001 * k},0,1\n" for k in range(100)))
     done = cli("identify", csv)
     assert done.returncode == 2 and "must be within ±1e+100" in done.stderr and "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize("schemas", [
+    {JS: (F64, JS), F64: (JS, F64)},  # the names swapped, each with its definition
+    {JS: (JS, F64), F64: (F64, JS)},  # the definitions swapped under the right names
+])
+def test_a_channel_whose_schema_is_not_of_its_name_is_refused(tmp_path, schemas):
+    """A schema named Float64 that defines JointState (or the reverse) would be decoded as one
+    type and read as the other: the channel is refused with the rule, in one line, by analyze,
+    identify and the replay's reading (an AttributeError traceback before)."""
+    tr, states = pd_states()
+    log = write_log(tmp_path / "swap.mcap", states, moments=tr.moment, scenario=PD, schemas=schemas)
+    for command in (["analyze", log, "--no-plots", "--out", tmp_path / "o"], ["identify", log]):
+        done = cli(*command)
+        assert done.returncode == 2 and len(done.stderr.splitlines()) == 1, done.stderr
+        assert "channel /pitch/state: its schema is named" in done.stderr, done.stderr
+        assert "(a channel's definition must declare its type's fields); the channel and its 6001 message(s) " \
+               "not used" in done.stderr
+    with pytest.raises(LogError, match="no message to replay .*channel /pitch/moment: its schema is named"):
+        load_messages(log)
 
 
 def test_a_scenario_whose_plant_did_not_fly_the_run_is_not_trusted(tmp_path):
