@@ -101,3 +101,43 @@ def test_the_same_accounting_from_a_written_log(tmp_path):
     again = account_file(tmp_path / "gaps.mcap", dt=0.001)
     assert again.report() == live.report()
     assert again.report()["topics"]["/pitch/state"]["missing"] == 5 + 5
+
+
+def test_diagnostics_of_another_loop_are_recorded_apart_never_missing(tmp_path):
+    """/diagnostics is global: a recorder in /uav1 also gets /uav2's plant and other nodes. Only its
+    own plant counts toward completeness (a restarted one replaces it); the others are accounted
+    apart as another loop's, so /uav2's plant joining at its message #7 is no "missing 6"."""
+    from builtin_interfaces.msg import Time
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.serialization import serialize_message
+
+    from pitch_sim.logs.completeness import FOREIGN, diagnostics_plants
+    from pitch_sim.logs.writer import LogWriter
+    from pitch_sim.nodes.plant_diagnostics import diagnostic_array, status_name
+
+    def plant(ns):
+        return serialize_message(diagnostic_array(status_name(f"{ns}/plant"), {"mode": "lockstep", "t": 1.5}, [],
+                                                  Time(sec=3)))
+
+    foreign = serialize_message(DiagnosticArray(status=[DiagnosticStatus(name="battery", hardware_id="bms",
+                                                                         values=[KeyValue(key="v", value="12")])]))
+    assert diagnostics_plants(plant("/uav2")) == ["/uav2/plant"] and diagnostics_plants(foreign) == []
+    assert diagnostics_plants(plant("/uav2")[:-9]) is None and diagnostics_plants(b"\x00") is None
+    messages = [(plant("/uav2"), 7), (plant("/uav1"), 1), (foreign, 3), (plant("/uav2"), 8), (plant("/uav1"), 2),
+                (plant("/uav1"), 1), (plant("/uav1"), 2)]  # (the last two: uav1's plant restarted)
+    live = Completeness("/uav1/pitch/state", dt=0.001)
+    log = LogWriter(tmp_path / "uav1.mcap")
+    channel, _ = log.channel("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", [])
+    for k, (data, sequence) in enumerate(messages):
+        source = live.source_of("/diagnostics", data)
+        live.add("/diagnostics", sequence, publishers=3, source=source)
+        log.write(channel, k, data, k, sequence)
+    log.finish()
+    own = live.topics["/diagnostics"]
+    assert (own.received, own.missing, own.segments) == (4, 0, 2) and live.missing() == 0
+    assert sorted(live.others) == sorted([f"/diagnostics from {FOREIGN}", "/diagnostics from /uav2/plant"])
+    assert live.others["/diagnostics from /uav2/plant"].received == 2
+    assert ("/diagnostics from /uav2/plant: another loop's, 2 message(s); recorded, not counted toward this loop's "
+            "completeness") in live.lines()
+    again = account_file(tmp_path / "uav1.mcap", dt=0.001, state_topic="/uav1/pitch/state")
+    assert again.report() == live.report() and again.missing() == 0

@@ -217,18 +217,55 @@ def test_the_scenario_is_what_the_nodes_announced(tmp_path):
     tr, states = pd_states()
     plant = {**PD.plant_params(), "command_publishers": 1}
     controller = {**PD.controller_params(), "qos_depth": 100000, "allow_unstable": False}
+    after_the_run = 10**9 + 2 * len(states)  # (announced after the last state: noted, no part of the run)
     path = write_log(tmp_path / "hand.mcap", states, moments=tr.moment - PD.inputs(tr.t),
                      announcements=[("/plant", plant), ("/pd_controller", controller),
-                                    ("/pd_controller", {**controller, "kd": 1.5}, 10**9 + 6000)])
+                                    ("/pd_controller", {**controller, "kd": 1.5}, after_the_run)])
     run = recorded_run.load_run(path)
     assert run.scenario is not None and run.scenario.name == "pd" and run.scenario.controller.kd == 1.0
-    assert run.scenario_source == "pd: plant announced, pd_controller announced"
+    assert run.scenario_source == "pd: plant announced, pd_controller announced" and run.scenario.retunes == ()
     assert any("pd_controller parameters changed during the recording: kd 1.0 → 1.5" in n for n in run.notes)
     engine_log(tmp_path / "file.mcap", PD)
     reference = recorded_run.load_run(tmp_path / "file.mcap")
     assert recorded_run.run_metrics(run).as_dict() == recorded_run.run_metrics(reference).as_dict()
     outside = recorded_run.load_run(write_log(tmp_path / "ext.mcap", states, announcements=[("/plant", plant)]))
     assert outside.scenario.external_controller and recorded_run.run_metrics(outside).final_value_source != "model"
+
+
+def test_a_live_retune_is_analysed_piecewise(tmp_path):
+    """A pd_controller retuned during the run (kp 4 → 6 at t = 3 s, announced between the states it
+    came between): the commands are checked against the gains in effect at each step, so the run is
+    no "other controller", and θ_final is the model's with the last gains, 1/(k + 6)."""
+    from pitch_sim.core.control import PDController
+    from pitch_sim.sim.engine import simulate
+
+    class Retuned(PDController):  # kp 6 from the command answering the state at t = 3 s
+        def moment(self, theta, q, dt=0.0):
+            self.calls = getattr(self, "calls", 0) + 1
+            if self.calls == 3001:
+                self.configure(kp=6.0)
+            return super().moment(theta, q, dt)
+
+    law = Retuned(**{k: v for k, v in PD.controller_params().items()})
+    tr = simulate(PD.plant, PD.inputs, law, PD.theta0, PD.q0, PD.dt, PD.duration)
+    states = [(n * 1_000_000, ["pitch"], [tr.theta[n]], [tr.q[n]], [tr.moment[n - 1] if n else 0.0])
+              for n in range(tr.t.size)]
+    plant = {**PD.plant_params(), "command_publishers": 1}
+    controller = {**PD.controller_params(), "qos_depth": 100000, "allow_unstable": False}
+    retune_at = 10**9 + 2 * 3000 - 1  # between the publications of the states at 2.999 and 3 s
+    path = write_log(tmp_path / "retuned.mcap", states, moments=tr.moment - PD.inputs(tr.t),
+                     announcements=[("/plant", plant), ("/pd_controller", controller),
+                                    ("/pd_controller", {**controller, "kp": 6.0}, retune_at)])
+    run = recorded_run.load_run(path)
+    assert [(t_from, law.kp) for t_from, _, law in run.scenario.retunes] == [(3.0, 6.0)]
+    assert any(n.startswith("pd_controller retuned during the run (from t = 3 s)") for n in run.notes), run.notes
+    m = recorded_run.run_metrics(run)
+    assert m.final_value_source == "model", m.final_value_note
+    assert m.y_final == pytest.approx(1.0 / (PD.plant.stiffness + 6.0), rel=1e-9)
+    # the same log read as if the retune had not been announced: another controller, as before
+    alone = recorded_run.load_run(write_log(tmp_path / "unannounced.mcap", states, moments=tr.moment - PD.inputs(tr.t),
+                                            announcements=[("/plant", plant), ("/pd_controller", controller)]))
+    assert "another controller closed the loop" in recorded_run.run_metrics(alone).final_value_note
 
 
 def test_replay_reads_hostile_files_without_a_ros_graph(tmp_path):

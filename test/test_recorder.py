@@ -296,3 +296,56 @@ def test_sigkill_mid_run_leaves_a_log_analysed_like_a_complete_one(processes, tm
             assert summary["metrics"][key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
         else:
             assert summary["metrics"][key] == value, key
+
+
+def test_a_recorder_that_receives_nothing_says_why_in_one_line(processes, tmp_path):
+    """Started where no loop runs (or after the plant exited): one line says so, why and what to do."""
+    recorder = processes.node("recorder", "-r", "__ns:=/nobody", params={"output": tmp_path / "nothing.mcap"})
+    assert wait_for(lambda: "recording /nobody/pitch/state" in log_text(recorder), timeout=60), log_text(recorder)
+    time.sleep(1.0)
+    assert processes.stop(recorder) == 0, log_text(recorder)
+    lines = [line for line in log_text(recorder).splitlines() if "received nothing" in line]
+    assert len(lines) == 1 and lines[0].startswith("[recorder] received nothing: no publisher of /nobody/pitch/state"), \
+        log_text(recorder)
+    assert "namespace /nobody" in lines[0] and "start the recorder before the loop or within the linger" in lines[0]
+
+
+def test_a_recorder_in_one_namespace_counts_only_its_own_loops_diagnostics(processes, tmp_path, ros):
+    """/diagnostics is global: a recorder in /uav1 also gets /uav2's plant, here from its 5th message
+    on (a writer in this test process that keeps 1). Only /uav1's plant counts toward completeness;
+    /uav2's is recorded and reported as another loop's, never as missing."""
+    import rclpy
+    from builtin_interfaces.msg import Time
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from pitch_sim.analysis.recorded_run import load_run
+    from pitch_sim.base.resources import config_path
+    from pitch_sim.logs.completeness import account_file
+    from pitch_sim.nodes import topics
+    from pitch_sim.nodes.plant_diagnostics import diagnostic_array, status_name
+
+    other = rclpy.create_node("plant", namespace="/uav2", context=ros, start_parameter_services=False)
+    try:
+        pub = other.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.writer_qos(1))
+        for _ in range(5):
+            pub.publish(diagnostic_array(status_name("/uav2/plant"), {"mode": "realtime", "t": 1.0}, [], Time()))
+        out = tmp_path / "uav1.mcap"
+        recorder = processes.node("recorder", "-r", "__ns:=/uav1", params={"output": out})
+        assert wait_for(lambda: "/diagnostics: also receiving /uav2/plant (another loop's)" in log_text(recorder),
+                        timeout=60), log_text(recorder)
+        plant = processes.node("plant", "-r", "__ns:=/uav1", params_file=config_path("step_c0.5"),
+                               params={"duration": 0.5, "linger": 0.0})
+        assert plant.wait(120) == 0, log_text(plant)
+        assert processes.stop(recorder) == 0, log_text(recorder)
+    finally:
+        other.destroy_node()
+    text = log_text(recorder)
+    own = next(line for line in text.splitlines() if line.startswith("[recorder] /diagnostics: received"))
+    assert own.endswith("dropped 0, missing 0 (before the first 0, gaps 0)"), text
+    assert ("[recorder] /diagnostics from /uav2/plant: another loop's, 1 message(s); recorded, not counted toward "
+            "this loop's completeness") in text, text
+    assert "were not received" not in text and ", missing 0, " in text.splitlines()[-1], text
+    accounting = account_file(out, state_topic="/uav1/pitch/state")
+    assert accounting.missing() == 0 and list(accounting.others) == ["/diagnostics from /uav2/plant"]
+    run = load_run(out)
+    assert run.recording["report"]["missing"] == 0 and run.t.size == 501

@@ -5,7 +5,13 @@
    log recorded by hand holds the scenario that really ran, command-line overrides included.
    For each node the announcement in effect when the run's first state was published is used
    (the latest one published before it, else the first); an announcement published later
-   (a live ``ros2 param set``) is listed in the notes.
+   (a live ``ros2 param set``) is listed in the notes. A later pd_controller announcement
+   published before the run's last state is a **retune** (``Scenario.retunes``): its values
+   apply from the first state published after it — the states published up to RETUNE_WINDOW s
+   before it may have been answered with either, as the change came while they waited — so
+   the recorded commands are checked against the gains in effect at each step, and θ_final
+   follows the last gains (``response.evaluation``). Every announcement is in the log however
+   late the recorder came: the nodes keep a history of 1000 (``topics.PARAMETERS_HISTORY``).
 2. **Recorded file** — the params file in the log's ``pitch_sim`` metadata record (the
    recorder's ``scenario`` parameter, which ``pitch-sim run`` and the launch file set).
 
@@ -18,12 +24,17 @@ Both are checked like a scenario file; an invalid one is a LogError naming the l
 """
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 from ..base.validation import LogError, ParameterError
 from ..core.scenario import Scenario
 
 STRING = "std_msgs/msg/String"
+#: States published this long [s] before a pd_controller announcement may have been answered with
+#: its new values (``ros2 param set`` applies them before the node announces them; in real time a
+#: few states may wait to be answered).
+RETUNE_WINDOW = 0.1
 
 
 def announcements(log, loop):
@@ -64,6 +75,35 @@ def _changes(chosen, later, t0_ns):
     return out
 
 
+def _retunes(log, loop, later, plant_values, controller_values, start_ns):
+    """(Scenario.retunes, note or None) of the pd_controller's ``later`` announcements (module doc)."""
+    import numpy as np
+
+    states = log.columns(loop.state)
+    if not later or not states:
+        return (), None
+    published = np.asarray(states["publish_time"], np.int64)
+    stamps = np.asarray(states["sec"], np.int64) * 1_000_000_000 + np.asarray(states["nanosec"], np.int64)
+    mine = published >= start_ns  # (the analysed run: a log may hold an earlier one)
+    published, stamps = published[mine], stamps[mine]
+    out = []
+    for when, _, _, announced in later:
+        values = {k: v for k, v in announced.items() if k != "use_sim_time"}
+        after = np.flatnonzero(published > when)
+        if not after.size:
+            break  # (announced after the run's last state: nothing of the run used it)
+        either = np.flatnonzero(published >= when - int(RETUNE_WINDOW * 1e9))
+        law = Scenario.from_params(plant_values, values).controller
+        out.append((stamps[after[0]] / 1e9, stamps[either[0]] / 1e9, law))
+    if not out:
+        return (), None
+    last = out[-1][2]
+    note = (f"pd_controller retuned during the run (from t = {', '.join(f'{r[0]:g}' for r in out[:5])}"
+            + (", …" if len(out) > 5 else "") + " s): each step's command is checked against the gains in "
+            f"effect then; θ_final follows the last (Kp={last.kp:g}, Kd={last.kd:g}, Ki={last.ki:g})")
+    return tuple(out), note
+
+
 def recorded_file(log):
     """(plant values, controller values or None, name) of the params file in the log's
     ``pitch_sim`` metadata record, or None without one; LogError when it is invalid."""
@@ -84,13 +124,15 @@ def recorded_file(log):
 def scenario_of(log, loop, first_state_publish_ns):
     """(Scenario or None, source text, notes) of ``loop`` in ``log`` (module doc)."""
     entries = announcements(log, loop)
-    notes, chosen = [], {}
+    notes, chosen, retuned = [], {}, []
     for who, node in (("plant", loop.plant_node()), ("pd_controller", loop.controller_node())):
         mine = [e for e in entries if e[1] == node]
         if mine:
             chosen[who], later = _in_effect(mine, first_state_publish_ns)
             notes += [f"{who} parameters changed during the recording: {c}"
                       for c in _changes(chosen[who], later, first_state_publish_ns)]
+            if who == "pd_controller":
+                retuned = later
     filed = recorded_file(log)
     if not chosen and filed is None:
         return None, "", notes
@@ -112,7 +154,13 @@ def scenario_of(log, loop, first_state_publish_ns):
         return None, "", notes + [f"{loop.parameters}: a pd_controller announcement but none of the plant: no scenario"]
     source = f"{name}: " + ", ".join(parts)
     try:
-        return Scenario.from_params(plant_values, controller_values, name=name), source, notes
+        scenario = Scenario.from_params(plant_values, controller_values, name=name)
+        if retuned and controller_values is not None:
+            retunes, note = _retunes(log, loop, retuned, plant_values, controller_values, first_state_publish_ns)
+            if retunes:
+                scenario = replace(scenario, retunes=retunes)
+                notes.append(note)
+        return scenario, source, notes
     except ParameterError as exc:
         raise LogError(f"{log.path}: the scenario recorded in the log is invalid ({exc}; {source}); "
                        "give one with --scenario") from None

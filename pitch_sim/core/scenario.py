@@ -270,6 +270,11 @@ class Scenario:
     control_period: int = 1
     external_controller: bool = False
     flight: dict = field(default_factory=dict)  # the flight-like models' parameters that are on (core.flight)
+    #: Live changes of the controller during a recorded run (``analysis.recorded_scenario``):
+    #: ((t_from [s], t_either [s], PDController), ...) in time order — its gains from the state at
+    #: t_from on; states from t_either up to it may have been answered with either (the change
+    #: came while they waited). Empty for a scenario file.
+    retunes: tuple = ()
 
     @classmethod
     def from_params(cls, plant_values, controller_values=None, name="scenario"):

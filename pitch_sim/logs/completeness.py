@@ -18,6 +18,13 @@ message's ``sequence`` field, 32 bits). Per topic:
   so two pd_controllers on one topic, or two vehicles' plants on /diagnostics, are two
   segments, not a sequence restarting every message.
 
+**Per loop on /diagnostics**: the topic is global, so a recorder in ``/uav1`` also receives the
+plant of ``/uav2`` (and any other node's diagnostics). Each message names its publisher (a
+pitch_sim plant's status is ``"/uav2/plant: pitch plant"``, hardware_id ``pitch_sim``), so
+``source_of`` tells this loop's plant from the others: only its own messages count toward the
+recording's completeness (one writer at a time: a restarted plant replaces it); each other
+publisher is accounted apart (``others``), reported as another loop's, never as missing.
+
 For ``pitch/state`` the same events are also labelled by simulation step: the stamp is
 t_n = n·Δt, so n = round(t/Δt) with the scenario's Δt (else the smallest positive stamp
 difference of the first two states). The step accounting finds what sequence numbers cannot: the first step
@@ -32,6 +39,55 @@ from dataclasses import dataclass, field
 
 #: Missing ranges kept per topic (the counts stay exact beyond).
 MAX_RANGES = 20
+#: How a pitch_sim plant names itself in /diagnostics (``nodes.plant_diagnostics``): hardware_id,
+#: and the status name ``<node>: pitch plant``.
+PLANT_HARDWARE_ID = "pitch_sim"
+PLANT_STATUS = ": pitch plant"
+#: ``source_of`` for /diagnostics messages that name no pitch_sim plant.
+FOREIGN = "other nodes (no pitch_sim plant)"
+
+
+def diagnostics_plants(cdr):
+    """The plant nodes (fully qualified names) whose pitch_sim status a serialized
+    diagnostic_msgs/DiagnosticArray holds ([] for none), or None when the bytes do not parse as
+    one. Reads the CDR directly (header, then per status: level, name, message, hardware_id,
+    key/values), bounds-checked: no ROS needed, as for a log."""
+    if len(cdr) < 4 or cdr[1] not in (0, 1):
+        return None
+    order = "little" if cdr[1] == 1 else "big"
+    data, pos = memoryview(cdr)[4:], 0
+
+    def u32():
+        nonlocal pos
+        pos = (pos + 3) & ~3
+        if pos + 4 > len(data):
+            raise ValueError
+        pos += 4
+        return int.from_bytes(data[pos - 4:pos], order)
+
+    def string():
+        nonlocal pos
+        n = u32()
+        if n > len(data) - pos:
+            raise ValueError
+        pos += n
+        return bytes(data[pos - n:pos - 1 if n else pos]).decode("utf-8", "replace")
+
+    try:
+        u32(), u32(), string()  # header: stamp sec, nanosec, frame_id
+        plants = []
+        for _ in range(u32()):
+            if pos >= len(data):
+                raise ValueError
+            pos += 1  # level
+            name, _, hardware_id = string(), string(), string()
+            for _ in range(u32()):
+                string(), string()
+            if hardware_id == PLANT_HARDWARE_ID and name.endswith(PLANT_STATUS):
+                plants.append(name[:-len(PLANT_STATUS)])
+        return plants
+    except ValueError:
+        return None
 
 
 def state_stamp(cdr):
@@ -179,18 +235,44 @@ class StepAccount:
 
 
 class Completeness:
-    """Accounting of a whole recording: one TopicAccount per topic, steps of ``state_topic``."""
+    """Accounting of a whole recording: one TopicAccount per topic, steps of ``state_topic``;
+    on ``diagnostics_topic`` only this loop's plant counts, the other publishers are in ``others``."""
 
-    def __init__(self, state_topic="/pitch/state", dt=None):
+    def __init__(self, state_topic="/pitch/state", dt=None, diagnostics_topic="/diagnostics"):
         self.state_topic = state_topic
         self.topics = {}
+        self.others = {}  # "topic from publisher" -> TopicAccount: another loop's messages (never missing)
         self.steps = StepAccount(dt)
+        self.diagnostics_topic = diagnostics_topic
+        suffix = "/pitch/state"
+        self.plant = state_topic[:-len(suffix)] + "/plant" if state_topic.endswith(suffix) else None
 
-    def add(self, topic, sequence, stamp_ns=None, publishers=None):
+    def source_of(self, topic, data):
+        """Whose message ``data`` (CDR) on ``topic`` is: '' this loop's plant, else the other
+        publisher (another loop's plant ``/uav2/plant``, or FOREIGN); None on the topics whose
+        messages are not told apart (all but /diagnostics)."""
+        if topic != self.diagnostics_topic or self.plant is None:
+            return None
+        plants = diagnostics_plants(data)
+        if not plants:
+            return FOREIGN
+        return "" if self.plant in plants else plants[0]
+
+    def add(self, topic, sequence, stamp_ns=None, publishers=None, source=None):
         """One message; ``stamp_ns`` is the state's header stamp for ``state_topic``, ``publishers``
-        the topic's matched publishers if known. Returns (event, messages missing before it by
-        sequence, steps missing before it by stamp); event as ``TopicAccount.add`` (``"gap"``
-        also for a stamp jump without a sequence gap)."""
+        the topic's matched publishers if known, ``source`` what ``source_of`` said (another
+        publisher's message is accounted apart, in ``others``). Returns (event, messages missing
+        before it by sequence, steps missing before it by stamp); event as ``TopicAccount.add``
+        (``"gap"`` also for a stamp jump without a sequence gap)."""
+        if source:
+            key = f"{topic} from {source}"
+            other = self.others.get(key)
+            if other is None:
+                other = self.others[key] = TopicAccount(key)
+            event, missing = other.add(sequence, None if source == FOREIGN else 1)
+            return event, missing, 0
+        if source == "":
+            publishers = 1  # this loop's plant: one writer at a time (a restarted one replaces it)
         account = self.topics.get(topic)
         if account is None:
             account = self.topics[topic] = TopicAccount(topic)
@@ -209,8 +291,11 @@ class Completeness:
 
     def report(self):
         """JSON-ready dict: per topic counts and the state steps."""
-        return {"topics": {t: a.summary() for t, a in self.topics.items()}, "state_steps": self.steps.summary(),
-                "missing": self.missing()}
+        out = {"topics": {t: a.summary() for t, a in self.topics.items()}, "state_steps": self.steps.summary(),
+               "missing": self.missing()}
+        if self.others:
+            out["other_publishers"] = {k: a.summary() for k, a in self.others.items()}
+        return out
 
     def lines(self):
         """Human summary lines (what the recorder prints on exit)."""
@@ -223,6 +308,10 @@ class Completeness:
             if a.unnumbered:
                 text += f", {a.unnumbered} without sequence numbers"
             out.append(text)
+        for key, a in self.others.items():
+            whose = "not this loop's" if key.endswith(FOREIGN) else "another loop's"
+            out.append(f"{key}: {whose}, {a.received} message(s); recorded, not counted toward this loop's "
+                       "completeness")
         s = self.steps
         for i, (first, last, inside) in enumerate(s.runs):
             text = (f"{self.state_topic} run {i + 1}: steps {first}..{last} (t = {first * s.dt:.6g} .. "
@@ -252,5 +341,6 @@ def account_file(path, dt=None, state_topic="/pitch/state"):
     with open(path, "rb") as fh:
         for _, channel, message in make_reader(fh).iter_messages(log_time_order=False):
             stamp = state_stamp(message.data) if channel.topic == state_topic else None
-            accounting.add(channel.topic, message.sequence, stamp)
+            accounting.add(channel.topic, message.sequence, stamp,
+                           source=accounting.source_of(channel.topic, message.data))
     return accounting

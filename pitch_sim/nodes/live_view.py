@@ -150,11 +150,12 @@ class LiveView(Node):
         channel = self.channels[topic] = foxglove.Channel(topic, schema=schema, message_encoding="cdr")
         fast = any(topic == self.resolve_topic_name(t) for t in FAST)
         counts = self.counts[topic] = Served(self.params["decimation"] if fast else 1)
-        log, take, account = channel.log, counts.take, self.completeness.add
+        log, take, account, source_of = channel.log, counts.take, self.completeness.add, self.completeness.source_of
         state = topic == self.completeness.state_topic
 
         def on_message(data, info):
-            account(topic, info.get("publication_sequence_number") or 0, state_stamp(data) if state else None)
+            account(topic, info.get("publication_sequence_number") or 0, state_stamp(data) if state else None,
+                    source=source_of(topic, data))
             if take():
                 counts.served += 1
                 log(data, log_time=info.get("received_timestamp") or time.time_ns())

@@ -295,7 +295,9 @@ class Lockstep(Policy):
         self.gate.counts["resent"] += 1
         self.node.get_logger().warning(
             f"no answer to the first state within {self._wait} s though every subscriber has it; "
-            f"publishing it again ({self._resends})")
+            f"publishing it again ({self._resends}). Harmless: the controller's side of the DDS match came after "
+            "the plant's, and the state or its answer sent in between is lost for good (volatile endpoints); "
+            "a log holds the state twice, analyze counts it once")
         self.node.publish_state(again=True)
         self._published_mono = time.monotonic()
         if self.source is not None:

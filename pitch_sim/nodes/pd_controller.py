@@ -34,6 +34,9 @@ FAST_TURN = 0.02
 #: States waiting at once that make a skip worth a warning (fewer: a link that delivers in bursts,
 #: as the test lab's relay does; counted, and reported at exit).
 BACKLOG = 10
+#: Shortest interval [s] between two such warnings (the next one says how many were held back): on a
+#: loaded machine a realtime controller falls behind again and again.
+BACKLOG_WARNING_PERIOD = 30.0
 
 LAW_PARAMS = tuple(p.name for p in parameters.CONTROLLER if p.name not in ("qos_depth", "allow_unstable"))
 
@@ -59,7 +62,7 @@ class PDController(Node):
         self._answer_taken = lambda msg, info: self._answer(msg)
         self.skipped = 0  # states not answered because a newer one was waiting (realtime plant)
         self._realtime = False  # the plant announced mode: realtime (answer the newest state)
-        self._skips = RateLimited(self.get_logger(), 5.0)
+        self._skips = RateLimited(self.get_logger(), BACKLOG_WARNING_PERIOD)
         self.announcement.publish(dict(self.params.values))
         self.plant = LoopPeers(self, "plant", self._plant_announced)
         self.get_logger().info(
@@ -111,8 +114,9 @@ class PDController(Node):
             self.skipped += waiting
             if waiting >= BACKLOG:
                 self._skips.warning(f"answered the newest of {waiting + 1} states waiting on "
-                                    f"{self.state_sub.topic_name} (a backlog: after a link outage or a stall); "
-                                    f"{self.skipped} skipped so far")
+                                    f"{self.state_sub.topic_name}: this controller fell behind the plant (its "
+                                    "process was stalled or slow, e.g. on a loaded CPU, or the link held the "
+                                    f"states back and delivered them at once); {self.skipped} skipped so far")
         self._answer(data)
 
     def serve(self):

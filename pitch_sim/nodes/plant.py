@@ -105,7 +105,8 @@ class Plant(Node):
         self.truth_pub = (self.create_publisher(type(template), topics.TRUTH, out)
                           if self.sim.flight is not None and self.sim.flight.sensor is not None else None)
         self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, out) if self.params["publish_clock"] else None
-        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.writer_qos(10))
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                             topics.writer_qos(topics.DIAGNOSTICS_HISTORY))
         self.display = DisplayCopy(self, type(template), self.truth_pub is not None)
         self._command = 0.0
         self.pacer = (topics.AckPacer([self.state_pub, self.sample_pub, self.truth_pub, self.clock_pub],

@@ -166,8 +166,15 @@ class Recorder(Node):
         if topic == self.state_topic:
             stamp = state_stamp(data)
         sub = self.finder.subs.get(topic)
+        source = self.completeness.source_of(topic, data)
         event, missing, steps = self.completeness.add(topic, sequence, stamp,
-                                                      sub.get_publisher_count() if sub is not None else None)
+                                                      sub.get_publisher_count() if sub is not None else None,
+                                                      source=source)
+        if source:  # another loop's plant (or another node) on the global /diagnostics
+            if event == "first":
+                self.get_logger().info(f"{topic}: also receiving {source} (another loop's): recorded, not "
+                                       "counted toward this loop's completeness")
+            return
         if event is not None:
             self._report(topic, event, sequence, max(missing, steps), stamp)
         if topic == self.diagnostics_topic:
@@ -259,7 +266,8 @@ class Recorder(Node):
         for s in self.stats.values():
             account = self.completeness.topics.get(s.topic)
             missing = (f"missing {account.missing} (before the first {account.before_first}, gaps {account.gaps})"
-                       if account else "nothing received")
+                       if account else "none of this loop's (only other loops', below)" if s.received
+                       else "nothing received")
             print(f"[recorder] {s.topic}: received {s.received}, written {s.on_disk}, "
                   f"dropped {s.received - s.on_disk}, {missing}", flush=True)
         for line in lines[len(self.completeness.topics):]:  # (the per-topic lines are printed above)
@@ -268,9 +276,25 @@ class Recorder(Node):
         total_w = sum(s.on_disk for s in self.stats.values())
         if self.log.broken is not None:
             print(f"[recorder] error: {self.log.broken}", flush=True)
+        if not total_r:
+            print(f"[recorder] {self.nothing_received()}", flush=True)
         print(f"[recorder] closed {self.path.resolve()}: received {total_r}, written {total_w}, "
               f"missing {self.completeness.missing()}, {size if size is not None else '?'} bytes"
               + (" (incomplete)" if self.log.broken is not None else ""), flush=True)
+
+    def nothing_received(self):
+        """One line for a recording that received nothing: why, and what to do."""
+        import os
+
+        where = f"ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID') or 0}, namespace {self.get_namespace()}"
+        if not self.subs:
+            return (f"received nothing: no publisher of {', '.join(self.wanted)} appeared ({where}) while it ran; "
+                    "the loop ran in another domain or namespace, or ended before this recorder started (a plant "
+                    "stays its linger, 5 s, after a run): start the recorder before the loop or within the linger, "
+                    "with the loop's ROS_DOMAIN_ID and -r __ns:=NS")
+        return (f"received nothing: subscribed to {', '.join(self.subs)} ({where}), but their publishers sent "
+                "nothing it could receive (a volatile publisher sends only what comes after the match; "
+                "pitch_sim's nodes offer their history): start the recorder before the loop")
 
     def _close_quietly(self):
         try:

@@ -196,9 +196,10 @@ class Announcement:
     """A loop node's current parameters on ``pitch/parameters`` (module ``topics``): one
     std_msgs/String of JSON ``{"node": fully qualified name, "params_files": [...],
     "parameters": {name: value}}`` (infinite limits as JSON ``Infinity``), transient local with
-    depth 1, so a recorder that comes later still gets the values in effect. Published at start
-    and after every accepted change; a log then holds the scenario that really ran, also when
-    the nodes were started by hand."""
+    a history of ``topics.PARAMETERS_HISTORY`` (1000) announcements, so a recorder that comes
+    later still gets every one — the values at start and each live change, in order. Published
+    at start and after every accepted change; a log then holds the scenario that really ran, also
+    when the nodes were started by hand, and a live retune as one."""
 
     def __init__(self, node, files=()):
         from std_msgs.msg import String
@@ -207,7 +208,7 @@ class Announcement:
 
         self.node, self.files = node, list(files)
         self._msg = String()
-        self.publisher = node.create_publisher(String, topics.PARAMETERS, topics.writer_qos(1))
+        self.publisher = node.create_publisher(String, topics.PARAMETERS, topics.writer_qos(topics.PARAMETERS_HISTORY))
 
     def publish(self, values):
         import json

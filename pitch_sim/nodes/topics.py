@@ -55,6 +55,15 @@ RESET = "pitch/reset"
 PAUSE = "pitch/pause"
 
 DEFAULT_DEPTH = 10
+#: History [messages] of the plant's /diagnostics writer: one hour at its 1 Hz (it publishes from
+#: start-up, while waiting for the loop, through a run and its linger), so a recorder that comes
+#: late — after the run, within the linger, or an hour into a realtime run — still receives every
+#: one; beyond an hour the oldest are overwritten and a late recorder says how many it missed.
+DIAGNOSTICS_HISTORY = 3600
+#: History [messages] of a node's pitch/parameters writer (``ros_params.Announcement``): every
+#: announcement (one at start, one per accepted parameter change), so a late recorder gets a live
+#: retune as the sequence it was; beyond 1000 changes the oldest go (and a recorder says so).
+PARAMETERS_HISTORY = 1000
 #: Longest wait [s] for acknowledgements before a writer goes on (a reader that stopped).
 ACK_TIMEOUT = 10.0
 

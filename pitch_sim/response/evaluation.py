@@ -21,7 +21,9 @@ Every command calls ``evaluate`` (a run under a scenario) or ``judge`` (any seri
   state with the recorded moment gives the next recorded state, to PLANT_RTOL of the states'
   scale (``plant_deviation``; a log flown with k = 2 analysed under a file that says k = 5
   fails by far) — and under a PD scenario the applied commands (moment − input) must follow
-  pd_controller's law on the recorded states at all but LAW_TOLERANCE of the steps (else an
+  pd_controller's law on the recorded states at all but LAW_TOLERANCE of the steps — with the
+  gains in effect at each step when the controller was retuned live (``Scenario.retunes``; θ_final
+  then follows the last gains) — (else an
   external controller, changed gains or many command timeouts closed the loop). When either
   fails the model does not describe the run: θ_final is estimated and the note says why.
 * A run whose data end before the step, hold fewer than 3 samples at or after it, or begin
@@ -131,27 +133,73 @@ def law_deviation(scenario, trajectory, theta_ref=None):
             return None  # (not checkable without the measured state and the commands as sent)
         theta, q = np.asarray(trajectory.theta_measured, float)[:-1], np.asarray(trajectory.q_measured, float)[:-1]
         command = np.asarray(trajectory.command, float)[:-1]
-    ref = np.broadcast_to(c.theta_ref if theta_ref is None else np.asarray(theta_ref, float)[:-1], t.shape)
     instants = np.arange(0, t.size, scenario.control_period)
-    if c.ki == 0.0:
-        r = ref[instants]
-        law = c.kp * (r - theta[instants]) - c.kd * q[instants] + c.feedforward_stiffness * r
-        law = np.clip(law, -c.moment_limit, c.moment_limit)
-    else:
-        replay = copy.deepcopy(c)
-        replay.reset()
-        law = np.empty(instants.size)
-        for j, n in enumerate(instants):
-            replay.theta_ref = float(ref[n])
-            law[j] = replay.moment(theta[n], q[n], t[n] - t[instants[j - 1]] if j else 0.0)
+    laws, now, alt = _schedule(scenario, t[instants])
+    law, other = _replay_laws(laws, now, alt, theta_ref, t, theta, q, instants)
     law = np.repeat(law, scenario.control_period)[:t.size]
-    off = np.abs(command - law) > LAW_RTOL * (1.0 + np.abs(law))
+    other = np.repeat(other, scenario.control_period)[:t.size]
+    off = ((np.abs(command - law) > LAW_RTOL * (1.0 + np.abs(law)))
+           & (np.abs(command - other) > LAW_RTOL * (1.0 + np.abs(other))))
     share = float(np.mean(off)) if off.size else 0.0
     if share <= LAW_TOLERANCE:
         return None
-    return (f"the recorded commands differ from the scenario's PD law (Kp={c.kp:g}, Kd={c.kd:g}, Ki={c.ki:g}) "
-            f"at {share:.1%} of {off.size} steps (largest |Δu| = {np.max(np.abs(command - law)):.3g} N·m): "
-            "another controller closed the loop")
+    retuned = f" and its {len(scenario.retunes)} retune(s) during the run" if scenario.retunes else ""
+    return (f"the recorded commands differ from the scenario's PD law (Kp={c.kp:g}, Kd={c.kd:g}, Ki={c.ki:g}"
+            f"{retuned}) at {share:.1%} of {off.size} steps (largest |Δu| = "
+            f"{np.max(np.abs(command - law)):.3g} N·m): another controller closed the loop")
+
+
+def _schedule(scenario, t):
+    """([controller at the start, then each retune's], index per sample of the one in effect,
+    index of the one that may also have answered it) for the samples at times ``t``
+    (``Scenario.retunes``: a live change applies from t_from; from t_either on either may)."""
+    laws = [scenario.controller] + [law for _, _, law in scenario.retunes]
+    now, alt = np.zeros(t.size, np.int64), np.zeros(t.size, np.int64)
+    half = 0.5 * scenario.dt
+    for k, (t_from, t_either, _) in enumerate(scenario.retunes, start=1):
+        now[t >= t_from - half] = k
+        alt[t >= t_either - half] = k
+    return laws, now, alt
+
+
+def _replay_laws(laws, now, alt, theta_ref, t, theta, q, instants):
+    """The law's command at each control instant with the controller in effect (``now``) and
+    with the other one that may have answered it (``alt``); the integral runs on through a
+    retune, as pd_controller keeps it."""
+    ref_of = (lambda n, k: laws[k].theta_ref) if theta_ref is None else (lambda n, k: float(theta_ref[n]))
+    if all(c.ki == 0.0 for c in laws):
+        out = []
+        for which in (now, alt):
+            law = np.empty(instants.size)
+            for k in np.unique(which):
+                c, j = laws[k], np.flatnonzero(which == k)
+                n = instants[j]
+                r = c.theta_ref if theta_ref is None else np.asarray(theta_ref, float)[n]
+                u = c.kp * (r - theta[n]) - c.kd * q[n] + c.feedforward_stiffness * r
+                law[j] = np.clip(u, -c.moment_limit, c.moment_limit)
+            out.append(law)
+        return out[0], out[1]
+    replay = copy.deepcopy(laws[0])
+    replay.reset()
+    law, other = np.empty(instants.size), np.empty(instants.size)
+    for j, n in enumerate(instants):
+        dt = t[n] - t[instants[j - 1]] if j else 0.0
+        if alt[j] != now[j]:
+            maybe = copy.deepcopy(replay)
+            _retune(maybe, laws[alt[j]], ref_of(n, alt[j]))
+            other[j] = maybe.moment(theta[n], q[n], dt)
+        _retune(replay, laws[now[j]], ref_of(n, now[j]))
+        law[j] = replay.moment(theta[n], q[n], dt)
+        if alt[j] == now[j]:
+            other[j] = law[j]
+    return law, other
+
+
+def _retune(replay, law, theta_ref):
+    """``replay`` (a PDController) with ``law``'s gains and limits and ``theta_ref``, its integral kept."""
+    for name in ("kp", "kd", "moment_limit", "feedforward_stiffness", "ki", "integral_limit"):
+        setattr(replay, name, getattr(law, name))
+    replay.theta_ref = theta_ref
 
 
 def plant_deviation(scenario, trajectory):
@@ -187,6 +235,9 @@ def evaluate(scenario, trajectory, *, t_step=None, theta_ref=None, recorded=Fals
     scenario's plant and PD law (``theta_ref`` per sample, if recorded) before using the model."""
     default_step, reference = scenario_step(scenario)
     t_step = default_step if t_step is None else t_step
+    # θ_final under the controller in effect at the end (a retune during a recorded run: the last)
+    settled = replace(scenario, controller=scenario.retunes[-1][2]) if scenario.retunes else scenario
+    reference = scenario_step(settled)[1]
     closed = scenario.controller is not None or scenario.external_controller
     effort = trajectory.moment - scenario.inputs(trajectory.t) if closed else trajectory.moment
     why = ""
@@ -194,5 +245,5 @@ def evaluate(scenario, trajectory, *, t_step=None, theta_ref=None, recorded=Fals
         why = plant_deviation(scenario, trajectory) or ""
     if recorded and not why and scenario.controller is not None:
         why = law_deviation(scenario, trajectory, theta_ref) or ""
-    final = final_value(scenario, trajectory.t, trajectory.theta, trajectory.q, t_step, model=not why, why=why)
+    final = final_value(settled, trajectory.t, trajectory.theta, trajectory.q, t_step, model=not why, why=why)
     return judge(trajectory.t, trajectory.theta, t_step, final, u=effort, reference=reference, **options)
