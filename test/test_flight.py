@@ -407,14 +407,16 @@ def test_whole_valued_axes_take_distributions_rounded_and_clipped():
     assert np.array_equal(seeds, np.round(seeds)) and set(seeds.tolist()) == set(range(11))
     again, *_ = space.build(axes, base, samples=4000, seed=3)
     assert np.array_equal(again["actuator.delay_steps"], delay)
-    sweep = run_sweep(Scenario.from_yaml(config_path("pd_noisy")), [space.parse_axis("sensor.delay_steps", "uniform:0:6"),
-                      space.parse_axis("seed", "normal:100:30")], samples=3, seed=1, scheduler="sync")
+    axes = [space.parse_axis("sensor.delay_steps", "uniform:0:6"), space.parse_axis("seed", "normal:100:30")]
+    sweep = run_sweep(Scenario.from_yaml(config_path("pd_noisy")), axes, samples=3, seed=1, scheduler="sync")
     assert max(recheck(sweep, i) for i in range(3)) < 1e-12
 
 
 @pytest.mark.parametrize("args, message", [
     (["--sensor-q-noise", "-1"], "plant.sensor.q_noise=-1.0 is invalid: must be in [0, 1000] rad/s"),
-    (["--actuator-delay-steps", "2.5"], "argument --actuator-delay-steps: invalid int value: '2.5'"),
+    (["--actuator-delay-steps", "2.5"], "--actuator-delay-steps='2.5' is invalid: must be a whole number of steps"),
+    (["--sensor-delay-steps", "x"], "--sensor-delay-steps='x' is invalid: must be a whole number of steps"),
+    (["--sensor-q-noise", "abc"], "--sensor-q-noise='abc' is invalid: must be a number (e.g. 0.5 or 1e-3)"),
     (["--air-airspeed", "0"], "plant.air.airspeed=0.0 is invalid: must be in [0.001, 10000] m/s"),
     (["--seed", "-3"], "plant.seed=-3 is invalid: must be in [0, 9.0072e+15]"),
 ])
@@ -422,7 +424,7 @@ def test_flight_flags_refuse_bad_values_in_one_line(args, message, tmp_path):
     out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "simulate", "pd", "--no-plots", "--out",
                           str(tmp_path), *args], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert out.returncode == 2 and "Traceback" not in out.stderr
-    assert message in out.stderr, out.stderr
+    assert out.stderr.strip().splitlines() == [f"pitch-sim simulate: error: {message}"], out.stderr
 
 
 def test_simulate_writes_true_measured_and_commanded_columns(tmp_path):

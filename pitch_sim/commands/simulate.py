@@ -31,9 +31,10 @@ def add_scenario_arguments(parser):
               "controller": {p.name: p for p in parameters.CONTROLLER}}
     for flag, (node, name) in OVERRIDES.items():
         param = tables[node][name]
-        kind = str if flag == "input" else int if isinstance(param.default, int) else float
-        parser.add_argument(f"--{flag.replace('_', '-')}", dest=flag, type=kind, default=None,
-                            metavar="TYPE" if kind is str else "VALUE",
+        # numbers are taken as text and converted by ``scenario_params``: a bad one is the one-line
+        # refusal naming the flag, not argparse's usage block
+        parser.add_argument(f"--{flag.replace('_', '-')}", dest=flag, default=None,
+                            metavar="TYPE" if flag == "input" else "VALUE",
                             help=f"override {node} {name}: {param.describe()}")
     allow = tables["plant"]["allow_unstable"]
     parser.add_argument("--allow-unstable", dest="allow_unstable", action="store_true", default=None,
@@ -41,6 +42,28 @@ def add_scenario_arguments(parser):
     parser.add_argument("--open-loop", action="store_true", help="drop the controller section")
     from ..base.validation import option_setting
     parser.set_defaults(_setting=option_setting)  # (advice in messages names these options: cli.main)
+
+
+def flag_value(flag, node, name, text):
+    """The value of override ``--flag`` (text from the command line) as its parameter's type: an
+    integer parameter takes a whole number, a real one any number (the tables then check the
+    range); anything else is a ParameterError naming the flag, one line like every bad value."""
+    from ..core import parameters
+
+    if flag == "input" or not isinstance(text, str):
+        return text
+    param = {p.name: p for p in (parameters.PLANT if node == "plant" else parameters.CONTROLLER)}[name]
+    option = "--" + flag.replace("_", "-")
+    if isinstance(param.default, int) and not isinstance(param.default, bool):
+        try:
+            return int(text)
+        except ValueError:
+            unit = f" of {param.unit}" if param.unit else ""
+            raise ParameterError(option, text, f"must be a whole number{unit}") from None
+    try:
+        return float(text)
+    except ValueError:
+        raise ParameterError(option, text, "must be a number (e.g. 0.5 or 1e-3)") from None
 
 
 def scenario_params(args):
@@ -57,6 +80,7 @@ def scenario_params(args):
         value = getattr(args, flag)
         if value is None:
             continue
+        value = flag_value(flag, node, name, value)
         if node == "plant":
             plant_values[name] = value
         else:
