@@ -27,7 +27,7 @@ from launch import LaunchDescription
 
 CONTROLLERS = ("auto", "pd", "external", "none")
 ARGUMENTS = (
-    ("scenario", "pd", "Scenario: a params file path, or a shipped name (pd, pd_track, step_c0.5, ...)"),
+    ("scenario", "pd", "Scenario: a params file path, or a shipped name (pd, pd_noisy, pd_track, step_c0.5, ...)"),
     ("controller", "auto", "auto (pd if the scenario has a pd_controller section, else none), pd, "
                            "external (wait for an outside controller on pitch/moment) or none (open loop)"),
     ("mode", "", "Plant mode: lockstep or realtime ('' = the scenario's, default lockstep)"),

@@ -170,3 +170,19 @@ def test_two_namespaced_loops_with_one_clock_owner(processes, ros):
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+def test_the_readme_lists_every_shipped_scenario_where_it_lists_them():
+    """README's shipped scenarios (Command line) and the launch file's `scenario` argument (Launch
+    arguments) name every file of config/ but the DDS profile (step_c0.2 … step_c10 as a range)."""
+    import re
+
+    from pitch_sim.base.resources import shipped_scenarios
+
+    readme = (ROOT / "README.md").read_text()
+    names = set(shipped_scenarios())
+    for where in ("Shipped scenarios:", "Launch arguments ("):
+        text = readme[readme.index(where):][:900]
+        listed = set(re.findall(r"`([a-z_][\w.]*)`", text))
+        listed |= {n for n in names if n.startswith("step_c") and "`step_c0.2` … `step_c10`" in text}
+        assert names <= listed, (where, sorted(names - listed))
