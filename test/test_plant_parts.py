@@ -121,6 +121,13 @@ def test_numbers_sent_as_yaml_strings_are_refused_with_the_spelling_that_works()
         coerce(table["dt"], "1e-7")
     with pytest.raises(ParameterError, match=r"write \.nan\)$"):
         coerce(table["inertia"], "nan")
+    # ros2 param set /plant actuator.rate_limit inf: ros2cli reads its value with yaml.safe_load, where
+    # 'inf' is the string 'inf' (YAML 1.1 spells infinity .inf), so the plant gets a string for a double
+    with pytest.raises(ParameterError) as refused:
+        coerce(table["actuator.rate_limit"], "inf")
+    assert str(refused.value) == ("actuator.rate_limit='inf' is invalid: must be a number, not the string 'inf' "
+                                  "(YAML 1.1 reads that as text: write .inf)")
+    assert coerce(table["actuator.rate_limit"], float("inf")) == float("inf")  # what '.inf' arrives as
     recorder = {p.name: p for p in parameters.RECORDER}
     assert descriptor(recorder["compression"]).additional_constraints == "one of: zstd, lz4, none"
     assert descriptor(recorder["if_exists"]).additional_constraints == "one of: error, suffix"

@@ -19,7 +19,7 @@ stays ideal (the node then publishes no ``pitch/truth`` beside the measurement).
 
 import numpy as np
 
-from ..base.validation import ParameterError
+from ..base.validation import ParameterError, setting
 from ..core import flight
 from ..core.integrator import Stepper, check_dt
 from ..core.model import PitchPlant
@@ -42,7 +42,7 @@ def ideal_sensor_kept(values, changed):
     name = next((n for n in sorted(changed) if n.startswith("sensor.") and values[n] != 0),
                 next(n for n in sorted(values) if n.startswith("sensor.") and values[n] != 0))
     raise ParameterError(name, values[name], "the plant started with an ideal sensor and publishes no pitch/truth; "
-                         f"set sensor.* at start-up (e.g. --ros-args -p {name}:={values[name]!r})")
+                         f"set sensor.* at start-up (e.g. --ros-args {setting(name, values[name])})")
 
 
 def _parts(models):
