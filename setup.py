@@ -14,6 +14,10 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.xml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
         ('share/' + package_name + '/layouts', glob('layouts/*')),
+        # pitch-sim on PATH after `source install/setup.bash` (colcon adds install/pitch_sim/bin); the
+        # console scripts themselves go to lib/pitch_sim for `ros2 run` (setup.cfg). pip installs its
+        # own console script over this one.
+        ('bin', ['bin/pitch-sim']),
     ],
     # Only what rosdep cannot be assumed to provide and is safe to pip. Never the ROS
     # wheels: on a machine without ROS they come from requirements-ros.txt.

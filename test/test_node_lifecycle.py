@@ -50,6 +50,7 @@ def test_help_prints_parameters_with_units_and_ranges_and_does_nothing_else(modu
     ("plant", ["-p", "inertia:=-1.0"], "inertia=-1.0 is invalid: must be in [1e-09, 1e+09] kg·m²"),
     ("plant", ["-p", "qos_depth:=abc"], "qos_depth='abc' is invalid: must be an integer"),
     ("plant", ["-p", "damping:=-1.0"], "set allow_unstable to true to simulate it, e.g. -p allow_unstable:=true"),
+    ("plant", ["-p", "state_subscribers:=true"], "state_subscribers=true is invalid: must be an integer"),
     ("pd_controller", ["-p", "ki:=-1.0"], "ki=-1.0 is invalid: must be in [0, 1e+09] N·m/(rad·s)"),
     ("recorder", ["-p", "compression:=bogus"], "compression='bogus' is invalid: must be one of zstd, lz4, none"),
     ("replay", ["-p", "rate:=0.0"], "rate=0.0 is invalid: must be in [0.001, 1000]"),
@@ -60,6 +61,7 @@ def test_invalid_start_values_are_one_line_and_exit_2(module, args, message, tmp
     assert out.returncode == 2, out.stdout + out.stderr
     text = (out.stdout + out.stderr).strip()
     assert message in text and "Traceback" not in text and len(text.splitlines()) == 1, text
+    assert text.startswith(f"{module}: error: "), text  # (one format for every executable)
     assert not (tmp_path / "x.mcap").exists()
 
 

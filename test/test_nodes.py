@@ -379,7 +379,7 @@ def test_pitch_sim_run_prints_metrics_and_exact_self_check(tmp_path_factory):
 
 
 def test_parameter_declarations_follow_the_tables(ros):
-    """Descriptors carry unit, range and read-only from pitch_sim.core.parameters; bad values name the rule."""
+    """Descriptors carry unit, range and start-up only from pitch_sim.core.parameters; bad values name the rule."""
     from pitch_sim.base.validation import ParameterError
     from pitch_sim.core import parameters
     from pitch_sim.nodes.ros_params import coerce, descriptor
@@ -387,7 +387,9 @@ def test_parameter_declarations_follow_the_tables(ros):
     table = {p.name: p for p in parameters.PLANT}
     d = descriptor(table["dt"])
     assert "[s]" in d.description and d.floating_point_range[0].from_value == 1e-7
-    assert descriptor(table["mode"]).read_only and "lockstep" in descriptor(table["mode"]).additional_constraints
+    mode = descriptor(table["mode"])  # (start-up only: refused by ParameterSet in the one format, not rclpy read-only)
+    assert not mode.read_only and "Start-up only: read-only while the node runs (restart it with -p mode:=VALUE)" \
+        in mode.description and "lockstep" in mode.additional_constraints
     assert descriptor(table["command_publishers"]).integer_range[0].to_value == 100
     assert coerce(table["inertia"], 2) == 2.0
     with pytest.raises(ParameterError, match="mode"):

@@ -177,13 +177,32 @@ def test_launch_missing_scenario_fails_loudly(ws):
     assert "scenario:='no_such_scenario' is invalid: no such file, nor a shipped scenario (shipped: pd," in text
 
 
+@pytest.mark.parametrize("executable, args, line", [
+    ("plant", "-p inertia:=-1.0", "plant: error: inertia=-1.0 is invalid: must be in [1e-09, 1e+09] kg·m²"),
+    ("plant", "-p state_subscribers:=true", "plant: error: state_subscribers=true is invalid: must be an integer"),
+    ("recorder", "-p compression:=xz", "recorder: error: compression='xz' is invalid: must be one of zstd, lz4, none"),
+])
+def test_ros2_run_refuses_a_bad_start_value_in_the_one_format(ws, executable, args, line):
+    code, text = ros2(ws, "run", "pitch_sim", executable, "--ros-args", *args.split())
+    ours = [x for x in text.splitlines() if not x.startswith("[ros2run]")]  # (ros2 run's own exit line)
+    assert code == 2 and ours == [line], text
+
+
 def test_ros2_run_plant_in_a_namespace_gets_the_scenario(ws, terminals):
     t = terminals("ros2 run pitch_sim plant --ros-args -r __ns:=/uav1 --params-file "
                   "install/pitch_sim/share/pitch_sim/config/pd.yaml -p stay_up:=true", "ns_plant")
     assert wait_for(lambda: "plant ready" in t.text(), timeout=30), t.text()
     assert "String value is: step" in ros2_seen(ws, "value is", "param", "get", "/uav1/plant", "input.type")
     assert "Double value is: 6.0" in ros2(ws, "param", "get", "/uav1/plant", "duration")[1]
+    # a start-up parameter: refused in the one format (not rclpy's "read-only"), logged, kept
+    refused = ros2(ws, "param", "set", "/uav1/plant", "qos_depth", "5")[1]
+    assert ("Setting parameter failed: qos_depth=5 is invalid: qos_depth is a start-up parameter (read-only while "
+            "the node runs); restart the node with -p qos_depth:=5") in refused, refused
+    assert "Integer value is: 100000" in ros2(ws, "param", "get", "/uav1/plant", "qos_depth")[1]
+    assert "Start-up only: read-only while the node runs" in ros2(ws, "param", "describe", "/uav1/plant", "qos_depth")[1]
+    assert "Set parameter successful" in ros2(ws, "param", "set", "/uav1/plant", "qos_depth", "100000")[1]
     assert t.ctrl_c() == 0 and clean(t.text())
+    assert "parameter change refused: qos_depth=5 is invalid: qos_depth is a start-up parameter" in t.text()
 
 
 @pytest.mark.parametrize("order", ["recorder,plant,pd_controller", "plant,pd_controller,recorder"])
@@ -215,18 +234,23 @@ def test_launch_testing_runs_the_launch_file(ws, tmp_path):
 
 
 def test_fleet_launch_records_and_analyzes_each_vehicle(ws, terminals, tmp_path):
-    """The multi-vehicle recipe of doc/nodes.md: two namespaced loops, one clock owner, a recorder each."""
+    """The multi-vehicle recipe of README's "Several vehicles" and doc/nodes.md: two namespaced loops,
+    one clock owner, a recorder each, each log analyzed with the workspace's pitch-sim (on PATH)."""
     t = terminals(f"ros2 launch pitch_sim fleet.launch.py vehicles:=2 record:=true output:={tmp_path}/fleet_", "fleet")
     assert t.wait(timeout=120) == 0, t.text()
-    assert clean(t.text())
+    assert clean(t.text()) and "every vehicle's plant finished (2); stopping the other nodes" in t.text()
     expected = offline("pd")
+    which = subprocess.run(shell(ws, "sh -c 'command -v pitch-sim'"), cwd=ws, env=environment(), capture_output=True,
+                           text=True)
+    assert which.stdout.strip() == str(ws / "install" / "pitch_sim" / "bin" / "pitch-sim"), which
     for vehicle in ("uav1", "uav2"):
         log = read_log(tmp_path / f"fleet_{vehicle}.mcap")
         np.testing.assert_array_equal(log.columns(f"/{vehicle}/pitch/state")["position"], expected.theta)
-        analyzed = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "analyze", str(tmp_path / f"fleet_{vehicle}.mcap"), "--no-plots",
-                                   "--out", str(tmp_path / vehicle)], capture_output=True, text=True, timeout=120)
+        analyzed = subprocess.run(shell(ws, f"pitch-sim analyze {tmp_path}/fleet_{vehicle}.mcap --no-plots "
+                                            f"--out {tmp_path / vehicle}"), cwd=ws, env=environment(),
+                                  capture_output=True, text=True, timeout=120)
         assert analyzed.returncode == 0, analyzed.stderr
-        assert "6001 states" in analyzed.stdout and "scenario pd" in analyzed.stdout
+        assert f"loop /{vehicle}: 6001 states" in analyzed.stdout and "scenario pd" in analyzed.stdout
     clocks = [read_log(tmp_path / f"fleet_{v}.mcap").topics().get("/clock", (None, 0))[1] for v in ("uav1", "uav2")]
     assert clocks[0] == 6001  # uav1's plant owns /clock; each recorder records the global /clock
     assert clocks[1] in (0, 6001)

@@ -2,9 +2,10 @@
 
 ``ParameterSet(node, table, apply)`` declares every ``Param`` with a ParameterDescriptor
 (description with unit and rule, FloatingPointRange/IntegerRange when both bounds are finite,
-read-only when the table says it is not live). Parameters keep their declared type: an
-integer given for a real parameter (``ros2 param set /plant inertia 2``, ``inertia: 2`` in a
-params file) is stored as the double 2.0, so ``ros2 param describe`` keeps saying double.
+"Start-up only" in the description when the table says it is not live). Parameters keep their
+declared type: an integer given for a real parameter (``ros2 param set /plant inertia 2``,
+``inertia: 2`` in a params file) is stored as the double 2.0, so ``ros2 param describe`` keeps
+saying double.
 Every set request is checked against the table and then by ``apply(values, changed)``; a
 ``ParameterError`` from either becomes ``SetParametersResult(successful=False, reason=...)``
 with the table's one format — ``inertia=-1.0 is invalid: must be in [1e-09, 1e+09] kg·m²`` —
@@ -16,8 +17,12 @@ rclpy's checks) and the set-callback then refuses the request with the table's r
 Start values are checked the same way: rclpy's own refusals while declaring (a value out of
 the descriptor's range, a wrong type) become the table's ``ParameterError`` naming the
 parameter, the value and the rule, which the nodes' main turns into one line and exit 2.
-A number that reached a node as a string (``ros2 param set`` reads YAML 1.1, where ``1e6`` is
-a string) is refused with the spelling that works (``1.0e+6``).
+A start-up parameter is not an rclpy read-only one (whose refusal, "Trying to set a read-only
+parameter", names neither the value nor the remedy): a change of it is refused in the same
+format — ``qos_depth=5 is invalid: qos_depth is a start-up parameter (read-only while the node
+runs); restart the node with -p qos_depth:=5`` — and setting it to the value it has is accepted
+(``ros2 param load`` of a dump). A number that reached a node as a string (``ros2 param set``
+reads YAML 1.1, where ``1e6`` is a string) is refused with the spelling that works (``1.0e+6``).
 """
 
 import math
@@ -26,7 +31,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.parameter import Parameter
 
-from ..base.validation import ParameterError
+from ..base.validation import ParameterError, advice, ros_setting, yaml_float
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
@@ -36,8 +41,11 @@ _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEG
 def descriptor(param):
     """ParameterDescriptor for one table entry."""
     kind = type(param.default)
-    d = ParameterDescriptor(name=param.name, type=_TYPES[kind], description=param.describe(),
-                            read_only=not param.live)
+    # Start-up parameters are not rclpy read-only (its refusal names neither the value nor the
+    # remedy): ParameterSet refuses a change in the one format; the description says it.
+    text = param.describe() if param.live else (f"{param.describe()} Start-up only: read-only while the node "
+                                                f"runs (restart it with -p {param.name}:=VALUE).")
+    d = ParameterDescriptor(name=param.name, type=_TYPES[kind], description=text)
     bounded = math.isfinite(param.low) and math.isfinite(param.high)
     if kind is float:
         d.dynamic_typing = True
@@ -49,21 +57,6 @@ def descriptor(param):
     if param.choices:
         d.additional_constraints = f"one of: {', '.join(param.choices)}"
     return d
-
-
-def yaml_float(text):
-    """``text`` written as a float that YAML 1.1 (ros2 param set) reads as one, or None."""
-    try:
-        x = float(text)
-    except (TypeError, ValueError):
-        return None
-    if not math.isfinite(x):
-        return ".nan" if math.isnan(x) else (".inf" if x > 0 else "-.inf")
-    mantissa, _, exponent = repr(x).partition("e")
-    if not exponent:
-        return mantissa
-    mantissa = mantissa if "." in mantissa else mantissa + ".0"
-    return f"{mantissa}e{'' if exponent[0] in '+-' else '+'}{exponent}"
 
 
 def coerce(param, value):
@@ -122,7 +115,8 @@ class ParameterSet:
             self.values[name] = coerce(p, value)
             if type(value) is not type(self.values[name]) and type(p.default) is float:
                 retyped.append(Parameter(name, Parameter.Type.DOUBLE, self.values[name]))
-        apply(dict(self.values), set(self.values))
+        with advice(ros_setting):
+            apply(dict(self.values), set(self.values))
         if retyped:  # an integer start value (``inertia: 2``) is stored as the double it means
             node.set_parameters(retyped)
         node.add_pre_set_parameters_callback(self._pre_set)
@@ -130,6 +124,16 @@ class ParameterSet:
 
     def __getitem__(self, name):
         return self.values[name]
+
+    def _check(self, entry, value):
+        """``value`` for one parameter of a set request, or ParameterError: the table's rules,
+        and a start-up parameter keeps its value while the node runs (module doc)."""
+        with advice(ros_setting):
+            value = coerce(entry, value)
+        if not entry.live and value != self.values[entry.name]:
+            raise ParameterError(entry.name, value, f"{entry.name} is a start-up parameter (read-only while the "
+                                 f"node runs); restart the node with {ros_setting(entry.name, value)}")
+        return value
 
     def _pre_set(self, params):
         """Integers for real parameters become doubles; a value the table refuses is replaced by
@@ -142,7 +146,7 @@ class ParameterSet:
                 out.append(p)
                 continue
             try:
-                value = coerce(entry, p.value)
+                value = self._check(entry, p.value)
             except ParameterError as exc:
                 self._refused = self._refused or str(exc)
                 out.append(Parameter(p.name, Parameter.Type.from_parameter_value(self.values[p.name]),
@@ -163,10 +167,14 @@ class ParameterSet:
             for p in params:
                 if p.name not in self.table:
                     continue
-                candidate[p.name] = coerce(self.table[p.name], p.value)
+                value = self._check(self.table[p.name], p.value)
+                if value == self.values[p.name] and not self.table[p.name].live:
+                    continue  # (a start-up parameter set to the value it has: ros2 param load of a dump)
+                candidate[p.name] = value
                 changed.add(p.name)
             if changed:
-                self.apply(candidate, changed)
+                with advice(ros_setting):
+                    self.apply(candidate, changed)
         except (ParameterError, _Refused) as exc:
             self._refused = None
             self.node.get_logger().warning(f"parameter change refused: {exc}")

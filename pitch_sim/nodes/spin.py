@@ -9,7 +9,8 @@
 * A node whose ``done()`` becomes true (the plant after a finite ``duration``) ends the same
   way with ``close(False)``.
 * An invalid start value (``ParameterError``; rclpy's own refusals are converted by
-  ``ros_params``) is one error line and exit 2.
+  ``ros_params``) is one line ``NAME: error: …`` on stderr (as every pitch_sim executable
+  says it) and exit 2.
 * The Fast DDS profile (``dds.apply``: config/fastdds.xml unless FASTRTPS_DEFAULT_PROFILES_FILE
   or PITCH_SIM_DDS_PROFILE names another) is set before rclpy starts; a missing file is exit 2.
 """
@@ -108,8 +109,8 @@ def spin_node(node_class, name, args=None, table=(), summary="", spin=None):
                 spin(node, executor, stop)
             if hasattr(node, "close"):
                 node.close(interrupted=stop.requested)
-    except ParameterError as exc:
-        rclpy.logging.get_logger(name).error(str(exc))
+    except ParameterError as exc:  # (the same line as the recorder's, replay's and pitch-sim's)
+        print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
         code = 2
     finally:
         if executor is not None:
