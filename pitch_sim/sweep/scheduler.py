@@ -45,10 +45,23 @@ def compute_blocks(blocks, scheduler="threads", workers=None, progress=False):
                     bar.update(1)
 
         with Ticks():
-            return list(dask.compute(*tasks, scheduler=scheduler, num_workers=workers))
+            # (the scheduler's get function, not its name: a name makes dask import dask.distributed,
+            # 0.4 s, to look for a Client the local schedulers never use)
+            return list(dask.compute(*tasks, scheduler=_local_get(scheduler), num_workers=workers))
     finally:
         if bar is not None:
             bar.close()
+
+
+def _local_get(name):
+    """The get function of a local Dask scheduler."""
+    if name == "threads":
+        from dask.threaded import get
+    elif name == "processes":
+        from dask.multiprocessing import get
+    else:
+        from dask.local import get_sync as get
+    return get
 
 
 def _is_distributed(scheduler):

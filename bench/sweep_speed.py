@@ -1,0 +1,132 @@
+"""`pitch-sim sweep` end to end against a plain numpy loop, same run: issue 19's speed clause.
+
+The baseline is the loop issue 19 names: numpy stepping the exact RK4 map (``BatchStepper``) of
+the saturated PD loop for 20,000 members, no metrics, one thread. Against it: the command a user
+types, ``pitch-sim sweep`` of the 100,000-member robustness Monte Carlo (scenario ``pd``, Kp = 4,
+Kd = 1, moment limit 0.9 N·m, I ~ N(1, 0.1), c ~ U(0.3, 0.7), k ~ N(2, 0.2), 6,000 steps, every
+metric, members.csv/Parquet and summary written) as a separate process — with its default two
+threads, with ``--workers 1``, and with its figures — and ``run_sweep`` in this process on one
+core (Dask ``sync``: the kernel and its bookkeeping without process start-up).
+
+    .venv/bin/python bench/sweep_speed.py [--rounds 3] [--write bench/results/sweep_speed.md]
+
+Rates are traj-steps per second = members × steps / time. Each row is timed ``--rounds``
+times, the rows alternating, and the best round is kept. Two clocks: wall time (what the user
+waits; on a shared box it includes other processes' turns) and CPU time (user + system of the
+process and its threads; what the work costs, the same whatever else runs). Ratios are against
+the numpy loop on the same clock in the same run.
+"""
+
+import argparse
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from pitch_sim.base.resources import config_path  # noqa: E402
+from pitch_sim.core.integrator import BatchStepper  # noqa: E402
+from pitch_sim.core.scenario import Scenario  # noqa: E402
+from pitch_sim.sweep import space  # noqa: E402
+from pitch_sim.sweep.run import run_sweep  # noqa: E402
+
+STEPS, DT = 6000, 0.001
+MC = (("inertia", "normal:1:0.1"), ("damping", "uniform:0.3:0.7"), ("stiffness", "normal:2:0.2"), ("kp", "4"),
+      ("kd", "1"), ("moment_limit", "0.9"))
+MEMBERS = 100_000
+
+
+def numpy_loop(members=20_000):
+    """Issue 19's baseline: the exact RK4 map and the saturated PD law in numpy, no metrics."""
+    rng = np.random.default_rng(1)
+    stepper = BatchStepper(rng.normal(1, 0.1, members), rng.uniform(0.3, 0.7, members), rng.normal(2, 0.2, members), DT)
+    th, q, u, tmp = np.zeros(members), np.zeros(members), np.empty(members), np.empty(members)
+    for n in range(STEPS):
+        np.multiply(4.0, th, out=u)
+        np.multiply(1.0, q, out=tmp)
+        u += tmp
+        np.negative(u, out=u)
+        np.clip(u, -0.9, 0.9, out=u)
+        u += 1.0 if n * DT >= 2.0 - 1e-9 else 0.0
+        stepper.step(th, q, u)
+    return members * STEPS
+
+
+def in_process(scenario):
+    axes = [space.parse_axis(name, text) for name, text in MC]
+    return run_sweep(scenario, axes, samples=MEMBERS, seed=1, scheduler="sync").traj_steps
+
+
+def cli(*extra):
+    """``pitch-sim sweep`` of the Monte Carlo as its own process; returns traj-steps."""
+    def run():
+        flags = [f"--{name.replace('_', '-')}={text}" for name, text in MC]
+        with tempfile.TemporaryDirectory() as out:
+            subprocess.run([sys.executable, "-m", "pitch_sim.cli", "sweep", "pd", *flags, "--samples", str(MEMBERS),
+                            "--seed", "1", "--out", out, *extra], check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
+        return MEMBERS * STEPS
+    return run
+
+
+def clocks(fn):
+    """(wall s, CPU s of this process and its finished children, result) of one call."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    out = fn()
+    wall = time.perf_counter() - start
+    own2, kids2 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = sum(getattr(b, f) - getattr(a, f) for a, b in ((own, own2), (kids, kids2)) for f in ("ru_utime", "ru_stime"))
+    return wall, cpu, out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--write", type=Path, default=None)
+    args = parser.parse_args()
+    pd = Scenario.from_yaml(config_path("pd"))
+    rows = {"numpy loop, exact map + saturated PD, 20,000 members, no metrics, 1 thread": numpy_loop,
+            "run_sweep in process, 1 core (Dask sync), every metric": lambda: in_process(pd),
+            "pitch-sim sweep (own process, default 2 threads), every metric, --no-plots": cli("--no-plots"),
+            "pitch-sim sweep --workers 1, --no-plots": cli("--workers", "1", "--no-plots"),
+            "pitch-sim sweep (default 2 threads) with its figures": cli()}
+    cli("--no-plots", "--samples", "10")()          # compile/load the kernel's cache once
+    in_process(pd)
+    best = {name: (np.inf, np.inf, 0) for name in rows}
+    load_before = os.getloadavg()[0]
+    for _ in range(args.rounds):
+        for name, fn in rows.items():
+            wall, cpu, steps = clocks(fn)
+            best[name] = (min(best[name][0], wall), min(best[name][1], cpu), steps)
+    load_after = os.getloadavg()[0]
+    base_name = next(iter(rows))
+    base_wall = best[base_name][2] / best[base_name][0]
+    base_cpu = best[base_name][2] / best[base_name][1]
+    lines = ["# pitch-sim sweep against the numpy loop (issue 19)", "", __doc__.split("\n\n")[0].replace("\n", " "), "",
+             "    .venv/bin/python bench/sweep_speed.py --write bench/results/sweep_speed.md "
+             f"({time.strftime('%Y-%m-%d %H:%M')} UTC)", "",
+             f"Machine: {platform.machine()}, {os.cpu_count()} cores, CPython {platform.python_version()}, numpy "
+             f"{np.__version__}; best of {args.rounds} alternated rounds; load average {load_before:.2f} before, "
+             f"{load_after:.2f} after.", "",
+             "| what | wall [s] | traj-steps/s (wall) | × numpy | CPU [s] | traj-steps per CPU-s | × numpy |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for name, (wall, cpu, steps) in best.items():
+        lines.append(f"| {name} | {wall:.2f} | {steps / wall / 1e6:.1f} M | {steps / wall / base_wall:.2f} | "
+                     f"{cpu:.2f} | {steps / cpu / 1e6:.1f} M | {steps / cpu / base_cpu:.2f} |")
+    lines.append("")
+    text = "\n".join(lines)
+    print(text)
+    if args.write:
+        args.write.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
