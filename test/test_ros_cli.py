@@ -205,24 +205,61 @@ def test_ros2_run_plant_in_a_namespace_gets_the_scenario(ws, terminals):
     assert "parameter change refused: qos_depth=5 is invalid: qos_depth is a start-up parameter" in t.text()
 
 
-@pytest.mark.parametrize("order", ["recorder,plant,pd_controller", "plant,pd_controller,recorder"])
-def test_recording_by_hand_with_ros2_run_keeps_every_state(ws, terminals, tmp_path, order):
-    """The recipe of doc/recorder.md, typed in three terminals in either order."""
-    out = tmp_path / "by_hand.mcap"
+@pytest.fixture(scope="module")
+def launch_log(ws, tmp_path_factory):
+    """The pd scenario recorded by the launch file (``record:=true``), as README says."""
+    out = tmp_path_factory.mktemp("launch") / "pd.mcap"
+    done = subprocess.run(shell(ws, f"ros2 launch pitch_sim pitch_sim.launch.py record:=true output:={out}"), cwd=ws,
+                          env=environment(), capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return out
+
+
+def analyzed(log, out):
+    """(the metric rows and the scenario line ``pitch-sim analyze LOG`` prints, its metrics.json metrics)."""
+    import json
+
+    done = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "analyze", str(log), "--no-plots", "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    lines = done.stdout.splitlines()
+    rows = [line for line in lines if line.startswith(f"{log.stem} ")]
+    scenario = [line for line in lines if "states, t = 0 … 6 s" in line]
+    return rows + scenario, json.loads((out / "metrics.json").read_text())["metrics"]
+
+
+@pytest.mark.parametrize("order", ["recorder first", "recorder last"])
+def test_recording_by_hand_with_defaults_equals_the_launch_recording(ws, terminals, tmp_path, launch_log, order):
+    """doc/recorder.md's by-hand recipe typed in three terminals with DEFAULT parameters (no
+    state_subscribers or start_timeout): the recorder before the loop, or after the plant has
+    finished, within its linger. Every topic has every message (missing 0), and pitch-sim analyze
+    of the log prints what it prints for the launch log of the same scenario."""
+    out = tmp_path / "pd.mcap"
     config = "install/pitch_sim/share/pitch_sim/config/pd.yaml"
     commands = {"recorder": f"ros2 run pitch_sim recorder --ros-args -p output:={out}",
-                "plant": f"ros2 run pitch_sim plant --ros-args --params-file {config} -p state_subscribers:=2 "
-                         f"-p start_timeout:=.inf",
+                "plant": f"ros2 run pitch_sim plant --ros-args --params-file {config}",
                 "pd_controller": f"ros2 run pitch_sim pd_controller --ros-args --params-file {config}"}
     opened = {}
-    for name in order.split(","):
-        opened[name] = terminals(commands[name], name)
-        time.sleep(2.0)
+    if order == "recorder first":
+        opened["recorder"] = terminals(commands["recorder"], "recorder")
+        assert wait_for(lambda: "recording /pitch/state" in opened["recorder"].text(), timeout=60)
+    opened["plant"] = terminals(commands["plant"], "plant")
+    assert wait_for(lambda: "plant ready" in opened["plant"].text(), timeout=60), opened["plant"].text()
+    opened["pd_controller"] = terminals(commands["pd_controller"], "pd_controller")
+    if order == "recorder last":  # after the run, while the plant lingers (5 s)
+        assert wait_for(lambda: "finished at t=6 s" in opened["plant"].text(), timeout=120), opened["plant"].text()
+        opened["recorder"] = terminals(commands["recorder"], "recorder")
     assert opened["plant"].wait() == 0, opened["plant"].text()
     assert opened["recorder"].ctrl_c() == 0 and opened["pd_controller"].ctrl_c() == 0
-    np.testing.assert_array_equal(read_log(out).columns("pitch/state")["position"], offline("pd").theta)
     report = opened["recorder"].text()
-    assert "/pitch/state: received 6001, written 6001, dropped 0, missing 0" in report and clean(report)
+    assert clean(report), report
+    for topic in ("/pitch/state", "/pitch/moment", "/clock", "/diagnostics", "/pitch/parameters"):
+        line = next((x for x in report.splitlines() if x.startswith(f"[recorder] {topic}: received")), report)
+        assert line.endswith("dropped 0, missing 0 (before the first 0, gaps 0)"), line
+    assert "/pitch/state: received 6001, written 6001" in report or "re-sent" in report, report
+    np.testing.assert_array_equal(read_log(out).columns("pitch/state")["position"][-6001:], offline("pd").theta)
+    by_hand, launched = analyzed(out, tmp_path / "by_hand"), analyzed(launch_log, tmp_path / "launch")
+    assert by_hand == launched and by_hand[0], (by_hand, launched)
 
 
 def test_launch_testing_runs_the_launch_file(ws, tmp_path):
