@@ -5,6 +5,7 @@ and the stationary covariance against simulations, the parameters and flags."""
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -341,14 +342,9 @@ def test_the_saturated_final_value_with_a_gyro_bias_is_the_fixed_point_of_the_sa
     assert found is not None, why
     assert found.value == pytest.approx(expected, abs=1e-12)
     assert simulate_scenario(sc).theta[-1] == pytest.approx(expected, abs=1e-6)  # where the run settles
-    sweep = run_sweep(replace_duration(sc, 10.0), [space.parse_axis("sensor.q_bias", f"{bias},0")], scheduler="sync")
+    sweep = run_sweep(replace(sc, duration=10.0), [space.parse_axis("sensor.q_bias", f"{bias},0")], scheduler="sync")
     assert sweep.results["y_final"][0] == pytest.approx(expected, abs=1e-12)
     assert recheck(sweep, 0) < 1e-12
-
-
-def replace_duration(scenario, duration):
-    from dataclasses import replace
-    return replace(scenario, duration=duration)
 
 
 def test_sweep_stability_and_final_values_follow_the_delayed_loop():
@@ -360,7 +356,8 @@ def test_sweep_stability_and_final_values_follow_the_delayed_loop():
     assert sweep.results["stable"].tolist() == [True, False, False]
     assert sweep.results["final_value_source"].tolist() == ["model", "none", "none"]
     assert sweep.results["final_value_case"].tolist() == ["linear", "unstable", "unstable"]
-    assert sweep.results["y_final"][0] == pytest.approx(1.0 / 6.0, rel=1e-12) and np.isnan(sweep.results["y_final"][1:]).all()
+    assert sweep.results["y_final"][0] == pytest.approx(1.0 / 6.0, rel=1e-12)
+    assert np.isnan(sweep.results["y_final"][1:]).all()
 
 
 def test_sweep_seed_is_the_models_seed_as_in_simulate(tmp_path):

@@ -136,7 +136,7 @@ def test_a_plant_value_is_accepted_only_as_rcl_would_type_it(name, value):
     (["sweep", "pd", "--kp", "normal:4:1", "--samples", "1000000000000"], "needs about"),
     (["simulate", "/dev/zero"], "scenario='/dev/zero' is invalid: is not a regular file"),
     (["sweep", "pd", "--spec", ","], "has an empty condition"),
-    (["sweep", "pd", "--kp", "normal:4:1", "--seed", "-1"], "--seed=-1 is invalid: must be a whole number in [0, 2^63)"),
+    (["sweep", "pd", "--kp", "normal:4:1", "--seed", "-1"], "--seed=-1 is invalid: must be a whole number in [0, 2^53]"),
     (["run", "pd", "--timeout", "0"], "--timeout=0.0 is invalid: must be a number of wall seconds > 0"),
     (["run", "pd", "--timeout", "nan"], "--timeout=nan is invalid"),
     (["run", "pd", "--real-time-factor", "-1"], "--real-time-factor=-1.0 is invalid: must be in [0, 1e6]"),

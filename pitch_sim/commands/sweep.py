@@ -17,7 +17,10 @@ def add_arguments(parser):
                           help=f"{node} {p.name}" + (f" [{p.unit}]" if p.unit else ""))
     parser.add_argument("--duration", type=float, default=None, help="override the run length [s]")
     parser.add_argument("--samples", type=int, default=1000, help="Monte Carlo draws (with a distribution); default 1000")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the draws; default 0")
+    parser.add_argument("--seed", default=None, metavar="N",
+                        help="the run's seed, as in pitch-sim simulate: every member's models' seed (plant seed) and "
+                             "the seed of the Monte Carlo draws; --noise-seed sweeps the models' seed instead (then "
+                             "--seed seeds the draws only); default: the scenario's seed, draws from 0")
     parser.add_argument("--spec", default=DEFAULT_SPEC,
                         help=f"conditions a member must meet, e.g. 'overshoot<=5,settling<=2' (default '{DEFAULT_SPEC}'; "
                              "stable and settled are always required)")
@@ -46,7 +49,6 @@ def main(args):
 
     from ..base import budget, outputs
     from ..base.resources import config_path
-    from ..base.validation import ParameterError
     from ..core.scenario import Scenario
     from ..sweep import report, space
     from ..sweep.run import recheck, run_sweep
@@ -57,9 +59,8 @@ def main(args):
         scenario.duration = args.duration
     given = {name: getattr(args, f"axis:{name}") for name in space.PARAMETERS}
     axes = [space.parse_axis(name, text) for name, text in given.items() if text is not None]
+    axes, seed = space.run_seed(axes, args.seed)
     conditions = parse_spec(args.spec)
-    if not 0 <= args.seed < 2 ** 63:
-        raise ParameterError("--seed", args.seed, "must be a whole number in [0, 2^63)")
     objective = metric_name(args.objective, "--objective")
     out = outputs.folder(Path(args.out) if args.out else Path("out") / f"sweep_{scenario.name}")
     members = space.count(axes, args.samples)
@@ -75,7 +76,7 @@ def main(args):
         budget.check_memory("duration", scenario.duration, float(np.sum(steps + 1)) * budget.SWEEP_STEP,
                             f"a time grid of up to {count} steps (duration / dt) for each of {dts.size} dt value(s)")
     start = time.perf_counter()
-    sweep = run_sweep(scenario, axes, samples=args.samples, seed=args.seed, scheduler=args.scheduler,
+    sweep = run_sweep(scenario, axes, samples=args.samples, seed=seed, scheduler=args.scheduler,
                       workers=args.workers, progress=True)
     ok = meets(sweep.results, conditions)
     winner = best(sweep.results, ok, objective)

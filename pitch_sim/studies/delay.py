@@ -54,15 +54,16 @@ def run(out_dir, quick=False, progress=None):
         for delay in (margin - 1, margin):
             scenario = delayed_run(delay, tau, duration)
             traj = simulate_scenario(scenario)
-            final = 1.0 / 6.0  # U0 / (k + Kp)
+            final = 1.0 / 6.0  # U0 / (k + Kp): the loop's fixed point (a final value only below the margin)
             rho = loop.with_delay(delay).spectral_radius()
+            stable = loop.with_delay(delay).stable()  # (the test of the final-value rule and the sweep)
             rate = envelope_rate(traj.t, traj.theta, final)
             label = f"τ = {tau * 1e3:g} ms, d = {delay}"
             cases[label] = {"time_constant": tau, "delay_steps": delay, "delay_margin": margin,
                             "spectral_radius": rho, "ln_rho": math.log(rho), "envelope_rate": rate,
-                            "stable_theory": rho < 1.0, "stable_measured": rate < 0.0}
+                            "stable_theory": stable, "stable_measured": rate < 0.0}
             rows.append([label, margin, rho, math.log(rho), rate, "decays" if rate < 0 else "grows",
-                         "stable" if rho < 1 else "unstable"])
+                         "stable" if stable else "unstable"])
             traces.append((label, traj.t, traj.theta - final))
         if progress:
             progress(1 + int(tau > 0), 2)

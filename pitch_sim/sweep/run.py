@@ -18,7 +18,8 @@ from ..core.closed_loop import STABILITY_MARGIN
 from ..core.inputs import Zero
 from ..core.integrator import rk4_coefficients
 from ..response.evaluation import scenario_step
-from ..response.final_value import MODEL_CASES, SATURATED, model_equilibrium
+from ..response import final_value
+from ..response.final_value import MODEL_CASES, SATURATED
 from ..response.metrics import ZERO_STEP_RTOL, step_window
 from ..core import flight
 from . import flight_kernel, kernel, space
@@ -94,15 +95,14 @@ def _check(scenario, axes, members):
 
 def final_values(scenario, members, unit_final_moment):
     """``final_value.model_equilibrium`` of every member (the model branch of the final-value
-    rule, the one every command uses); the input's final moment is magnitude × the unit
-    profile's."""
-    final_moment = members["magnitude"] * unit_final_moment
-    if scenario.controller is not None:  # a gyro bias b reads as q + b: the law adds −Kd·b (final_value)
-        final_moment = final_moment - members["kd"] * members["sensor.q_bias"]
-    return model_equilibrium(
+    rule, the one every command uses: the gyro bias inside the law, stability with the delays and
+    the lag); the input's final moment is magnitude × the unit profile's."""
+    flight = final_value.flight_arguments(members) if scenario.controller is not None else {}
+    return final_value.model_equilibrium(
         members["inertia"], members["damping"], members["stiffness"], members["dt"], members["kp"],
         members["kd"], members["ki"], members["theta_ref"], members["feedforward_stiffness"],
-        members["moment_limit"], members["integral_limit"], final_moment, scenario.control_period)
+        members["moment_limit"], members["integral_limit"], members["magnitude"] * unit_final_moment,
+        scenario.control_period, **flight)
 
 
 def pack(members, index, controlled, y_final, target, y_initial=None):

@@ -12,7 +12,13 @@ The members are the Cartesian product of the grid axes (in ``PARAMETERS`` order)
 ``samples`` Monte Carlo draws when any parameter has a distribution (numpy's default_rng
 seeded with ``seed``, one stream per parameter in ``PARAMETERS`` order). Units are those of
 the scenario parameters (``parameters.PLANT``/``CONTROLLER``); every member is checked
-against the same ranges.
+against the same ranges. A whole-valued parameter (the delays, the models' seed) takes whole
+values; its draws are rounded to the nearest whole value (``numpy.rint``) and clipped to the
+parameter's range, whose interior must hold a normal's MEAN and a uniform's LOW and HIGH.
+
+Seeds (``run_seed``): ``--seed N`` is the run's seed, as in ``pitch-sim simulate``: the models'
+seed of every member and the seed of the draws; ``--noise-seed`` (the plant's ``seed`` by the
+flag rule of the sweep) sweeps the models' seed, and ``--seed`` then seeds the draws only.
 """
 
 import math
@@ -36,7 +42,7 @@ PARAMETERS = {
     "integral_limit": ("integral-limit", "controller", "integral_limit"),
 }
 #: The flight-like models' plant parameters by the flag rule (sensor.q_noise -> --sensor-q-noise);
-#: the models' seed is --noise-seed (--seed seeds the sweep's own draws).
+#: the models' seed as an axis is --noise-seed (--seed is the run's seed: ``run_seed``).
 PARAMETERS.update({name: ("noise-seed" if name == "seed" else name.replace(".", "-").replace("_", "-"), "plant", name)
                    for name in flight.NAMES})
 FORMS = "VALUE, A,B,..., START:STOP:COUNT, normal:MEAN:STD or uniform:LOW:HIGH"
@@ -90,8 +96,13 @@ def parse_axis(name, text):
             if name == "dt":
                 raise ParameterError(flag, text, "dt takes values or a range, not a distribution "
                                      "(each distinct dt is its own time grid)")
-            if isinstance(param(name).default, int):
-                raise ParameterError(flag, text, "takes whole values or a range, not a distribution")
+            p = param(name)
+            if _whole(p):
+                inside = (a,) if kind == "normal" else (a, b)
+                if not all(p.low <= v <= p.high for v in inside):
+                    raise ParameterError(flag, text, f"needs its {'MEAN' if kind == 'normal' else 'LOW and HIGH'} in "
+                                         f"[{p.low:g}, {p.high:g}] (draws are rounded to whole values and clipped "
+                                         "to that range)")
             return Axis(name, distribution=kind, a=a, b=b)
         if len(parts) == 3:
             start, stop, count = float(parts[0]), float(parts[1]), parts[2]
@@ -149,10 +160,39 @@ def build(axes, base, samples=1, seed=0):
     for a in random:
         rng = np.random.default_rng(streams[list(PARAMETERS).index(a.name)])
         draw = rng.normal(a.a, a.b, size) if a.distribution == "normal" else rng.uniform(a.a, a.b, size)
+        p = param(a.name)
+        if _whole(p):  # whole-valued: the nearest whole value, clipped to the range (module doc)
+            draw = np.clip(np.rint(draw), p.low, p.high)
         members[a.name] = draw
     for a in axes:
         _check_range(a, members[a.name])
     return members, shape, grid, random
+
+
+def run_seed(axes, text):
+    """(axes, the draws' seed) for the sweep's ``--seed`` text (module doc): None keeps the
+    scenario's models' seed and draws from 0; N, a whole number in the plant seed's range, becomes
+    the models' seed of every member (a constant axis) unless an axis of it (--noise-seed) is given,
+    and seeds the draws."""
+    axes = list(axes)
+    if text is None:
+        return axes, 0
+    p = param("seed")
+    rule = "must be a whole number in [0, 2^53] (the run's seed: the models' and the draws')"
+    try:
+        seed = int(str(text).strip())
+    except ValueError:
+        raise ParameterError("--seed", text, f"{rule}; sweep the models' seed with --noise-seed") from None
+    if not p.low <= seed <= p.high:
+        raise ParameterError("--seed", seed, rule)
+    if not any(a.name == "seed" for a in axes):
+        axes.append(Axis("seed", values=(float(seed),)))
+    return axes, seed
+
+
+def _whole(p):
+    """True for a whole-valued parameter (an int default, not a bool)."""
+    return isinstance(p.default, int) and not isinstance(p.default, bool)
 
 
 def _check_range(axis, values):
@@ -160,7 +200,7 @@ def _check_range(axis, values):
     flag = "--" + PARAMETERS[axis.name][0]
     bad = ~np.isfinite(values) & ~np.isposinf(values) if p.high == math.inf else ~np.isfinite(values)
     bad |= (values < p.low) | (values > p.high)
-    if isinstance(p.default, int) and not isinstance(p.default, bool):
+    if _whole(p):
         whole = np.isfinite(values) & (values == np.round(values))
         if not whole.all():
             raise ParameterError(flag, axis.describe(), f"must be whole numbers (first: {shown(values[np.argmax(~whole)])})")
