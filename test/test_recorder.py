@@ -1,6 +1,7 @@
 """recorder node: a recorded lockstep run read back (layout, values, three decoders), late
 topics, never overwriting, SIGTERM → complete file, SIGKILL → salvage. Real processes."""
 
+import json
 import signal
 import sys
 import time
@@ -349,3 +350,49 @@ def test_a_recorder_in_one_namespace_counts_only_its_own_loops_diagnostics(proce
     assert accounting.missing() == 0 and list(accounting.others) == ["/diagnostics from /uav2/plant"]
     run = load_run(out)
     assert run.recording["report"]["missing"] == 0 and run.t.size == 501
+
+
+@pytest.mark.long(25)
+def test_a_live_retune_is_analysed_alike_by_a_recorder_started_first_or_last(processes, tmp_path, ros):
+    """`ros2 param set /pd_controller kp 6.0` halfway through a run paced at real time, recorded by
+    a recorder started before the loop and by one started after the plant finished (within its
+    linger): both logs hold every announcement, and analyze prints the same for both — a retune
+    (the commands follow the gains in effect at each step), θ_final the model's with Kp = 6,
+    never "another controller"."""
+    from test_nodes import Probe
+
+    from pitch_sim.base.resources import config_path
+    from pitch_sim.cli import main
+
+    logs = {order: tmp_path / order / "pd.mcap" for order in ("first", "last")}
+    recorders = {"first": processes.node("recorder", params={"output": logs["first"]}, name="recorder_first")}
+    assert wait_for(lambda: "recording /pitch/state" in log_text(recorders["first"]), timeout=60)
+    plant = processes.node("plant", params_file=config_path("pd"), params={"real_time_factor": 1.0})
+    controller = processes.node("pd_controller", params_file=config_path("pd"))
+    probe = Probe(ros, name="tuner")
+    try:
+        assert wait_for(lambda: "starting:" in log_text(plant), timeout=60), log_text(plant)
+        time.sleep(3.0)  # (about t = 3 s of the 6 s run)
+        result = probe.set_parameter("kp", 6.0, node="pd_controller")
+        assert result.successful, result.reason
+        assert wait_for(lambda: "finished at t=6 s" in log_text(plant), timeout=60), log_text(plant)
+        recorders["last"] = processes.node("recorder", params={"output": logs["last"]}, name="recorder_last")
+        assert plant.wait(60) == 0, log_text(plant)
+    finally:
+        probe.close()
+    for proc in (*recorders.values(), controller):
+        assert processes.stop(proc) == 0, log_text(proc)
+    printed = {}
+    for order, log in logs.items():
+        text = log_text(recorders[order])
+        line = next(x for x in text.splitlines() if x.startswith("[recorder] /pitch/parameters: received"))
+        assert line.startswith("[recorder] /pitch/parameters: received 3,") and line.endswith("missing 0 (before the "
+                                                                                           "first 0, gaps 0)"), text
+        assert main(["analyze", str(log), "--no-plots", "--out", str(tmp_path / order / "out")]) == 0
+        metrics = json.loads((tmp_path / order / "out" / "metrics.json").read_text())
+        printed[order] = (metrics["metrics"], metrics["notes"])
+    assert printed["first"] == printed["last"]
+    m, notes = printed["first"]
+    assert any(n.startswith("pd_controller retuned during the run (from t = ") for n in notes), notes
+    assert m["final_value_source"] == "model", m["final_value_note"]
+    assert m["y_final"] == pytest.approx(1.0 / (2.0 + 6.0), rel=1e-9)
