@@ -142,3 +142,36 @@ def test_recorded_mcap_log_with_noise(recorded):
     for name, value in (("inertia", 1.0), ("damping", 0.5), ("stiffness", 2.0)):
         assert result.estimates[name] == pytest.approx(value, rel=0.01), name
     assert abs(result.estimates["bias"]) < 0.01
+
+
+@pytest.mark.parametrize("dt", [1e-7, 1e-9, 1e-12])
+def test_a_tiny_sample_step_costs_what_the_samples_cost(dt, tmp_path, capsys):
+    """The start regression's window is 0.02 s but at most an eighth of the data: 6000 samples
+    at Δt = 1e-7 s asked for 400,001 (IndexError), at 1e-9 s a convolution of hours, at 1e-12 s
+    298 GB. Now a fit or one line, in seconds (issue 17 audit 4)."""
+    import time
+
+    t = np.arange(6000) * dt
+    u = np.where((np.arange(6000) // 500) % 2, 1.0, -1.0)
+    path = tmp_path / "fast.csv"
+    theta, q = np.sin(np.arange(6000) * 1e-3), np.cos(np.arange(6000) * 1e-3)
+    path.write_text("t,theta,q,moment\n" + "".join(f"{a!r},{b!r},{c!r},{d!r}\n" for a, b, c, d in
+                                                   zip(*map(np.ndarray.tolist, (t, theta, q, u)))))
+    start = time.monotonic()
+    code = cli.main(["identify", str(path)])
+    err = capsys.readouterr().err
+    assert code in (0, 2) and "Traceback" not in err and len(err.strip().splitlines()) <= 1, err
+    assert "is not a number" not in err and "whole multiple" not in err, err  # (the fit was reached)
+    assert time.monotonic() - start < 60
+
+
+def test_the_fit_is_checked_against_the_memory_budget_up_front(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "log.csv"
+    s = noisy_log(duration=3.0)
+    path.write_text("t,theta,q,moment\n" + "".join(f"{a!r},{b!r},{c!r},{d!r}\n" for a, b, c, d in
+                                                   zip(*map(np.ndarray.tolist, (s.t, s.theta, s.q, s.moment)))))
+    monkeypatch.setenv("PITCH_SIM_MEMORY_BUDGET", "1M")
+    assert cli.main(["identify", str(path)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.strip().endswith("the fit of 3,001 samples (6 unknowns) needs about 3.14 MB of memory; "
+                                              "the budget is 1 MB (PITCH_SIM_MEMORY_BUDGET=1M)"), err

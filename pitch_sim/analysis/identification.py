@@ -33,6 +33,12 @@ from ..core.linear_response import response
 UNIFORM_RTOL = 1e-6
 #: Shortest run of consecutive samples used from a log with missing samples.
 MIN_SEGMENT = 10
+#: Bytes per sample of the fit (the series read, the residuals, the simulated runs, the solver's
+#: copies; measured: identify of 200 s at 1 kHz peaks 197 MB above its start, 985 B a sample);
+#: the Jacobian adds 16 B per sample and unknown (``check_cost``).
+FIT_SAMPLE = 1000
+#: Largest direct moving-average sum (samples × window) of ``smoothed_derivative``.
+CONVOLVE_OPS = 1 << 30
 #: Largest |value| of a series sample (the analysis of logs refuses beyond it too).
 MAX_ABS = 1e100
 NAMES = ("inertia", "damping", "stiffness", "bias")
@@ -161,10 +167,18 @@ def noise_level_runs(runs):
 
 
 def smoothed_derivative(x, dt, half_width):
-    """Central difference over ±half_width samples of a moving average (same length)."""
-    w = max(1, int(half_width))
-    kernel = np.ones(2 * w + 1) / (2 * w + 1)
-    xs = np.convolve(np.pad(x, w, mode="edge"), kernel, mode="valid")
+    """Central difference over ±half_width samples of a moving average (same length). The
+    window is at most the data (half_width ≤ (len(x) − 1) // 2: a wider one only repeats the
+    edge values); a window whose direct sum would cost more than CONVOLVE_OPS operations is a
+    difference of cumulative sums (O(len(x)) whatever the width; the same average to rounding)."""
+    x = np.asarray(x, float)
+    w = max(1, min(int(half_width), (x.size - 1) // 2))
+    padded = np.pad(x, w, mode="edge")
+    if x.size * (2 * w + 1) <= CONVOLVE_OPS:
+        xs = np.convolve(padded, np.ones(2 * w + 1) / (2 * w + 1), mode="valid")
+    else:
+        sums = np.concatenate([[0.0], np.cumsum(padded)])
+        xs = (sums[2 * w + 1:] - sums[:-2 * w - 1]) / (2 * w + 1)
     d = np.empty_like(xs)
     d[w:-w] = (xs[2 * w:] - xs[:-2 * w]) / (2 * w * dt)
     d[:w] = d[w]
@@ -172,10 +186,26 @@ def smoothed_derivative(x, dt, half_width):
     return xs, d
 
 
+def regression_half_width(n, dt):
+    """Half width [samples] of the start regression's smoothing: 0.02 s, at least 2 samples and
+    at most (n − 1) // 8, so that the regression keeps at least half of the n samples (a 6000-
+    sample log at Δt = 1e-7 s would otherwise ask for a window of 400,001 samples)."""
+    return max(2, min(int(round(min(0.02 / dt, float(n)))), (n - 1) // 8))
+
+
+def check_cost(n, parameters, source):
+    """ParameterError when the fit of ``n`` samples with ``parameters`` unknowns would need more
+    memory than the budget (``base.budget``): checked before any work, with the size."""
+    from ..base.budget import check_memory
+
+    check_memory("log", source, n * (FIT_SAMPLE + 16 * parameters),
+                 f"the fit of {n:,} samples ({parameters} unknowns)")
+
+
 def equation_error(series, fit_bias=True):
     """Start values (I, c, k, b) from u = I q̇ + c q + k θ − b (linear least squares)."""
     dt = series.dt
-    w = max(2, int(round(0.02 / dt)))
+    w = regression_half_width(series.t.size, dt)
     q_s, qdot = smoothed_derivative(series.q, dt, w)
     th_s, _ = smoothed_derivative(series.theta, dt, w)
     u_s, _ = smoothed_derivative(series.moment[:-1], dt, w)
@@ -215,6 +245,7 @@ def identify(series, fit_bias=True, t_start=None, t_end=None):
         raise ParameterError("log", s.source, f"has no run of {MIN_SEGMENT} consecutive samples")
     parts = [_subseries(s, r) for r in runs]
     n = sum(p.t.size for p in parts)
+    check_cost(n, (4 if fit_bias else 3) + 2 * len(parts), s.source)
     u = np.concatenate([p.moment[:-1] for p in parts])
     if np.ptp(u) <= 1e-12 * max(1.0, float(np.max(np.abs(u)))):
         raise ParameterError("moment", f"constant {float(u[0])!r} N·m",
