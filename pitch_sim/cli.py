@@ -61,8 +61,8 @@ def main(argv=None):
         return _error(args.command, f"{where}{reason(exc)}")
     except MemoryError:
         budget, source = memory_budget()
-        return _error(args.command, f"out of memory: the request needs more than this machine could give "
-                                    f"(the budget checked up front is {human(budget)}, {source})")
+        return _error(args.command, f"out of memory (MemoryError) before the request was done: it needed more "
+                                    f"than this machine could give; the memory budget is {human(budget)} ({source})")
 
 
 def _error(command, text):
