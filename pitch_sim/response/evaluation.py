@@ -24,8 +24,10 @@ Every command calls ``evaluate`` (a run under a scenario) or ``judge`` (any seri
   pd_controller's law on the recorded states at all but LAW_TOLERANCE of the steps — with the
   gains in effect at each step when the controller was retuned live (``Scenario.retunes``; θ_final
   then follows the last gains) — (else an
-  external controller, changed gains or many command timeouts closed the loop). When either
-  fails the model does not describe the run: θ_final is estimated and the note says why.
+  external controller, changed gains or many command timeouts closed the loop); under an
+  open-loop scenario the applied moments must be its input profile at all but LAW_TOLERANCE of
+  the steps (``input_deviation``; a PD log analysed under step_c0.5 or validation fails). When
+  any fails the model does not describe the run: θ_final is estimated and the note says why.
 * A run whose data end before the step, hold fewer than 3 samples at or after it, or begin
   after it has no post-step window:
   the StepMetrics holds θ_final and the steady-state error where the model gives them, the
@@ -202,6 +204,31 @@ def _retune(replay, law, theta_ref):
     replay.theta_ref = theta_ref
 
 
+def input_deviation(scenario, trajectory):
+    """None if an open-loop run's applied moments are the scenario's input profile, else a
+    one-line note: with no controller the plant applies the input alone, so a moment that
+    differs from it at more than LAW_TOLERANCE of the steps (to LAW_RTOL) means a controller or
+    another input drove the run (a PD log analysed under an open-loop scenario). Not checked
+    with the flight-like models on (the actuator and the air stand between)."""
+    t = np.asarray(trajectory.t, float)[:-1]
+    if scenario.flight or not t.size:
+        return None
+    applied = np.asarray(trajectory.moment, float)[:-1]
+    profile = np.broadcast_to(np.asarray(scenario.inputs(t), float), t.shape)
+    gap = np.abs(applied - profile)
+    off = ~(gap <= LAW_RTOL * (1.0 + np.abs(profile)))  # (a NaN moment is off too)
+    share = float(np.mean(off))
+    if share <= LAW_TOLERANCE:
+        return None
+    from ..core.inputs import describe_input
+
+    spec = describe_input(scenario.inputs)
+    shown = spec.pop("type") + "".join(f", {k}={v:g}" for k, v in spec.items())
+    largest = float(np.max(gap[np.isfinite(gap)])) if np.isfinite(gap).any() else float("nan")
+    return (f"the recorded moments are not the open-loop scenario's input ({shown}) at {share:.1%} of {off.size} "
+            f"steps (largest |Δu| = {largest:.3g} N·m): a controller or another input drove this run")
+
+
 def plant_deviation(scenario, trajectory):
     """None if the scenario's plant reproduces the run's states, else a one-line note (module doc):
     x̂_{n+1} = Φ x_n + Γ u_n with the scenario's RK4 map, u_n the recorded moment applied over
@@ -245,5 +272,7 @@ def evaluate(scenario, trajectory, *, t_step=None, theta_ref=None, recorded=Fals
         why = plant_deviation(scenario, trajectory) or ""
     if recorded and not why and scenario.controller is not None:
         why = law_deviation(scenario, trajectory, theta_ref) or ""
+    if recorded and not why and not closed:
+        why = input_deviation(scenario, trajectory) or ""
     final = final_value(settled, trajectory.t, trajectory.theta, trajectory.q, t_step, model=not why, why=why)
     return judge(trajectory.t, trajectory.theta, t_step, final, u=effort, reference=reference, **options)
