@@ -154,6 +154,27 @@ def test_a_scenario_whose_plant_did_not_fly_the_run_is_not_trusted(tmp_path):
     assert json.loads((tmp_path / "b" / "metrics.json").read_text())["metrics"]["final_value_source"] == "model", same.stderr
 
 
+@pytest.mark.parametrize("name", ["step_c0.5", "validation"])
+def test_an_open_loop_scenario_is_checked_against_the_recorded_moments(tmp_path, name):
+    """A PD log analysed under an open-loop scenario of the same plant: the plant check passes,
+    but the recorded moments are the controller's, not the scenario's input, so the model's
+    θ_final (0.5 rad for step_c0.5, 0 for validation: the data settle at 1/6) is not used and
+    the note says why (issue 17 audit 5); the open-loop log under its own scenario keeps it."""
+    log = tmp_path / "pd.mcap"
+    engine_log(log, PD)
+    done = cli("analyze", log, "--scenario", name, "--no-plots", "--out", tmp_path / "a")
+    assert done.returncode == 0, done.stderr
+    m = json.loads((tmp_path / "a" / "metrics.json").read_text())["metrics"]
+    assert m["final_value_source"] != "model" and m["y_final"] == pytest.approx(1 / 6, abs=0.01)
+    assert "the recorded moments are not the open-loop scenario's input" in m["final_value_note"]
+    assert "a controller or another input drove this run" in done.stdout
+    own = Scenario.from_yaml(config_path(name))
+    engine_log(tmp_path / "open.mcap", own)
+    done = cli("analyze", tmp_path / "open.mcap", "--scenario", name, "--no-plots", "--out", tmp_path / "b")
+    m = json.loads((tmp_path / "b" / "metrics.json").read_text())["metrics"]
+    assert m["final_value_source"] == "model" and "drove this run" not in done.stdout, done.stdout
+
+
 def test_several_loops_in_one_log_each_analysed_or_chosen_by_namespace(tmp_path):
     """Two vehicles recorded into one file (uav1, uav2): analyze gives a row and a folder for
     each; --namespace chooses one; identify and the replay need it, and say so."""
