@@ -76,6 +76,24 @@ def test_a_stopped_or_killed_run_leaves_no_process_behind(tmp_path, sig):
         assert "Traceback" not in run.log()
 
 
+def test_a_run_stopped_during_start_up_claims_no_log_it_did_not_write(tmp_path):
+    """SIGTERM as soon as the run has started its nodes (the recorder has not made its file yet,
+    or has just made it): the run never says 'recorded X' for a file that is not there, and says
+    'incomplete' of one that is (issue 17 audit 6)."""
+    log = tmp_path / "x.mcap"
+    run = start_run(tmp_path, "--record", str(log))
+    assert wait_for(lambda: "ROS_DOMAIN_ID=" in run.log(), timeout=60), run.log()
+    os.kill(run.pid, signal.SIGTERM)
+    assert run.wait(60) == 128 + signal.SIGTERM, run.log()
+    text = run.log()
+    assert f"recorded {log} (pitch-sim analyze" not in text, text
+    if log.exists():
+        assert f"recorded {log}, incomplete: the run did not finish" in text, text
+    else:
+        assert f"no log: {log} was not written (the run ended before the recorder created it)" in text, text
+    assert "(exit codes )" not in text and "Traceback" not in text, text
+
+
 @pytest.mark.long(19)
 def test_another_loop_on_the_domain_is_named(tmp_path):
     """Two runs at once on one domain: the second says so before it starts, and the one that

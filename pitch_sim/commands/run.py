@@ -133,6 +133,18 @@ def next_moment(traj, offline):
     return float(offline.moment[-1]) if exact else float(traj.moment[-2])
 
 
+def record_line(record, problem, recorder_failed):
+    """What the run says of its log: recorded (whole), recorded but incomplete (the run stopped
+    or failed, or the recorder did), or not written at all (stopped before the recorder made it):
+    never 'recorded' for a file that is not there."""
+    if not record.exists():
+        return f"no log: {record} was not written (the run ended before the recorder created it)"
+    if recorder_failed or problem:
+        why = "the recorder failed" if recorder_failed else "the run did not finish"
+        return f"recorded {record}, incomplete: {why} (pitch-sim analyze {record} reads what it holds)"
+    return f"recorded {record} (pitch-sim analyze {record})"
+
+
 def check_options(args):
     """The options that need no scenario, checked before anything starts (one line, exit 2)."""
     if args.no_record and args.record:
@@ -206,14 +218,14 @@ def main(args):
             if viewer is not None:
                 stop_viewer(viewer)
     traj = result.trajectory
-    codes = ", ".join(f"{k}={v}" for k, v in result.returncodes.items())
+    codes = ", ".join(f"{k}={v}" for k, v in result.returncodes.items()) or "none: no node had started"
     recorder_failed = result.returncodes.get("recorder", 0) != 0
+    problem = result.problem(offline.t.size)
     if record is not None:
-        print(f"recorded {record} (pitch-sim analyze {record})")
+        print(record_line(record, problem, recorder_failed))
         for line in result.logs.get("recorder", "").splitlines():  # its own account of what it wrote
             if line.startswith("[recorder]"):
                 print(line)
-    problem = result.problem(offline.t.size)
     said = [line for line in result.logs.get("recorder", "").splitlines() if "error:" in line]
     if recorder_failed and problem and said and not result.stopped_by:
         # The recorder failed first (e.g. no room for the log's header) and the run stopped with it:
