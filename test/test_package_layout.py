@@ -67,6 +67,18 @@ def test_installed_cli_runs_a_shipped_scenario_from_share(install, tmp_path):
     assert metrics["overshoot"] == 0.0
 
 
+def test_pitch_sim_is_on_path_from_the_install_bin(install, tmp_path):
+    """colcon puts install/pitch_sim/bin on PATH when the workspace is sourced: pitch-sim there runs
+    the console script of lib/pitch_sim (README, "On a ROS 2 Jazzy machine")."""
+    launcher = install / "pitch_sim" / "bin" / "pitch-sim"
+    assert os.access(launcher, os.X_OK)
+    hook = install / "pitch_sim" / "share" / "pitch_sim" / "hook" / "path.dsv"
+    assert "prepend-non-duplicate;PATH;bin" in hook.read_text()
+    out = subprocess.run([str(launcher), "simulate", "step_c4", "--no-plots", "--out", str(tmp_path)],
+                         env=_index_env(install), cwd=tmp_path, capture_output=True, text=True)
+    assert out.returncode == 0 and "ζ=1.414 (overdamped)" in out.stdout, out.stdout + out.stderr
+
+
 def test_every_third_party_import_is_a_declared_dependency():
     """What ``pip install`` of the package brings is what pitch_sim imports: every import of a
     non-ROS, non-stdlib package anywhere in pitch_sim is a distribution in setup.py's
