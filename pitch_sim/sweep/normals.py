@@ -57,10 +57,34 @@ def fill_pair(key, m, even, odd, fa, ia, fb, ib, fc):
     c = np.uint64(m)
     o1 = (TWO * c + ONE) * GAMMA
     o2 = (TWO * c + TWO) * GAMMA
+    _uniform_bits(key, o1, ia, ib)
     for r in range(key.size):
-        fa[r] = (np.float64(np.int64(_mix(key[r] + o1) >> S11)) + 1.0) * 2.0 ** -53
-        even[r] = np.float64(np.int64(_mix(key[r] + o2) >> S11)) * 2.0 ** -53
+        fc[r] = (_exact(fa[r], fb[r]) + 1.0) * 2.0 ** -53            # u₁ ∈ (0, 1]
+    _uniform_bits(key, o2, ia, ib)
+    for r in range(key.size):
+        even[r] = _exact(fa[r], fb[r]) * 2.0 ** -53                   # u₂ ∈ [0, 1)
+        fa[r] = fc[r]
     box_muller(even, odd, fa, ia, fb, ib, fc)
+
+
+# (AVX2 has no int64 → double conversion, so the compiler converts one number at a time: the
+# 53-bit integers go to doubles exactly as 2³²·hi + lo, each half through the bits of 2⁵² + half.)
+MAGIC, LOW32, S32, TWO52 = np.uint64(0x4330000000000000), np.uint64(0xFFFFFFFF), np.uint64(32), 2.0 ** 52
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def _uniform_bits(key, offset, hi, lo):
+    """hi[r], lo[r]: the bits of 2⁵² + the high and low 32 bits of mix(key[r] + offset) >> 11."""
+    for r in range(key.size):
+        h = _mix(key[r] + offset) >> S11
+        hi[r] = (h >> S32) | MAGIC
+        lo[r] = (h & LOW32) | MAGIC
+
+
+@njit(inline="always", nogil=True, cache=True, error_model="numpy")
+def _exact(hi, lo):
+    """The integer 2³²·(hi − 2⁵²) + (lo − 2⁵²) (< 2⁵³, exact) from ``_uniform_bits``' halves."""
+    return (hi - TWO52) * 4294967296.0 + (lo - TWO52)
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
