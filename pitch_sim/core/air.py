@@ -43,17 +43,47 @@ def dryden_filter(intensity, length, airspeed):
 
 def sampled_dryden(intensity, length, airspeed, dt):
     """(Φ, L_Q, L_P, C): the exact sampled filter, the Cholesky factors of its step noise and of
-    its stationary covariance, and the output row (module doc)."""
+    its stationary covariance, and the output row (module doc). ParameterError, before any step,
+    when the filter of these parameters cannot be sampled on this Δt (``_conditioning``)."""
+    import warnings
+
     import scipy.linalg
 
-    a, b, c = dryden_filter(intensity, length, airspeed)
-    n = a.shape[0]
-    van_loan = scipy.linalg.expm(np.block([[-a, b @ b.T], [np.zeros((n, n)), a.T]]) * dt)
-    phi = van_loan[n:, n:].T
-    q = phi @ van_loan[:n, n:]
-    q = 0.5 * (q + q.T)
-    p = scipy.linalg.solve_discrete_lyapunov(phi, q)
-    return phi, np.linalg.cholesky(q), np.linalg.cholesky(0.5 * (p + p.T)), c
+    try:
+        with warnings.catch_warnings(), np.errstate(over="raise", invalid="raise", divide="raise"):
+            warnings.simplefilter("error", RuntimeWarning)
+            warnings.simplefilter("error", scipy.linalg.LinAlgWarning)  # (an ill-conditioned solve)
+            a, b, c = dryden_filter(intensity, length, airspeed)
+            n = a.shape[0]
+            van_loan = scipy.linalg.expm(np.block([[-a, b @ b.T], [np.zeros((n, n)), a.T]]) * dt)
+            phi = van_loan[n:, n:].T
+            q = phi @ van_loan[:n, n:]
+            q = 0.5 * (q + q.T)
+            p = scipy.linalg.solve_discrete_lyapunov(phi, q)
+            factors = phi, np.linalg.cholesky(q), np.linalg.cholesky(0.5 * (p + p.T)), c
+            variance = float((c @ factors[2] @ factors[2].T @ c.T)[0, 0])
+    except (ArithmeticError, ValueError, RuntimeWarning, scipy.linalg.LinAlgWarning, np.linalg.LinAlgError):
+        variance = math.nan
+    if not (all(np.isfinite(f).all() for f in factors) if math.isfinite(variance) else False) \
+            or abs(variance / intensity ** 2 - 1.0) > VARIANCE_RTOL:
+        raise _conditioning(length, airspeed, dt)
+    return factors
+
+
+#: The sampled gust filter's stationary variance must be σ_w² to this relative tolerance.
+VARIANCE_RTOL = 1e-6
+
+
+def _conditioning(length, airspeed, dt):
+    """The refusal of a gust filter that cannot be sampled (one line: the values and the rule)."""
+    from ..base.validation import ParameterError
+
+    tau = length / airspeed
+    return ParameterError("air.gust_length", length, f"with air.airspeed={airspeed:g} m/s and dt={dt:g} s gives "
+                          f"τ = L_w/V = {tau:.3g} s, Δt/τ = {dt / tau:.3g}: the sampled Dryden gust filter must be "
+                          "finite, positive definite and well conditioned, with its stationary variance σ_w² to "
+                          f"{VARIANCE_RTOL:g}, and is not (at dt = 0.001 s it is for τ from 1e-5 to 1e5 s); change "
+                          "the scale length or the airspeed")
 
 
 class Air:
