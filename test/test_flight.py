@@ -137,6 +137,22 @@ def test_dryden_gust_has_its_intensity_and_correlation_time():
     assert r == pytest.approx(0.5 * math.exp(-1.0), abs=0.05)
 
 
+@pytest.mark.parametrize("argv", [
+    ["--air-gust-length", "0.001", "--air-airspeed", "10000", "--air-gust-intensity", "1000"],  # Δt/τ = 1e4: overflow
+    ["--air-gust-intensity", "1000", "--air-airspeed", "0.001"],  # τ = 5e5 s: an ill-conditioned Lyapunov solve
+])
+def test_a_gust_filter_that_cannot_be_sampled_is_refused_up_front(argv, tmp_path, capsys):
+    """Issue 17 audit 7: scipy's RuntimeWarnings and a ValueError traceback, or a LinAlgWarning
+    and exit 0, became one line naming τ and Δt/τ and the rule, exit 2, before any step."""
+    from pitch_sim.cli import main
+
+    assert main(["simulate", "pd", *argv, "--no-plots", "--out", str(tmp_path)]) == 2
+    out, err = capsys.readouterr()
+    assert len(err.strip().splitlines()) == 1 and "Warning" not in err, err
+    assert "the sampled Dryden gust filter must be finite, positive definite and well conditioned" in err
+    assert "Δt/τ = " in err and not (tmp_path / "trajectory.csv").exists()
+
+
 def test_engine_and_plant_share_the_step_and_a_reset_repeats_the_run():
     plant, controller = load_params(config_path("pd_noisy"))
     sc = Scenario.from_params(plant, controller)
