@@ -100,6 +100,79 @@ def test_a_plant_started_with_an_ideal_sensor_refuses_turning_it_on_live(process
         probe.close()
 
 
+def test_the_nodes_stability_check_has_the_delays_and_the_lag(processes, ros):
+    """The nodes' destabilising-change check is delayed_loop's one stability test of the sampled
+    loop with the plant's sensor and actuator delays and lag (each node learns the other's values
+    from pitch/parameters). Real plant and pd_controller processes, the plant held before its
+    first step. With the study's PD (Kp = 4, Kd = 1; delay margin 329 steps at Δt = 1 ms) a plant
+    started with actuator.delay_steps:=400 makes both nodes warn at start-up with the spectral
+    radius and the margin (the delays are start-up parameters: a live change of one is refused as
+    such). Against a plant with 300 steps, pd_controller refuses kp 6 (margin 231) and the plant
+    refuses dt 0.0012 (300 steps = 0.36 s > 0.329 s) and the lag τ = 0.05 s (margin 281), each in
+    the one refusal format; τ = 0.02 s keeps the loop stable and is accepted."""
+    from conftest import wait_for
+    from test_nodes import PD, Probe
+
+    from pitch_sim.core.delayed_loop import instability
+
+    held = {"duration": 0.0, "state_subscribers": 5, "start_timeout": ".inf"}  # (never steps)
+    plant_of = {"inertia": 1.0, "damping": 0.5, "stiffness": 2.0, "dt": 0.001}
+    study = {"kp": 4.0, "kd": 1.0}
+    probe = Probe(ros, name="stability_probe")
+    controller = processes.node("pd_controller", params_file=PD)
+    try:
+        late = processes.node("plant", params_file=PD, name="plant_400", params={**held, "actuator.delay_steps": 400})
+        why = instability({**plant_of, "actuator.delay_steps": 400}, study)
+        assert why.endswith("actuator delay 400 steps; the total delay 400 steps ≥ this loop's delay margin 329 "
+                            "steps (0.329 s)") and "spectral radius of the sampled loop 1.00015 ≥ 1" in why, why
+        assert wait_for(lambda: f"with pd_controller's gains {why}" in late.log_path.read_text(), timeout=60), \
+            late.log_path.read_text()
+        assert wait_for(lambda: f"with the plant's parameters {why}" in controller.log_path.read_text(), timeout=60), \
+            controller.log_path.read_text()
+        refused = probe.set_parameter("actuator.delay_steps", 0)
+        assert refused.reason == ("actuator.delay_steps=0 is invalid: actuator.delay_steps is a start-up parameter "
+                                  "(read-only while the node runs); restart the node with -p actuator.delay_steps:=0")
+        processes.stop(late)
+
+        plant = processes.node("plant", params_file=PD, name="plant_300", params={**held, "actuator.delay_steps": 300})
+        delayed = {**plant_of, "actuator.delay_steps": 300}
+        assert instability(delayed, study) is None
+
+        def refusal(name, value, back, node="plant"):
+            """The refusal of ``name`` := ``value`` once the node knows this plant's or pd_controller's
+            values (until then the change is accepted, and set back, or judged with the first plant's)."""
+            def attempt():
+                result = probe.set_parameter(name, value, node=node)
+                if result.successful:
+                    assert probe.set_parameter(name, back, node=node).successful
+                    return None
+                return None if "actuator delay 400 steps" in result.reason else result
+            return wait_for(attempt, timeout=60, period=0.5)
+
+        gains = refusal("kp", 6.0, 4.0, node="pd_controller")
+        assert gains is not None, "kp 6 accepted against a plant with 300 steps of actuator delay"
+        assert gains.reason == (f"kp=6.0 is invalid: {instability(delayed, {**study, 'kp': 6.0})} "
+                                "(set allow_unstable:=true to allow it)")
+        assert "the total delay 300 steps ≥ this loop's delay margin 231 steps (0.231 s)" in gains.reason
+        step = refusal("dt", 0.0012, 0.001)
+        assert step is not None, "dt 0.0012 accepted with 300 steps of actuator delay"
+        assert step.reason == (f"dt=0.0012 is invalid: {instability({**delayed, 'dt': 0.0012}, study)} "
+                               "(set allow_unstable:=true to allow it)")
+        lag = probe.set_parameter("actuator.time_constant", 0.05)
+        assert lag.reason == (f"actuator.time_constant=0.05 is invalid: "
+                              f"{instability({**delayed, 'actuator.time_constant': 0.05}, study)} "
+                              "(set allow_unstable:=true to allow it)")
+        assert "actuator lag τ=0.05 s; the total delay 300 steps ≥ this loop's delay margin 281 steps" in lag.reason
+        assert probe.set_parameter("actuator.time_constant", 0.02).successful  # (ρ = 0.99998: stable)
+        assert probe.get_parameter("dt") == 0.001 and probe.get_parameter("actuator.time_constant") == 0.02
+    finally:
+        probe.close()
+    text = controller.log_path.read_text() + plant.log_path.read_text()
+    assert "parameter change refused: kp=6.0 is invalid: the closed loop would be unstable" in text
+    assert "parameter change refused: dt=0.0012 is invalid: the closed loop would be unstable" in text
+    assert "Traceback" not in text
+
+
 def without_truth(log, path):
     """A copy of ``log`` without its /pitch/truth channel (as a recorder told to leave it out writes
     it), every other message and metadata record kept: written with the mcap library."""

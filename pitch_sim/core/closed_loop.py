@@ -142,18 +142,3 @@ def dc_gain(inertia, damping, stiffness, kp=0.0, kd=0.0, ki=0.0, feedforward_sti
     g_ref = np.where(singular, np.nan, x[..., 0, 0])
     g_d = np.where(singular, np.nan, x[..., 0, 1])
     return g_ref, g_d
-
-
-def instability(plant, controller, control_period=1):
-    """None when the sampled PD(+I) loop of a plant and a controller (node parameter values:
-    {inertia, damping, stiffness, dt} and {kp, kd, ki, feedforward_stiffness}) is stable, else a
-    one-line reason naming ρ and the values. Linear: saturation and the integral's clamp, which
-    only ever act when the loop leaves its linear range, are not in it."""
-    i, c, k, h = (float(plant[n]) for n in ("inertia", "damping", "stiffness", "dt"))
-    kp, kd, ki = (float(controller.get(n, 0.0)) for n in ("kp", "kd", "ki"))
-    rho = float(spectral_radius(i, c, k, h, kp=kp, kd=kd, ki=ki, control_period=control_period,
-                                feedforward_stiffness=float(controller.get("feedforward_stiffness", 0.0))))
-    if rho <= 1.0 - STABILITY_MARGIN:
-        return None
-    return (f"the closed loop would be unstable: spectral radius of the sampled loop {rho:.6g} ≥ 1 with "
-            f"I={i:g}, c={c:g}, k={k:g}, dt={h:g} s, Kp={kp:g}, Kd={kd:g}, Ki={ki:g}, control period {int(control_period)}")

@@ -34,7 +34,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ..base.validation import ParameterError
 from . import closed_loop
@@ -209,6 +208,8 @@ class FlightLoop:
     def stationary_covariance(self):
         """{output: variance} of θ [rad²], q [(rad/s)²], moment and command [(N·m)²] in the
         stationary state (module doc); ParameterError when the loop is unstable."""
+        import scipy.linalg  # (here: the nodes import this module for its stability test only)
+
         a, g, outputs = self.matrices()
         rho = float(np.max(np.abs(np.linalg.eigvals(a))))
         if rho >= 1.0:
@@ -376,6 +377,49 @@ def _radius(values, lay, m):
 def is_stable(*args, **kwargs):
     """``spectral_radius`` ≤ 1 − closed_loop.STABILITY_MARGIN (bool array; False where ρ is not known)."""
     return spectral_radius(*args, **kwargs) <= 1.0 - STABILITY_MARGIN
+
+
+#: The plant node parameters ``instability`` reads (the delays and the lag 0 where missing).
+PLANT_PARAMETERS = ("inertia", "damping", "stiffness", "dt", "sensor.delay_steps", "actuator.delay_steps",
+                    "actuator.time_constant")
+
+
+def instability(plant, controller, control_period=1):
+    """None when the sampled PD(+I) loop of a plant and a controller passes the one stability test
+    (``is_stable``), else a one-line reason naming ρ, the values and, with a delay and control
+    period 1, the delay margin of the loop (``FlightLoop.delay_margin``). ``plant`` and
+    ``controller`` are node parameter values ({name: value} of PLANT_PARAMETERS, {kp, kd, ki,
+    feedforward_stiffness}), as the nodes hold and announce them. Linear: the saturations, the
+    integral's clamp and the rate limit, which act only when the loop leaves its linear range,
+    are not in it. A loop beyond MAX_ORDER states has no verdict and is not taken as stable."""
+    i, c, k, h = (float(plant[n]) for n in PLANT_PARAMETERS[:4])
+    ds, da = (int(plant.get(n, 0)) for n in PLANT_PARAMETERS[4:6])
+    tau = float(plant.get("actuator.time_constant", 0.0))
+    kp, kd, ki = (float(controller.get(n, 0.0)) for n in ("kp", "kd", "ki"))
+    m = int(control_period)
+    rho = float(spectral_radius(i, c, k, h, kp=kp, kd=kd, ki=ki, control_period=m,
+                                feedforward_stiffness=float(controller.get("feedforward_stiffness", 0.0)),
+                                sensor_delay=ds, actuator_delay=da, time_constant=tau))
+    if rho <= 1.0 - STABILITY_MARGIN:
+        return None
+    flight = "".join(f", {what} {n} steps" for what, n in (("sensor delay", ds), ("actuator delay", da)) if n)
+    flight += f", actuator lag τ={tau:g} s" if tau > 0 else ""
+    values = (f"I={i:g}, c={c:g}, k={k:g}, dt={h:g} s, Kp={kp:g}, Kd={kd:g}, Ki={ki:g}, control period {m}"
+              f"{flight}")
+    if math.isnan(rho):
+        return (f"the closed loop is not known to be stable: the stability of the sampled loop with {values} is "
+                f"not computed (its augmented state would exceed {MAX_ORDER} states)")
+    shown = f"{rho:.6g}" if not flight or f"{rho:.6g}" != "1" else f"1 + {rho - 1:.3g}"  # (final_value's form)
+    margin = ""
+    if ds + da and m == 1:
+        try:
+            found = FlightLoop(i, c, k, h, kp, kd, time_constant=tau, ki=ki).delay_margin()
+        except ParameterError:
+            margin = "; it is unstable also without the delays"
+        else:
+            margin = (f"; the total delay {ds + da} steps ≥ this loop's delay margin {found} steps ({found * h:g} s)"
+                      if found is not None else "")
+    return f"the closed loop would be unstable: spectral radius of the sampled loop {shown} ≥ 1 with {values}{margin}"
 
 
 def continuous_delay_margin(inertia, damping, stiffness, kp, kd, time_constant=0.0):

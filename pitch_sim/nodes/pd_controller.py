@@ -21,7 +21,7 @@ from std_msgs.msg import Float64
 
 from ..base.validation import ParameterError, finite
 from ..core import parameters
-from ..core.closed_loop import instability
+from ..core.delayed_loop import instability
 from ..core.control import PDController as Law
 from . import topics
 from .log_rate import RateLimited

@@ -42,7 +42,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from ..core import parameters
 from ..base.validation import ParameterError
-from ..core.closed_loop import instability
+from ..core.delayed_loop import PLANT_PARAMETERS, instability
 from ..sim.command_gate import CommandGate
 from ..sim.command_mux import CommandMux
 from ..sim.plant import PlantSimulation, ideal_sensor_kept
@@ -136,10 +136,10 @@ class Plant(Node):
         if self.truth_pub is None:  # no pitch/truth: the sensor stays ideal (sensor.* at start-up)
             ideal_sensor_kept(values, changed)
         controller = self.controller.values if self.controller is not None else None
-        if controller is not None and changed & {"inertia", "damping", "stiffness", "dt"}:
+        if controller is not None and changed & set(PLANT_PARAMETERS):  # (with the delays and the lag)
             why = instability(values, controller, self.sim.control_period)
             if why and not values["allow_unstable"]:
-                name = sorted(changed & {"inertia", "damping", "stiffness", "dt"})[0]
+                name = sorted(changed & set(PLANT_PARAMETERS))[0]
                 raise ParameterError(name, values[name], f"{why} (set allow_unstable:=true to allow it)")
             if why:
                 self.get_logger().warning(f"allow_unstable: {why}")
