@@ -131,3 +131,26 @@ def test_numbers_sent_as_yaml_strings_are_refused_with_the_spelling_that_works()
     recorder = {p.name: p for p in parameters.RECORDER}
     assert descriptor(recorder["compression"]).additional_constraints == "one of: zstd, lz4, none"
     assert descriptor(recorder["if_exists"]).additional_constraints == "one of: error, suffix"
+
+
+@pytest.mark.parametrize("factor, mode", [(1e-14, "lockstep"), (1e-6, "realtime")])
+def test_a_pace_whose_step_takes_longer_than_the_rule_is_refused_before_start(factor, mode, capsys):
+    """Issue 17 audit 8: --real-time-factor 1e-14 (in [0, 1e6]) gave the plant a 1e20 ns timer
+    (an rclpy TypeError traceback), 1e-6 in realtime a 'stalled' loop after 30 s. The plant's rule
+    (parameters.check_pacing) refuses it at start-up and live, and pitch-sim run up front."""
+    from pitch_sim.cli import main
+
+    with pytest.raises(ParameterError, match=r"real_time_factor=1e-(14|06) is invalid: with dt=0.001 s makes a step "
+                                             r"take 1e\+(11|03) s of wall time; a step's wall time dt / factor must "
+                                             r"be at most 10 s \(a factor ≥ 0.0001, or 0: as fast as possible\)"):
+        PlantSimulation(plant_values(real_time_factor=factor, mode=mode))
+    sim = PlantSimulation(plant_values(real_time_factor=1e-4))  # 10 s a step: the limit
+    with pytest.raises(ParameterError, match="real_time_factor=1e-05 is invalid"):
+        sim.configure(plant_values(real_time_factor=1e-5), {"real_time_factor"})
+    with pytest.raises(ParameterError, match="real_time_factor=0.0001 is invalid: with dt=0.01 s"):
+        sim.configure(plant_values(real_time_factor=1e-4, dt=0.01), {"dt"})
+    assert sim.dt == 0.001 and sim.values["real_time_factor"] == 1e-4
+    assert main(["run", "pd", "--real-time-factor", str(factor), "--mode", mode, "--no-record"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"pitch-sim run: error: --real-time-factor={factor!r} is "
+                                                         "invalid: with dt=0.001 s makes a step take"), err

@@ -176,6 +176,8 @@ def main(args):
     scenario = load_scenario(args)
     c = scenario.controller
     check_dt(scenario.plant, scenario.dt, c.kp if c else 0.0, c.kd if c else 0.0)
+    if args.real_time_factor is not None:  # (the plant's rule, before any process starts)
+        parameters.check_pacing(scenario.dt, args.real_time_factor, "--real-time-factor")
     out = outputs.folder(args.out) if args.out else None
     states = scenario.steps + 1
     budget.check_memory("duration", scenario.duration, states * (budget.RUN_STATE + budget.SIMULATE_STEP),

@@ -211,3 +211,21 @@ LIVE_VIEW = (
 def defaults(table):
     """{name: default} of a table."""
     return {p.name: p.default for p in table}
+
+
+#: Longest wall time [s] of one paced step, Δt / real_time_factor (``check_pacing``).
+MAX_STEP_WALL = 10.0
+
+
+def check_pacing(dt, factor, name="real_time_factor"):
+    """ParameterError naming ``name`` when a step of ``dt`` [s] paced at ``factor`` (sim seconds
+    per wall second; 0: as fast as possible in lockstep, real time in realtime mode) would take
+    more than MAX_STEP_WALL of wall time: its timer period would not fit (1e-14: 1e11 s, past
+    rclpy's 64-bit nanoseconds) or the loop would look stalled (pitch-sim run gives up a loop
+    without a new state for 30 s)."""
+    from ..base.validation import ParameterError
+
+    if factor > 0 and dt / factor > MAX_STEP_WALL:
+        raise ParameterError(name, factor, f"with dt={dt:g} s makes a step take {dt / factor:.3g} s of wall time; "
+                             f"a step's wall time dt / factor must be at most {MAX_STEP_WALL:g} s (a factor ≥ "
+                             f"{dt / MAX_STEP_WALL:g}, or 0: as fast as possible)")

@@ -23,6 +23,7 @@ from ..base.validation import ParameterError, setting
 from ..core import flight
 from ..core.integrator import Stepper, check_dt
 from ..core.model import PitchPlant
+from ..core.parameters import check_pacing
 from ..core.scenario import input_from_params
 from ..core.sensor import Sensor
 
@@ -93,6 +94,8 @@ class PlantSimulation:
             inputs = input_from_params(values)
         if values["moment_limit"] <= 0:
             raise ParameterError("moment_limit", values["moment_limit"], "must be > 0")
+        if "real_time_factor" in values:
+            check_pacing(values["dt"], values["real_time_factor"])
         if self.stepper is not None and stepper.dt != self.stepper.dt:
             self._t_base, self._n_base = self.t, self.n
         if inputs is not self.inputs or stepper is not self.stepper:
