@@ -56,7 +56,8 @@ def require(log, topic, type_name):
     cols = log.columns(topic)
     if not cols or len(cols.get("log_time", ())) == 0:
         series = log.series.get(info.id)
-        why = (f"; {series.unusable} message(s) have no joint named {JOINT!r} ({series.unusable_example})"
+        why = (f"; {series.unusable} message(s) have no joint named {JOINT!r}, or more than one "
+               f"({series.unusable_example})"
                if series is not None and series.unusable else "")
         raise LogError(f"{log.path}: {topic} has no readable {type_name} messages{why}" + log.condition())
     return cols

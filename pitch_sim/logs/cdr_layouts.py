@@ -5,7 +5,7 @@
   name, so it is detected from the channel's first message; a message of another size, or
   whose non-numeric bytes differ from the first message's (another joint name among them), is
   decoded by mcap_ros2's generic decoder instead, which takes the values of the joint named
-  ``pitch`` wherever it is in the message, and leaves out a message without one.
+  ``pitch`` wherever it is in the message, and leaves out a message without one or with two.
 * ``std_msgs/msg/Float64`` and ``rosgraph_msgs/msg/Clock``: 12-byte little-endian CDR.
 * Other types are kept as raw CDR bytes and decoded on demand with mcap_ros2.
 
@@ -220,12 +220,13 @@ def schema_mismatch(schema):
 
 def fields_of(schema_name, msg):
     """The fixed-layout columns of a generically decoded message, or None if it lacks them (a
-    JointState without a joint named JOINT, or without its position, velocity and effort)."""
+    JointState without exactly one joint named JOINT, or without its position, velocity and
+    effort)."""
     if schema_name in DECLARED and not all(hasattr(msg, name) for name in DECLARED[schema_name]):
         return None  # (decoded by a definition of another type: ``schema_mismatch``)
     if schema_name == JOINT_STATE:
         names = list(msg.name)
-        if JOINT not in names:
+        if names.count(JOINT) != 1:  # (none, or two: which would be the pitch?)
             return None
         i = names.index(JOINT)
         if not (len(msg.position) > i and len(msg.velocity) > i and len(msg.effort) > i):

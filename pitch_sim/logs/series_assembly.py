@@ -94,8 +94,8 @@ def decode_raw(log, info, series):
                              "dropped")
     if series.unusable:
         log.problems.append(f"{info.topic}: {series.unusable} message(s) lack what the topic contract needs "
-                                 f"(e.g. {series.unusable_example}; a pitch state has a joint named "
-                                 f"'pitch' with position, velocity and effort); dropped")
+                                 f"(e.g. {series.unusable_example}; a pitch state has one joint named "
+                                 f"'pitch', with position, velocity and effort); dropped")
     if not series.fallback:
         return
     cols = series.columns
