@@ -93,6 +93,21 @@ def test_the_joint_is_taken_by_name(tmp_path):
     assert "have no joint named 'pitch'" in done.stderr and "joints ['roll']" in done.stderr
 
 
+def test_a_joint_named_twice_is_not_taken_for_the_pitch(tmp_path):
+    """name = ['pitch', 'pitch'] with the first = 99: which one is the pitch? Neither is taken
+    (issue 17 audit 9: analyze gave θ_final 99, exit 0); the refusal says so in one line."""
+    _, states = pd_states()
+    twice = [(stamp, ["pitch", "pitch"], [99.0, *pos], [0.0, *vel], [0.0, *eff])
+             for stamp, _, pos, vel, eff in states]
+    done = cli("analyze", write_log(tmp_path / "twice.mcap", twice, scenario=PD), "--no-plots", "--out", tmp_path / "o")
+    assert done.returncode == 2 and len(done.stderr.splitlines()) == 1, done.stderr
+    assert "6001 message(s) have no joint named 'pitch', or more than one (joints ['pitch', 'pitch'])" in done.stderr
+    some = states[:3000] + twice[3000:3010] + states[3010:]  # ten such states among good ones: dropped, said
+    run = recorded_run.load_run(write_log(tmp_path / "some.mcap", some, scenario=PD))
+    assert run.t.size == 5991 and float(np.max(run.theta)) < 1.0
+    assert "10 message(s) lack what the topic contract needs (e.g. joints ['pitch', 'pitch']" in recorded_run.salvage_note(run)
+
+
 def test_time_going_backwards_is_refused_and_a_restart_is_a_new_run(tmp_path):
     _, states = pd_states()
     shuffled = states[:100] + states[300:200:-1] + states[301:]
