@@ -154,3 +154,31 @@ def test_a_pace_whose_step_takes_longer_than_the_rule_is_refused_before_start(fa
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith(f"pitch-sim run: error: --real-time-factor={factor!r} is "
                                                          "invalid: with dt=0.001 s makes a step take"), err
+
+
+@pytest.mark.parametrize("value", ["!!str 4", "!!float 4", "!!int 4"])
+def test_an_explicit_tag_is_refused_by_pitch_sim_and_the_nodes_with_its_line(value, tmp_path, capsys):
+    """Issue 17 audit 10: ``kp: !!str 4`` was Kp = 4 for simulate and run, the text '4' for the
+    pd_controller node (rcl). Every explicit tag is refused, with its line, by pitch-sim and by
+    the plant and pd_controller nodes reading the same file (nodes.ros_params.check_params_files)."""
+    import subprocess
+    import sys
+
+    from conftest import ros_environment
+
+    from pitch_sim.cli import main
+
+    path = tmp_path / "tagged.yaml"
+    path.write_text("/**/plant:\n  ros__parameters:\n    dt: 0.001\n    duration: 6.0\n"
+                    f"/**/pd_controller:\n  ros__parameters:\n    kp: {value}\n")
+    line = (f"scenario='{path}' is invalid: line 7, column 9: the explicit tag '{value.split()[0]}' may not be "
+            "used in a params file")
+    assert main(["simulate", str(path), "--no-plots", "--out", str(tmp_path / "o")]) == 2
+    assert line in capsys.readouterr().err
+    if value != "!!str 4":
+        return  # (the nodes: once)
+    for node in ("pd_controller", "plant"):
+        done = subprocess.run([sys.executable, "-m", f"pitch_sim.nodes.{node}", "--ros-args", "--params-file", str(path)],
+                              capture_output=True, text=True, env=ros_environment(), timeout=60)
+        err = done.stderr.strip()
+        assert done.returncode == 2 and len(err.splitlines()) == 1 and err.startswith(f"{node}: error: {line}"), err

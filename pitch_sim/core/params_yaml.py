@@ -16,9 +16,11 @@ events, no construction) and every scalar resolved as rcl does (``parse.c: get_v
 * anything else plain → a string — but a plain scalar PyYAML would read as a number and rcl as
   text (``1:30``, ``1_000``, ``0b101``) is refused with its line, and so is an empty value.
 
-Mappings with a key twice are refused with both lines; explicit tags other than the standard
-``!!str``/``!!int``/``!!float``/``!!bool``/``!!map``/``!!seq`` are refused (no ``!!python``);
-at most MAX_NODES nodes are visited (an alias bomb is refused, not expanded).
+Mappings with a key twice are refused with both lines; every explicit tag is refused with its
+line (no ``!!python``; and rcl reads ``!!str 4`` as the text '4' where YAML reads the number 4:
+the plant and pd_controller nodes check their ``--params-file`` with this loader too, so the file
+is refused by both, ``nodes.ros_params.check_params_files``); at most MAX_NODES nodes are visited
+(an alias bomb is refused, not expanded).
 """
 
 import re
@@ -118,11 +120,49 @@ class _Walk:
         return out
 
 
+class _Composer(yaml.SafeLoader):
+    """PyYAML's composer, refusing an explicit tag where it stands (its event still tells an
+    explicit tag from a resolved one; the composed node no longer does)."""
+
+    source = ""
+
+    def _explicit(self):
+        event = self.peek_event()
+        if event.tag not in (None, "!"):
+            shown = event.tag.replace("tag:yaml.org,2002:", "!!")
+            _refuse(self.source, event.start_mark, f"the explicit tag {shown!r} may not be used in a params file "
+                                                   "(ROS reads '!!str 4' as the text '4' where YAML reads 4: one file "
+                                                   "would mean two things); write the value plainly, or quoted for "
+                                                   "text")
+
+    def compose_scalar_node(self, anchor):
+        self._explicit()
+        return super().compose_scalar_node(anchor)
+
+    def compose_sequence_node(self, anchor):
+        self._explicit()
+        return super().compose_sequence_node(anchor)
+
+    def compose_mapping_node(self, anchor):
+        self._explicit()
+        return super().compose_mapping_node(anchor)
+
+
+def compose(text, source):
+    """The YAML node tree of ``text`` (explicit tags refused with their line: ``_Composer``)."""
+    loader = _Composer(text)
+    loader.source = source
+    try:
+        return loader.get_single_node()
+    finally:
+        loader.dispose()
+
+
 def load(text, source):
     """The params file's content as nested dicts, lists and scalars as rcl reads them (module
     doc); ``source`` names the file in a ParameterError."""
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        node = compose(text, source)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
