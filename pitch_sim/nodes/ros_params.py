@@ -200,6 +200,24 @@ def params_files(node_kwargs, argv=None):
     return [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--params-file"]
 
 
+def check_params_files(files):
+    """Each ``--params-file`` read by pitch-sim's loader too (``core.params_yaml``): what it
+    refuses — an explicit tag (``kp: !!str 4``, text for rcl, a number for YAML), a key twice, a
+    YAML-1.1 number — is a ParameterError naming the file and the line, so one file is refused by
+    the node and by pitch-sim alike instead of meaning two things. A file that cannot be read is
+    left to rcl (it has read it already)."""
+    from pathlib import Path
+
+    from ..core import params_yaml
+
+    for path in files:
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError):
+            continue
+        params_yaml.load(text, str(path))
+
+
 class Announcement:
     """A loop node's current parameters on ``pitch/parameters`` (module ``topics``): one
     std_msgs/String of JSON ``{"node": fully qualified name, "params_files": [...],
@@ -215,6 +233,7 @@ class Announcement:
         from . import topics
 
         self.node, self.files = node, list(files)
+        check_params_files(self.files)  # (before the parameters are declared)
         self._msg = String()
         self.publisher = node.create_publisher(String, topics.PARAMETERS, topics.writer_qos(topics.PARAMETERS_HISTORY))
 
