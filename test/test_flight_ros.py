@@ -3,6 +3,7 @@ servo lag and gusts on) equals the offline engine to the last bit in both layout
 holds the true state on pitch/truth and the measured one on pitch/state, each equal to the
 engine's, which ``analyze`` reads as such."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +15,7 @@ from conftest import DOMAIN_ID, CliRun, recorded_run
 from pitch_sim.base.resources import config_path
 from pitch_sim.core.scenario import Scenario
 from pitch_sim.logs.reader import read_log
+from pitch_sim.response.final_value import model_final_value
 from pitch_sim.sim.engine import simulate_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -204,7 +206,11 @@ def without_truth(log, path):
 def test_a_log_of_measurements_only_says_analyze_and_identify_judge_the_measurement(tmp_path, tmp_path_factory):
     """pd_noisy recorded without /pitch/truth: analyze reads the measured state (as before) and says in
     one line that it judges the measurement, why that biases the metrics; identify fits the
-    measurement and says the sensor's bias, walk and delay bias the estimate beyond its intervals."""
+    measurement and says the sensor's bias, walk and delay bias the estimate beyond its intervals.
+    The scenario's plant is checked on the measurement to within what the sensor's noise, rounding
+    and bias explain (and the PD law on the measured state the controller saw), so θ_final is the
+    model's, not the last noisy sample with 'another plant flew this run'; under a scenario whose
+    k is 5 instead of 2 that check fails and says by how much beyond the sensor's tolerance."""
     log = without_truth(recorded_run(tmp_path_factory, "pd_noisy").log, tmp_path / "measured.mcap")
     offline = simulate_scenario(Scenario.from_yaml(config_path("pd_noisy")))
     analyzed = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "analyze", str(log), "--out", str(tmp_path / "a"),
@@ -219,6 +225,22 @@ def test_a_log_of_measurements_only_says_analyze_and_identify_judge_the_measurem
         "band; the sensor's delay shifts every time by 0.002 s (2 steps)"], analyzed.stdout
     series = np.genfromtxt(tmp_path / "a" / "series.csv", delimiter=",", names=True)
     np.testing.assert_array_equal(series["theta"], offline.theta_measured)  # what it judged: the measurement
+    assert "another plant" not in analyzed.stdout and "another controller" not in analyzed.stdout, analyzed.stdout
+    judged = json.loads((tmp_path / "a" / "metrics.json").read_text())["metrics"]
+    model, _ = model_final_value(Scenario.from_yaml(config_path("pd_noisy")))
+    assert judged["final_value_source"] == "model" and judged["y_final"] == model.value, judged
+    stiffer = tmp_path / "stiffer.yaml"
+    stiffer.write_text(config_path("pd_noisy").read_text().replace("stiffness: 2.0", "stiffness: 5.0"))
+    other = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "analyze", str(log), "--scenario", str(stiffer),
+                            "--out", str(tmp_path / "k5"), "--no-plots"], capture_output=True, text=True, timeout=120,
+                           cwd=tmp_path)
+    assert other.returncode == 0, other.stderr
+    note = json.loads((tmp_path / "k5" / "metrics.json").read_text())["metrics"]
+    assert note["final_value_source"] != "model", note
+    assert note["final_value_note"].startswith(
+        "the scenario's plant (I=1, c=0.5, k=5, Δt=0.001 s) does not reproduce the measured states: predicted "), note
+    assert ("times the most the scenario's sensor noise, rounding and bias explain (" in note["final_value_note"]
+            and "false-alarm probability 1e-09); another plant flew this run" in note["final_value_note"]), note
     identified = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "identify", str(log)], capture_output=True,
                                 text=True, timeout=120, cwd=tmp_path)
     assert identified.returncode == 0, identified.stderr

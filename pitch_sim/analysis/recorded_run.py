@@ -303,7 +303,7 @@ def run_metrics(run, **options):
     from ..response.evaluation import evaluate, judge
     if run.scenario is not None:
         return evaluate(run.scenario, run.trajectory(), t_step=run.t_step, theta_ref=run.theta_ref,
-                        recorded=True, **options)
+                        recorded=True, measured=bool(run.measured_sensor), **options)
     from ..response.final_value import final_value
     final = final_value(None, run.t, run.theta, run.q, run.t_step)
     return judge(run.t, run.theta, run.t_step, final, u=run.moment, reference=run.reference, **options)

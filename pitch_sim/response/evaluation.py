@@ -20,7 +20,9 @@ Every command calls ``evaluate`` (a run under a scenario) or ``judge`` (any seri
   plant must reproduce the recorded states — one RK4 step of (I, c, k, Δt) from each recorded
   state with the recorded moment gives the next recorded state, to PLANT_RTOL of the states'
   scale (``plant_deviation``; a log flown with k = 2 analysed under a file that says k = 5
-  fails by far) — and under a PD scenario the applied commands (moment − input) must follow
+  fails by far); when θ, q are the measured state (``measured``: a log without pitch/truth whose
+  scenario has the sensor model on) the plant predicts the measurement to within what the
+  sensor's noise, rounding and bias explain (``measured_plant_deviation``) — and under a PD scenario the applied commands (moment − input) must follow
   pd_controller's law on the recorded states at all but LAW_TOLERANCE of the steps — with the
   gains in effect at each step when the controller was retuned live (``Scenario.retunes``; θ_final
   then follows the last gains) — (else an
@@ -52,6 +54,9 @@ LAW_RTOL = 1e-9
 #: A scenario's plant reproduces a recorded run when its one-step prediction errors are at most
 #: this fraction of the states' scale (recorded float64 states of the same plant: ~1e-16).
 PLANT_RTOL = 1e-6
+#: Probability that ``measured_plant_deviation`` finds the right plant's prediction outside its
+#: tolerance somewhere in a run (a union bound over every sample, horizon and component).
+MEASURED_FALSE_ALARM = 1e-9
 #: Metrics that need a post-step window.
 WINDOW_METRICS = ("overshoot", "undershoot", "peak", "peak_time", "rise_time", "settling_time", "iae", "ise",
                   "itae", "effort_abs", "effort_sq", "effort_max")
@@ -118,22 +123,24 @@ def judge(t, theta, t_step, final, *, u=None, reference=None, **options):
                    step=False, **record)
 
 
-def law_deviation(scenario, trajectory, theta_ref=None):
+def law_deviation(scenario, trajectory, theta_ref=None, measured=False):
     """None if the run's applied commands follow the scenario's PD law, else a one-line note.
 
     ``theta_ref``: the reference per sample (a recorded pitch/reference series) or None for
     the scenario's θ_ref. The law is replayed on the recorded states of the control instants
     (n % control_period == 0, integral included) and held in between, as the plant applies it.
     With the flight-like models on it is replayed on the measured states against the commands as
-    sent (not checked when the log lacks them)."""
+    sent (not checked when the log lacks them); ``measured``: θ, q are the measured states."""
     c = scenario.controller
     t = np.asarray(trajectory.t, float)[:-1]
     theta, q = np.asarray(trajectory.theta, float)[:-1], np.asarray(trajectory.q, float)[:-1]
     command = np.asarray(trajectory.moment, float)[:-1] - np.asarray(scenario.inputs(t), float)
     if scenario.flight:  # the law acts on the measured state, the actuator and the air stand after it
-        if getattr(trajectory, "command", None) is None or trajectory.theta_measured is None:
+        if getattr(trajectory, "command", None) is None or (trajectory.theta_measured is None and not measured):
             return None  # (not checkable without the measured state and the commands as sent)
-        theta, q = np.asarray(trajectory.theta_measured, float)[:-1], np.asarray(trajectory.q_measured, float)[:-1]
+        if not measured:
+            theta, q = (np.asarray(trajectory.theta_measured, float)[:-1],
+                        np.asarray(trajectory.q_measured, float)[:-1])
         command = np.asarray(trajectory.command, float)[:-1]
     instants = np.arange(0, t.size, scenario.control_period)
     laws, now, alt = _schedule(scenario, t[instants])
@@ -229,14 +236,17 @@ def input_deviation(scenario, trajectory):
             f"steps (largest |Δu| = {largest:.3g} N·m): a controller or another input drove this run")
 
 
-def plant_deviation(scenario, trajectory):
+def plant_deviation(scenario, trajectory, measured=False):
     """None if the scenario's plant reproduces the run's states, else a one-line note (module doc):
     x̂_{n+1} = Φ x_n + Γ u_n with the scenario's RK4 map, u_n the recorded moment applied over
-    [t_n, t_{n+1}); steps across a gap in the states (Δt ≠ the scenario's) are left out."""
+    [t_n, t_{n+1}); steps across a gap in the states (Δt ≠ the scenario's) are left out.
+    ``measured``: θ, q are the sensor's output (``measured_plant_deviation``)."""
     t = np.asarray(trajectory.t, float)
     theta, q, u = (np.asarray(v, float) for v in (trajectory.theta, trajectory.q, trajectory.moment))
     if t.size < 3:
         return None
+    if measured:
+        return measured_plant_deviation(scenario, t, theta, q, u)
     step = Stepper(scenario.plant, scenario.dt)
     th_next, q_next = step.step(theta[:-1], q[:-1], u[:-1])
     on_grid = np.abs(np.diff(t) - scenario.dt) <= 1e-6 * scenario.dt
@@ -255,11 +265,101 @@ def plant_deviation(scenario, trajectory):
             f"{worst / scale:.2g} of their scale (tolerance {PLANT_RTOL:g}); another plant flew this run")
 
 
-def evaluate(scenario, trajectory, *, t_step=None, theta_ref=None, recorded=False, **options):
+def measured_plant_deviation(scenario, t, theta, q, u):
+    """``plant_deviation`` of measured states (θ̃, q̃ the sensor's output, ``core.sensor``, with the
+    scenario's sensor parameters; u the applied moment): None if the scenario's plant predicts them
+    to within what the sensor explains, else a one-line note.
+
+    x̃_n is the measurement of x_{n−d} (d = sensor.delay_steps; n ≥ d), so from each x̃_n the plant
+    predicts K steps ahead with the moments u_{n−d} … u_{n−d+K−1}, the known initial bias b_0 taken
+    off q̃: x̂ = Φ^K x̃_n + Σ_j Φ^(K−1−j) Γ u_{n−d+j}. For the right plant it misses x̃_{n+K} by
+    r = Φ^K e_n − e_{n+K}, e the measurement error: per component i a Gaussian of standard deviation
+    s_i = √((Φ^K_i0 σ_θ)² + (Φ^K_i1 σ_q)² + σ_i²) (independent samples), plus at most
+    (|Φ^K_i0| + |Φ^K_i1| + 1)·δ/2 of rounding and (|Φ^K_i1| + [i = q])·W of the bias walk
+    (|b_n − b_0| ≤ W = z σ_b √t_N). The tolerance is z·s_i + those bounds + PLANT_RTOL of the
+    states' scale, z such that the right plant fails with probability ≤ MEASURED_FALSE_ALARM over
+    all the predictions (two-sided Gaussian tail, union bound). Horizons K = 1, 10, 100, … up to H,
+    one natural period 2π/ω of the plant (ω² = |k|/I + (c/2I)²) and at most half the data: one step
+    cannot tell plants apart under gyro noise (pd_noisy: a 10 % error in k moves q by ~1e-4 rad/s
+    a step against σ_q = 0.0107), a second of prediction can. Windows across a gap are left out."""
+    from statistics import NormalDist
+
+    from scipy.signal import fftconvolve
+
+    from ..core.flight import defaults
+    from ..core.integrator import rk4_coefficients
+
+    f = {**defaults(), **scenario.flight}
+    dt, p = scenario.dt, scenario.plant
+    d = int(f["sensor.delay_steps"])
+    sig = (float(f["sensor.theta_noise"]), float(f["sensor.q_noise"]))
+    half = 0.5 * float(f["sensor.quantization"])
+    q = q - float(f["sensor.q_bias"])
+    on_grid = np.abs(np.diff(t) - dt) <= 1e-6 * dt
+    if not on_grid.any():
+        return (f"the recorded states are not on the scenario's Δt = {dt:g} s grid: its plant cannot "
+                "be checked against them")
+    gaps = np.concatenate([[0], np.cumsum(~on_grid)])
+    omega = np.sqrt(abs(p.stiffness) / p.inertia + (p.damping / (2.0 * p.inertia)) ** 2)
+    longest = max(1, (t.size - 1 - d) // 2)
+    period = round(2.0 * np.pi / omega / dt) if omega > 0 else longest
+    top = int(min(longest, max(1, period), 1 << 16))
+    horizons = sorted({10 ** j for j in range(7) if 10 ** j < top} | {top})
+    p00, p01, p10, p11, g0, g1 = (float(v) for v in rk4_coefficients(p.inertia, p.damping, p.stiffness, dt))
+    phi = np.array([[p00, p01], [p10, p11]])
+    pulses = np.empty((top, 2))  # Φ^i Γ
+    pulse = np.array([g0, g1])
+    for i in range(top):
+        pulses[i] = pulse
+        pulse = phi @ pulse
+    checks = []
+    for k in horizons:
+        power = np.linalg.matrix_power(phi, k)
+        if not np.max(np.abs(power)) <= 1e8:  # (an unstable plant over a long horizon: rounding, not physics)
+            break
+        n = np.arange(d, t.size - k)
+        n = n[gaps[n + k] == gaps[n - d]]
+        if n.size:
+            checks.append((k, power, n))
+    if not checks:
+        return None
+    tests = 2 * sum(n.size for _, _, n in checks)
+    z = -NormalDist().inv_cdf(MEASURED_FALSE_ALARM / (2.0 * tests))
+    walk = z * float(f["sensor.q_bias_walk"]) * np.sqrt(max(float(t[-1]), 0.0))
+    scale = max(float(np.max(np.abs(theta))), float(np.max(np.abs(q))) * dt, 1e-12)
+    worst = None
+    for k, power, n in checks:
+        seen = (theta, q)
+        for i, (name, unit) in enumerate((("θ", "rad"), ("q", "rad/s"))):
+            pushed = fftconvolve(u, pulses[:k, i])[n - d + k - 1]
+            with np.errstate(over="ignore", invalid="ignore"):
+                miss = np.abs(power[i, 0] * theta[n] + power[i, 1] * q[n] + pushed - seen[i][n + k])
+            miss = np.where(np.isnan(miss), np.inf, miss)
+            spread = np.hypot(np.hypot(power[i, 0] * sig[0], power[i, 1] * sig[1]), sig[i])
+            rounding = (abs(power[i, 0]) + abs(power[i, 1]) + 1.0) * half + (abs(power[i, 1]) + i) * walk
+            floor = PLANT_RTOL * scale * (1.0 + abs(power[i, 0]) + abs(power[i, 1]) / dt if i == 0 else
+                                          (1.0 + abs(power[i, 0]) * dt + abs(power[i, 1])) / dt)
+            tolerance = z * spread + rounding + floor
+            j = int(np.argmax(miss))
+            ratio = float(miss[j]) / tolerance
+            if worst is None or ratio > worst[0]:
+                worst = (ratio, k, name, unit, float(miss[j]), tolerance, float(t[n[j]]))
+    ratio, k, name, unit, miss, tolerance, when = worst
+    if ratio <= 1.0:
+        return None
+    return (f"the scenario's plant (I={p.inertia:g}, c={p.damping:g}, k={p.stiffness:g}, Δt={dt:g} s) does not "
+            f"reproduce the measured states: predicted {k} step{'s' if k > 1 else ''} ahead from the measurement at "
+            f"t = {when:g} s, {name} misses the measurement by {miss:.3g} {unit}, {ratio:.3g} times the most the "
+            f"scenario's sensor noise, rounding and bias explain ({tolerance:.3g} {unit}, false-alarm probability "
+            f"{MEASURED_FALSE_ALARM:g}); another plant flew this run")
+
+
+def evaluate(scenario, trajectory, *, t_step=None, theta_ref=None, recorded=False, measured=False, **options):
     """StepMetrics of θ(t) for ``trajectory`` run under ``scenario`` (module doc).
 
     t_step [s] defaults to the scenario's step; ``recorded`` checks a recorded run against the
-    scenario's plant and PD law (``theta_ref`` per sample, if recorded) before using the model."""
+    scenario's plant and PD law (``theta_ref`` per sample, if recorded) before using the model;
+    ``measured``: θ, q are the sensor's output (a log without pitch/truth, ``Run.measured_sensor``)."""
     default_step, reference = scenario_step(scenario)
     t_step = default_step if t_step is None else t_step
     # θ_final under the controller in effect at the end (a retune during a recorded run: the last)
@@ -269,9 +369,9 @@ def evaluate(scenario, trajectory, *, t_step=None, theta_ref=None, recorded=Fals
     effort = trajectory.moment - scenario.inputs(trajectory.t) if closed else trajectory.moment
     why = ""
     if recorded:
-        why = plant_deviation(scenario, trajectory) or ""
+        why = plant_deviation(scenario, trajectory, measured) or ""
     if recorded and not why and scenario.controller is not None:
-        why = law_deviation(scenario, trajectory, theta_ref) or ""
+        why = law_deviation(scenario, trajectory, theta_ref, measured) or ""
     if recorded and not why and not closed:
         why = input_deviation(scenario, trajectory) or ""
     final = final_value(settled, trajectory.t, trajectory.theta, trajectory.q, t_step, model=not why, why=why)
