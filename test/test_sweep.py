@@ -226,3 +226,21 @@ def test_tables_without_pyarrow_are_csv_only(tmp_path, monkeypatch):
     rows = list(csv.DictReader(open(tmp_path / "members.csv")))
     assert len(rows) == 3 and float(rows[2]["kp"]) == 8.0
     assert float(rows[1]["overshoot"]) == sweep.results["overshoot"][1]
+
+
+@pytest.mark.parametrize("text, rule", [
+    ("settling<=1e400", "VALUE must be a finite number"),  # (inf: was accepted while overshoot<=inf was refused)
+    ("overshoot<=nan", "VALUE must be a finite number"),
+    ("overshoot<=inf", "VALUE must be a finite number"),
+    (" ", "has an empty condition"),  # (blank: '' is none)
+    ("overshoot>=5,overshoot<=3", "no overshoot meets >= 5 and <= 3 together: every member would fail"),
+    ("os>5,overshoot<5,overshoot<=5", "no overshoot meets > 5 and < 5 together"),
+])
+def test_a_spec_no_member_can_meet_or_without_a_finite_value_is_refused(text, rule):
+    """Issue 17 audit, lesser gaps: each of these ran a sweep that no member could pass or that
+    read a limit of inf."""
+    with pytest.raises(ParameterError) as refused:
+        parse_spec(text)
+    assert rule in str(refused.value) and "\n" not in str(refused.value)
+    assert parse_spec("overshoot>=5,overshoot<=5") == [("overshoot", ">=", 5.0), ("overshoot", "<=", 5.0)]
+    assert parse_spec("") == []

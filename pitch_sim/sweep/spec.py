@@ -41,23 +41,43 @@ def metric_name(text, what="--spec"):
 
 
 def parse_spec(text):
-    """[(metric, op text, value)] from ``overshoot<=5,settling<=2`` (empty text: no condition)."""
+    """[(metric, op text, value)] from ``overshoot<=5,settling<=2`` ('': no condition). Refused in
+    one line: a blank or empty condition, a VALUE that is not a finite number (1e400, nan, inf),
+    and conditions that no value of a metric can meet together (overshoot>=5,overshoot<=3)."""
     conditions = []
-    parts = [p.strip() for p in str(text).split(",")]
-    if str(text).strip() and not all(parts):
+    text = str(text)
+    parts = [p.strip() for p in text.split(",")]
+    if text and not all(parts):
         raise ParameterError("--spec", text, "has an empty condition: METRIC OP VALUE[,METRIC OP VALUE...] "
                                              "(e.g. overshoot<=5,settling<=2), or '' for none")
     for part in filter(None, parts):
-        match = re.fullmatch(r"([A-Za-z_]+)\s*(<=|>=|<|>)\s*([-+0-9.eE]+)", part)
+        match = re.fullmatch(r"([A-Za-z_]+)\s*(<=|>=|<|>)\s*(\S+)", part)
         if not match:
             raise ParameterError("--spec", part, "must be METRIC OP VALUE with OP one of <=, <, >=, > "
                                  "(e.g. overshoot<=5,settling<=2)")
         try:
             value = float(match.group(3))
         except ValueError:
-            raise ParameterError("--spec", part, "VALUE must be a number") from None
+            value = None
+        if value is None or not np.isfinite(value):
+            raise ParameterError("--spec", part, "VALUE must be a finite number")
         conditions.append((metric_name(match.group(1)), match.group(2), value))
+    _check_satisfiable(conditions, text)
     return conditions
+
+
+def _check_satisfiable(conditions, text):
+    """ParameterError when the conditions on one metric leave no value (a lower bound above an
+    upper one, or equal with a strict one): every member would fail the spec."""
+    for name in dict.fromkeys(n for n, _, _ in conditions):
+        lower = max(((v, op == ">") for n, op, v in conditions if n == name and op in (">=", ">")), default=None)
+        upper = min(((v, op == "<") for n, op, v in conditions if n == name and op in ("<=", "<")), default=None,
+                    key=lambda bound: (bound[0], not bound[1]))  # (of equal values the strict one)
+        if lower is None or upper is None:
+            continue
+        if lower[0] > upper[0] or (lower[0] == upper[0] and (lower[1] or upper[1])):
+            raise ParameterError("--spec", text, f"no {name} meets {'>' if lower[1] else '>='} {lower[0]:g} and "
+                                 f"{'<' if upper[1] else '<='} {upper[0]:g} together: every member would fail")
 
 
 def meets(results, conditions):
