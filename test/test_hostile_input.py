@@ -157,6 +157,14 @@ def test_sizes_options_and_output_paths_are_refused_before_any_work(argv, messag
     assert not list(tmp_path.glob("o/*")), "nothing written before the refusal"
 
 
+def test_a_response_that_diverges_names_the_divergence_not_an_internal_array(tmp_path, capsys):
+    """simulate pd --ki 1e9 overflows at t = 3.424 s: the line said 'y=-inf is invalid ... y[3424]'
+    (issue 17 audit, lesser gaps); it names θ, when, and why there are no metrics."""
+    err = one_line_error(capsys, ["simulate", "pd", "--ki", "1e9", "--no-plots", "--out", tmp_path])
+    assert "θ='-inf at t = 3.424 s (sample 3424)' is invalid: must stay finite: the response diverged" in err, err
+    assert "y[" not in err and not (tmp_path / "trajectory.csv").exists()
+
+
 def test_identify_a_series_that_does_not_excite_the_plant_is_one_line(tmp_path, capsys):
     import math
 

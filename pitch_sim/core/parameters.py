@@ -33,6 +33,13 @@ class Param:
         unit = f" [{self.unit}]" if self.unit else ""
         return f"{self.description}{unit}.{rule}"
 
+    def range_text(self):
+        """'[low, high]' for a refusal: whole-valued bounds exactly ([0, 9007199254740992], not
+        9.0072e+15, which would not tell 2^53 from 2^53 + 1), others as %g."""
+        def shown(x):
+            return str(x) if isinstance(x, int) and not isinstance(x, bool) else f"{x:g}"
+        return f"[{shown(self.low)}, {shown(self.high)}]"
+
     def help_line(self):
         """One line of ``--help``: name := default, description, unit, rule, live or start-up only."""
         default = self.default

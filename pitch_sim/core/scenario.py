@@ -97,8 +97,8 @@ def _check_values(node, values, table):
                 raise ParameterError(name, value, f"must be a number ({p.unit or 'no unit'})")
             if isinstance(p.default, int) and not isinstance(value, int):
                 raise ParameterError(name, value, "must be a whole number (an integer parameter)")
-            if not p.low <= number <= p.high:
-                raise ParameterError(name, value, f"must be in [{p.low:g}, {p.high:g}] {p.unit}".rstrip())
+            if not p.low <= (value if isinstance(value, int) else number) <= p.high:  # (an int exactly: 2^53 + 1)
+                raise ParameterError(name, value, f"must be in {p.range_text()} {p.unit}".rstrip())
 
 
 def _number(value):

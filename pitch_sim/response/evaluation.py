@@ -41,7 +41,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..base.validation import finite
+from ..base.validation import ParameterError, finite
 from ..core.inputs import Zero, step_time
 from ..core.integrator import Stepper
 from .final_value import final_value
@@ -98,8 +98,23 @@ def no_window(t, theta, t_step, final, reference=None):
                        not_applicable=why)
 
 
+def diverged(t, theta):
+    """ParameterError when the response θ(t) is not finite somewhere: a run that overflowed (an
+    unstable loop, e.g. simulate pd --ki 1e9) has no step metrics; the line says when it left
+    the numbers, instead of naming an internal array."""
+    theta = np.asarray(theta, float)
+    bad = ~np.isfinite(theta)
+    if theta.ndim == 1 and bad.any():
+        k = int(np.argmax(bad))
+        when = f" at t = {float(np.asarray(t, float)[k]):g} s" if np.size(t) == theta.size else ""
+        raise ParameterError("θ", f"{theta[k]:g}{when} (sample {k})",
+                             "must stay finite: the response diverged (an unstable loop or plant), so it has no "
+                             "step metrics; shorten the run or change the gains")
+
+
 def judge(t, theta, t_step, final, *, u=None, reference=None, **options):
     """StepMetrics of θ(t) stepped at t_step [s] against ``final`` (a FinalValue); module doc."""
+    diverged(t, theta)
     empty = no_window(t, theta, t_step, final, reference)
     if empty is not None:
         return empty
