@@ -431,7 +431,8 @@ def test_whole_valued_axes_take_distributions_rounded_and_clipped():
     (["--sensor-delay-steps", "x"], "--sensor-delay-steps='x' is invalid: must be a whole number of steps"),
     (["--sensor-q-noise", "abc"], "--sensor-q-noise='abc' is invalid: must be a number (e.g. 0.5 or 1e-3)"),
     (["--air-airspeed", "0"], "plant.air.airspeed=0.0 is invalid: must be in [0.001, 10000] m/s"),
-    (["--seed", "-3"], "plant.seed=-3 is invalid: must be in [0, 9.0072e+15]"),
+    (["--seed", "-3"], "plant.seed=-3 is invalid: must be in [0, 9007199254740992]"),
+    (["--seed", "9007199254740993"], "plant.seed=9007199254740993 is invalid: must be in [0, 9007199254740992]"),
 ])
 def test_flight_flags_refuse_bad_values_in_one_line(args, message, tmp_path):
     out = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "simulate", "pd", "--no-plots", "--out",

@@ -83,7 +83,7 @@ def coerce(param, value):
     elif kind is list:
         value = [str(v) for v in value]
     if kind in (int, float) and not (param.low <= value <= param.high):
-        raise ParameterError(param.name, value, f"must be in [{param.low:g}, {param.high:g}] {param.unit}".rstrip())
+        raise ParameterError(param.name, value, f"must be in {param.range_text()} {param.unit}".rstrip())
     if param.choices and value not in param.choices:
         raise ParameterError(param.name, value, f"must be one of {', '.join(param.choices)}")
     return value
