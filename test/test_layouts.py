@@ -38,6 +38,17 @@ def test_layouts_for_a_namespace(tmp_path):
     assert xy and xy[0].getAttribute("curve_x") == "/uav2/pitch/state/pitch/position"
 
 
+@pytest.mark.parametrize("namespace", ["!!", "1a", "a//b", "/uav 1"])
+def test_a_namespace_that_is_no_ros_name_is_refused(namespace, tmp_path, capsys):
+    """layouts --namespace '!!' wrote layouts for topics no node can have (issue 17 audit, lesser gaps)."""
+    from pitch_sim.cli import main
+
+    assert main(["layouts", "--namespace", namespace, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"--namespace={namespace!r} is invalid: is no ROS namespace" in err, err
+    assert not list(tmp_path.iterdir())
+
+
 def test_every_plotted_series_is_a_field_of_a_pitch_sim_log(tmp_path_factory):
     """The layouts' message paths resolved in the log of ``pitch-sim run pd_noisy --composed`` (the
     session's, conftest.recorded_run): each field numeric and finite in every state."""

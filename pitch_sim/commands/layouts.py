@@ -13,9 +13,12 @@ def main(args):
     from ..analysis.layouts import foxglove_layout, plotjuggler_layout
     from ..base import outputs
 
+    from ..logs.loops import checked_namespace
+
+    namespace = checked_namespace(args.namespace)
     out = outputs.folder(Path(args.out))
-    for name, text in (("pitch_sim.foxglove.json", foxglove_layout(args.namespace)),
-                       ("pitch_sim.plotjuggler.xml", plotjuggler_layout(args.namespace))):
+    for name, text in (("pitch_sim.foxglove.json", foxglove_layout(namespace)),
+                       ("pitch_sim.plotjuggler.xml", plotjuggler_layout(namespace))):
         with outputs.replaced(out / name, "w") as fh:
             fh.write(text)
         print(f"wrote {out / name}")

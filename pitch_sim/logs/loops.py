@@ -8,6 +8,7 @@ A loop is a ``pitch/state`` channel of type sensor_msgs/msg/JointState under som
 its node (``/uav1/plant: pitch plant``).
 """
 
+import re
 from dataclasses import dataclass
 
 from ..base.validation import LogError
@@ -59,6 +60,22 @@ def normalize(namespace):
     """'/uav1' for 'uav1', '/uav1/', '/uav1'; '/' for '', '/'."""
     parts = [p for p in str(namespace).split("/") if p]
     return "/" + "/".join(parts)
+
+
+#: One name of a ROS namespace (rcl: letters, digits and _, not starting with a digit).
+NAME_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def checked_namespace(text, option="--namespace"):
+    """``normalize(text)`` after checking that every name in it is a ROS name (ParameterError
+    naming ``option`` otherwise: a layout for '!!' would name topics no node can have)."""
+    from ..base.validation import ParameterError
+
+    bad = [p for p in str(text).split("/") if p and not NAME_TOKEN.fullmatch(p)]
+    if bad or "//" in str(text).strip("/"):
+        raise ParameterError(option, text, "is no ROS namespace: names of letters, digits and _ (not starting "
+                                           "with a digit) separated by single /, e.g. /uav1 or / (the root)")
+    return normalize(text)
 
 
 def find_loops(log):
