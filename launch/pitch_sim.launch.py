@@ -17,6 +17,8 @@ holds every state. The launch ends when the plant finishes a finite scenario (it
 every subscriber acknowledged the last state) and says so; ``stay_up:=true`` keeps it up.
 """
 
+import os
+
 from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
@@ -95,7 +97,12 @@ def _loop(context):
         plant_overrides["duration"] = duration
     elif stay_up and mode == "realtime":
         plant_overrides["duration"] = 0.0  # live tuning: the scenario's inputs, stepping until stopped
-    common = {"namespace": namespace, "output": "screen", "emulate_tty": True}
+    # (a node whose launch process dies stops itself: ros2 launch's SIGTERM handler cancels the
+    # launch without stopping its processes, "using SIGTERM can result in orphaned processes")
+    from pitch_sim.nodes.stop import PARENT_ENV
+
+    common = {"namespace": namespace, "output": "screen", "emulate_tty": True,
+              "additional_env": {PARENT_ENV: str(os.getpid())}}
     plant = Node(package="pitch_sim", executable="plant", name="plant",
                  parameters=[str(path), plant_overrides], **common)
     until = plant_overrides.get("duration", plant_values.get("duration", 0.0))

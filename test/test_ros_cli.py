@@ -171,6 +171,45 @@ def test_launch_realtime_use_sim_time_stays_up_and_ctrl_c_is_clean(ws, terminals
         assert clean(t.text()), t.text()
 
 
+def test_sigterm_of_the_launch_leaves_no_node_running(ws, terminals):
+    """ros2 launch's SIGTERM handler cancels the launch without stopping its processes (launch's
+    own warning: "using SIGTERM can result in orphaned processes"); the loop's nodes then stop
+    themselves, by the parent-death signal the launch file arms (PITCH_SIM_PARENT_PID)."""
+    t = terminals("ros2 launch pitch_sim pitch_sim.launch.py mode:=realtime stay_up:=true", "sigterm")
+    assert wait_for(lambda: "starting:" in t.text(), timeout=60), t.text()
+    nodes = [pid for pid in _pids() if _ppid(pid) == t.proc.pid]   # (bash execs ros2: the launch's pid)
+    assert len(nodes) == 2, t.text()
+    os.kill(t.proc.pid, signal.SIGTERM)
+    t.wait(30)
+    try:
+        assert wait_for(lambda: not [pid for pid in nodes if _running(pid)], timeout=30), t.text()
+    finally:
+        for pid in nodes:                 # (the nodes this test started, if they outlived it)
+            if _running(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+def _pids():
+    return [int(p.name) for p in Path("/proc").iterdir() if p.name.isdigit()]
+
+
+def _stat(pid):
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+
+
+def _ppid(pid):
+    fields = _stat(pid)
+    return int(fields[1]) if fields else None
+
+
+def _running(pid):
+    fields = _stat(pid)
+    return fields is not None and fields[0] != "Z"
+
+
 def test_launch_missing_scenario_fails_loudly(ws):
     code, text = ros2(ws, "launch", "pitch_sim", "pitch_sim.launch.py", "scenario:=no_such_scenario")
     assert code != 0
