@@ -152,6 +152,25 @@ def test_a_channel_whose_schema_is_not_of_its_name_is_refused(tmp_path, schemas)
         load_messages(log)
 
 
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), 1e308])
+def test_commands_that_are_no_finite_number_are_not_used_and_said(tmp_path, bad):
+    """/pitch/moment values were never checked (issue 17 audit, lesser gaps): NaN, inf or 1e308
+    commands (which a plant refuses, applying its policy) are not used, with a note; the
+    metrics are those of the states, as with clean commands; the last command NaN holds the last
+    applied moment."""
+    tr, states = pd_states()
+    clean = recorded_run.load_run(write_log(tmp_path / "clean.mcap", states, moments=tr.moment, scenario=PD))
+    moments = np.array(tr.moment, float)
+    moments[[4000, 6000]] = bad
+    run = recorded_run.load_run(write_log(tmp_path / "bad.mcap", states, moments=moments, scenario=PD))
+    note = next(n for n in run.notes if n.startswith("/pitch/moment: 2 of 6001 commands are not finite numbers "
+                                                     "within ±1e+100 (first: message 4000 = "))
+    assert note.endswith("not used (the states carry the moment the plant applied)")
+    np.testing.assert_array_equal(run.moment[:-1], clean.moment[:-1])
+    assert np.isfinite(run.moment[-1]) and run.moment[-1] == run.moment[-2]
+    assert recorded_run.run_metrics(run).as_dict() == recorded_run.run_metrics(clean).as_dict()
+
+
 def test_a_scenario_whose_plant_did_not_fly_the_run_is_not_trusted(tmp_path):
     """The log was flown with k = 2; analysed under a file that says k = 5 the model's θ_final
     would give an overshoot of 104.67 %: the plant check refuses the model and says why."""

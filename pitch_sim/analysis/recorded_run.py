@@ -51,7 +51,21 @@ from ..logs.reader import FLOAT64, LogError, read_log
 from ..sim.trajectory import command_per_state
 from .exact_csv import csv_rows
 from .recorded_scenario import scenario_of
-from .state_series import read_states
+from .state_series import MAX_ABS, read_states
+
+
+def bounded(values, topic, what, notes, effect):
+    """``values`` (a Float64 topic's data) with those not finite or beyond ±MAX_ABS (the states'
+    bound) made NaN, and a note in ``notes`` saying how many, the first, and ``effect``: they are
+    not used (issue 17: NaN or 1e308 commands gave exit 0 without a word)."""
+    values = np.asarray(values, float)
+    bad = ~(np.abs(values) <= MAX_ABS)
+    if not bad.any():
+        return values
+    k = int(np.argmax(bad))
+    notes.append(f"{topic}: {int(bad.sum())} of {values.size} {what} are not finite numbers within ±{MAX_ABS:g} "
+                 f"(first: message {k} = {shown(float(values[k]))}); not used ({effect})")
+    return np.where(bad, np.nan, values)
 
 
 @dataclass
@@ -174,6 +188,9 @@ def _run(log, loop, scenario, t_step, name):
 
     moment_info = log.channel(loop.moment)
     moments = log.columns(loop.moment) if (moment_info and moment_info.schema_name == FLOAT64) else {}
+    if moments:  # (a plant refuses such a command and applies its timeout policy: the states hold what it applied)
+        moments = {**moments, "data": bounded(moments["data"], loop.moment, "commands", notes,
+                                              "the states carry the moment the plant applied")}
     moment = np.empty_like(theta)
     moment[:-1] = effort[1:]
     holes, gaps = _gaps(t, scenario.dt if scenario is not None else float(np.median(np.diff(t))))
@@ -181,6 +198,7 @@ def _run(log, loop, scenario, t_step, name):
     moment[before] = moment[before - 1]  # the state that carried it is missing: hold the last one
     # The command answering the last state exists only if the controller sent it before it stopped.
     last_command = float(moments["data"][-1]) if moments and len(moments["data"]) >= theta.size else None
+    last_command = last_command if last_command is not None and math.isfinite(last_command) else None
     if scenario is not None:
         u_in = float(np.asarray(scenario.inputs(np.array([t[-1]])), float)[0])
         if scenario.controller is not None and last_command is not None:
@@ -203,6 +221,9 @@ def _run(log, loop, scenario, t_step, name):
     ref_info = log.channel(loop.reference)
     refs = log.columns(loop.reference) if (ref_info and ref_info.schema_name == FLOAT64) else {}
     theta_ref = None
+    if refs and len(refs["data"]):
+        usable = np.isfinite(bounded(refs["data"], loop.reference, "references", notes, "θ_ref holds the one before"))
+        refs = {k: v[usable] for k, v in refs.items()}
     if refs and len(refs["data"]):
         ro = np.argsort(refs["publish_time"], kind="stable")
         r_time, r_val = refs["publish_time"][ro], refs["data"][ro]
