@@ -50,10 +50,15 @@ def main(argv=None):
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(argv[0] if argv and argv[0] in COMMANDS else None).parse_args(argv)
+    previous = _stop_on_signals()
     try:
         # advice in messages names this command's option (--allow-unstable), else the file's key
         with advice(getattr(args, "_setting", scenario_setting)):
             return int(args._main(args) or 0)
+    except (KeyboardInterrupt, Stopped) as exc:
+        number = getattr(exc, "signum", signal.SIGINT)
+        _error(args.command, f"stopped by {signal.Signals(number).name}; no output was left half-written")
+        return 128 + number
     except (ParameterError, LogError, OutputError) as exc:
         return _error(args.command, exc)
     except OSError as exc:  # the one place an I/O error becomes a line (a path in a message, ENOSPC, …)
@@ -63,6 +68,35 @@ def main(argv=None):
         budget, source = memory_budget()
         return _error(args.command, f"out of memory (MemoryError) before the request was done: it needed more "
                                     f"than this machine could give; the memory budget is {human(budget)} ({source})")
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+
+class Stopped(BaseException):
+    """SIGTERM or SIGHUP during a command: unwinds it like Ctrl-C, so every output being written
+    is removed from its temporary name (``base.outputs``) before the exit status 128 + signal."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stopped(signum, frame):
+    raise Stopped(signum)
+
+
+def _stop_on_signals():
+    """SIGTERM and SIGHUP raise ``Stopped`` while a command runs (``pitch-sim run`` installs its own
+    stop on top: runs.processes); returns the handlers to restore. Only in the main thread."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    previous = {}
+    for number in (signal.SIGTERM, signal.SIGHUP):
+        previous[number] = signal.signal(number, _raise_stopped)
+    return previous
 
 
 def _error(command, text):

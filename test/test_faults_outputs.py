@@ -69,3 +69,61 @@ def test_every_writer_refuses_a_special_file_at_its_target(tmp_path, capsys):
                             "--out", tmp_path / "s"])
     assert "members.csv: it is a symbolic link" in err
     assert os.path.islink(tmp_path / "s" / "members.csv") and not (tmp_path / "nowhere").exists()
+
+
+def test_a_failure_half_way_leaves_the_earlier_set_and_no_plots_removes_stale_figures(tmp_path, capsys,
+                                                                                       monkeypatch):
+    """Issue 17 audit, lesser gaps: a full disk at response.png left the new metrics.json and
+    trajectory.csv (θ0 = 0.5) beside the old figures (θ0 = 1). The outputs of a command are one
+    set (base.outputs.batch): renamed together once all are written."""
+    import errno
+    import json
+
+    from pitch_sim.base import outputs
+
+    out = tmp_path / "s"
+    assert main(["simulate", "validation", "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert set(before) == {"trajectory.csv", "metrics.json", "response.png", "phase.png"}
+    real = outputs.save_figure
+
+    def full(fig, path, fmt, dpi=120):
+        if str(path).endswith("phase.png"):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(fig, path, fmt, dpi)
+
+    monkeypatch.setattr(outputs, "save_figure", full)
+    err = one_line(capsys, ["simulate", "validation", "--theta0", "0.5", "--out", out])
+    assert "No space left on device (ENOSPC)" in err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # the earlier set, whole, and nothing else
+    monkeypatch.setattr(outputs, "save_figure", real)
+    assert main(["simulate", "validation", "--theta0", "0.5", "--no-plots", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "trajectory.csv"]  # no figures of θ0 = 1
+    assert json.loads((out / "metrics.json").read_text())["parameters"]["plant"]["theta0"] == 0.5
+
+
+def test_a_stopped_command_leaves_no_partial_file_and_a_killed_ones_is_cleared(tmp_path):
+    """SIGTERM while trajectory.csv is written: exit 143, one line, no .partial file (it was left
+    behind, 13.8 MB); the partial of a process killed with SIGKILL is removed by the next writer."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "D"
+    proc = subprocess.Popen([sys.executable, "-m", "pitch_sim.cli", "simulate", "pd", "--dt", "1e-6", "--duration",
+                             "1", "--no-plots", "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None and not list(out.glob(".*partial*")):
+        time.sleep(0.05)
+    assert proc.poll() is None, "finished before its CSV was being written"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert err.strip() == "pitch-sim simulate: error: stopped by SIGTERM; no output was left half-written", err
+    assert list(out.iterdir()) == []
+    dead = out / ".metrics.json.partial-4194999"  # (no such process: above the largest PID Linux gives)
+    dead.write_text("{")
+    assert main(["simulate", "validation", "--duration", "0.1", "--no-plots", "--out", str(out)]) == 0
+    assert not dead.exists() and sorted(p.name for p in out.iterdir()) == ["metrics.json", "trajectory.csv"]

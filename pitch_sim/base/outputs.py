@@ -4,13 +4,18 @@ Each output is written to a temporary name beside it (``.<name>.partial-<pid>``)
 then renamed over the final name, so a full disk, a kill or an error mid-way never leaves a
 truncated file that looks complete: the final name holds the previous complete file or none.
 An existing target that is not a regular file (a device such as /dev/null, a FIFO, a socket, a
-symbolic link) is refused: the rename would replace the node or the link itself.
+symbolic link) is refused: the rename would replace the node or the link itself. A command's
+outputs in one folder are one set (``batch``): renamed together once all are written, so an
+error half-way leaves the earlier set, not new files beside old ones of another run; the
+temporary files of a process killed while writing are removed by the next writer of that name.
 Every ``OSError`` (ENOSPC, EACCES, EROFS, a file where a folder should be, a folder where a
 file should be, /proc) becomes an ``OutputError``: one line naming the path, the error and its
 errno name, which the command line prints with exit status 2 (``cli.main``).
 """
 
+import contextvars
 import errno
+import glob
 import os
 from contextlib import contextmanager
 from pathlib import Path
@@ -58,18 +63,80 @@ def target(path):
     return path
 
 
+#: The output set being written (``batch``): (its folder, [(temporary, final path)] written so far).
+_BATCH = contextvars.ContextVar("pitch_sim_output_batch", default=None)
+
+
+@contextmanager
+def batch(folder, names=()):
+    """The outputs a command writes into ``folder`` as one set: each file ``replaced`` writes there
+    stays under its temporary name until the block ends without an error; then all are renamed
+    over their final names, and the set's other ``names`` still there from an earlier run (the
+    figures of a run before one with --no-plots) are removed. An error, a full disk or a stop
+    half-way leaves the folder's earlier set as it was: never new files beside old ones of
+    another run."""
+    folder = Path(folder)
+    staged = []
+    token = _BATCH.set((folder.resolve(), staged))
+    try:
+        yield folder
+    except BaseException:
+        for tmp, _ in staged:
+            _remove(tmp)
+        raise
+    finally:
+        _BATCH.reset(token)
+    for k, (tmp, final) in enumerate(staged):
+        try:
+            os.replace(tmp, final)
+        except OSError as exc:
+            for rest, _ in staged[k:]:
+                _remove(rest)
+            raise OutputError(f"cannot write {final}: {reason(exc)}") from None
+    written = {final.name for _, final in staged}
+    for name in names:
+        if name not in written and _kind(folder / name) is None and (folder / name).exists():
+            _remove(folder / name)
+
+
+def _clear_stale(path):
+    """Remove the temporary files of ``path`` left by a process that no longer runs (killed with
+    SIGKILL while writing it): ``.<name>.partial-<pid>``."""
+    for leftover in path.parent.glob(f".{glob.escape(path.name)}.partial-*"):
+        pid = leftover.name.rsplit("-", 1)[-1]
+        if pid.isdigit() and int(pid) != os.getpid() and not _running(int(pid)):
+            _remove(leftover)
+
+
+def _running(pid):
+    try:
+        os.kill(pid, 0)  # (signal 0: only asks whether the process exists)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
 @contextmanager
 def replaced(path, mode="wb", newline=None):
     """A file object whose content replaces ``path`` when the block ends without an error
-    (module doc); its folder is made first."""
+    (module doc); its folder is made first. Inside a ``batch`` of its folder the rename waits for
+    the end of the batch."""
     path = target(path)
+    _clear_stale(path)
     tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    active = _BATCH.get()
+    deferred = active is not None and path.parent.resolve() == active[0]
     try:
         with open(tmp, mode, **({"newline": newline} if "b" not in mode else {})) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        if deferred:
+            active[1][:] = [(t, f) for t, f in active[1] if f != path] + [(tmp, path)]
+        else:
+            os.replace(tmp, path)
     except OSError as exc:
         _remove(tmp)
         if isinstance(exc, OutputError):

@@ -136,17 +136,19 @@ def write_run_outputs(run, metrics, out, plots=True):
 
     out = Path(out)
     outputs.folder(out)
-    outputs.write_text(out / "metrics.json", json.dumps(recorded_run.summary(run, metrics), indent=2, default=float))
-    run.write_csv(out / "series.csv")
-    written = [out / "metrics.json", out / "series.csv"]
-    if plots:
-        from ..analysis import plots as figures
-        sl = figures.plot_slice(run.t.size)
-        fig = figures.response_figure(run.t[sl], run.theta[sl], run.q[sl], run.moment[sl], metrics.as_dict(),
-                                      run.t_step, title=f"{run.name} (recorded)")
-        written += figures.save(fig, out / "response")
-        fig = figures.phase_figure({run.name: (run.theta[sl], run.q[sl])})
-        written += figures.save(fig, out / "phase")
+    with outputs.batch(out, ("metrics.json", "series.csv", "response.png", "phase.png")):  # (one set)
+        outputs.write_text(out / "metrics.json", json.dumps(recorded_run.summary(run, metrics), indent=2,
+                                                            default=float))
+        run.write_csv(out / "series.csv")
+        written = [out / "metrics.json", out / "series.csv"]
+        if plots:
+            from ..analysis import plots as figures
+            sl = figures.plot_slice(run.t.size)
+            fig = figures.response_figure(run.t[sl], run.theta[sl], run.q[sl], run.moment[sl], metrics.as_dict(),
+                                          run.t_step, title=f"{run.name} (recorded)")
+            written += figures.save(fig, out / "response")
+            fig = figures.phase_figure({run.name: (run.theta[sl], run.q[sl])})
+            written += figures.save(fig, out / "phase")
     return written
 
 

@@ -126,6 +126,15 @@ def write_outputs(scenario, trajectory, metrics, out, plots=True, label="offline
     (matplotlib is imported only for them)."""
 
     outputs.folder(out)
+    with outputs.batch(out, OUTPUTS):  # (one set: a full disk half-way leaves the earlier run's)
+        return _write_outputs(scenario, trajectory, metrics, out, plots, label)
+
+
+#: The files ``write_outputs`` may write (one set, ``base.outputs.batch``).
+OUTPUTS = ("trajectory.csv", "metrics.json", "response.png", "phase.png")
+
+
+def _write_outputs(scenario, trajectory, metrics, out, plots, label):
     trajectory.write_csv(out / "trajectory.csv")
     summary = {"scenario": scenario.name, "source": label, "metrics": metrics.as_dict(),
                "plant": {"inertia": scenario.plant.inertia, "damping": scenario.plant.damping,

@@ -99,16 +99,18 @@ def main(args):
         print(_describe_best(sweep, winner, objective))
         check = recheck(sweep, winner)
         print(f"best member re-run as pitch-sim simulate does (engine.simulate, evaluate): max |Δ metric| = {check:.1e}")
-    written, notes = report.write_tables(sweep, ok, out)
-    for note in notes:
-        print(f"note: {note}")
     info.update(scenario=scenario.name, spec=args.spec, objective=objective, seconds=sweep.seconds,
                 traj_steps=sweep.traj_steps, scheduler=str(args.scheduler), shape=list(sweep.shape),
                 axes={a.name: a.describe() for a in axes}, samples=sweep.samples, seed=sweep.seed,
                 best=None if winner is None else _member_record(sweep, winner))
-    written.append(report.write_summary(out / "summary.json", info))
-    if not args.no_plots:
-        written += report.figures(sweep, ok, winner, out, conditions)
+    # one set (base.outputs.batch): a full disk half-way leaves the earlier sweep's files, not a mix
+    with outputs.batch(out, ("members.csv", "members.parquet", "summary.json")):
+        written, notes = report.write_tables(sweep, ok, out)
+        written.append(report.write_summary(out / "summary.json", info))
+        if not args.no_plots:
+            written += report.figures(sweep, ok, winner, out, conditions)
+    for note in notes:
+        print(f"note: {note}")
     for path in written:
         print(f"wrote {path}")
     print(f"total {time.perf_counter() - start:.2f} s")
