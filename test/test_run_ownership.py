@@ -231,6 +231,19 @@ def test_watch_gives_up_on_a_stall_or_the_timeout_and_not_on_slow_progress():
     assert limited.expired(8) and limited.gave_up == "the run's --timeout of 5 s passed"
 
 
+def test_nodes_stopped_during_their_start_up_stop_cleanly(tmp_path):
+    """--timeout 0.01: the run stops its nodes while they still import; they printed
+    KeyboardInterrupt tracebacks and exited -2 (issue 17 audit, lesser gaps). Started with the
+    stop signals held (nodes.stop.held_in_children), they stop cleanly once they can."""
+    done = subprocess.run([sys.executable, "-m", "pitch_sim.cli", "run", "pd", "--timeout", "0.01", "--no-record",
+                           "--domain", str(DOMAIN_ID)], capture_output=True, text=True, env=ros_environment(),
+                          cwd=tmp_path, timeout=120)
+    text = done.stdout + done.stderr
+    assert done.returncode == 1 and "the run's --timeout of 0.01 s passed" in text, text
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+    assert "pd_controller=-2" not in text and "plant=-2" not in text, text
+
+
 @pytest.mark.parametrize("layout", [[], ["--composed"]])
 def test_a_run_given_up_says_why(tmp_path, layout):
     """--timeout 2 on a 6 s run at real time (it cannot finish; how far it got depends on how fast

@@ -75,14 +75,15 @@ def start_viewer(port, domain, discovery, max_rate=0.0):
     import os
     import subprocess
 
-    from ..nodes.stop import PARENT_ENV
+    from ..nodes.stop import PARENT_ENV, held_in_children
     from ..runs.plan import node_module, ros_environment
 
     env = {**ros_environment(domain, discovery), PARENT_ENV: str(os.getpid())}
     out = tempfile.TemporaryFile()
-    proc = subprocess.Popen([*node_module("live_view"), "-p", f"port:={port}", "-p", f"max_rate:={max_rate!r}"],
-                            env=env, stdout=out,
-                            stderr=subprocess.STDOUT, process_group=0)
+    with held_in_children():  # (a stop during its start-up waits for its handler: nodes.stop)
+        proc = subprocess.Popen([*node_module("live_view"), "-p", f"port:={port}", "-p", f"max_rate:={max_rate!r}"],
+                                env=env, stdout=out,
+                                stderr=subprocess.STDOUT, process_group=0)
     deadline = time.monotonic() + 30.0
     while time.monotonic() < deadline and proc.poll() is None:
         out.seek(0)

@@ -9,7 +9,10 @@ KeyboardInterrupt, which a second SIGINT raises anywhere, e.g. inside ``destroy_
 terminal's Ctrl-C reaches every process of the group, and ``ros2 launch`` forwards another).
 Here a signal only sets ``requested``; the main thread sees it within a poll period, finishes
 its work (acknowledgements, the recorder's drain), destroys its nodes and shuts rclpy down
-in order. Signals after the first are counted and otherwise ignored. A process that has not ended
+in order. Signals after the first are counted and otherwise ignored. A node started by ``pitch-sim run``
+begins with the stop signals blocked (``held_in_children``) and unblocks them once its
+StopRequest is installed, so a stop during its start-up ends it cleanly, not with a
+KeyboardInterrupt traceback from an import. A process that has not ended
 STUCK_AFTER s after the first signal is stuck somewhere (a DDS teardown that never returns, say):
 faulthandler then prints every thread's stack to stderr and ends it with exit code 1, so a
 stopped node never hangs (``ros2 launch`` would SIGKILL it after 10 s without a word). When the main function
@@ -20,6 +23,7 @@ follows (participants are destroyed then) would kill the process with -2 after a
 
 import faulthandler
 import signal
+from contextlib import contextmanager
 
 _installed = None
 #: Seconds after the first stop signal at which a process still alive dumps its stacks and exits.
@@ -43,6 +47,7 @@ class StopRequest:
         self.stuck_after = STUCK_AFTER if stuck_after is None else stuck_after
         for sig in STOP_SIGNALS:
             signal.signal(sig, self)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # (held since the start: held_in_children)
 
     def __call__(self, signum, frame):
         self.signals += 1
@@ -50,6 +55,21 @@ class StopRequest:
             self.signal = signum
             faulthandler.dump_traceback_later(self.stuck_after, exit=True)
         self.requested = True
+
+
+@contextmanager
+def held_in_children():
+    """Child processes started inside the block begin with the stop signals blocked (a blocked
+    signal stays pending across exec): one that arrives while the child is still importing —
+    ``pitch-sim run --timeout 0.01`` stops its nodes within milliseconds — waits until the child's
+    StopRequest handles it, instead of raising KeyboardInterrupt (a traceback) in the middle of an
+    import. This process's own mask is restored at the end of the block (its signals pending
+    meanwhile are then delivered)."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def die_with_parent(environ=None):

@@ -51,7 +51,7 @@ def run(plan, verbose=False, stop=None):
 
     from ..nodes import topics
     from ..nodes.collector import Collector
-    from ..nodes.stop import PARENT_ENV
+    from ..nodes.stop import PARENT_ENV, held_in_children
 
     env = ros_environment(plan.domain, plan.discovery, plan.profile)
     env[PARENT_ENV] = str(os.getpid())
@@ -76,8 +76,9 @@ def run(plan, verbose=False, stop=None):
             if stopped():
                 break
             outputs[name] = tempfile.TemporaryFile()
-            children[name] = subprocess.Popen(argv, env=env, stdout=outputs[name], stderr=subprocess.STDOUT,
-                                              process_group=0)
+            with held_in_children():  # (a stop during its imports waits for its handler: nodes.stop)
+                children[name] = subprocess.Popen(argv, env=env, stdout=outputs[name], stderr=subprocess.STDOUT,
+                                                  process_group=0)
             if verbose:
                 print(f"started {name} (pid {children[name].pid})", file=sys.stderr)
         watch = Watch(plan.timeout)
