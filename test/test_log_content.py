@@ -4,6 +4,7 @@ run, several loops in one log (namespaces), the scenario the nodes announced, an
 reading of the same files without a ROS graph."""
 
 import json
+from dataclasses import replace
 import subprocess
 import sys
 
@@ -321,6 +322,81 @@ def test_a_live_retune_is_analysed_piecewise(tmp_path):
     alone = recorded_run.load_run(write_log(tmp_path / "unannounced.mcap", states, moments=tr.moment - PD.inputs(tr.t),
                                             announcements=[("/plant", plant), ("/pd_controller", controller)]))
     assert "another controller closed the loop" in recorded_run.run_metrics(alone).final_value_note
+
+
+def _plant_changed_at(scenario, changed, at, measure=lambda n, th, q: (th, q)):
+    """(t, θ, q, moment) of ``scenario``'s PD loop whose plant is ``changed`` (a Scenario) from the
+    step into the state at step ``at`` on; the law acts on ``measure(n, θ, q)``, which is returned."""
+    from pitch_sim.core.control import PDController
+    from pitch_sim.core.integrator import Stepper
+
+    law = PDController(**scenario.controller_params())
+    steppers = Stepper(scenario.plant, scenario.dt), Stepper(changed.plant, changed.dt)
+    n_steps = scenario.steps
+    t = np.arange(n_steps + 1) * scenario.dt
+    u_in = np.asarray(scenario.inputs(t), float)
+    theta, q, seen_theta, seen_q, moment = (np.empty(n_steps + 1) for _ in range(5))
+    theta[0], q[0] = scenario.theta0, scenario.q0
+    for n in range(n_steps + 1):
+        seen_theta[n], seen_q[n] = measure(n, theta[n], q[n])
+        moment[n] = law.moment(seen_theta[n], seen_q[n], scenario.dt if n else 0.0) + u_in[n]
+        if n < n_steps:
+            theta[n + 1], q[n + 1] = steppers[n + 1 >= at].step(theta[n], q[n], moment[n])
+    return t, seen_theta, seen_q, moment
+
+
+def test_a_live_plant_change_is_analysed_piecewise(tmp_path):
+    """The plant's damping and stiffness changed live at t = 3 s (announced between the states they
+    came between): each step is checked against the plant in effect then, so the run is no "other
+    plant"; θ_final is the model's with the last plant, 1/(k' + Kp); a one-line note says what
+    changed and when. Unannounced, the same states are "another plant", as before."""
+    plant = {**PD.plant_params(), "command_publishers": 1}
+    changed = {**plant, "damping": 1.5, "stiffness": 3.0}
+    t, theta, q, moment = _plant_changed_at(PD, Scenario.from_params(changed, PD.controller_params()), 3000)
+    states = [(n * 1_000_000, ["pitch"], [theta[n]], [q[n]], [moment[n - 1] if n else 0.0]) for n in range(t.size)]
+    controller = {**PD.controller_params(), "qos_depth": 100000, "allow_unstable": False}
+    retune_at = 10**9 + 2 * 3000 - 1  # between the publications of the states at 2.999 and 3 s
+    path = write_log(tmp_path / "changed.mcap", states, moments=moment - PD.inputs(t),
+                     announcements=[("/plant", plant), ("/pd_controller", controller),
+                                    ("/plant", changed, retune_at)])
+    run = recorded_run.load_run(path)
+    assert [(t_from, s.plant.damping, s.plant.stiffness) for t_from, _, s in run.scenario.plant_retunes] == [
+        (3.0, 1.5, 3.0)]
+    note = next(n for n in run.notes if n.startswith("the plant was retuned"))
+    assert note == ("the plant was retuned at t = 3 s: damping 0.5 → 1.5, stiffness 2.0 → 3.0: each step is checked "
+                    "against the plant in effect then; θ_final from the last (I=1, c=1.5, k=3, Δt=0.001 s)"), note
+    m = recorded_run.run_metrics(run)
+    assert m.final_value_source == "model", m.final_value_note
+    assert m.y_final == pytest.approx(1.0 / (3.0 + 4.0), rel=1e-9)
+    alone = recorded_run.load_run(write_log(tmp_path / "unannounced.mcap", states, moments=moment - PD.inputs(t),
+                                            announcements=[("/plant", plant), ("/pd_controller", controller)]))
+    assert "another plant flew this run" in recorded_run.run_metrics(alone).final_value_note
+    assert alone.scenario.plant_retunes == () and not any("retuned" in n for n in alone.notes)
+
+
+def test_a_live_plant_or_noise_change_of_measured_states_is_checked_piecewise():
+    """Measured states only (no truth): the damping changed at t = 3 s and the sensor noise grew five
+    times; the check with the plant and noise in effect at each step passes, the start values alone
+    call it another plant (the plant change) or too noisy for the sensor (the noise change)."""
+    from types import SimpleNamespace
+
+    from pitch_sim.response.evaluation import plant_deviation
+
+    noisy = {**PD.plant_params(), "sensor.theta_noise": 0.0005, "sensor.q_noise": 0.005}
+    start = Scenario.from_params(noisy, PD.controller_params())
+    for change in ({"damping": 1.5}, {"sensor.theta_noise": 0.0025, "sensor.q_noise": 0.025}):
+        later = Scenario.from_params({**noisy, **change}, PD.controller_params())
+        rng = np.random.default_rng(1)
+
+        def measure(n, th, q):
+            s = (later if n >= 3000 else start).flight
+            return th + s["sensor.theta_noise"] * rng.standard_normal(), q + s["sensor.q_noise"] * rng.standard_normal()
+
+        t, theta, q, moment = _plant_changed_at(start, later, 3000, measure)
+        run = SimpleNamespace(t=t, theta=theta, q=q, moment=moment)
+        assert plant_deviation(start, run, measured=True) is not None, change
+        piecewise = replace(start, plant_retunes=((3.0, 2.999, later),))
+        assert plant_deviation(piecewise, run, measured=True) is None, change
 
 
 def test_replay_reads_hostile_files_without_a_ros_graph(tmp_path):

@@ -396,3 +396,51 @@ def test_a_live_retune_is_analysed_alike_by_a_recorder_started_first_or_last(pro
     assert any(n.startswith("pd_controller retuned during the run (from t = ") for n in notes), notes
     assert m["final_value_source"] == "model", m["final_value_note"]
     assert m["y_final"] == pytest.approx(1.0 / (2.0 + 6.0), rel=1e-9)
+
+
+@pytest.mark.long(20)
+def test_a_live_plant_change_is_analysed_as_one(processes, tmp_path, ros):
+    """`ros2 param set /plant damping 5.0` during the transient of a pd run paced at real time (about
+    t = 2.3 s, the step at 2 s, while q is large enough for the one-step check to see the change):
+    analyze checks each step against the plant in effect then (the 0.1 s grace around the
+    announcement), says in one note that the plant was retuned and when, θ_final from the last plant
+    (the model's, 1/(k + Kp): damping moves no equilibrium), never "another plant" — which the same
+    log judged against the start's plant alone is."""
+    from dataclasses import replace
+
+    from test_nodes import Probe
+
+    from pitch_sim.analysis.recorded_run import load_run, run_metrics
+    from pitch_sim.base.resources import config_path
+    from pitch_sim.cli import main
+
+    log = tmp_path / "pd.mcap"
+    recorder = processes.node("recorder", params={"output": log})
+    assert wait_for(lambda: "recording /pitch/state" in log_text(recorder), timeout=60)
+    plant = processes.node("plant", params_file=config_path("pd"), params={"real_time_factor": 1.0})
+    controller = processes.node("pd_controller", params_file=config_path("pd"))
+    probe = Probe(ros, name="tuner")
+    try:
+        assert wait_for(lambda: "starting:" in log_text(plant), timeout=60), log_text(plant)
+        time.sleep(2.3)  # (about t = 2.3 s of the 6 s run)
+        result = probe.set_parameter("damping", 5.0, node="plant")
+        assert result.successful, result.reason
+        assert wait_for(lambda: "finished at t=6 s" in log_text(plant), timeout=60), log_text(plant)
+        assert plant.wait(60) == 0, log_text(plant)
+    finally:
+        probe.close()
+    for proc in (recorder, controller):
+        assert processes.stop(proc) == 0, log_text(proc)
+    assert main(["analyze", str(log), "--no-plots", "--out", str(tmp_path / "out")]) == 0
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    m, notes = metrics["metrics"], metrics["notes"]
+    retuned = [n for n in notes if n.startswith("the plant was retuned at t = ")]
+    assert len(retuned) == 1 and ": damping 0.5 → 5.0: each step is checked against the plant in effect then" in \
+        retuned[0] and retuned[0].endswith("θ_final from the last (I=1, c=5, k=2, Δt=0.001 s)"), notes
+    assert not any("another plant" in n or "another controller" in n for n in notes), notes
+    assert "another plant" not in (m["final_value_note"] or "")
+    assert m["final_value_source"] == "model", m["final_value_note"]
+    assert m["y_final"] == pytest.approx(1.0 / (2.0 + 4.0), rel=1e-9)
+    run = load_run(log)
+    start_only = replace(run, scenario=replace(run.scenario, plant_retunes=()))
+    assert "another plant flew this run" in run_metrics(start_only).final_value_note

@@ -10,7 +10,10 @@
    apply from the first state published after it — the states published up to RETUNE_WINDOW s
    before it may have been answered with either, as the change came while they waited — so
    the recorded commands are checked against the gains in effect at each step, and θ_final
-   follows the last gains (``response.evaluation``). Every announcement is in the log however
+   follows the last gains (``response.evaluation``). A later plant announcement that changed its
+   model (I, c, k, Δt, the sensor, actuator or air parameters) is a plant retune the same way
+   (``Scenario.plant_retunes``): each step's states are checked against the plant in effect then,
+   θ_final from the last, and a note names what changed and when. Every announcement is in the log however
    late the recorder came: the nodes keep a history of 1000 (``topics.PARAMETERS_HISTORY``).
 2. **Recorded file** — the params file in the log's ``pitch_sim`` metadata record (the
    recorder's ``scenario`` parameter, which ``pitch-sim run`` and the launch file set).
@@ -75,13 +78,15 @@ def _changes(chosen, later, t0_ns):
     return out
 
 
-def _retunes(log, loop, later, plant_values, controller_values, start_ns):
-    """(Scenario.retunes, note or None) of the pd_controller's ``later`` announcements (module doc)."""
+def _windows(log, loop, later, start_ns):
+    """[(t_from [s], t_either [s], values)] of a node's ``later`` announcements that the run used:
+    its values apply from the first state published after it, the states published up to
+    RETUNE_WINDOW s before it may have come under either (module doc)."""
     import numpy as np
 
     states = log.columns(loop.state)
     if not later or not states:
-        return (), None
+        return []
     published = np.asarray(states["publish_time"], np.int64)
     stamps = np.asarray(states["sec"], np.int64) * 1_000_000_000 + np.asarray(states["nanosec"], np.int64)
     mine = published >= start_ns  # (the analysed run: a log may hold an earlier one)
@@ -93,14 +98,52 @@ def _retunes(log, loop, later, plant_values, controller_values, start_ns):
         if not after.size:
             break  # (announced after the run's last state: nothing of the run used it)
         either = np.flatnonzero(published >= when - int(RETUNE_WINDOW * 1e9))
-        law = Scenario.from_params(plant_values, values).controller
-        out.append((stamps[after[0]] / 1e9, stamps[either[0]] / 1e9, law))
+        out.append((stamps[after[0]] / 1e9, stamps[either[0]] / 1e9, values))
+    return out
+
+
+def _retunes(log, loop, later, plant_values, controller_values, start_ns):
+    """(Scenario.retunes, note or None) of the pd_controller's ``later`` announcements (module doc)."""
+    out = [(t_from, t_either, Scenario.from_params(plant_values, values).controller)
+           for t_from, t_either, values in _windows(log, loop, later, start_ns)]
     if not out:
         return (), None
     last = out[-1][2]
     note = (f"pd_controller retuned during the run (from t = {', '.join(f'{r[0]:g}' for r in out[:5])}"
             + (", …" if len(out) > 5 else "") + " s): each step's command is checked against the gains in "
             f"effect then; θ_final follows the last (Kp={last.kp:g}, Kd={last.kd:g}, Ki={last.ki:g})")
+    return tuple(out), note
+
+
+#: The plant's parameters that a plant retune is (its model and the flight-like models'); a live change of
+#: the others (pacing, timeouts, limits, the input) is only listed among the changes.
+_PLANT_MODEL = ("inertia", "damping", "stiffness", "dt")
+_FLIGHT_PREFIXES = ("sensor.", "actuator.", "air.")
+
+
+def _plant_retunes(log, loop, chosen, later, plant_values, controller_values, start_ns):
+    """(Scenario.plant_retunes, note or None) of the plant's ``later`` announcements that changed its
+    model (``_PLANT_MODEL``, the flight-like models), like the controller's (module doc)."""
+    from ..base.validation import shown
+
+    out, said, previous = [], [], {k: v for k, v in chosen[3].items() if k != "use_sim_time"}
+    for t_from, t_either, values in _windows(log, loop, later, start_ns):
+        changed = [f"{k} {shown(previous.get(k))} → {shown(v)}" for k, v in values.items()
+                   if (k in _PLANT_MODEL or k.startswith(_FLIGHT_PREFIXES)) and previous.get(k) != v]
+        previous = values
+        if changed:
+            out.append((t_from, t_either, Scenario.from_params(values, controller_values)))
+            said.append(f"t = {t_from:g} s: {', '.join(changed[:4])}" + (", …" if len(changed) > 4 else ""))
+    if not out:
+        return (), None
+    last = out[-1][2]
+    p = last.plant
+    start = Scenario.from_params(plant_values, controller_values).flight
+    noise = log.channel(loop.truth) is None and any(k.startswith("sensor.") for k in (*start, *last.flight))
+    note = (f"the plant was retuned at {'; '.join(said[:3])}" + ("; …" if len(said) > 3 else "")
+            + ": each step is checked against the plant in effect then"
+            + (", the measured states with the sensor noise in effect then" if noise else "")
+            + f"; θ_final from the last (I={p.inertia:g}, c={p.damping:g}, k={p.stiffness:g}, Δt={last.dt:g} s)")
     return tuple(out), note
 
 
@@ -124,7 +167,7 @@ def recorded_file(log):
 def scenario_of(log, loop, first_state_publish_ns):
     """(Scenario or None, source text, notes) of ``loop`` in ``log`` (module doc)."""
     entries = announcements(log, loop)
-    notes, chosen, retuned = [], {}, []
+    notes, chosen, retuned, changed = [], {}, [], []
     for who, node in (("plant", loop.plant_node()), ("pd_controller", loop.controller_node())):
         mine = [e for e in entries if e[1] == node]
         if mine:
@@ -133,6 +176,8 @@ def scenario_of(log, loop, first_state_publish_ns):
                       for c in _changes(chosen[who], later, first_state_publish_ns)]
             if who == "pd_controller":
                 retuned = later
+            else:
+                changed = later
     filed = recorded_file(log)
     if not chosen and filed is None:
         return None, "", notes
@@ -159,6 +204,12 @@ def scenario_of(log, loop, first_state_publish_ns):
             retunes, note = _retunes(log, loop, retuned, plant_values, controller_values, first_state_publish_ns)
             if retunes:
                 scenario = replace(scenario, retunes=retunes)
+                notes.append(note)
+        if changed:
+            plant_retunes, note = _plant_retunes(log, loop, chosen["plant"], changed, plant_values, controller_values,
+                                                 first_state_publish_ns)
+            if plant_retunes:
+                scenario = replace(scenario, plant_retunes=plant_retunes)
                 notes.append(note)
         return scenario, source, notes
     except ParameterError as exc:

@@ -275,6 +275,10 @@ class Scenario:
     #: t_from on; states from t_either up to it may have been answered with either (the change
     #: came while they waited). Empty for a scenario file.
     retunes: tuple = ()
+    #: Live changes of the plant's model parameters (I, c, k, Δt, the flight-like models'), the same
+    #: way: ((t_from [s], t_either [s], Scenario of the new plant parameters), ...); its plant, dt
+    #: and flight apply from the state at t_from on. Empty for a scenario file.
+    plant_retunes: tuple = ()
 
     @classmethod
     def from_params(cls, plant_values, controller_values=None, name="scenario"):

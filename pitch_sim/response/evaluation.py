@@ -22,7 +22,9 @@ Every command calls ``evaluate`` (a run under a scenario) or ``judge`` (any seri
   scale (``plant_deviation``; a log flown with k = 2 analysed under a file that says k = 5
   fails by far); when θ, q are the measured state (``measured``: a log without pitch/truth whose
   scenario has the sensor model on) the plant predicts the measurement to within what the
-  sensor's noise, rounding and bias explain (``measured_plant_deviation``) — and under a PD scenario the applied commands (moment − input) must follow
+  sensor's noise, rounding and bias explain (``measured_plant_deviation``); a plant changed live
+  (``Scenario.plant_retunes``) is checked piecewise with the parameters in effect at each step, θ_final
+  from the last — and under a PD scenario the applied commands (moment − input) must follow
   pd_controller's law on the recorded states at all but LAW_TOLERANCE of the steps — with the
   gains in effect at each step when the controller was retuned live (``Scenario.retunes``; θ_final
   then follows the last gains) — (else an
@@ -158,7 +160,7 @@ def law_deviation(scenario, trajectory, theta_ref=None, measured=False):
                         np.asarray(trajectory.q_measured, float)[:-1])
         command = np.asarray(trajectory.command, float)[:-1]
     instants = np.arange(0, t.size, scenario.control_period)
-    laws, now, alt = _schedule(scenario, t[instants])
+    laws, now, alt = _schedule(scenario.controller, scenario.retunes, t[instants], scenario.dt)
     law, other = _replay_laws(laws, now, alt, theta_ref, t, theta, q, instants)
     law = np.repeat(law, scenario.control_period)[:t.size]
     other = np.repeat(other, scenario.control_period)[:t.size]
@@ -173,17 +175,18 @@ def law_deviation(scenario, trajectory, theta_ref=None, measured=False):
             f"{np.max(np.abs(command - law)):.3g} N·m): another controller closed the loop")
 
 
-def _schedule(scenario, t):
-    """([controller at the start, then each retune's], index per sample of the one in effect,
-    index of the one that may also have answered it) for the samples at times ``t``
-    (``Scenario.retunes``: a live change applies from t_from; from t_either on either may)."""
-    laws = [scenario.controller] + [law for _, _, law in scenario.retunes]
+def _schedule(first, retunes, t, dt):
+    """([first, then each retune's], index per sample of the one in effect, index of the one that
+    may also have produced it) for the samples at times ``t`` [s], Δt = ``dt`` (``Scenario.retunes``
+    of the controller, ``Scenario.plant_retunes`` of the plant: a live change applies from t_from;
+    from t_either on either may)."""
+    entries = [first] + [entry for _, _, entry in retunes]
     now, alt = np.zeros(t.size, np.int64), np.zeros(t.size, np.int64)
-    half = 0.5 * scenario.dt
-    for k, (t_from, t_either, _) in enumerate(scenario.retunes, start=1):
+    half = 0.5 * dt
+    for k, (t_from, t_either, _) in enumerate(retunes, start=1):
         now[t >= t_from - half] = k
         alt[t >= t_either - half] = k
-    return laws, now, alt
+    return entries, now, alt
 
 
 def _replay_laws(laws, now, alt, theta_ref, t, theta, q, instants):
@@ -254,30 +257,51 @@ def input_deviation(scenario, trajectory):
 def plant_deviation(scenario, trajectory, measured=False):
     """None if the scenario's plant reproduces the run's states, else a one-line note (module doc):
     x̂_{n+1} = Φ x_n + Γ u_n with the scenario's RK4 map, u_n the recorded moment applied over
-    [t_n, t_{n+1}); steps across a gap in the states (Δt ≠ the scenario's) are left out.
-    ``measured``: θ, q are the sensor's output (``measured_plant_deviation``)."""
+    [t_n, t_{n+1}); steps across a gap in the states (Δt ≠ the scenario's) are left out. A plant
+    changed live (``Scenario.plant_retunes``) is checked piecewise: each step with the parameters in
+    effect when the state it produced came, either for the states that came in the grace before a
+    change (as the controller's ``retunes``). ``measured``: θ, q are the sensor's output
+    (``measured_plant_deviation``)."""
     t = np.asarray(trajectory.t, float)
     theta, q, u = (np.asarray(v, float) for v in (trajectory.theta, trajectory.q, trajectory.moment))
     if t.size < 3:
         return None
     if measured:
         return measured_plant_deviation(scenario, t, theta, q, u)
-    step = Stepper(scenario.plant, scenario.dt)
-    th_next, q_next = step.step(theta[:-1], q[:-1], u[:-1])
-    on_grid = np.abs(np.diff(t) - scenario.dt) <= 1e-6 * scenario.dt
+    # the step into state n + 1 is the plant's in effect when that state came (Scenario.plant_retunes)
+    plants, now, alt = _schedule(scenario, scenario.plant_retunes, t[1:], scenario.dt)
+    error, on_grid = np.full(t.size - 1, np.inf), np.zeros(t.size - 1, bool)
+    for which in np.unique(np.concatenate([now, alt])):
+        s = plants[which]
+        j = np.flatnonzero((now == which) | (alt == which))
+        th_next, q_next = Stepper(s.plant, s.dt).step(theta[j], q[j], u[j])
+        fits = np.abs(t[j + 1] - t[j] - s.dt) <= 1e-6 * s.dt
+        miss = np.maximum(np.abs(th_next - theta[j + 1]), np.abs(q_next - q[j + 1]) * s.dt)
+        error[j] = np.where(fits, np.minimum(error[j], miss), error[j])
+        on_grid[j] |= fits
     if not on_grid.any():
         return (f"the recorded states are not on the scenario's Δt = {scenario.dt:g} s grid: its plant cannot "
                 "be checked against them")
     scale = max(float(np.max(np.abs(theta))), float(np.max(np.abs(q))) * scenario.dt, 1e-12)
-    error = np.maximum(np.abs(th_next - theta[1:]), np.abs(q_next - q[1:]) * scenario.dt)[on_grid]
+    error = error[on_grid]
     worst = float(np.max(error))
     if worst <= PLANT_RTOL * scale:
         return None
-    p = scenario.plant
     k = int(np.flatnonzero(on_grid)[np.argmax(error)])
-    return (f"the scenario's plant (I={p.inertia:g}, c={p.damping:g}, k={p.stiffness:g}, Δt={scenario.dt:g} s) does "
-            f"not reproduce the recorded states: one RK4 step from the state at t = {t[k]:g} s misses the next by "
-            f"{worst / scale:.2g} of their scale (tolerance {PLANT_RTOL:g}); another plant flew this run")
+    s = plants[now[k]]
+    p = s.plant
+    return (f"the scenario's plant (I={p.inertia:g}, c={p.damping:g}, k={p.stiffness:g}, Δt={s.dt:g} s"
+            f"{_plant_retuned(scenario, now[k])}) does not reproduce the recorded states: one RK4 step from the "
+            f"state at t = {t[k]:g} s misses the next by {worst / scale:.2g} of their scale (tolerance "
+            f"{PLANT_RTOL:g}); another plant flew this run")
+
+
+def _plant_retuned(scenario, which):
+    """'' without live plant changes, else '; in effect then, of the start's and N live change(s)'."""
+    if not scenario.plant_retunes:
+        return ""
+    when = "at the start" if which == 0 else f"from t = {scenario.plant_retunes[which - 1][0]:g} s"
+    return f"; in effect {when}, of the start's and {len(scenario.plant_retunes)} live change(s) during the run"
 
 
 def measured_plant_deviation(scenario, t, theta, q, u):
@@ -296,7 +320,9 @@ def measured_plant_deviation(scenario, t, theta, q, u):
     all the predictions (two-sided Gaussian tail, union bound). Horizons K = 1, 10, 100, … up to H,
     one natural period 2π/ω of the plant (ω² = |k|/I + (c/2I)²) and at most half the data: one step
     cannot tell plants apart under gyro noise (pd_noisy: a 10 % error in k moves q by ~1e-4 rad/s
-    a step against σ_q = 0.0107), a second of prediction can. Windows across a gap are left out."""
+    a step against σ_q = 0.0107), a second of prediction can. Windows across a gap are left out; a
+    plant or sensor changed live (``Scenario.plant_retunes``) splits the run into pieces, each checked
+    with its own plant and noise, windows across a change (and its grace) left out."""
     from statistics import NormalDist
 
     from scipy.signal import fftconvolve
@@ -305,64 +331,77 @@ def measured_plant_deviation(scenario, t, theta, q, u):
     from ..core.integrator import rk4_coefficients
 
     f = {**defaults(), **scenario.flight}
-    dt, p = scenario.dt, scenario.plant
+    dt = scenario.dt
     d = int(f["sensor.delay_steps"])
-    sig = (float(f["sensor.theta_noise"]), float(f["sensor.q_noise"]))
-    half = 0.5 * float(f["sensor.quantization"])
     q = q - float(f["sensor.q_bias"])
-    on_grid = np.abs(np.diff(t) - dt) <= 1e-6 * dt
+    # the pieces of the run under one plant and sensor (Scenario.plant_retunes): a prediction stays in one,
+    # the states that may have come under either left out; without live changes one piece, the whole run
+    pieces, now, alt = _schedule(scenario, scenario.plant_retunes, t, dt)
+    steps = np.array([s.dt for s in pieces])[now[1:]]
+    on_grid = np.abs(np.diff(t) - steps) <= 1e-6 * steps
     if not on_grid.any():
         return (f"the recorded states are not on the scenario's Δt = {dt:g} s grid: its plant cannot "
                 "be checked against them")
     gaps = np.concatenate([[0], np.cumsum(~on_grid)])
-    omega = np.sqrt(abs(p.stiffness) / p.inertia + (p.damping / (2.0 * p.inertia)) ** 2)
-    longest = max(1, (t.size - 1 - d) // 2)
-    period = round(2.0 * np.pi / omega / dt) if omega > 0 else longest
-    top = int(min(longest, max(1, period), 1 << 16))
-    horizons = sorted({10 ** j for j in range(7) if 10 ** j < top} | {top})
-    p00, p01, p10, p11, g0, g1 = (float(v) for v in rk4_coefficients(p.inertia, p.damping, p.stiffness, dt))
-    phi = np.array([[p00, p01], [p10, p11]])
-    pulses = np.empty((top, 2))  # Φ^i Γ
-    pulse = np.array([g0, g1])
-    for i in range(top):
-        pulses[i] = pulse
-        pulse = phi @ pulse
     checks = []
-    for k in horizons:
-        power = np.linalg.matrix_power(phi, k)
-        if not np.max(np.abs(power)) <= 1e8:  # (an unstable plant over a long horizon: rounding, not physics)
-            break
-        n = np.arange(d, t.size - k)
-        n = n[gaps[n + k] == gaps[n - d]]
-        if n.size:
-            checks.append((k, power, n))
+    for which in np.unique(now):
+        inside = np.flatnonzero((now == which) & (alt == which))
+        if not inside.size:
+            continue
+        a, b = int(inside[0]), int(inside[-1])
+        s = pieces[which]
+        fs, h, p = {**defaults(), **s.flight}, s.dt, s.plant
+        sensor = ((float(fs["sensor.theta_noise"]), float(fs["sensor.q_noise"])),
+                  0.5 * float(fs["sensor.quantization"]))
+        omega = np.sqrt(abs(p.stiffness) / p.inertia + (p.damping / (2.0 * p.inertia)) ** 2)
+        longest = max(1, (b + 1 - a - 1 - d) // 2)
+        period = round(2.0 * np.pi / omega / h) if omega > 0 else longest
+        top = int(min(longest, max(1, period), 1 << 16))
+        horizons = sorted({10 ** j for j in range(7) if 10 ** j < top} | {top})
+        p00, p01, p10, p11, g0, g1 = (float(v) for v in rk4_coefficients(p.inertia, p.damping, p.stiffness, h))
+        phi = np.array([[p00, p01], [p10, p11]])
+        pulses = np.empty((top, 2))  # Φ^i Γ
+        pulse = np.array([g0, g1])
+        for i in range(top):
+            pulses[i] = pulse
+            pulse = phi @ pulse
+        for k in horizons:
+            power = np.linalg.matrix_power(phi, k)
+            if not np.max(np.abs(power)) <= 1e8:  # (an unstable plant over a long horizon: rounding, not physics)
+                break
+            n = np.arange(a + d, b + 1 - k)
+            n = n[gaps[n + k] == gaps[n - d]]
+            if n.size:
+                checks.append((k, power, n, a, b, pulses, sensor, s))
     if not checks:
         return None
-    tests = 2 * sum(n.size for _, _, n in checks)
+    tests = 2 * sum(c[2].size for c in checks)
     z = -NormalDist().inv_cdf(MEASURED_FALSE_ALARM / (2.0 * tests))
     walk = z * float(f["sensor.q_bias_walk"]) * np.sqrt(max(float(t[-1]), 0.0))
     scale = max(float(np.max(np.abs(theta))), float(np.max(np.abs(q))) * dt, 1e-12)
     worst = None
-    for k, power, n in checks:
-        seen = (theta, q)
+    for k, power, n, a, b, pulses, (sig, half), s in checks:
+        seen, h = (theta, q), s.dt
         for i, (name, unit) in enumerate((("θ", "rad"), ("q", "rad/s"))):
-            pushed = fftconvolve(u, pulses[:k, i])[n - d + k - 1]
+            pushed = fftconvolve(u[a:b + 1], pulses[:k, i])[n - d + k - 1 - a]
             with np.errstate(over="ignore", invalid="ignore"):
                 miss = np.abs(power[i, 0] * theta[n] + power[i, 1] * q[n] + pushed - seen[i][n + k])
             miss = np.where(np.isnan(miss), np.inf, miss)
             spread = np.hypot(np.hypot(power[i, 0] * sig[0], power[i, 1] * sig[1]), sig[i])
             rounding = (abs(power[i, 0]) + abs(power[i, 1]) + 1.0) * half + (abs(power[i, 1]) + i) * walk
-            floor = PLANT_RTOL * scale * (1.0 + abs(power[i, 0]) + abs(power[i, 1]) / dt if i == 0 else
-                                          (1.0 + abs(power[i, 0]) * dt + abs(power[i, 1])) / dt)
+            floor = PLANT_RTOL * scale * (1.0 + abs(power[i, 0]) + abs(power[i, 1]) / h if i == 0 else
+                                          (1.0 + abs(power[i, 0]) * h + abs(power[i, 1])) / h)
             tolerance = z * spread + rounding + floor
             j = int(np.argmax(miss))
             ratio = float(miss[j]) / tolerance
             if worst is None or ratio > worst[0]:
-                worst = (ratio, k, name, unit, float(miss[j]), tolerance, float(t[n[j]]))
-    ratio, k, name, unit, miss, tolerance, when = worst
+                worst = (ratio, k, name, unit, float(miss[j]), tolerance, float(t[n[j]]), s, int(now[n[j]]))
+    ratio, k, name, unit, miss, tolerance, when, s, which = worst
     if ratio <= 1.0:
         return None
-    return (f"the scenario's plant (I={p.inertia:g}, c={p.damping:g}, k={p.stiffness:g}, Δt={dt:g} s) does not "
+    p = s.plant
+    return (f"the scenario's plant (I={p.inertia:g}, c={p.damping:g}, k={p.stiffness:g}, Δt={s.dt:g} s"
+            f"{_plant_retuned(scenario, which)}) does not "
             f"reproduce the measured states: predicted {k} step{'s' if k > 1 else ''} ahead from the measurement at "
             f"t = {when:g} s, {name} misses the measurement by {miss:.3g} {unit}, {ratio:.3g} times the most the "
             f"scenario's sensor noise, rounding and bias explain ({tolerance:.3g} {unit}, false-alarm probability "
@@ -379,6 +418,9 @@ def evaluate(scenario, trajectory, *, t_step=None, theta_ref=None, recorded=Fals
     t_step = default_step if t_step is None else t_step
     # θ_final under the controller in effect at the end (a retune during a recorded run: the last)
     settled = replace(scenario, controller=scenario.retunes[-1][2]) if scenario.retunes else scenario
+    if scenario.plant_retunes:  # (and the plant's: its last parameters)
+        last = scenario.plant_retunes[-1][2]
+        settled = replace(settled, plant=last.plant, dt=last.dt, flight=last.flight)
     reference = scenario_step(settled)[1]
     closed = scenario.controller is not None or scenario.external_controller
     effort = trajectory.moment - scenario.inputs(trajectory.t) if closed else trajectory.moment
