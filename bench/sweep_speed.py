@@ -1,4 +1,5 @@
-"""`pitch-sim sweep` end to end against a plain numpy loop, same run: issue 19's speed clause.
+"""`pitch-sim sweep` end to end against a plain numpy loop, and the kernel with every flight-like
+model on against the kernel issue 19 was filed against, same run: issue 19's speed clauses.
 
 The baseline is the loop issue 19 names: numpy stepping the exact RK4 map (``BatchStepper``) of
 the saturated PD loop for 20,000 members, no metrics, one thread. Against it: the command a user
@@ -7,6 +8,13 @@ Kd = 1, moment limit 0.9 N·m, I ~ N(1, 0.1), c ~ U(0.3, 0.7), k ~ N(2, 0.2), 6,
 metric, members.csv/Parquet and summary written) as a separate process — with its default two
 threads, with ``--workers 1``, and with its figures — and ``run_sweep`` in this process on one
 core (Dask ``sync``: the kernel and its bookkeeping without process start-up).
+
+Kernel rows (CPU time of ``run_sweep`` on one core, measured inside a fresh process, 20,000
+members of the same Monte Carlo): today's kernel on ``pd`` (ideal) and on ``pd_noisy`` (every
+flight-like model on: sensor noise, bias and walk, quantization, delays, servo lag and rate
+limit, Dryden gusts), and the kernel as it was when issue 19 was filed (commit 22e7f31, the
+parent of the issue's first commit, unpacked from git into a temporary folder) on ``pd``.
+Issue 19 asks for every model on at ≥ 0.5× that kernel.
 
     .venv/bin/python bench/sweep_speed.py [--rounds 3] [--write bench/results/sweep_speed.md]
 
@@ -65,6 +73,37 @@ def in_process(scenario):
     return run_sweep(scenario, axes, samples=MEMBERS, seed=1, scheduler="sync").traj_steps
 
 
+FILED = "22e7f31"     # the tree issue 19 was filed against
+KERNEL_RUN = """
+import sys, time
+from pitch_sim.base.resources import config_path
+from pitch_sim.core.scenario import Scenario
+from pitch_sim.sweep import space
+from pitch_sim.sweep.run import run_sweep
+scenario = Scenario.from_yaml(config_path(sys.argv[1]))
+axes = [space.parse_axis(n, t) for n, t in %r]
+run_sweep(scenario, axes, samples=200, seed=1, scheduler="sync")          # compile or load the cache
+start = time.process_time()
+result = run_sweep(scenario, axes, samples=int(sys.argv[2]), seed=1, scheduler="sync")
+print(time.process_time() - start, result.size * round(scenario.duration / scenario.dt))
+""" % (MC,)
+
+
+def kernel_cpu(tree, scenario, members=20_000):
+    """(CPU s, traj-steps) of run_sweep on one core in a fresh process importing ``tree``."""
+    out = subprocess.run([sys.executable, "-c", KERNEL_RUN, scenario, str(members)], check=True, capture_output=True,
+                         text=True, cwd=tree, env=dict(os.environ, PYTHONPATH=str(tree))).stdout.split()
+    return float(out[0]), int(out[1])
+
+
+def filed_tree(folder):
+    """The package as it was when issue 19 was filed, from git, in ``folder``."""
+    archive = subprocess.run(["git", "archive", FILED, "pitch_sim", "config"], check=True, capture_output=True,
+                             cwd=ROOT).stdout
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, check=True)
+    return folder
+
+
 def cli(*extra):
     """``pitch-sim sweep`` of the Monte Carlo as its own process; returns traj-steps."""
     def run():
@@ -100,13 +139,24 @@ def main():
             "pitch-sim sweep (default 2 threads) with its figures": cli()}
     cli("--no-plots", "--samples", "10")()          # compile/load the kernel's cache once
     in_process(pd)
+    scratch = tempfile.TemporaryDirectory()
+    filed = filed_tree(Path(scratch.name))
+    kernels = {"today's kernel, pd (ideal)": (ROOT, "pd"),
+               "today's kernel, pd_noisy (every flight-like model on)": (ROOT, "pd_noisy"),
+               f"the kernel issue 19 was filed against ({FILED}), pd": (filed, "pd")}
+    kernel_cpu(filed, "pd", 200)                     # its first run compiles its kernel
     best = {name: (np.inf, np.inf, 0) for name in rows}
+    kernel_best = {name: (np.inf, 0) for name in kernels}
     load_before = os.getloadavg()[0]
     for _ in range(args.rounds):
         for name, fn in rows.items():
             wall, cpu, steps = clocks(fn)
             best[name] = (min(best[name][0], wall), min(best[name][1], cpu), steps)
+        for name, (tree, scenario) in kernels.items():
+            cpu, steps = kernel_cpu(tree, scenario)
+            kernel_best[name] = (min(kernel_best[name][0], cpu), steps)
     load_after = os.getloadavg()[0]
+    scratch.cleanup()
     base_name = next(iter(rows))
     base_wall = best[base_name][2] / best[base_name][0]
     base_cpu = best[base_name][2] / best[base_name][1]
@@ -121,6 +171,12 @@ def main():
     for name, (wall, cpu, steps) in best.items():
         lines.append(f"| {name} | {wall:.2f} | {steps / wall / 1e6:.1f} M | {steps / wall / base_wall:.2f} | "
                      f"{cpu:.2f} | {steps / cpu / 1e6:.1f} M | {steps / cpu / base_cpu:.2f} |")
+    lines += ["", "| kernel, run_sweep on one core, 20,000 members × 6000 steps | CPU [s] | traj-steps per CPU-s | "
+              "× numpy | × the filed kernel |", "|---|---:|---:|---:|---:|"]
+    filed_rate = kernel_best[list(kernels)[-1]][1] / kernel_best[list(kernels)[-1]][0]
+    for name, (cpu, steps) in kernel_best.items():
+        lines.append(f"| {name} | {cpu:.2f} | {steps / cpu / 1e6:.1f} M | {steps / cpu / base_cpu:.2f} | "
+                     f"{steps / cpu / filed_rate:.2f} |")
     lines.append("")
     text = "\n".join(lines)
     print(text)
