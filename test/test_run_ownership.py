@@ -148,12 +148,37 @@ def test_a_disk_that_fills_during_the_run_is_one_line_and_exit_2(tiny_disk, tmp_
     assert "Traceback" not in stdout + stderr and "ENOSPC" in line, stderr
     if "no message was recorded" in line:  # the disk was full before the log's header was written
         assert line.startswith(f"pitch-sim run: error: cannot write {out}: "), line
+        assert line.endswith("the file was removed") and not out.exists()  # (no 0-byte log left)
         return
     assert line.startswith(f"pitch-sim run: error: the recording {out} is incomplete: ") and "reached the file" in line
+    # one clause once, and the counts of the recorder's summary (issue 17 audit, lesser gaps)
+    assert line.count("reached the file") == 1 and line.count(" failed: ") == 1, line
+    closed = next(x for x in stdout.splitlines() if x.startswith("[recorder] closed "))
+    received, written_total = (int(closed.split(f"{k} ")[1].split(",")[0]) for k in ("received", "written"))
+    assert f"; {written_total} of the {received} messages received reached the file" in line, (line, closed)
+    assert f"recorded {out}, incomplete: the recorder failed" in stdout, stdout
     state = next(x for x in stdout.splitlines() if x.startswith("[recorder] /pitch/state: received"))
     written = int(state.split("written ")[1].split(",")[0])
     from pitch_sim.logs.reader import read_log
     assert len(read_log(out).columns("pitch/state").get("position", [])) >= written  # counted what reached it
+
+
+def test_a_log_that_cannot_take_its_header_is_not_left_behind(tiny_disk):
+    """The recorder on a disk with 0 bytes free said so in one line but left a 0-byte log (issue
+    17 audit, lesser gaps); the file it made is removed."""
+    from pitch_sim.logs.writer import LogWriter, RecorderError
+
+    with open(tiny_disk / "filler", "wb", buffering=0) as fh:
+        try:
+            while True:
+                fh.write(bytes(4096))
+        except OSError:
+            pass
+    with pytest.raises(RecorderError) as refused:
+        LogWriter(tiny_disk / "y.mcap")
+    assert str(refused.value) == (f"cannot write {tiny_disk / 'y.mcap'}: No space left on device (ENOSPC); no message "
+                                  "was recorded; the file was removed")
+    assert not (tiny_disk / "y.mcap").exists()
 
 
 def test_parameters_keep_their_type_and_refuse_in_one_format(processes, ros):

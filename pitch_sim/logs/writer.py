@@ -19,7 +19,8 @@ one line names the file, the error and how many messages reached it: ``on_disk``
 messages written before the last flush that succeeded (a lower bound: a chunk that filled up and
 was written since counts at the next flush), ``added`` every message handed to the writer.
 After an error the writer is ``broken``: later messages are counted, not written, and
-``finish`` closes the file without a summary (a reader salvages it up to its last chunk).
+``finish`` closes the file without a summary (a reader salvages it up to its last chunk). A
+file that cannot even take its header is removed (it was made by the writer, exclusively).
 """
 
 import errno
@@ -87,6 +88,7 @@ class LogWriter:
         self.finished = False
         self.added = self.on_disk = 0
         self.broken = None  # the RecorderError that ended writing
+        self.reason = None  # its cause alone ("writing X failed: No space left on device (ENOSPC)")
         try:
             self.writer = Writer(self.file, chunk_size=chunk_size, compression=kind, enable_data_crcs=True)
             self.writer.start(profile="ros2", library=LIBRARY)
@@ -99,9 +101,14 @@ class LogWriter:
                 self.file.close()
             except OSError:  # (the buffered header cannot be written either)
                 pass
+            try:  # (made by this writer, exclusively: an empty or headless file is no log)
+                os.unlink(self.path)
+                gone = "; the file was removed"
+            except OSError:
+                gone = ""
             name = errno.errorcode.get(exc.errno, "") if exc.errno else ""
             raise RecorderError(f"cannot write {self.path}: {exc.strerror or exc}{f' ({name})' if name else ''}; "
-                                "no message was recorded") from None
+                                f"no message was recorded{gone}") from None
         self.add = self.writer.add_message
 
     def channel(self, topic, type_name, qos_profiles, type_hash=""):
@@ -122,11 +129,13 @@ class LogWriter:
 
     def failure(self, exc, doing="writing"):
         """The RecorderError of an OSError (module doc); the writer is broken from now on."""
+        if isinstance(exc, RecorderError):  # (already this writer's failure: not its text inside its text)
+            return self.broken or exc
         name = errno.errorcode.get(exc.errno, "") if exc.errno else ""
+        self.reason = f"{doing} {self.path} failed: {exc.strerror or exc}{f' ({name})' if name else ''}"
         self.broken = RecorderError(
-            f"{doing} {self.path} failed: {exc.strerror or exc}{f' ({name})' if name else ''}; {self.on_disk} of "
-            f"{self.added} messages reached the file (up to its last flush): the log is incomplete, "
-            "pitch-sim analyze salvages it")
+            f"{self.reason}; {self.on_disk} of {self.added} messages reached the file (up to its last flush): the "
+            "log is incomplete, pitch-sim analyze salvages it")
         return self.broken
 
     def write(self, channel_id, log_time, data, publish_time, sequence):

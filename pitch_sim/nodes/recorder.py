@@ -257,11 +257,11 @@ class Recorder(Node):
             size = self.log.finish()
             for stats in self.stats.values():
                 stats.on_disk = stats.written
+        except RecorderError as exc:  # (before OSError, its base: not its text wrapped in another)
+            self._failed(exc)
         except OSError as exc:
             self._failed(self.log.failure(exc, "finishing"))
             self._close_quietly()
-        except RecorderError as exc:
-            self._failed(exc)
         # The context may already be shut down (signal): report on stdout, not rosout.
         for s in self.stats.values():
             account = self.completeness.topics.get(s.topic)
@@ -274,7 +274,10 @@ class Recorder(Node):
             print(f"[recorder] {line}", flush=True)
         total_r = sum(s.received for s in self.stats.values())
         total_w = sum(s.on_disk for s in self.stats.values())
-        if self.log.broken is not None:
+        if self.log.broken is not None:  # (the counts of the summary below, not those when it broke)
+            self.log.broken = RecorderError(f"{self.log.reason or self.log.broken}; {total_w} of the {total_r} "
+                                            "messages received reached the file (up to its last flush): the log "
+                                            "is incomplete, pitch-sim analyze salvages it")
             print(f"[recorder] error: {self.log.broken}", flush=True)
         if not total_r:
             print(f"[recorder] {self.nothing_received()}", flush=True)
