@@ -175,3 +175,17 @@ def test_the_fit_is_checked_against_the_memory_budget_up_front(tmp_path, capsys,
     out, err = capsys.readouterr()
     assert out == "" and err.strip().endswith("the fit of 3,001 samples (6 unknowns) needs about 3.14 MB of memory; "
                                               "the budget is 1 MB (PITCH_SIM_MEMORY_BUDGET=1M)"), err
+
+
+def test_epoch_like_times_are_uniform_and_give_the_same_fit():
+    """1 kHz samples stamped near 2.1e9 s (the float's spacing there is 4.8e-7 s) were refused as
+    non-uniform (issue 17 audit, lesser gaps); they are uniform to that rounding, and Δt is the
+    span over the whole steps, so the fit is that of the same samples stamped from 0."""
+    s = noisy_log(duration=6.0)
+    shifted = Series(2.1e9 + s.t, s.theta, s.q, s.moment, "epoch")
+    assert shifted.dt == pytest.approx(0.001, rel=1e-9) and s.dt == float(np.median(np.diff(s.t)))
+    a, b = identify(s), identify(shifted)
+    for name in ("inertia", "damping", "stiffness", "bias"):
+        assert b.estimates[name] == pytest.approx(a.estimates[name], rel=1e-6), name
+    with pytest.raises(ParameterError, match="whole multiple of the median"):
+        check_series(Series(np.r_[shifted.t[:100], shifted.t[100:] + 3e-4], s.theta, s.q, s.moment, "jitter"))

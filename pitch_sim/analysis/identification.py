@@ -59,8 +59,16 @@ class Series:
 
     @property
     def dt(self):
-        """Median sample step [s]."""
-        return float(np.median(np.diff(self.t)))
+        """The sample step [s]: the median step; for times so far from 0 that their float spacing
+        is not small against it (epoch-like stamps: 4.8e-7 s at 2.1e9 s), the span divided by the
+        whole steps it holds, which the rounding of single steps does not bias."""
+        steps = np.diff(self.t)
+        dt = float(np.median(steps))
+        if dt > 0 and 4.0 * float(np.spacing(np.max(np.abs(self.t)))) / dt > 1e-9:
+            whole = np.rint(steps / dt)
+            if (whole >= 1).all():
+                dt = float((self.t[-1] - self.t[0]) / np.sum(whole))
+        return dt
 
 
 @dataclass
@@ -125,8 +133,11 @@ def check_series(series, t_start=None, t_end=None):
         raise ParameterError("t", f"{shown(t[k + 1])} after {shown(t[k])} at sample {k + 1} of {series.source}",
                              "must increase from sample to sample (time does not go backwards)")
     dt = float(np.median(steps))
+    # Times far from 0 (epoch-like stamps, 2.1e9 s) are rounded to the float's spacing there: a
+    # step may differ from Δt by a few of those (Series.dt is then the span over its whole steps).
+    rounding = 4.0 * float(np.spacing(np.max(np.abs(t)))) / dt if dt > 0 else 0.0
     ratio = steps / dt if dt > 0 else steps
-    off_grid = np.abs(ratio - np.rint(ratio)) > UNIFORM_RTOL * np.maximum(1.0, ratio) + 1e-9
+    off_grid = np.abs(ratio - np.rint(ratio)) > UNIFORM_RTOL * np.maximum(1.0, ratio) + 1e-9 + rounding
     if dt <= 0 or (np.rint(ratio) < 1).any() or off_grid.any():
         worst = int(np.argmax(off_grid | (np.rint(ratio) < 1)))
         raise ParameterError("t", f"step {shown(steps[worst])} at sample {worst} of {series.source}",
