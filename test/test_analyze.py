@@ -299,3 +299,8 @@ def test_t_step_near_the_end_or_not_finite_is_named(tmp_path):
         done = analyze(tmp_path / "pd.mcap", "--t-step", bad, "--no-plots", "--out", tmp_path / "bad")
         assert done.returncode == 2 and done.stderr.splitlines() == [
             f"pitch-sim analyze: error: t_step={bad} is invalid: must be finite"], done.stderr
+    for bad in ("-5", "1e308"):  # (a step the user gives outside the data: issue 17 audit, lesser gaps)
+        done = analyze(tmp_path / "pd.mcap", "--t-step", bad, "--no-plots", "--out", tmp_path / "bad")
+        assert done.returncode == 2 and done.stderr.splitlines() == [
+            f"pitch-sim analyze: error: --t-step={float(bad)!r} is invalid: must lie within the data of pd, "
+            "[0, 6] s"], done.stderr

@@ -86,6 +86,10 @@ def main(args):
     else:
         runs = [run for p, ns, name in chosen for run in recorded_run.load_runs(
             p, scenario=scenario, t_step=args.t_step, namespace=ns, name=name)]
+    for run in runs:  # a step the user gives must be one of the data (a run's own may not be: not_applicable)
+        if args.t_step is not None and not run.t[0] <= args.t_step <= run.t[-1]:
+            raise ParameterError("--t-step", args.t_step, f"must lie within the data of {run.name}, "
+                                 f"[{run.t[0]:g}, {run.t[-1]:g}] s")
     labels = []
     for run in runs:
         label = run.name
