@@ -495,7 +495,7 @@ def test_sweep_members_with_different_models_in_one_chunk_equal_single_runs():
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--noise-seed", "normal:-5:1"], "--noise-seed='normal:-5:1' is invalid: needs its MEAN in [0, 9.0072e+15]"),
+    (["--noise-seed", "normal:-5:1"], "--noise-seed='normal:-5:1' is invalid: needs its MEAN in [0, 9007199254740992]"),
     (["--actuator-delay-steps", "uniform:-2:3"], "needs its LOW and HIGH in [0, 100000] (draws are rounded"),
     (["--seed", "0:9:10"], "--seed='0:9:10' is invalid: must be a whole number in [0, 2^53]"),
     (["--actuator-delay-steps", "0:3:5"], "is invalid: must be whole numbers (first: 0.75)"),

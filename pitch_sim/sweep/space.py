@@ -101,7 +101,7 @@ def parse_axis(name, text):
                 inside = (a,) if kind == "normal" else (a, b)
                 if not all(p.low <= v <= p.high for v in inside):
                     raise ParameterError(flag, text, f"needs its {'MEAN' if kind == 'normal' else 'LOW and HIGH'} in "
-                                         f"[{p.low:g}, {p.high:g}] (draws are rounded to whole values and clipped "
+                                         f"{p.range_text()} (draws are rounded to whole values and clipped "
                                          "to that range)")
             return Axis(name, distribution=kind, a=a, b=b)
         if len(parts) == 3:
