@@ -1,84 +1,100 @@
-"""Fuzz campaign over every input kind but the log's bytes (bench/fuzz.py has those): command-line
-flags of ``simulate`` (the flight-like models' included), ``sweep``'s grammar (axes, samples,
-seeds, specs), scenario YAML (mutated shipped files), identify's CSV and output paths. Each case
-is a ``pitch-sim`` command run in a worker process under a 2 GiB RLIMIT_AS; it must exit 0, or
-exit 2 with one line (argparse: its usage line plus one error line). A traceback, another exit
-code, more lines or no answer within --timeout s is a failure and is listed.
+"""Fuzz campaign over every input kind with an oracle per kind (test/input_fuzzing.py): command-line
+flags of simulate, run, analyze, identify, sweep, study and layouts, the sweep grammar (axes and
+--spec), the replay node's parameters, scenario YAML, CSV for identify, MCAP content and the output
+paths of every writer. Each case is generated from the seed and its number (so the campaign can be
+split and repeated), run in one of ``--jobs`` worker processes under a 2 GiB RLIMIT_AS (a few real
+``pitch-sim run`` and replay node processes on ROS domains 56–59), and judged: refused (exit 2, one
+line), accepted or noted (exit 0, the answer the oracle expects, or a note where one is required),
+or a failure — a traceback, a hang (no answer in --timeout s), a silent wrong result (exit 0 with
+an answer that is not the true one and no note) or another broken promise.
 
-    .venv/bin/python bench/fuzz_inputs.py [--cases 5000] [--seed 1] [--timeout 60] [--out FILE]
+    .venv/bin/python bench/fuzz_inputs.py [--cases 6000] [--seed 1] [--jobs 2] [--timeout 90]
+                                          [--kinds K1,K2] [--real 14] [--out FILE]
+
+Needs root for the read-only and full tmpfs mounts under the work folder (unmounted at the end);
+without it those targets are left out. Failing cases' inputs are kept in the work folder.
 """
 
 import argparse
 import json
+import os
 import random
 import resource
 import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
-from collections import Counter
+from collections import Counter, defaultdict
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "test"))
 MEMORY_LIMIT = 2 << 30
-HOSTILE = ["0", "-0", "-1", "1e-9", "1e-300", "1e308", "-1e308", "nan", "inf", "-inf", "abc", "", " ", "1,2",
-           "0x10", "1_000", "010", "1:30", "true", "2.5", "3", "100", "1e6", "9" * 30, "-", "e", "1e", "--", "☃"]
-SIMULATE_FLAGS = None  # filled from pitch_sim.commands.simulate.OVERRIDES
-SWEEP_FLAGS = ["--kp", "--kd", "--ki", "--inertia", "--damping", "--stiffness", "--dt", "--theta-ref",
-               "--moment-limit", "--input-magnitude", "--theta0", "--q0", "--samples", "--seed", "--spec"]
-FORMS = ["0:1:3", "1:2:1", "1:2:0", "2:1:4", "0:20:5", "1,2,3", "1,,2", ",", "normal:1:0.1", "normal:1:-1",
-         "uniform:0:1", "uniform:2:1", "lognormal:1:1", "normal:1", "normal:nan:1", "0:1:1e9", "0:1:2.5"]
-SPECS = ["overshoot<=5", "settling<=2", "overshoot<=5,settling<=2", "a<=1", ",", "overshoot<", "<=5",
-         "overshoot<=nan", "overshoot>=0", "iae<=1e308", "overshoot<=5,overshoot<=4", "rise<=-1"]
-YAML_TOKENS = ["1.0", "-1.0", "0", "nan", ".nan", ".inf", "-.inf", '"0.001"', "'x'", "010", "1:30", "1_000",
-               "true", "null", "~", "[]", "{}", "[1, 2]", "!!python/object:os.system", "&a 1", "*a", "1e400",
-               "0x1F", "step", "chirp", "-5", "1e-12", "2", "|\n  x", "? x"]
+#: A worker is replaced after this many cases (what one case leaves in the process stays bounded).
+RECYCLE = 150
+
+#: Share of the cases per kind (the counts are stated in the report).
+WEIGHTS = {"simulate flags": 14, "run flags": 8, "analyze flags": 7, "identify flags": 7, "sweep flags": 4,
+           "sweep grammar": 8, "study flags": 3, "layouts flags": 4, "replay parameters": 7, "scenario YAML": 12,
+           "identify CSV": 11, "MCAP content": 9, "output paths": 10}
 
 
-def worker(limit):
-    """Run each JSON argv line of stdin as ``pitch-sim`` in this process; answer one JSON line."""
-    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-    sys.path.insert(0, str(ROOT / "test"))
-    from fuzz_worker import run_cli
-    from pitch_sim.cli import main as cli
-
-    def main(argv):
-        try:
-            return cli(argv)
-        except SystemExit as exc:  # argparse's refusal
-            return exc.code
+def worker(limit, cwd):
+    """Answer each JSON request line of stdin with one JSON line (input_fuzzing.execute)."""
+    os.chdir(cwd)
+    import scipy.optimize  # noqa: F401 - imported before the limit, as the CLI's first run would
+    import input_fuzzing
+    input_fuzzing.run_cli(["layouts", "--out", os.path.join(cwd, "warm")])  # (imports before the limit)
+    resource.setrlimit(resource.RLIMIT_AS, (limit, resource.getrlimit(resource.RLIMIT_AS)[1]))
+    print(json.dumps({"ready": True}), flush=True)
     for line in sys.stdin:
-        argv = json.loads(line)
+        request = json.loads(line)
         start = time.perf_counter()
-        answer = run_cli(main, argv)
-        print(json.dumps({"answer": answer, "seconds": time.perf_counter() - start}), flush=True)
+        answer = input_fuzzing.execute(request)
+        answer["seconds"] = time.perf_counter() - start
+        print(json.dumps(answer, default=str), flush=True)
 
 
 class Worker:
-    def __init__(self, timeout):
-        self.timeout, self.proc = timeout, None
+    def __init__(self, timeout, cwd):
+        self.timeout, self.cwd, self.proc = timeout, cwd, None
 
-    def ask(self, argv):
-        """(code, stdout, stderr, seconds), or None on a hang (the worker is restarted)."""
+    def start(self):
+        env = {**os.environ, "PITCH_SIM_MEMORY_BUDGET": "1G", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+               "MALLOC_ARENA_MAX": "2", "PYTHONPATH": str(ROOT)}
+        self.asked = 0
+        self.proc = subprocess.Popen([sys.executable, __file__, "--worker", str(MEMORY_LIMIT), "--cwd", self.cwd],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                     text=True, env=env)
+        self._read(300)
+
+    def _read(self, timeout):
         import selectors
-        if self.proc is None:
-            self.proc = subprocess.Popen([sys.executable, __file__, "--worker", str(MEMORY_LIMIT)], stdin=subprocess.PIPE,
-                                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
-        self.proc.stdin.write(json.dumps([str(a) for a in argv]) + "\n")
-        self.proc.stdin.flush()
         sel = selectors.DefaultSelector()
         sel.register(self.proc.stdout, selectors.EVENT_READ)
-        if not sel.select(self.timeout):
+        if not sel.select(timeout):
             self.stop()
             return None
         line = self.proc.stdout.readline()
         if not line:
             self.stop()
-            return ["died", "", "the worker process died (killed by the memory limit?)"], 0.0
-        data = json.loads(line)
-        return data["answer"], data["seconds"]
+            return {"code": "died", "out": "", "err": "the worker process died (killed by the memory limit?)"}
+        return json.loads(line)
+
+    def ask(self, request, fresh=False):
+        if self.proc is not None and (fresh or self.asked >= RECYCLE):
+            self.stop()
+        if self.proc is None:
+            self.start()
+        self.asked += 1
+        self.proc.stdin.write(json.dumps(request, default=str) + "\n")
+        self.proc.stdin.flush()
+        return self._read(self.timeout)
 
     def stop(self):
         if self.proc is not None:
@@ -87,206 +103,236 @@ class Worker:
             self.proc = None
 
 
-def simulate_case(rng, box):
-    argv = ["simulate", rng.choice(["pd", "pd_noisy", "validation", "step_c0.5"]), "--no-plots", "--out", box / "o",
-            "--duration", rng.choice(["0.5", "1", "0.25", "nan", "-1", "0", "1e6", "abc"])]
-    for flag in rng.sample(SIMULATE_FLAGS, rng.randint(1, 4)):
-        if flag == "--duration":
-            continue
-        value = (rng.choice(HOSTILE) if rng.random() < 0.4 else
-                 rng.choice([f"{rng.uniform(0, 5):.3g}", str(rng.randint(0, 40)), f"{rng.uniform(-5, 5):.3g}"]))
-        if flag == "--dt" and value in ("1e-9", "1e-300"):
-            value = "1e-5"  # valid and legal but a 50,000-step-per-second CSV: cost, not a finding
-        argv += [flag, value]
-    return argv
+#: Failures already listed in /tmp/a17.md (the audit of issue 17): (number, test on kind and text).
+KNOWN = [
+    ("a17 #1 (figures of a response that ends before the step)", lambda k, t: "plots.py" in t and "NoneType" in t),
+    ("a17 #2 (writers replace device nodes, FIFOs, symlinks)", lambda k, t: "replaced or changed" in t
+     or ("through' a device node" in t)),
+    ("a17 #3 (swapped schema names)", lambda k, t: "schema_names_swapped" in k or "cdr_layouts" in t),
+    ("a17 #4 (identify on a small Δt)", lambda k, t: ("Δt=1e-0" in k or "Δt=1e-" in k and any(
+        f"Δt={d}" in k for d in ("1e-06", "1e-07", "1e-09"))) or "stamps_nanoseconds" in k or "smoothed_derivative" in t),
+    ("a17 #5 (analyze --scenario of another loop trusted)", lambda k, t: "not flown with" in t and any(
+        f"--scenario {s}" in k for s in ("step_c0.5", "validation", "pd_noisy"))),
+    ("a17 #7 (gust filter)", lambda k, t: "--air-" in k and ("infs or NaNs" in t or "LinAlgWarning" in t
+                                                             or "RuntimeWarning" in t)),
+    ("a17 #8 (real-time factor)", lambda k, t: "stall limit" in t or "real_time_factor" in t),
+    ("a17 #9 (duplicate joint names)", lambda k, t: "duplicate_pitch" in k),
+    ("a17 #10 (!!str)", lambda k, t: "!!str" in k or "!!str" in t),
+    ("a17 lesser: analyze --t-step accepts nan, inf, out of the data", lambda k, t: "--t-step" in k and (
+        "outside the data" in t or "must be refused" in t or "non-finite" in t)),
+    ("a17 lesser: /pitch/moment values never checked", lambda k, t: "bad_moments" in k),
+    ("a17 lesser: --seed beyond 2^53 accepted", lambda k, t: "--seed" in k and ("9007199254740993" in k or "range" in t)),
+    ("a17 lesser: layouts --namespace '!!' accepted", lambda k, t: k.startswith("--namespace") and "no ROS name" in t),
+    ("a17 lesser: sweep --spec 1e400", lambda k, t: "1e400" in k and "--spec" in k),
+]
 
 
-def sweep_case(rng, box):
-    argv = ["sweep", rng.choice(["pd", "step_c0.5", "pd_noisy"]), "--duration", "3", "--no-plots", "--out",
-            box / "o", "--scheduler", "sync"]
-    for flag in rng.sample(SWEEP_FLAGS, rng.randint(1, 3)):
-        hostile = rng.random() < 0.3
-        pool = (SPECS if flag == "--spec" else HOSTILE if hostile else ["3", "1", "17"]
-                if flag in ("--samples", "--seed") else HOSTILE if hostile else FORMS)
-        value = rng.choice(pool)
-        if flag == "--samples" and value in ("1e6", "9" * 30, "100"):
-            value = rng.choice(["5", "1e12", "0"])
-        argv += [flag, value]
-    return argv
+def known(how, text):
+    for label, test in KNOWN:
+        try:
+            if test(how, text):
+                return label
+        except Exception:  # noqa: BLE001
+            pass
+    return None
 
 
-def yaml_case(rng, box):
-    lines = (ROOT / "config" / rng.choice(["pd.yaml", "pd_noisy.yaml", "step_c0.5.yaml"])).read_text().splitlines()
-    for _ in range(rng.randint(1, 3)):
-        i = rng.randrange(len(lines))
-        action = rng.choice(["value", "value", "duplicate", "delete", "indent", "bytes", "key"])
-        if action == "value" and ":" in lines[i]:
-            head = lines[i].split(":", 1)[0]
-            lines[i] = f"{head}: {rng.choice(YAML_TOKENS)}"
-        elif action == "duplicate":
-            lines.insert(i, lines[i])
-        elif action == "delete":
-            del lines[i]
-        elif action == "indent":
-            lines[i] = " " * rng.randint(0, 7) + lines[i].lstrip()
-        elif action == "bytes":
-            lines[i] = lines[i][:rng.randint(0, len(lines[i]))] + "".join(chr(rng.randint(0, 0x2FF)) for _ in range(3))
-        else:
-            lines.insert(i, f"    {rng.choice(['sensor.q_noise', 'seed', 'dnamping', 'ros__parameters', 'input'])}: "
-                            f"{rng.choice(YAML_TOKENS)}")
-    path = box / "scenario.yaml"
-    path.write_text("\n".join(lines) + "\n", errors="surrogateescape")
-    return ["simulate", path, "--no-plots", "--duration", "0.5", "--out", box / "o"]
+def safe_judge(fz, case, answer):
+    try:
+        return fz.judge(case, answer)
+    except Exception:  # noqa: BLE001 - an oracle that fails on an answer is listed, not hidden
+        import traceback
+        return "oracle error", traceback.format_exc()[-1500:]
 
 
-def plant_series(rng):
-    """Rows t,θ,q,u of a real response: random I, c, k under a random square-wave moment."""
-    from pitch_sim.core.integrator import Stepper
-    from pitch_sim.core.model import PitchPlant
-    step = Stepper(PitchPlant(rng.uniform(0.2, 5), rng.uniform(0, 3), rng.uniform(0.5, 10)), 0.01).step
-    theta, q, rows = 0.0, 0.0, []
-    for k in range(rng.choice([50, 300, 1000])):
-        u = rng.choice([-1.0, 1.0]) if k % 50 == 0 or not rows else rows[-1][3]
-        rows.append((k * 0.01, theta, q, u))
-        theta, q = step(theta, q, u)
-    return "t,theta,q,moment\n" + "\n".join(",".join(repr(v) for v in r) for r in rows) + "\n"
-
-
-def csv_case(rng, box):
-    if rng.random() < 0.3:
-        path = box / "series.csv"
-        path.write_text(plant_series(rng))
-        return ["identify", path]
-    header = rng.choice(["t,theta,q,moment", "t,theta,q,moment,theta_ref", "t,theta,q", "theta,t,q,moment",
-                         "t,theta,q,moment,t", ""])
-    rows = []
-    t = 0.0
-    clean = rng.random() < 0.5  # a well-formed series with random numbers, else damaged cells and times
-    width = max(len(header.split(",")) - 1, 1) if header else 3
-    for _ in range(rng.choice([0, 1, 2, 5, 50, 300, 300])):
-        t += 0.01 if clean else rng.choice([0.01, 0.01, 0.01, 0.0, -0.01, 1e-12])
-        cells = [f"{rng.gauss(0, 1):.6g}" if clean else rng.choice([f"{rng.gauss(0, 1):.6g}", f"{rng.gauss(0, 1):.6g}",
-                                                                   "nan", "1e308", "", "x", "-0"])
-                 for _ in range(width if clean else rng.choice([width, width, width - 1, width + 1]))]
-        rows.append(",".join([f"{t:.6g}"] + cells))
-    path = box / "series.csv"
-    path.write_text(header + "\n" + "\n".join(rows) + "\n")
-    return ["identify", path, "--no-bias"] if rng.random() < 0.3 else ["identify", path]
-
-
-def output_case(rng, box):
-    (box / "file").write_text("x")
-    (box / "folder").mkdir(exist_ok=True)
-    link = box / "link"
-    if not link.exists():
-        link.symlink_to(box / "file")
-    target = rng.choice([box / "file", box / "folder", box / "file" / "under", box / "new" / "deep" / "er", link,
-                         box / ("a" * 300), box / "..", box / "x.csv", Path("/proc/1/nope"), Path("/dev/null"),
-                         Path("/nonexistent/x"), box / "ünï"])
-    if rng.random() < 0.5:
-        return ["simulate", "validation", "--duration", "0.1", "--no-plots", "--out", target]
-    csv = box / "ok.csv"
-    csv.write_text("t,theta,q,moment\n" + "\n".join(f"{k * 0.01},{0.1 * k % 1},{(k % 7) - 3},{(k % 5) - 2}"
-                                                    for k in range(200)) + "\n")
-    return ["identify", csv, rng.choice(["--json", "--plot"]), target]
-
-
-KINDS = {"simulate flags": simulate_case, "sweep grammar": sweep_case, "scenario YAML": yaml_case,
-         "identify CSV": csv_case, "output paths": output_case}
-WEIGHTS = {"simulate flags": 3, "sweep grammar": 1, "scenario YAML": 3, "identify CSV": 2, "output paths": 1}
-
-
-def judge(answer):
-    code, _, err = answer
-    lines = [line for line in err.strip().splitlines() if line]
-    if code == 0:
-        return "accepted"
-    if code == 2 and "Traceback" not in err and (len(lines) == 1 or (lines[0].startswith("usage:") and
-                                                                      lines[-1].count("error:") == 1)):
-        return "refused"
-    return "failure"
+def plan_cases(total, kinds, seed, real):
+    """[(n, kind, real)]: the counts by WEIGHTS (each kind at least 1), then ``real`` process cases."""
+    weights = {k: WEIGHTS[k] for k in kinds}
+    scale = total / sum(weights.values())
+    counts = {k: max(1, round(w * scale)) for k, w in weights.items()}
+    cases = [(k, False) for k in kinds for _ in range(counts[k])]
+    random.Random(seed).shuffle(cases)
+    if real:
+        runs = [("run flags", True)] * (real // 2) + [("replay parameters", True)] * (real - real // 2)
+        cases += runs
+    return [(n, k, r) for n, (k, r) in enumerate(cases)]
 
 
 def main():
-    global SIMULATE_FLAGS
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", type=int, default=5000)
+    parser.add_argument("--cases", type=int, default=6000)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--timeout", type=float, default=60.0)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--timeout", type=float, default=90.0)
+    parser.add_argument("--kinds", default="")
+    parser.add_argument("--real", type=int, default=14, help="real run/replay node processes (domains 56-59)")
     parser.add_argument("--out", default=None)
+    parser.add_argument("--work", default=None, help="work folder (default: a new one under /tmp)")
     parser.add_argument("--worker", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--cwd", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
-        return worker(args.worker)
-    from pitch_sim.commands.simulate import OVERRIDES
-    SIMULATE_FLAGS = ["--" + f.replace("_", "-") for f in OVERRIDES]
-    rng = random.Random(args.seed)
-    names = list(KINDS)
-    weights = [WEIGHTS[n] for n in names]
-    counts, failures, slowest = Counter(), [], (0.0, None)
-    w = Worker(args.timeout)
+        return worker(args.worker, args.cwd)
+    import input_fuzzing as fz
+
+    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()] or list(WEIGHTS)
+    work = Path(args.work or tempfile.mkdtemp(prefix="fz17_", dir="/tmp"))
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "cwd").mkdir(exist_ok=True)
+    refs = fz.References(work / "refs")
+    mounts = None
+    if os.geteuid() == 0:
+        try:
+            mounts = fz.Mounts(work / "mounts", n=args.jobs + 1)
+        except (subprocess.CalledProcessError, OSError) as exc:
+            print(f"no tmpfs mounts ({exc}): read-only and full-disk targets left out", flush=True)
+    refs.mounts = mounts
+    for name in fz.SCENARIOS:
+        refs.simulate(name)
+    refs.analyzed()
+    cases = plan_cases(args.cases, kinds, args.seed, args.real if "run flags" in kinds else 0)
+    counts, failures = Counter(), []
+    by_kind = defaultdict(Counter)
+    workers = [Worker(args.timeout, str(work / "cwd")) for _ in range(args.jobs)]
+    free = list(workers)
+    lock = threading.Lock()
+    slowest = [0.0, ""]
+    domains = iter([56, 57, 58, 59] * 100)
+    done = [0]
     start = time.perf_counter()
-    for n in range(args.cases):
-        kind = rng.choices(names, weights)[0]
-        box = Path(tempfile.mkdtemp(prefix="fz_"))
-        argv = KINDS[kind](rng, box)
-        got = w.ask(argv)
-        if got is None:
-            verdict, text = "hang", f"no answer within {args.timeout:g} s"
-        else:
-            answer, seconds = got
-            verdict = judge(answer)
-            text = answer[2][-1500:]
+
+    def one(item):
+        n, kind, real = item
+        rng = random.Random(f"{args.seed}-{n}")
+        box = work / "boxes" / str(n)
+        box.mkdir(parents=True, exist_ok=True)
+        try:
+            if real:
+                with lock:
+                    domain = next(domains)
+                case = (fz.gen_run_real(rng, box, refs, domain) if kind == "run flags"
+                        else fz.gen_replay_params(rng, box, refs, real=True, domain=domain))
+            else:
+                case = fz.KINDS[kind](rng, box, refs)
+        except Exception:  # noqa: BLE001 - a generator failure is the campaign's own bug
+            import traceback
+            return n, kind, "generator error", traceback.format_exc()[-1500:], "", [], 0.0, ""
+        with lock:
+            w = free.pop()
+        t0 = time.perf_counter()
+        try:
+            release = fz.prepare(case, refs, f"{args.seed}-{n}")
+            try:
+                if case.real:
+                    answer = fz.run_process({**case.request, "cwd": str(box)}, f"{args.seed}-{n}")
+                else:
+                    answer = w.ask(case.request)
+                    first = safe_judge(fz, case, answer)[0]
+                    if first not in ("refused", "accepted", "noted"):
+                        # once more in a fresh worker: the verdict is a fresh process's, as a user's would be
+                        release()
+                        shutil.rmtree(box, ignore_errors=True)  # the same inputs again: generated anew
+                        box.mkdir(parents=True)
+                        case = fz.KINDS[kind](random.Random(f"{args.seed}-{n}"), box, refs)
+                        release = fz.prepare(case, refs, f"{args.seed}-{n}")
+                        answer = w.ask(case.request, fresh=True)
+                        second = safe_judge(fz, case, answer)[0]
+                        with lock:
+                            retried.append((n, kind, first, second))
+            finally:
+                release()
+        finally:
+            with lock:
+                free.append(w)
+        seconds = time.perf_counter() - t0
+        verdict, detail = safe_judge(fz, case, answer)
+        if verdict in ("refused", "accepted", "noted"):
+            shutil.rmtree(box, ignore_errors=True)
+        return n, kind + (" (real processes)" if real else ""), verdict, detail, case.how, case.argv(), seconds, case.rule
+
+    rules, retried = {}, []
+    with ThreadPoolExecutor(args.jobs) as pool:
+        for n, kind, verdict, detail, how, argv, seconds, rule in pool.map(one, cases):
+            counts[verdict] += 1
+            by_kind[kind][verdict] += 1
+            rules.setdefault(kind, rule)
             if seconds > slowest[0]:
-                slowest = (seconds, [str(a) for a in argv])
-        if verdict in ("failure", "hang"):
-            failures.append((n, kind, [str(a) for a in argv], text))
-        counts[(kind, verdict)] += 1
-        shutil.rmtree(box, ignore_errors=True)
-        if (n + 1) % 250 == 0:
-            print(f"{n + 1} cases, {len(failures)} failures", flush=True)
-    w.stop()
+                slowest[:] = [seconds, " ".join(argv)[:300]]
+            if verdict not in ("refused", "accepted", "noted"):
+                failures.append((n, kind, verdict, detail, how, argv))
+            done[0] += 1
+            if done[0] % 250 == 0:
+                print(f"{done[0]} cases, {len(failures)} failures ({time.perf_counter() - start:.0f} s)", flush=True)
+    for w in workers:
+        w.stop()
+    if mounts is not None:
+        mounts.close()
     elapsed = time.perf_counter() - start
-    lines = ["# Fuzz campaign: flags, sweep grammar, scenario YAML, CSV and output paths", "",
-             __doc__.split("\n\n")[0].replace("\n", " "), "",
-             f"    .venv/bin/python bench/fuzz_inputs.py --cases {args.cases} --seed {args.seed}", "",
-             "| input kind | cases | accepted (exit 0) | refused (exit 2, one line) | traceback or other failure | hang |",
-             "| --- | --- | --- | --- | --- | --- |"]
-    for kind in names:
-        row = [counts[(kind, v)] for v in ("accepted", "refused", "failure", "hang")]
-        lines.append(f"| {kind} | {sum(row)} | " + " | ".join(map(str, row)) + " |")
-    total = [sum(counts[(k, v)] for k in names) for v in ("accepted", "refused", "failure", "hang")]
-    lines.append(f"| all | {sum(total)} | " + " | ".join(map(str, total)) + " |")
-    lines += ["", f"{args.cases} cases in {elapsed:.0f} s; slowest case {slowest[0]:.1f} s: "
-                  f"`pitch-sim {' '.join(slowest[1] or [])}`", "",
-              "How each kind is generated (a seeded random.Random): " + "; ".join(
-                  f"**{k}**: {(KINDS[k].__doc__ or '').strip() or GENERATED[k]}" for k in names)]
-    for n, kind, argv, text in failures[:25]:
-        lines += ["", f"failure in case {n} ({kind}): `pitch-sim {' '.join(argv)}`", "",
-                  "    " + text.replace("\n", "\n    ")]
-    report = "\n".join(lines)
+    (work / "failures.json").write_text(json.dumps(failures, indent=1, default=str))
+    report = write_report(args, cases, by_kind, failures, elapsed, slowest, work, kinds, mounts is not None, rules)
+    changed = [r for r in retried if r[2] != r[3]]
+    report += (f"\n\nEvery failing case was run once more in a fresh worker process and is counted by that run: "
+               f"{len(retried)} retried, {len(changed)} of them judged otherwise the second time"
+               + (" (" + ", ".join(f"case {n} {k}: {a} → {b}" for n, k, a, b in changed[:12]) + ")" if changed else "")
+               + ": what a long-lived worker's state did, not the input." if retried else "")
     print(report)
     if args.out:
         Path(args.out).write_text(report + "\n")
     return 1 if failures else 0
 
 
-GENERATED = {
-    "simulate flags": "a shipped scenario (pd, pd_noisy, validation, step_c0.5), a duration from a small hostile "
-                      "pool, then 1–4 of every override flag (the flight models' too) with values from a pool of "
-                      "hostile tokens (nan, ±inf, 1e308, 010, 1:30, 1_000, empty, text, 30 nines, …) or random "
-                      "numbers",
-    "sweep grammar": "1–3 of the sweep flags with grids, lists, distributions, malformed forms, hostile numbers, "
-                     "specs (valid, malformed, duplicated), samples up to 1e12",
-    "scenario YAML": "a shipped file with 1–3 edits: a value replaced by a hostile YAML token (tags, anchors, "
-                     "aliases, quoted numbers, YAML 1.1 numbers, 1e400, block scalars), a line duplicated, "
-                     "deleted, re-indented, cut with random characters, or a key inserted (typos, flight "
-                     "parameters)",
-    "identify CSV": "30 %: the response of a random plant (I, c, k) to a random square-wave moment; else headers right, missing, reordered or doubled; 0–300 rows of random numbers, nan, 1e308, "
-                    "empty and text cells, times that repeat, go back or are 1e-12 apart, rows of 2–4 cells",
-    "output paths": "--out of simulate and --json/--plot of identify at an existing file, a folder, a path under "
-                    "a file, a symlink, a 300-character name, .., /proc, /dev/null, a missing root, non-ASCII",
-}
+COLUMNS = ("refused", "accepted", "noted", "traceback", "hang", "silent wrong", "other failure")
+
+
+def signature(kind, verdict, detail):
+    import re
+    lines = detail.strip().splitlines() or [""]
+    first = lines[0]
+    if verdict == "traceback":
+        errors = [line for line in lines if re.match(r"^[\w.]*(Error|Exception|Interrupt|Warning)\b", line)]
+        first = (lines[0].split(")")[0] + ") " if lines[0].startswith("(") else "") + (errors[-1] if errors else lines[-1])
+    first = re.sub(r"/tmp/\S+", "PATH", first)
+    first = re.sub(r"[-+]?\d[\d.e+-]*", "N", first)
+    return kind, verdict, first[:160]
+
+
+def write_report(args, cases, by_kind, failures, elapsed, slowest, work, kinds, mounted, rules):
+    import input_fuzzing as fz
+    lines = ["# Fuzz campaign: every input kind, each with an oracle", "",
+             __doc__.split("\n\n")[0].replace("\n", " "), "",
+             f"    .venv/bin/python bench/fuzz_inputs.py --cases {args.cases} --seed {args.seed} --jobs {args.jobs} "
+             f"--timeout {args.timeout:g}" + (f" --kinds '{args.kinds}'" if args.kinds else "") + f" --real {args.real}", "",
+             "| input kind | cases | " + " | ".join(COLUMNS) + " |", "| --- | --- | " + " | ".join("---" for _ in COLUMNS) + " |"]
+    total = Counter()
+    extra = [k for k in by_kind if k not in kinds]
+    for kind in list(kinds) + sorted(extra):
+        row = by_kind.get(kind, Counter())
+        n = sum(row.values())
+        if not n:
+            continue
+        total.update(row)
+        lines.append(f"| {kind} | {n} | " + " | ".join(str(row[c]) for c in COLUMNS)
+                     + (f" (+{row['generator error'] + row['oracle error']} harness errors)" if row['generator error'] + row['oracle error'] else "") + " |")
+    lines.append(f"| **all** | **{sum(total.values())}** | " + " | ".join(f"**{total[c]}**" for c in COLUMNS) + " |")
+    lines += ["", f"{len(cases)} cases in {elapsed:.0f} s with {args.jobs} workers; slowest {slowest[0]:.1f} s: "
+                  f"`{slowest[1]}`; read-only and full tmpfs targets: {'yes' if mounted else 'no (not root)'}", ""]
+    groups = defaultdict(list)
+    for f in failures:
+        groups[signature(f[1], f[2], f[3])].append(f)
+    if groups:
+        lines += ["## Failures, grouped (one reproducer each; inputs kept in " + str(work / "boxes") + "/N)", "",
+                  "| kind | verdict | cases | known? | what | reproducer (case N) |", "| --- | --- | --- | --- | --- | --- |"]
+        for (kind, verdict, first), items in sorted(groups.items(), key=lambda kv: (-len(kv[1]), kv[0])):
+            n, _, _, detail, how, argv = min(items, key=lambda f: len(" ".join(f[5])))
+            label = known(how, detail) or "**new**"
+            cell = first.replace("|", "\\|")
+            lines.append(f"| {kind} | {verdict} | {len(items)} | {label} | {cell} | case {n}: `{' '.join(argv)[:260]}` ({how[:160]}) |".replace("\n", " "))
+    lines += ["", "## How each kind is generated, and its oracle", ""]
+    for kind in kinds:
+        gen = fz.KINDS[kind]
+        lines.append(f"* **{kind}** ({gen.__name__}): " + " ".join((gen.__doc__ or "").split())
+                     + (f" *Oracle:* {rules[kind]}." if kind in rules else ""))
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
