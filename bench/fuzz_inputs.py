@@ -250,12 +250,14 @@ def main():
             shutil.rmtree(box, ignore_errors=True)
         return n, kind + (" (real processes)" if real else ""), verdict, detail, case.how, case.argv(), seconds, case.rule
 
-    rules, retried = {}, []
+    rules, retried, figures = {}, [], Counter()
     with ThreadPoolExecutor(args.jobs) as pool:
         for n, kind, verdict, detail, how, argv, seconds, rule in pool.map(one, cases):
             counts[verdict] += 1
             by_kind[kind][verdict] += 1
             rules.setdefault(kind, rule)
+            if ("(figures)" in how and kind != "run flags") or how.startswith("real run: figures"):
+                figures[kind] += 1
             if seconds > slowest[0]:
                 slowest[:] = [seconds, " ".join(argv)[:300]]
             if verdict not in ("refused", "accepted", "noted"):
@@ -270,6 +272,8 @@ def main():
     elapsed = time.perf_counter() - start
     (work / "failures.json").write_text(json.dumps(failures, indent=1, default=str))
     report = write_report(args, cases, by_kind, failures, elapsed, slowest, work, kinds, mounts is not None, rules)
+    report += ("\n\nFigures on (PNG/SVG written and checked whole) in " + str(sum(figures.values())) + " cases: "
+               + ", ".join(f"{k} {v}" for k, v in sorted(figures.items())) + ".")
     changed = [r for r in retried if r[2] != r[3]]
     report += (f"\n\nEvery failing case was run once more in a fresh worker process and is counted by that run: "
                f"{len(retried)} retried, {len(changed)} of them judged otherwise the second time"
@@ -291,6 +295,12 @@ def signature(kind, verdict, detail):
     if verdict == "traceback":
         errors = [line for line in lines if re.match(r"^[\w.]*(Error|Exception|Interrupt|Warning)\b", line)]
         first = (lines[0].split(")")[0] + ") " if lines[0].startswith("(") else "") + (errors[-1] if errors else lines[-1])
+    if first.startswith("exit 2 without one error line"):
+        m = re.search(r"pitch-sim \w+: error: (\S+?)=", detail)
+        first = ("exit 2 with more than one line on stderr (progress or warnings before the error"
+                 + (f" about {m.group(1)}" if m else "") + ")")
+    first = re.sub(r"\[[^\]]*\]", "[…]", first)
+    first = re.sub(r"'[^']*'", "'X'", first)
     first = re.sub(r"/tmp/\S+", "PATH", first)
     first = re.sub(r"[-+]?\d[\d.e+-]*", "N", first)
     return kind, verdict, first[:160]
@@ -327,11 +337,22 @@ def write_report(args, cases, by_kind, failures, elapsed, slowest, work, kinds, 
             label = known(how, detail) or "**new**"
             cell = first.replace("|", "\\|")
             lines.append(f"| {kind} | {verdict} | {len(items)} | {label} | {cell} | case {n}: `{' '.join(argv)[:260]}` ({how[:160]}) |".replace("\n", " "))
-    lines += ["", "## How each kind is generated, and its oracle", ""]
+    lines += ["", "## How each kind is generated, and its oracle", "",
+              "Common to every case (input_fuzzing.basic): exit 0, or exit 2 with one line (argparse: its usage "
+              "line and one error line); no traceback, no other exit code, no warning on stderr at exit 0, no "
+              "process left running, every file a command reports as written whole (PNG to its IEND, SVG/XML "
+              "parsed, JSON parsed, CSV rows of one length), no partial file left.", ""]
     for kind in kinds:
         gen = fz.KINDS[kind]
         lines.append(f"* **{kind}** ({gen.__name__}): " + " ".join((gen.__doc__ or "").split())
                      + (f" *Oracle:* {rules[kind]}." if kind in rules else ""))
+    if "MCAP content" in kinds:
+        import mcap_content
+        lines += ["", "MCAP content mutations (test/mcap_content.py) and the rule each reader is held to:", "",
+                  "| mutation | what | analyze | identify | replay |", "| --- | --- | --- | --- | --- |"]
+        for name, (f, rule) in sorted(mcap_content.MUTATIONS.items()):
+            lines.append(f"| {name} | {' '.join((f.__doc__ or '').split())} | {rule['analyze']} | {rule['identify']} | "
+                         f"{rule['replay']} |")
     return "\n".join(lines)
 
 

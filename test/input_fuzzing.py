@@ -2331,8 +2331,11 @@ def gen_output_paths(rng, box, refs):
         if anything:
             return "accepted"
         if answer["code"] == "started":
-            if special_target or full_disk:
-                raise Wrong(f"{writer} {choice!r}: run would start with an output it cannot write")
+            # (a 0.5 s run: about 55 kB of log or 65 kB of trajectory.csv; less free space must be refused)
+            if special_target or (full_disk and case_request.get("free_bytes", 0) < 70 << 10):
+                raise Wrong(f"{writer} {choice!r}: run would start with an output it cannot write "
+                            f"({case_request.get('free_bytes')} bytes free)" if full_disk else
+                            f"{writer} {choice!r}: run would start with an output it cannot write")
             return "accepted"
         if special_target and choice not in ("null", "full", "link_null", "fifo", "link_fifo"):
             raise Wrong(f"{writer} {choice!r}: exit 0 for an output that cannot be written there")
@@ -2342,8 +2345,8 @@ def gen_output_paths(rng, box, refs):
         if choice in ("null", "full", "link_null") and writer != "identify --plot":
             raise Wrong(f"{writer} {choice!r}: exit 0 writing 'through' a device node: the output is lost")
         return "accepted"
-    return Case("output paths", f"{writer} → {choice[:40]!r}" + (" (figures)" if plots else ""),
-                {"mode": "cli", "argv": argv, "fifo_reader": str(t.box / "fifo")}, check,
+    case_request = {"mode": "cli", "argv": argv, "fifo_reader": str(t.box / "fifo")}
+    return Case("output paths", f"{writer} → {choice[:40]!r}" + (" (figures)" if plots else ""), case_request, check,
                 "exit 0 with every reported output whole and regular, or one line naming the problem (a full disk: "
                 "ENOSPC or the budget); a device node, FIFO or symlink is never replaced; no partial file")
 
@@ -2435,7 +2438,8 @@ def prepare(case, refs, seed):
     held, reader = None, None
     argv = request.get("argv", [])
     if any("{FULL}" in str(a) for a in argv):
-        held = refs.mounts.acquire(random.Random(seed).choice([0, 4096, 8192, 65536, 160 << 10]))
+        request["free_bytes"] = random.Random(seed).choice([0, 4096, 8192, 65536, 160 << 10])
+        held = refs.mounts.acquire(request["free_bytes"])
     if any("{RO}" in str(a) or "{FULL}" in str(a) for a in argv):
         request["argv"] = [str(a).replace("{RO}", str(refs.mounts.ro)).replace("{FULL}", str(held)) for a in argv]
     if request.get("fifo_reader") and Path(request["fifo_reader"]).exists():
