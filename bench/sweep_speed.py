@@ -161,7 +161,7 @@ def main():
     base_wall = best[base_name][2] / best[base_name][0]
     base_cpu = best[base_name][2] / best[base_name][1]
     lines = ["# pitch-sim sweep against the numpy loop (issue 19)", "", __doc__.split("\n\n")[0].replace("\n", " "), "",
-             "    .venv/bin/python bench/sweep_speed.py --write bench/results/sweep_speed.md "
+             f"    .venv/bin/python bench/sweep_speed.py --rounds {args.rounds} --write bench/results/sweep_speed.md "
              f"({time.strftime('%Y-%m-%d %H:%M')} UTC)", "",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, CPython {platform.python_version()}, numpy "
              f"{np.__version__}; best of {args.rounds} alternated rounds; load average {load_before:.2f} before, "
