@@ -669,8 +669,11 @@ def gen_simulate_flags(rng, box, refs, command="simulate"):
         argv += ["--duration", text]
         given[("plant", "duration")] = float(text)
         how.append(f"--duration {text}")
-    rule = ("flags equal to the defaults written differently: the reference's metrics and trajectory" if mode == "same"
-            else "accepted values echoed, in range; metrics finite and as recomputed from trajectory.csv")
+    rule = ("the defaults written otherwise: the reference's metrics and trajectory.csv columns, bit for bit (a refusal "
+            "is wrong); any accepted value: echoed in metrics.json exactly, inside its documented range; metrics "
+            "finite; y_initial, overshoot and effort_max as recomputed from trajectory.csv by response.metrics' "
+            "definitions; a model θ_final equal to the loop's DC gain (U0 + (Kp + k_ff)·θ_ref)/(k + Kp) (plain "
+            "PD or open loop, no flight models); the figures whole when on")
 
     def check(answer):
         v = basic(answer, command)
@@ -1420,9 +1423,9 @@ def gen_study_flags(rng, box, refs):
                 raise Wrong(f"study {name} asked for, metrics.json has {sorted(ran)[:6]}")
         return "accepted"
     return Case("study flags", " ".join(how), {"mode": "cli", "argv": argv}, check,
-                "unknown names refused before any study runs; a valid --quick request writes report.md and "
-                "metrics.json with the studies asked for; options that only apply with --via-ros are not ignored "
-                "silently")
+                "unknown names refused before any study runs (nothing written, one line); a valid --quick request "
+                "writes report.md and metrics.json with the studies asked for; --via-ros starts only with a valid "
+                "--domain")
 
 
 # --- kind: layouts flags -------------------------------------------------------------------------
@@ -1533,7 +1536,12 @@ def expected_replay(wrote, namespaces, values):
 
 
 def gen_replay_params(rng, box, refs, real=False, domain=None):
-    """The replay node's parameters as ``-p name:=value`` texts (valid, equivalent, hostile)."""
+    """The replay node's parameters as ``-p name:=value`` texts (valid, equivalent, hostile) on the intact
+    log, a namespaced one or one of two loops. In bulk, the node's start-up without a ROS graph
+    (``replay_start``: each value typed as rcl types it — pitch_sim.core.params_yaml's model, a leading
+    0 octal —, rclpy's declared-type check, ros_params.coerce, then Replay.__init__'s checks and
+    replay_plan.plan); a few real replay node processes (domains 56–59) with what rcl itself parses
+    (empty arrays, empty values) for 40 % of them, judged on their exit and 'published N messages'."""
     path, wrote, namespaces = replay_log(refs, rng, box)
     params = {"path": str(path)}
     how = []
@@ -2347,8 +2355,11 @@ def gen_output_paths(rng, box, refs):
         return "accepted"
     case_request = {"mode": "cli", "argv": argv, "fifo_reader": str(t.box / "fifo")}
     return Case("output paths", f"{writer} → {choice[:40]!r}" + (" (figures)" if plots else ""), case_request, check,
-                "exit 0 with every reported output whole and regular, or one line naming the problem (a full disk: "
-                "ENOSPC or the budget); a device node, FIFO or symlink is never replaced; no partial file")
+                "exit 0 with every reported output whole and regular (not written 'through' a device node), or one "
+                "line; a device node, FIFO or symlink is never replaced (lstat before and after), no partial file, "
+                "nothing incomplete after a refusal; a folder writer refuses a file, device, FIFO, read-only mount, "
+                "/proc; run never starts into an output it cannot write (a full tmpfs with less than the run's "
+                "~70 kB free)")
 
 
 KINDS = {"simulate flags": gen_simulate_flags, "run flags": gen_run_flags, "analyze flags": gen_analyze_flags,

@@ -341,7 +341,7 @@ def schema_names_swapped(log, rng):
 
 
 def scenario_mismatch(log, rng):
-    """The metadata record holds a scenario the log was not flown with (k = 5, Kp = 4.5, open loop, θ0 = 1)."""
+    """The metadata record holds a scenario the log was not flown with (k = 5, Kp = 4.5 or I = 2)."""
     yaml_text = log.base.yaml
     edits = [("stiffness: 2.0", "stiffness: 5.0"), ("kp: 4.0", "kp: 4.5"), ("inertia: 1.0", "inertia: 2.0")]
     old, new = rng.choice(edits)
