@@ -265,3 +265,19 @@ def test_identify_on_random_numbers_is_one_line_without_solver_warnings(seed, tm
         assert len(err.strip().splitlines()) == 1, err
     else:  # a fit of noise is printed with its (poor) quality, never as a good one
         assert code == 0 and "R²(θ)" in out and "R²(θ) = 1.0" not in out, out
+
+
+@pytest.mark.parametrize("link", ["loop", "dangling"])
+def test_run_record_symlink_refused_before_start(tmp_path, link):
+    """run --record at a symbolic link (a loop, a dangling link) is one line, exit 2, before any
+    node starts (not the RuntimeError of Path.resolve on a loop)."""
+    if link == "loop":
+        os.symlink(tmp_path / "loop_b", tmp_path / "loop_a")
+        os.symlink(tmp_path / "loop_a", tmp_path / "loop_b")
+        path = tmp_path / "loop_a"
+    else:
+        path = tmp_path / "dangling"
+        os.symlink(tmp_path / "nowhere", path)
+    code, out, err = in_process(["run", "pd", "--duration", "0.5", "--record", path])
+    assert code == 2, (out, err)
+    assert err.count("\n") == 1 and "symbolic link" in err and str(path) in err and "Traceback" not in err

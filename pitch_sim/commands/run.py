@@ -200,7 +200,7 @@ def main(args):
     if record is not None:
         if record.exists():
             raise ParameterError("record", str(record), "exists; the recorder never overwrites a log")
-        outputs.folder(record.parent)
+        outputs.target(record)  # its folder made; a symbolic link (a loop too) or a FIFO refused in one line
         budget.check_disk("record", str(record), record, states * 110, f"a log of {states:,} states")
     stop = install(stuck_after=120.0)  # SIGINT, SIGTERM, SIGHUP end the run cleanly (runs.processes)
     with tempfile.TemporaryDirectory() as tmp:
