@@ -146,13 +146,16 @@ def test_a_plant_value_is_accepted_only_as_rcl_would_type_it(name, value):
     (["simulate", "pd", "--out", "/etc/hostname"], "cannot write into /etc/hostname: it is a file, not a folder"),
     (["simulate", "pd", "--out", "/proc/pitch_sim"], "cannot make the folder /proc/pitch_sim"),
     (["identify", "OUTPUT_CSV", "--json", "/tmp"], "--json='/tmp' is invalid: is a folder; give a file name"),
+    (["study", "damping", "☃", "--quick"], "study='☃' is invalid: must be one of convergence"),
+    (["study", "noise", "../x", "--quick"], "study='../x' is invalid: must be one of"),
+    (["study", "convergence", "--quick", "--domain", "-1", "--via-ros"], "domain_id=-1 is invalid: must be in [0, 232]"),
 ])
 def test_sizes_options_and_output_paths_are_refused_before_any_work(argv, message, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("PITCH_SIM_MEMORY_BUDGET", "2G")
     argv = [str(tmp_path / "x.csv") if a == "OUTPUT_CSV" else a for a in argv]
     (tmp_path / "x.csv").write_text("t,theta,q,moment\n0,0,0,0\n")
-    err = one_line_error(capsys, argv + (["--out", str(tmp_path / "o")] if argv[0] in ("sweep",) else []))
+    err = one_line_error(capsys, argv + (["--out", str(tmp_path / "o")] if argv[0] in ("sweep", "study") else []))
     assert message in err, err
     assert not list(tmp_path.glob("o/*")), "nothing written before the refusal"
 

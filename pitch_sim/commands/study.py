@@ -28,10 +28,10 @@ def run_studies(names, out, quick=False, echo=print):
     from ..studies import study_module
     from ..studies.common import Progress
 
+    modules = [(name, study_module(name)) for name in names or list(STUDIES)]  # every name before any runs
     outputs.folder(out)
     results = []
-    for name in names or list(STUDIES):
-        module = study_module(name)
+    for name, module in modules:
         echo(f"[{name}] {module.TITLE}")
         start = time.monotonic()
         result = module.run(out, quick=quick, progress=Progress(name))
@@ -51,6 +51,14 @@ def run_studies(names, out, quick=False, echo=print):
 def main(args):
     from ..studies import report
 
+    from ..studies import study_module
+
+    for name in args.names:  # every name and flag is checked before any study runs
+        study_module(name)
+    if args.via_ros or args.domain_id is not None:
+        from ..runs.plan import pick_domain_id
+
+        pick_domain_id(args.domain_id)
     out = Path(args.out)
     start = time.monotonic()
     results = run_studies(args.names, out, quick=args.quick)
