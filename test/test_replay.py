@@ -213,3 +213,15 @@ def test_replay_salvages_a_cut_log_and_refuses_a_non_log_in_one_line(processes, 
     assert proc.wait(30) == 2
     lines = [line for line in proc.log_path.read_text().splitlines() if line.strip()]
     assert lines == [f"replay: error: {bad}: not an MCAP file (the first 8 bytes are not the MCAP magic)"]
+
+
+@pytest.mark.parametrize("module,arg", [("replay", "path:="), ("replay", "rate:="), ("plant", "duration:=")])
+def test_node_argument_rcl_cannot_parse_is_one_line(processes, module, arg):
+    """``-p path:=`` (no value) makes rcl refuse to initialise: one line naming the argument and
+    the rule, exit 2 (not rclpy's RCLError traceback nor rcl's own log line); every node starts
+    through spin.begin."""
+    proc = processes.node(module, "-p", arg, name=f"{module}_{arg[:-2]}_empty")
+    assert proc.wait(30) == 2
+    lines = [line for line in proc.log_path.read_text().splitlines() if line.strip()]
+    assert lines == [f"{module}: error: --ros-args -p {arg} is invalid: rcl cannot parse it; a parameter is "
+                     "-p NAME:=VALUE with a value (an empty string is -p NAME:=\"''\")"]

@@ -75,8 +75,45 @@ def begin(argv, name, summary, table):
         print(f"{name}: error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
     stop = install_stop()
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    import tempfile
+
+    with tempfile.TemporaryFile() as said:  # rcl's own log line of a refusal: not a second line
+        saved = os.dup(2)
+        sys.stderr.flush()
+        os.dup2(said.fileno(), 2)
+        try:
+            rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+            failed = None
+        except Exception as exc:  # rclpy's RCLError: an argument rcl cannot parse (``-p path:=``)
+            failed = exc
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        if failed is None or "failed to initialize rcl" not in str(failed):
+            said.seek(0)
+            sys.stderr.write(said.read().decode(errors="replace"))
+            sys.stderr.flush()
+    if failed is not None:
+        exc = failed
+        if "failed to initialize rcl" not in str(exc):
+            raise exc
+        print(f"{name}: error: {rcl_argument_error(str(exc))}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
     return stop
+
+
+def rcl_argument_error(text):
+    """One line for rcl's refusal of an argument ('failed to initialize rcl: Couldn't parse
+    parameter override rule: '-p path:='. Error: ..., at .../arguments.c:352'): what, and the rule."""
+    import re
+
+    what = text.split("failed to initialize rcl:", 1)[-1]
+    what = re.split(r"\. Error:|, at /", what, maxsplit=1)[0].strip().rstrip(".")
+    rule = re.search(r"'(-p [^']*)'", what)
+    if rule:
+        return (f"--ros-args {rule.group(1)} is invalid: rcl cannot parse it; a parameter is -p NAME:=VALUE "
+                f"with a value (an empty string is -p NAME:=\"''\")")
+    return f"--ros-args is invalid: rcl cannot parse it: {what}"
 
 
 def spin_until(executor, stop, done=None):
