@@ -445,3 +445,17 @@ def test_replay_remaps_resolve_like_topics_and_none_is_ignored(tmp_path):
         with pytest.raises(ParameterError) as refused:
             plan(log, **options)
         assert str(refused.value) == message
+
+
+def test_identify_says_which_commands_it_left_out(tmp_path):
+    """identify fits the moment the states carry; NaN/inf commands on /pitch/moment are left out
+    with analyze's note (recorded_run.bounded), not fitted without a word."""
+    from pitch_sim.analysis.recorded_series import read_series
+    tr, states = pd_states()
+    moments = np.array(tr.moment, float)
+    moments[[4000, 6000]] = [float("nan"), float("inf")]
+    series = read_series(write_log(tmp_path / "bad.mcap", states, moments=moments, scenario=PD))
+    assert "/pitch/moment: 2 of 6001 commands are not finite numbers within ±1e+100 (first: message 4000 = " \
+        in (series.note or "")
+    clean = read_series(write_log(tmp_path / "clean.mcap", states, moments=tr.moment, scenario=PD))
+    assert not clean.note or "not finite" not in clean.note

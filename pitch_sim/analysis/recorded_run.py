@@ -54,6 +54,10 @@ from .recorded_scenario import scenario_of
 from .state_series import MAX_ABS, read_states
 
 
+#: What ``bounded``'s note says of values it leaves out (identify repeats those notes).
+NOT_USED = "are not finite numbers within"
+
+
 def bounded(values, topic, what, notes, effect):
     """``values`` (a Float64 topic's data) with those not finite or beyond ±MAX_ABS (the states'
     bound) made NaN, and a note in ``notes`` saying how many, the first, and ``effect``: they are
@@ -63,7 +67,7 @@ def bounded(values, topic, what, notes, effect):
     if not bad.any():
         return values
     k = int(np.argmax(bad))
-    notes.append(f"{topic}: {int(bad.sum())} of {values.size} {what} are not finite numbers within ±{MAX_ABS:g} "
+    notes.append(f"{topic}: {int(bad.sum())} of {values.size} {what} {NOT_USED} ±{MAX_ABS:g} "
                  f"(first: message {k} = {shown(float(values[k]))}); not used ({effect})")
     return np.where(bad, np.nan, values)
 

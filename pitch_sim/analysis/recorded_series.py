@@ -71,10 +71,11 @@ def read_mcap(path, namespace=None):
     """Series from a recorded MCAP log (via ``recorded_run.load_run``; the loop of ``namespace``
     when it holds several), with the salvage note of
     a damaged or incomplete log."""
-    from .recorded_run import load_run, salvage_note
+    from .recorded_run import NOT_USED, load_run, salvage_note
 
     run = load_run(path, namespace=namespace)
     notes = [n for n in (salvage_note(run),) if n]
+    notes += [n for n in run.notes if NOT_USED in n]  # (recorded_run.bounded: commands not used, said)
     if run.theta_measured is not None:  # errors in the regressors would bias a least-squares fit
         notes.append("fitted on the true state (pitch/truth) and the applied moment the log holds: the sensor's "
                      "noise, bias and delay on pitch/state do not bias the estimate")
