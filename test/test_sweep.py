@@ -141,6 +141,19 @@ def test_axis_forms_and_errors():
     assert parse_spec("overshoot<=5, settling<2") == [("overshoot", "<=", 5.0), ("settling_time", "<", 2.0)]
 
 
+@pytest.mark.parametrize("name, text", [("moment_limit", "inf:inf:1"), ("integral_limit", "inf:inf:1"),
+                                        ("kp", "0:inf:3"), ("kp", "nan:1:2"), ("kp", "1e308:-1e308:3")])
+def test_a_range_with_an_end_that_is_not_finite_is_refused_before_numpy_warns(name, text):
+    """Found by bench/fuzz_inputs.py: numpy.linspace of inf:inf:1 warned on stderr (a nan axis)
+    before the sweep's refusal."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ParameterError, match="a range's ends must be finite"):
+            space.parse_axis(name, text)
+
+
 def test_cli_grid_writes_map_and_best(tmp_path, capsys):
     out = tmp_path / "map"
     assert main(["sweep", "pd", "--kp", "0:20:11", "--kd", "0:10:11", "--moment-limit", "2",

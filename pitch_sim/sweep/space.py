@@ -110,6 +110,9 @@ def parse_axis(name, text):
                 raise ParameterError(flag, text, "START:STOP:COUNT needs a whole COUNT >= 1")
             if int(count) > MAX_AXIS:
                 raise ParameterError(flag, text, f"COUNT must be at most {MAX_AXIS:,} values per axis")
+            if not (math.isfinite(start) and math.isfinite(stop) and math.isfinite(stop - start)):
+                raise ParameterError(flag, text, "START:STOP:COUNT needs finite START and STOP, "
+                                     "and a finite STOP - START (a range's ends must be finite)")
             values = tuple(float(v) for v in np.linspace(start, stop, int(count)))
         elif len(parts) == 1:
             values = tuple(float(v) for v in text.split(","))
