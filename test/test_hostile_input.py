@@ -284,3 +284,17 @@ def test_run_record_symlink_refused_before_start(tmp_path, link):
     code, out, err = in_process(["run", "pd", "--duration", "0.5", "--record", path])
     assert code == 2, (out, err)
     assert err.count("\n") == 1 and "symbolic link" in err and str(path) in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("true, message", [
+    ("nan,1,1", "--true='nan,1,1' is invalid: inertia = nan must be a finite number > 0"),
+    ("0,1,1", "--true='0,1,1' is invalid: inertia = 0 must be a finite number > 0"),
+    ("1,inf,1", "--true='1,inf,1' is invalid: damping = inf must be a finite number"),
+    ("1,1,1,-inf", "--true='1,1,1,-inf' is invalid: bias = -inf must be a finite number"),
+])
+def test_identify_true_values_must_be_finite(tmp_path, capsys, true, message):
+    """--true nan,1,1 was taken as known parameters (errors in % of NaN): refused in one line."""
+    (tmp_path / "x.csv").write_text("t,theta,q,moment\n0,0,0,0\n")
+    err = one_line_error(capsys, ["identify", tmp_path / "x.csv", "--json", tmp_path / "r.json", "--true", true])
+    assert message in err, err
+    assert not (tmp_path / "r.json").exists()

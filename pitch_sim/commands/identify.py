@@ -1,6 +1,7 @@
 """``pitch-sim identify LOG``: estimate I, c, k (and a moment bias) from a recorded θ, q, u series."""
 
 import json
+import math
 from pathlib import Path
 
 from ..base import outputs
@@ -34,6 +35,10 @@ def main(args):
         if len(values) not in (3, 4):
             raise ParameterError("--true", args.true, "must have 3 or 4 values: I,c,k[,b]")
         truth = dict(zip(("inertia", "damping", "stiffness", "bias"), values + [0.0] * (4 - len(values))))
+        for name, value in truth.items():  # (the errors in % are against these: a NaN would be no comparison)
+            if not math.isfinite(value) or (name == "inertia" and value <= 0):
+                raise ParameterError("--true", args.true, f"{name} = {value:g} must be a finite number"
+                                     + (" > 0" if name == "inertia" else ""))
     for option, path in (("--json", args.json), ("--plot", args.plot)):  # outputs checked before the fit
         if path and Path(path).is_dir():
             raise ParameterError(option, path, "is a folder; give a file name")
