@@ -298,3 +298,22 @@ def test_identify_true_values_must_be_finite(tmp_path, capsys, true, message):
     err = one_line_error(capsys, ["identify", tmp_path / "x.csv", "--json", tmp_path / "r.json", "--true", true])
     assert message in err, err
     assert not (tmp_path / "r.json").exists()
+
+
+def test_identify_a_window_of_pure_feedback_is_refused_not_a_wrong_fit(tmp_path, capsys):
+    """identify sim_pd --t-start 2 (issue 17 campaign, case 1882): from the step on, the PD's
+    u = 1 − 4θ − q exactly, so (I, c, k, b) are not identifiable (a one-parameter family fits
+    alike; the fit gave I = 0.659 without a word). Refused in one line; the window from 1.9 s
+    (holding the step) and --no-bias still give I, c, k."""
+    import json
+
+    code, out, err = in_process(["simulate", "pd", "--no-plots", "--out", tmp_path / "sim"])
+    assert code == 0, err
+    csv = tmp_path / "sim" / "trajectory.csv"
+    err = one_line_error(capsys, ["identify", csv, "--t-start", "2"])
+    assert "moment='u = -4·θ - 1·q + 1' is invalid: must not be a fixed function of θ and q" in err, err
+    for extra in (["--t-start", "1.9"], ["--t-start", "2", "--no-bias"]):
+        code, out, err = in_process(["identify", csv, "--json", tmp_path / "r.json", *extra])
+        assert code == 0, err
+        est = json.loads((tmp_path / "r.json").read_text())["estimates"]
+        assert abs(est["inertia"] - 1) < 1e-3 and abs(est["damping"] - 0.5) < 1e-3 and abs(est["stiffness"] - 2) < 1e-3

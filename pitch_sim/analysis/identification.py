@@ -240,6 +240,25 @@ def _subseries(s, run):
     return Series(s.t[a:b], s.theta[a:b], s.q[a:b], s.moment[a:b], s.source)
 
 
+def feedback_law(parts, u, fit_bias, source):
+    """ParameterError when ``u`` is, to rounding, a fixed linear function of θ and q (plus a
+    constant when the bias is fitted): the commands of a feedback law with a constant reference
+    and input (a PD log from after its step). Then (I, c, k, b) and (I, c + μK_d, k + μK_p,
+    b + μu₀)/(1 + μ) fit alike for every μ: the fit would return one of them without a word."""
+    cols = [np.concatenate([p.theta[:-1] for p in parts]), np.concatenate([p.q[:-1] for p in parts])]
+    if fit_bias:
+        cols.append(np.ones(u.size))
+    a = np.column_stack(cols)
+    x, *_ = np.linalg.lstsq(a, u, rcond=None)
+    if np.all(np.isfinite(x)) and np.max(np.abs(a @ x - u)) <= 1e-9 * np.ptp(u):
+        law = f"{x[0]:.6g}·θ + {x[1]:.6g}·q" + (f" + {x[2]:.6g}" if fit_bias else "")
+        raise ParameterError("moment", f"u = {law}".replace("+ -", "- "),
+                             f"must not be a fixed function of θ and q over the fitted samples of {source} "
+                             "(a feedback law with a constant reference and input): I, c, k"
+                             + (", b" if fit_bias else "") + " are not identifiable from it (fit a window "
+                             "that holds a change of the reference or the input)")
+
+
 def identify(series, fit_bias=True, t_start=None, t_end=None):
     """Identification of (I, c, k[, b]) from a Series; see the module docstring.
 
@@ -262,6 +281,7 @@ def identify(series, fit_bias=True, t_start=None, t_end=None):
         raise ParameterError("moment", f"constant {float(u[0])!r} N·m",
                              f"must vary over the log {s.source}: with a constant moment I, c, k and the bias "
                              "are not identifiable (use a step, doublet, chirp or closed-loop log)")
+    feedback_law(parts, u, fit_bias, s.source)
     theta_all = np.concatenate([p.theta for p in parts])
     q_all = np.concatenate([p.q for p in parts])
     sigma_theta = max(noise_level_runs([p.theta for p in parts]), 1e-12 * max(1.0, float(np.ptp(theta_all))))
