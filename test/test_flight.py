@@ -111,6 +111,20 @@ def test_sensor_delay_quantization_and_bias():
     assert rates == pytest.approx(expected.tolist(), abs=1e-15)
 
 
+def test_a_quantization_step_below_the_float_resolution_leaves_the_value():
+    """Found by bench/fuzz_inputs.py: simulate --sensor-quantization 4.9e-324 made x/δ = inf and
+    round() an OverflowError traceback; the sweep kernel made the state inf. Both now keep x where
+    x/δ is not finite (δ is finer than x's resolution), and quantize as before otherwise."""
+    from pitch_sim.sweep.flight_kernel import _quantized
+
+    sensor = Sensor(values(sensor__quantization=4.9e-324), 0.001, 0)
+    assert sensor.measure(0.3, -2.5) == (0.3, -2.5)
+    assert sensor.measure(math.inf, 0.0) == (math.inf, 0.0)
+    for v, step, want in ((0.3, 4.9e-324, 0.3), (-2.5, 1e-320, -2.5), (0.0012, 0.01, 0.0), (0.3, 0.0, 0.3)):
+        assert _quantized(v, step) == want
+
+
+
 def test_actuator_delay_lag_and_rate_limit():
     delayed = Actuator(values(actuator__delay_steps=4), 0.001)
     assert [delayed.apply(float(c)) for c in range(1, 9)] == [0.0] * 4 + [1.0, 2.0, 3.0, 4.0]

@@ -55,7 +55,11 @@ class Sensor:
 
     def _quantized(self, x):
         d = self.quantization
-        return d * round(x / d) if d > 0.0 else x
+        if d > 0.0:
+            k = x / d
+            if math.isfinite(k):  # (not for a step below x's float resolution, 4.9e-324, nor x = ±inf, nan)
+                return d * round(k)
+        return x
 
     def measure(self, theta, q):
         """Take the true state of the next step k (0, 1, …) and return the published (θ̃, q̃):

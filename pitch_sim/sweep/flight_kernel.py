@@ -114,6 +114,17 @@ def _back(n, slot, d, size):
     return 0 if n < d else (slot - d if slot >= d else slot - d + size)
 
 
+@njit(inline="always", nogil=True, cache=True, error_model="numpy")
+def _quantized(v, step):
+    """step·rint(v/step) (Sensor._quantized); v itself without a step, or where v/step is not
+    finite (a step below v's float resolution: 4.9e-324)."""
+    if step > 0.0:
+        k = v / step
+        if np.isfinite(k):
+            return step * np.rint(k)
+    return v
+
+
 @njit(nogil=True, cache=True, error_model="numpy")
 def measure(fpar, n, m, fs):
     """The sensor's published state of step n for every member (``Sensor.measure``) in rows
@@ -136,8 +147,8 @@ def measure(fpar, n, m, fs):
     if plan[2]:
         for r in range(fpar.shape[1]):
             step = fpar[5, r]
-            ring_th[slot, r] = step * np.rint(ring_th[slot, r] / step) if step > 0.0 else ring_th[slot, r]
-            ring_q[slot, r] = step * np.rint(ring_q[slot, r] / step) if step > 0.0 else ring_q[slot, r]
+            ring_th[slot, r] = _quantized(ring_th[slot, r], step)
+            ring_q[slot, r] = _quantized(ring_q[slot, r], step)
     if plan[0] >= 0:
         back = _back(n, slot, plan[0], size)
         for r in range(fpar.shape[1]):
