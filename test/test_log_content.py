@@ -459,3 +459,20 @@ def test_identify_says_which_commands_it_left_out(tmp_path):
         in (series.note or "")
     clean = read_series(write_log(tmp_path / "clean.mcap", states, moments=tr.moment, scenario=PD))
     assert not clean.note or "not finite" not in clean.note
+
+
+def test_the_replay_leaves_out_a_channel_named_another_type_and_says_so(tmp_path):
+    """/pitch/state's schema named sensor_msgs/msg/Joy holding JointState's definition (issue 17
+    campaign, case 1827): the replay would publish JointState bytes as Joy without a word. The
+    channel is left out, named with the rule in the note; the other is replayed."""
+    tr, states = pd_states()
+    log = write_log(tmp_path / "joy.mcap", states, moments=tr.moment, scenario=PD,
+                    schemas={JS: ("sensor_msgs/msg/Joy", JS)})
+    channels, messages, note = load_messages(log)
+    assert "/pitch/state" not in channels and channels["/pitch/moment"] == F64
+    assert "/pitch/state" not in {t for _, t, _ in messages}
+    assert note == ("not replayed: /pitch/state: its schema is named sensor_msgs/msg/Joy but its definition "
+                    "declares header, name, position, velocity, effort, not header, axes, buttons (a channel's "
+                    "definition must declare its type's fields)")
+    channels, _, note = load_messages(write_log(tmp_path / "ok.mcap", states, moments=tr.moment, scenario=PD))
+    assert channels["/pitch/state"] == JS and channels["/pitch/moment"] == F64 and note is None

@@ -78,6 +78,29 @@ def resolve_remaps(log, remaps, channels):
     return out
 
 
+def definition_mismatch(schema):
+    """None when a channel's ``ros2msg`` definition declares the fields of the type it is named
+    (or cannot be checked: none recorded, another encoding, the type's .msg not installed here),
+    else one line (``cdr_layouts.schema_mismatch``, for every installed type): a replay publishes
+    each message under its schema's name, so a subscriber would decode it as another type."""
+    from .cdr_layouts import declared_fields, schema_mismatch
+    from .rosbag_schema import full_definition
+
+    why = schema_mismatch(schema)
+    if why is not None or schema is None or schema.encoding != "ros2msg" or not schema.data:
+        return why
+    try:
+        want = declared_fields(full_definition(schema.name))
+    except Exception:  # (DefinitionNotFound, an unreadable .msg: not checked, as an empty definition)
+        return None
+    got = declared_fields(bytes(schema.data).decode("utf-8", "replace"))
+    if got == want:
+        return None
+    shown = ", ".join(got[:6]) + (", …" if len(got) > 6 else "") if got else "no fields"
+    return (f"its schema is named {schema.name} but its definition declares {shown}, not "
+            f"{', '.join(want)} (a channel's definition must declare its type's fields)")
+
+
 def load_messages(path, topics=(), publish_clock=True, start_offset=0.0, type_available=lambda name: True):
     """(channels {topic: type}, [(log_time_ns, topic, bytes)] in log-time order, note or None)
     of a log (module doc); LogError when nothing can be read, ParameterError for a selected
@@ -93,11 +116,16 @@ def plan(path, topics=(), publish_clock=True, start_offset=0.0, type_available=l
     wanted = resolve_topics(log, topics)
     present = sorted(info.topic for info in log.channels.values())
     channels, skipped = {}, {}
+    mismatched = {topic: why for topic, why, _ in log.refused.values()}  # (cdr_layouts.schema_mismatch)
     for info in log.channels.values():
         if (wanted and info.topic not in wanted) or (info.topic == CLOCK and not publish_clock):
             continue
         if not type_available(info.schema_name):
             skipped[info.topic] = info.schema_name
+            continue
+        why = definition_mismatch(info.schema)
+        if why is not None:  # (published under its name, it would be decoded as another type)
+            mismatched[info.topic] = why
             continue
         if info.message_encoding == "cdr":
             channels[info.topic] = info.schema_name
@@ -118,6 +146,7 @@ def plan(path, topics=(), publish_clock=True, start_offset=0.0, type_available=l
                        + log.condition())
     notes = [f"not replayed (type not installed): {', '.join(f'{k} [{v}]' for k, v in sorted(skipped.items()))}"] \
         if skipped else []
+    notes += [f"not replayed: {topic}: {why}" for topic, why in sorted(mismatched.items())]
     if log.problems:
         notes.insert(0, f"file {'damaged' if log.complete else 'incomplete'} ({log.note()})")
     return channels, remaps, messages, "; ".join(notes) or None
