@@ -476,3 +476,19 @@ def test_the_replay_leaves_out_a_channel_named_another_type_and_says_so(tmp_path
                     "definition must declare its type's fields)")
     channels, _, note = load_messages(write_log(tmp_path / "ok.mcap", states, moments=tr.moment, scenario=PD))
     assert channels["/pitch/state"] == JS and channels["/pitch/moment"] == F64 and note is None
+
+
+@pytest.mark.parametrize("namespace", [None, "", "/"])
+def test_a_noise_free_log_analysed_as_pd_noisy_is_not_given_its_model(tmp_path, namespace):
+    """The pd log (no actuator, no air: applied moment = command + input) under --scenario
+    pd_noisy (same plant and gains; actuator delay and lag, gusts) got the model's θ_final
+    0.16522 without a note, with or without --namespace '' / '/' (issue 17 campaign, cases
+    3538, 3433): the actuator check says the run was not flown with them; under pd the model."""
+    tr, states = pd_states()
+    command = np.asarray(tr.moment, float) - np.asarray(PD.inputs(tr.t), float)  # (as the controller sent it)
+    log = write_log(tmp_path / "pd.mcap", states, moments=command, scenario=PD)
+    noisy = Scenario.from_yaml(config_path("pd_noisy"))
+    m = recorded_run.run_metrics(recorded_run.load_run(log, scenario=noisy, namespace=namespace))
+    assert m.final_value_source != "model"
+    assert "the applied moments are the commands as sent at 100.0% of" in m.final_value_note
+    assert recorded_run.run_metrics(recorded_run.load_run(log, namespace=namespace)).final_value_source == "model"

@@ -229,6 +229,31 @@ def _retune(replay, law, theta_ref):
     replay.theta_ref = theta_ref
 
 
+def actuator_deviation(scenario, trajectory):
+    """None unless the scenario puts an actuator delay or lag or a gust moment between the commands
+    and the applied moment (u_n = actuator(c_n) + input + air_n, ``core.flight``) while the log's
+    applied moments are its commands as sent, to rounding, at all but 1 % of the steps: then the
+    log was flown without them (a noise-free pd log analysed as pd_noisy), one line saying so."""
+    flight = scenario.flight or {}
+    between = {k: v for k, v in sorted(flight.items())
+               if k in ("actuator.delay_steps", "actuator.time_constant", "air.gust_moment") and v}
+    command = getattr(trajectory, "command", None)
+    if not between or command is None:
+        return None
+    t = np.asarray(trajectory.t, float)[:-1]
+    applied = np.asarray(trajectory.moment, float)[:-1] - np.asarray(scenario.inputs(t), float)
+    command = np.asarray(command, float)[:-1]
+    finite = command[np.isfinite(command)]
+    if finite.size == 0 or not np.ptp(finite) > 0:
+        return None
+    same = float(np.mean(np.abs(applied - command) <= 1e-12 * (1.0 + np.abs(command))))
+    if same < 1.0 - LAW_TOLERANCE:
+        return None
+    return (f"the applied moments are the commands as sent at {same:.1%} of {command.size} steps, though the "
+            f"scenario's {', '.join(f'{k}={v:g}' for k, v in between.items())} stand between them: the run was "
+            "not flown with this actuator and air")
+
+
 def input_deviation(scenario, trajectory):
     """None if an open-loop run's applied moments are the scenario's input profile, else a
     one-line note: with no controller the plant applies the input alone, so a moment that
@@ -429,6 +454,8 @@ def evaluate(scenario, trajectory, *, t_step=None, theta_ref=None, recorded=Fals
         why = plant_deviation(scenario, trajectory, measured) or ""
     if recorded and not why and scenario.controller is not None:
         why = law_deviation(scenario, trajectory, theta_ref, measured) or ""
+    if recorded and not why and closed:
+        why = actuator_deviation(scenario, trajectory) or ""
     if recorded and not why and not closed:
         why = input_deviation(scenario, trajectory) or ""
     final = final_value(settled, trajectory.t, trajectory.theta, trajectory.q, t_step, model=not why, why=why)
