@@ -123,7 +123,7 @@ KNOWN = [
     ("a17 lesser: /pitch/moment values never checked", lambda k, t: "bad_moments" in k),
     ("a17 lesser: --seed beyond 2^53 accepted", lambda k, t: "--seed" in k and ("9007199254740993" in k or "range" in t)),
     ("a17 lesser: layouts --namespace '!!' accepted", lambda k, t: k.startswith("--namespace") and "no ROS name" in t),
-    ("a17 lesser: sweep --spec 1e400", lambda k, t: "1e400" in k and "--spec" in k and "more than one line" not in t),
+    ("a17 lesser: sweep --spec 1e400", lambda k, t: "1e400" in k and "--spec" in k and "without one error line" not in t),
 ]
 
 
