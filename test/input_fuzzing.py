@@ -1055,6 +1055,8 @@ def gen_identify_flags(rng, box, refs):
             nums = [python_number(p, False) for p in parts]
             if value and all(n is not None for n in nums) and len(nums) in (3, 4):
                 c["true"] = nums
+                if not (all(math.isfinite(x) for x in nums) and nums[0] > 0):
+                    c["maybe"] = True  # (no plant has them: refused, or echoed)
             else:
                 c["refuse"] = c["refuse"] or bool(value)
         elif flag == "--no-bias":
@@ -1073,7 +1075,8 @@ def gen_identify_flags(rng, box, refs):
     def check(answer):
         v = basic(answer, "identify")
         if v:
-            if not (c["refuse"] or c["maybe"]) and "excite" not in answer["err"] and "must vary" not in answer["err"]:
+            identifiable = not any(w in answer["err"] for w in ("excite", "must vary", "fixed function"))
+            if not (c["refuse"] or c["maybe"]) and identifiable:
                 raise Broken(f"refused a valid request: {answer['err'].strip()}")
             return v
         if c["refuse"]:
@@ -2213,9 +2216,13 @@ def gen_mcap_content(rng, box, refs):
             if rule == "refuse_or_note" and mismatched and not plan["note"]:
                 raise Wrong(f"the replay would publish {sorted(plan['channels'].items())} with schema names that are "
                             "not their definitions, without a word")
-            skipped = plan["note"] and "type not installed" in plan["note"]
-            if plan["count"] != total and not skipped:
-                raise Wrong(f"the replay plans {plan['count']} messages, the log holds {total}")
+            left_out = set(wrote) - set(plan["channels"])
+            unsaid = [t for t in left_out if not (plan["note"] and t in plan["note"])]
+            if unsaid:
+                raise Wrong(f"the replay leaves out {sorted(unsaid)} without a word")
+            total = sum(len(wrote[t]) for t in plan["channels"] if t in wrote)
+            if plan["count"] != total:
+                raise Wrong(f"the replay plans {plan['count']} messages, its channels hold {total}")
             if not plan["ordered"]:
                 raise Wrong("the replay's messages are not in log-time order")
             verdicts.append("noted" if plan["note"] else "accepted")
