@@ -167,6 +167,16 @@ def test_a_gust_filter_that_cannot_be_sampled_is_refused_up_front(argv, tmp_path
     assert "Δt/τ = " in err and not (tmp_path / "trajectory.csv").exists()
 
 
+def test_a_gust_intensity_whose_square_underflows_is_refused_up_front(tmp_path, capsys):
+    """σ_w = 1e-200: σ_w² is 0 in floating point, and the variance check divided by it
+    (ZeroDivisionError traceback, found by bench/fuzz_inputs.py at seed 11)."""
+    from pitch_sim.cli import main
+
+    assert main(["simulate", "pd", "--air-gust-intensity", "1e-200", "--no-plots", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [err] and "air.gust_intensity=1e-200 is invalid: must be 0 (no gusts)" in err
+
+
 def test_engine_and_plant_share_the_step_and_a_reset_repeats_the_run():
     plant, controller = load_params(config_path("pd_noisy"))
     sc = Scenario.from_params(plant, controller)

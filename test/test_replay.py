@@ -225,3 +225,15 @@ def test_node_argument_rcl_cannot_parse_is_one_line(processes, module, arg):
     lines = [line for line in proc.log_path.read_text().splitlines() if line.strip()]
     assert lines == [f"{module}: error: --ros-args -p {arg} is invalid: rcl cannot parse it; a parameter is "
                      "-p NAME:=VALUE with a value (an empty string is -p NAME:=\"''\")"]
+
+
+@pytest.mark.parametrize("arg", ["remap:=[]", "topics:=[]"])
+def test_an_empty_list_parameter_is_the_empty_list(processes, log, arg):
+    """``-p remap:=[]``: rcl gives an empty list no type, and reading it raised
+    ParameterUninitializedException (a traceback, found by bench/fuzz_inputs.py at seed 11); it is
+    the empty list: no remap, or every topic."""
+    proc = processes.node("replay", "-p", arg, params={"path": str(log[0]), "rate": 100.0},
+                          name=f"replay_{arg[:-5]}_empty")
+    assert proc.wait(60) == 0
+    text = proc.log_path.read_text()
+    assert "Traceback" not in text and "published" in text, text

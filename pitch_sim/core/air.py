@@ -49,6 +49,11 @@ def sampled_dryden(intensity, length, airspeed, dt):
 
     import scipy.linalg
 
+    if intensity != 0.0 and not intensity * intensity > 0.0:
+        from ..base.validation import ParameterError
+
+        raise ParameterError("air.gust_intensity", intensity, "must be 0 (no gusts) or a number whose square is "
+                             "not 0 in floating point (|σ_w| ≥ 1e-154 m/s)")
     try:
         with warnings.catch_warnings(), np.errstate(over="raise", invalid="raise", divide="raise"):
             warnings.simplefilter("error", RuntimeWarning)

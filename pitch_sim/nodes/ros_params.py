@@ -28,7 +28,8 @@ reads YAML 1.1, where ``1e6`` is a string) is refused with the spelling that wor
 import math
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterUninitializedException)
 from rclpy.parameter import Parameter
 
 from ..base.validation import ParameterError, advice, ros_setting, yaml_float
@@ -111,7 +112,10 @@ class ParameterSet:
         self.values = {}
         retyped = []
         for name, p in self.table.items():
-            value = node.get_parameter(name).value
+            try:
+                value = node.get_parameter(name).value
+            except ParameterUninitializedException:  # ('-p remap:=[]': rcl gives an empty list no type)
+                value = type(p.default)() if isinstance(p.default, (list, tuple)) else None
             self.values[name] = coerce(p, value)
             if type(value) is not type(self.values[name]) and type(p.default) is float:
                 retyped.append(Parameter(name, Parameter.Type.DOUBLE, self.values[name]))
