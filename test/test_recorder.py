@@ -352,6 +352,36 @@ def test_a_recorder_in_one_namespace_counts_only_its_own_loops_diagnostics(proce
     assert run.recording["report"]["missing"] == 0 and run.t.size == 501
 
 
+def fly_with_a_live_change(processes, ros, log, node, name, value, at, after_finish=None):
+    """The pd run paced at real time, recorded into ``log`` by a recorder started first, with
+    ``node``'s parameter ``name`` set to ``value`` ``at`` s after the plant starts (through its
+    set_parameters service); ``after_finish()`` runs once the plant says it finished. Every process
+    is stopped (exit 0) before it returns the recorder."""
+    from test_nodes import Probe
+
+    from pitch_sim.base.resources import config_path
+
+    recorder = processes.node("recorder", params={"output": log}, name="recorder_first")
+    assert wait_for(lambda: "recording /pitch/state" in log_text(recorder), timeout=60)
+    plant = processes.node("plant", params_file=config_path("pd"), params={"real_time_factor": 1.0})
+    controller = processes.node("pd_controller", params_file=config_path("pd"))
+    probe = Probe(ros, name="tuner")
+    try:
+        assert wait_for(lambda: "starting:" in log_text(plant), timeout=60), log_text(plant)
+        time.sleep(at)
+        result = probe.set_parameter(name, value, node=node)
+        assert result.successful, result.reason
+        assert wait_for(lambda: "finished at t=6 s" in log_text(plant), timeout=60), log_text(plant)
+        if after_finish is not None:
+            after_finish()
+        assert plant.wait(60) == 0, log_text(plant)
+    finally:
+        probe.close()
+    for proc in (recorder, controller):
+        assert processes.stop(proc) == 0, log_text(proc)
+    return recorder
+
+
 @pytest.mark.long(25)
 def test_a_live_retune_is_analysed_alike_by_a_recorder_started_first_or_last(processes, tmp_path, ros):
     """`ros2 param set /pd_controller kp 6.0` halfway through a run paced at real time, recorded by
@@ -359,29 +389,16 @@ def test_a_live_retune_is_analysed_alike_by_a_recorder_started_first_or_last(pro
     linger): both logs hold every announcement, and analyze prints the same for both — a retune
     (the commands follow the gains in effect at each step), θ_final the model's with Kp = 6,
     never "another controller"."""
-    from test_nodes import Probe
-
-    from pitch_sim.base.resources import config_path
     from pitch_sim.cli import main
 
     logs = {order: tmp_path / order / "pd.mcap" for order in ("first", "last")}
-    recorders = {"first": processes.node("recorder", params={"output": logs["first"]}, name="recorder_first")}
-    assert wait_for(lambda: "recording /pitch/state" in log_text(recorders["first"]), timeout=60)
-    plant = processes.node("plant", params_file=config_path("pd"), params={"real_time_factor": 1.0})
-    controller = processes.node("pd_controller", params_file=config_path("pd"))
-    probe = Probe(ros, name="tuner")
-    try:
-        assert wait_for(lambda: "starting:" in log_text(plant), timeout=60), log_text(plant)
-        time.sleep(3.0)  # (about t = 3 s of the 6 s run)
-        result = probe.set_parameter("kp", 6.0, node="pd_controller")
-        assert result.successful, result.reason
-        assert wait_for(lambda: "finished at t=6 s" in log_text(plant), timeout=60), log_text(plant)
+    recorders = {}
+
+    def late_recorder():
         recorders["last"] = processes.node("recorder", params={"output": logs["last"]}, name="recorder_last")
-        assert plant.wait(60) == 0, log_text(plant)
-    finally:
-        probe.close()
-    for proc in (*recorders.values(), controller):
-        assert processes.stop(proc) == 0, log_text(proc)
+    recorders["first"] = fly_with_a_live_change(processes, ros, logs["first"], "pd_controller", "kp", 6.0, 3.0,
+                                                after_finish=late_recorder)
+    assert processes.stop(recorders["last"]) == 0, log_text(recorders["last"])
     printed = {}
     for order, log in logs.items():
         text = log_text(recorders[order])
@@ -408,29 +425,11 @@ def test_a_live_plant_change_is_analysed_as_one(processes, tmp_path, ros):
     log judged against the start's plant alone is."""
     from dataclasses import replace
 
-    from test_nodes import Probe
-
     from pitch_sim.analysis.recorded_run import load_run, run_metrics
-    from pitch_sim.base.resources import config_path
     from pitch_sim.cli import main
 
     log = tmp_path / "pd.mcap"
-    recorder = processes.node("recorder", params={"output": log})
-    assert wait_for(lambda: "recording /pitch/state" in log_text(recorder), timeout=60)
-    plant = processes.node("plant", params_file=config_path("pd"), params={"real_time_factor": 1.0})
-    controller = processes.node("pd_controller", params_file=config_path("pd"))
-    probe = Probe(ros, name="tuner")
-    try:
-        assert wait_for(lambda: "starting:" in log_text(plant), timeout=60), log_text(plant)
-        time.sleep(2.3)  # (about t = 2.3 s of the 6 s run)
-        result = probe.set_parameter("damping", 5.0, node="plant")
-        assert result.successful, result.reason
-        assert wait_for(lambda: "finished at t=6 s" in log_text(plant), timeout=60), log_text(plant)
-        assert plant.wait(60) == 0, log_text(plant)
-    finally:
-        probe.close()
-    for proc in (recorder, controller):
-        assert processes.stop(proc) == 0, log_text(proc)
+    fly_with_a_live_change(processes, ros, log, "plant", "damping", 5.0, 2.3)
     assert main(["analyze", str(log), "--no-plots", "--out", str(tmp_path / "out")]) == 0
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
     m, notes = metrics["metrics"], metrics["notes"]
