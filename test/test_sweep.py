@@ -257,3 +257,45 @@ def test_a_spec_no_member_can_meet_or_without_a_finite_value_is_refused(text, ru
     assert rule in str(refused.value) and "\n" not in str(refused.value)
     assert parse_spec("overshoot>=5,overshoot<=5") == [("overshoot", ">=", 5.0), ("overshoot", "<=", 5.0)]
     assert parse_spec("") == []
+
+
+def test_a_duration_past_the_plant_range_is_refused_without_an_overflow_warning(tmp_path, capsys):
+    """Found by bench/fuzz_inputs.py: --duration 1e308 overflowed the step count (numpy's
+    RuntimeWarning on stderr) and the refusal said 'needs about inf PB'; the plant's range, as
+    simulate and run check it, keeps the count finite."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        code = main(["sweep", "pd_noisy", "--kp", "normal:4:0.5", "--duration", "1e308", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err == "pitch-sim sweep: error: duration=1e+308 is invalid: must be in [0, 1e+09] s", err
+    assert "inf" not in err and not list(tmp_path.iterdir())
+
+
+def test_a_constant_dt_counts_in_the_time_grid_cost(tmp_path, capsys, monkeypatch):
+    """The cost check took the scenario's Δt unless --dt was a grid: --dt 1e-6 alone ran 1e8 steps
+    past a 1 GB budget."""
+    monkeypatch.setenv("PITCH_SIM_MEMORY_BUDGET", "1G")
+    assert main(["sweep", "pd", "--kp", "1,2", "--dt", "1e-6", "--duration", "100", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "a time grid of up to 100,000,000 steps (duration / dt)" in err and len(err.splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("argv, figure", [
+    (["--moment-limit", "2:1:4", "--feedforward-stiffness", "0.664,4.717"], "map.png"),  # no member meets the spec
+    (["--moment-limit", "2:1:4", "--spec", "overshoot<=1"], "curves.png"),
+])
+def test_figures_without_a_member_meeting_the_spec_draw_no_empty_legend(argv, figure, tmp_path, capsys):
+    """Found by bench/fuzz_inputs.py: the map's legend holds only the best member's star, so a sweep
+    where no member meets the spec printed matplotlib's 'No artists with labels found to put in
+    legend' at exit 0."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code = main(["sweep", "pd", "--duration", "3", "--scheduler", "sync", "--out", str(tmp_path)] + argv)
+    out, err = capsys.readouterr()
+    assert code == 0 and "best: no member meets the spec" in out
+    assert err == "" and not [w for w in caught if "legend" in str(w.message)], [str(w.message) for w in caught]
+    assert (tmp_path / figure).stat().st_size > 10_000

@@ -49,6 +49,8 @@ def main(args):
 
     from ..base import budget, outputs
     from ..base.resources import config_path
+    from ..base.validation import ParameterError
+    from ..core import parameters
     from ..core.scenario import Scenario
     from ..sweep import report, space
     from ..sweep.run import recheck, run_sweep
@@ -56,6 +58,11 @@ def main(args):
 
     scenario = Scenario.from_yaml(config_path(args.scenario))
     if args.duration is not None:
+        # the plant table's range, as simulate and run check it: the steps (duration / dt) stay a
+        # finite count (at most 1e9 s / 1e-7 s = 1e16) for the cost check below
+        rule = next(p for p in parameters.PLANT if p.name == "duration")
+        if not rule.low <= args.duration <= rule.high:
+            raise ParameterError("duration", args.duration, f"must be in {rule.range_text()} {rule.unit}")
         scenario.duration = args.duration
     given = {name: getattr(args, f"axis:{name}") for name in space.PARAMETERS}
     axes = [space.parse_axis(name, text) for name, text in given.items() if text is not None]
@@ -66,7 +73,9 @@ def main(args):
     members = space.count(axes, args.samples)
     budget.check_memory("members", members, members * budget.SWEEP_MEMBER, f"a sweep of {members:,} members")
     budget.check_disk("members", members, out, members * budget.CSV_ROW * 3, f"a sweep of {members:,} members")
-    dts = next((np.asarray(a.values, float) for a in axes if a.name == "dt" and a.is_grid), np.array([scenario.dt]))
+    # (a constant --dt too: every member runs at it)
+    dts = next((np.asarray(a.values, float) for a in axes if a.name == "dt" and not a.distribution),
+               np.array([scenario.dt]))
     dt_range = space.param("dt")
     dts = dts[(dts >= dt_range.low) & (dts <= dt_range.high)]  # (the others: the range's own one-line refusal)
     if dts.size and scenario.duration > 0 and math.isfinite(scenario.duration):  # (else the run refuses it)

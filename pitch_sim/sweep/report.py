@@ -112,7 +112,8 @@ def _heat_maps(plt, sweep, ok, best):
         img = ax.imshow(values.T, origin="lower", extent=extent, aspect="auto", interpolation="nearest",
                         cmap="magma_r" if name == "settling_time" else "viridis")
         fig.colorbar(img, ax=ax, label=label)
-        if 0 < feasible.sum() < feasible.size and min(x.size, y.size) > 1:
+        contour = 0 < feasible.sum() < feasible.size and min(x.size, y.size) > 1
+        if contour:
             ax.contour(x, y, feasible.T, levels=[0.5], colors="tab:red", linewidths=1)
         if best is not None:
             i, j = np.unravel_index(best, sweep.shape)
@@ -120,8 +121,10 @@ def _heat_maps(plt, sweep, ok, best):
         ax.set_xlabel(_label(ax_x.name))
         ax.set_ylabel(_label(ax_y.name))
         ax.set_title(label + (" (blank: not settled)" if name == "settling_time" else ""))
-    axes[0].legend(fontsize=7, loc="upper left")
-    fig.suptitle(f"{sweep.scenario.name}: red contour = edge of the members meeting the spec")
+    _legend(axes[0], fontsize=7, loc="upper left")  # (the best member's star: none when no member meets the spec)
+    met = int(np.count_nonzero(ok))
+    fig.suptitle(f"{sweep.scenario.name}: " + ("red contour = edge of the members meeting the spec" if contour
+                                               else _meeting(met, ok.size)))
     fig.tight_layout()
     return fig
 
@@ -133,15 +136,32 @@ def _curves(plt, sweep, ok, best):
     for ax, (name, label) in zip(axes, SUMMARY_METRICS):
         values = sweep.results[name]
         ax.plot(x, values, "-", lw=1.2)
-        ax.plot(x[ok], values[ok], "o", ms=3, color="tab:green", label="meets spec")
+        if ok.any():
+            ax.plot(x[ok], values[ok], "o", ms=3, color="tab:green", label="meets spec")
         if best is not None:
             ax.plot(x[best], values[best], "r*", ms=12, mec="k", label="best")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    _legend(axes[0], fontsize=8)
+    axes[0].set_title(f"{sweep.scenario.name}: {_meeting(int(np.count_nonzero(ok)), ok.size)}", fontsize=9)
     axes[-1].set_xlabel(_label(axis.name))
     fig.tight_layout()
     return fig
+
+
+def _legend(ax, **kwargs):
+    """A legend of ``ax``'s labelled artists, none when it has none (matplotlib warns on an empty one)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kwargs)
+
+
+def _meeting(met, size):
+    """'no member meets the spec', 'every member …', 'k of n members …'."""
+    if met == 0:
+        return "no member meets the spec"
+    if met == size:
+        return "every member meets the spec"
+    return f"{met} of {size} members meet the spec"
 
 
 def _histograms(plt, sweep, ok, conditions):
