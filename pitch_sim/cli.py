@@ -30,10 +30,39 @@ COMMANDS = {
 }
 
 
+class _NegativeNumber:
+    """argparse's test of whether an argument that starts with '-' is a value, not an option
+    (``ArgumentParser._negative_number_matcher``): argparse's own takes -1 and -.5 but not -1e-3,
+    -1E+2, -inf or a sweep's -0.5:0.5:11, which it then reads as an unknown option (a usage error,
+    though ``--theta0=-1e-3`` works). Here a value is any argument whose first number (before a
+    ',' or ':') is a spelling ``float`` reads, -inf and -nan included: the option's own check then
+    takes or refuses it in one line, whatever its spelling. No pitch-sim option is '-' and a
+    digit or a word float reads (every option is --name), so none is taken for a value."""
+
+    @staticmethod
+    def match(text):
+        if not text.startswith("-") or text.startswith("--"):
+            return False
+        try:
+            float(text.replace(":", ",").split(",", 1)[0])
+        except ValueError:
+            return False
+        return True
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser that takes any negative number as an option's value (``_NegativeNumber``);
+    the subcommands' parsers are of this class too (``add_subparsers`` makes its own type)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NegativeNumber
+
+
 def build_parser(command=None):
     """The argparse parser with every subcommand registered; only ``command``'s arguments (all
     of them when None) are added, the one subcommand a command line parses."""
-    parser = argparse.ArgumentParser(prog="pitch-sim", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="pitch-sim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, summary in COMMANDS.items():
         p = sub.add_parser(name, help=summary, description=summary)

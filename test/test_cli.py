@@ -77,3 +77,33 @@ def test_a_run_without_a_post_step_window_says_the_true_cause(duration, why, tmp
                            "--no-plots", "--out", str(tmp_path)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert f"note: pd: {why}: overshoot, undershoot, peak, rise, settling" in proc.stdout, proc.stdout
+
+
+@pytest.mark.parametrize("value", ["-1e-3", "-1E-3", "-1e-03", "-0.001", "-.001", "-1_0e-4"])
+def test_a_negative_number_after_a_space_is_a_value_in_any_float_spelling(value, tmp_path, capsys):
+    """Found by bench/fuzz_inputs.py: argparse takes -0.001 for a value but -1e-3 for an unknown
+    option (a usage error), though --theta0=-1e-3 works; every spelling float reads is a value."""
+    assert main(["simulate", "pd", "--theta0", value, "--no-plots", "--out", str(tmp_path)]) == 0
+    assert json.loads((tmp_path / "metrics.json").read_text())["parameters"]["plant"]["theta0"] == float(value)
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["simulate", "pd", "--theta0", "-inf"], "plant.theta0=-inf is invalid: must be in [-1000, 1000] rad"),
+    (["simulate", "pd", "--theta0", "-nan"], "plant.theta0=nan is invalid: must be a number (rad)"),
+    (["simulate", "pd", "--q0", "-1E+9"], "plant.q0=-1000000000.0 is invalid: must be in"),
+    (["run", "pd", "--real-time-factor", "-1e0"], "--real-time-factor=-1.0 is invalid: must be in [0, 1e6]"),
+    (["sweep", "pd", "--kp", "1,2", "--seed", "-1e3"], "--seed='-1e3' is invalid: must be a whole number in [0, 2^53]"),
+    (["sweep", "pd", "--theta-ref", "-inf:1:3"], "--theta-ref='-inf:1:3' is invalid"),
+])
+def test_a_negative_value_in_exponent_or_word_form_reaches_the_options_own_check(argv, message, tmp_path, capsys):
+    """-inf, -nan, -1E+9 are the option's value as with '=': its own one-line refusal, not argparse's usage block."""
+    code = main(argv + ["--out", str(tmp_path)] if argv[0] != "run" else argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and message in err and len(err.splitlines()) == 1, err
+
+
+def test_a_sweep_range_may_start_at_a_negative_number(tmp_path, capsys):
+    assert main(["sweep", "pd", "--theta-ref", "-0.5:0.5:3", "--no-plots", "--scheduler", "sync",
+                 "--out", str(tmp_path)]) == 0
+    assert "3 members (theta_ref 3)" in capsys.readouterr().out
