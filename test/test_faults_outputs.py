@@ -127,3 +127,24 @@ def test_a_stopped_command_leaves_no_partial_file_and_a_killed_ones_is_cleared(t
     dead.write_text("{")
     assert main(["simulate", "validation", "--duration", "0.1", "--no-plots", "--out", str(out)]) == 0
     assert not dead.exists() and sorted(p.name for p in out.iterdir()) == ["metrics.json", "trajectory.csv"]
+
+
+@pytest.mark.parametrize("where, message", [
+    ("loop_a", "cannot write into {base}/loop_a: it is a symbolic link loop (ELOOP)"),
+    ("loop_a/deeper/out", "cannot write into {base}/loop_a/deeper/out: a part of it, {base}/loop_a, "
+                          "is a symbolic link loop (ELOOP)"),
+    ("dangling", "cannot write into {base}/dangling: it is a symbolic link to {base}/nowhere, which does not exist"),
+    ("dangling/out", "a part of it, {base}/dangling, is a symbolic link to {base}/nowhere, which does not exist"),
+    ("file", "cannot write into {base}/file: it is a file, not a folder"),
+])
+@pytest.mark.parametrize("command", [["simulate", "pd", "--no-plots"], ["sweep", "pd", "--kp", "1,2", "--no-plots"]])
+def test_an_output_folder_that_is_a_symbolic_link_loop_is_named_so(command, where, message, tmp_path, capsys):
+    """Found by bench/fuzz_inputs.py: --out at a symbolic link loop (ln -s b A; ln -s A b) was 'a part
+    of it is a file, not a folder'; the line names the link and what is wrong with it."""
+    os.symlink(tmp_path / "loop_b", tmp_path / "loop_a")
+    os.symlink(tmp_path / "loop_a", tmp_path / "loop_b")
+    os.symlink(tmp_path / "nowhere", tmp_path / "dangling")
+    (tmp_path / "file").write_text("x")
+    err = one_line(capsys, command + ["--out", tmp_path / where])
+    assert message.format(base=tmp_path) in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "file", "loop_a", "loop_b"]

@@ -84,7 +84,10 @@ def check_memory(name, value, need, what):
 
 def free_disk(path):
     """Free bytes where ``path`` (a file or folder, existing or to be made) would be written."""
-    folder = Path(path).resolve()
+    try:
+        folder = Path(path).resolve()
+    except (OSError, RuntimeError):  # a symbolic link loop (RuntimeError before Python 3.13): the
+        return None                  # writer's own check names it (base.outputs)
     while not folder.exists() and folder != folder.parent:
         folder = folder.parent
     try:

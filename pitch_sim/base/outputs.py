@@ -40,12 +40,40 @@ def folder(path):
     try:
         path.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
-        raise OutputError(f"cannot write into {path}: a part of it is a file, not a folder") from None
+        raise OutputError(f"cannot write into {path}: {_not_a_folder(path)}") from None
     except OSError as exc:
+        if exc.errno == errno.ELOOP:  # (a link loop further up: name it)
+            raise OutputError(f"cannot write into {path}: {_not_a_folder(path)}") from None
         raise OutputError(f"cannot make the folder {path}: {reason(exc)}") from None
     if not os.access(path, os.W_OK | os.X_OK):
         raise OutputError(f"cannot write into {path}: Permission denied (EACCES)")
     return path
+
+
+def _not_a_folder(path):
+    """Why ``path``, which mkdir found in the way, is no folder: the deepest part of it there is
+    (``os.lstat``) is a symbolic link loop, a link to nothing, or a file."""
+    import stat
+
+    for part in (path, *path.parents):
+        try:
+            mode = os.lstat(part).st_mode
+        except OSError:  # (not there, or below a link loop: a part further up is in the way)
+            continue
+        which = "it" if part == path else f"a part of it, {part},"
+        if stat.S_ISLNK(mode):
+            try:
+                os.stat(part)
+            except OSError as exc:
+                if exc.errno == errno.ELOOP:
+                    return f"{which} is a symbolic link loop (ELOOP)"
+                if exc.errno == errno.ENOENT:
+                    return f"{which} is a symbolic link to {os.readlink(part)}, which does not exist"
+                return f"{which} is a symbolic link that cannot be followed: {reason(exc)}"
+        if not stat.S_ISDIR(os.stat(part).st_mode):
+            return f"{which} is a file, not a folder"
+        break
+    return "a part of it is a file, not a folder"
 
 
 def target(path):
