@@ -243,6 +243,24 @@ def no_flight(members=0):
     return (np.zeros((len(flight_kernel.FPARAMS), members)), np.zeros((6, members), dtype=np.uint64), 1, 1)
 
 
+def load_in_background():
+    """``compile_now`` started in a daemon thread, returned: loading numba's cache is ~0.4 s of
+    Python that a sweep overlaps with its members' final values (numpy). Join it before the
+    kernel's first call and call ``compile_now`` again: it returns at once when the thread has
+    loaded the kernel, and raises there what the thread met (the thread itself says nothing)."""
+    import threading
+
+    def load():
+        try:
+            compile_now()
+        except BaseException:  # noqa: BLE001  (the caller's own compile_now reports it)
+            pass
+
+    thread = threading.Thread(target=load, name="pitch_sim kernel load", daemon=True)
+    thread.start()
+    return thread
+
+
 def compile_now():
     """Compile (or load from numba's cache) the kernel on a tiny problem; returns seconds."""
     import time

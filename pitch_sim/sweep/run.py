@@ -128,6 +128,7 @@ def pack(members, index, controlled, y_final, target, y_initial=None):
 def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers=None,
               block_members=None, progress=False):
     """Every member's metrics (``SweepResult``); see the module doc for the scheduler."""
+    loading = kernel.load_in_background()
     members, shape, grid, random = space.build(axes, base_values(scenario), samples, seed)
     _check(scenario, axes, members)
     controlled = scenario.controller is not None
@@ -150,7 +151,8 @@ def run_sweep(scenario, axes=(), samples=1, seed=0, scheduler="threads", workers
         grid_args[dt] = (t, shape_in, dt, scenario.control_period, first, j, w_j, t_step,
                          METRIC_OPTIONS["settling_band"], *METRIC_OPTIONS["rise_limits"],
                          METRIC_OPTIONS["settle_hold"], ZERO_STEP_RTOL)
-    kernel.compile_now()          # load (or compile) the kernel here, so ``seconds`` is the sweep's
+    loading.join()
+    kernel.compile_now()          # loaded (or compiled) by now, so that ``seconds`` is the sweep's
     start = time.perf_counter()
     everyone = np.arange(members["dt"].size)
     results = _run(members, everyone, grid_args, controlled, y_final, target, None, block_members, scheduler,
