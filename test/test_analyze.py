@@ -304,3 +304,74 @@ def test_t_step_near_the_end_or_not_finite_is_named(tmp_path):
         assert done.returncode == 2 and done.stderr.splitlines() == [
             f"pitch-sim analyze: error: --t-step={float(bad)!r} is invalid: must lie within the data of pd, "
             "[0, 6] s"], done.stderr
+
+
+def _jittered(n, dt, jitter, seed, drop=()):
+    """Stamps k·dt + U(−jitter, jitter)·dt of states 0…n−1 (the first on the grid), without ``drop``."""
+    rng = np.random.default_rng(seed)
+    k = np.setdiff1d(np.arange(n), list(drop))
+    return (k + np.where(k > 0, rng.uniform(-jitter, jitter, k.size), 0.0)) * dt
+
+
+@pytest.mark.parametrize("estimated", [False, True])
+def test_gaps_in_jittered_stamps_are_counted_on_the_grid_and_in_time_order(estimated):
+    """Found by bench/fuzz_inputs.py: on stamps jittered by 40 % of Δt, a spacing of 1.5…1.8 Δt was
+    a gap of one state (none is missing) given as t[i] + Δt … t[i+1] − Δt, its end before its start
+    ('t = 0.00480966 … 0.00439313 s'). The states are counted on the grid through the stamps;
+    without a scenario, on the stamps' own period (the median spacing is off by a few 1e-3)."""
+    import re
+
+    from pitch_sim.analysis.recorded_run import _gaps
+
+    dt = 0.001
+    grid = np.arange(6001) * dt
+    assert _gaps(grid, dt)[1] is None
+    holes, text = _gaps(np.delete(grid, list(range(3000, 3005)) + [4000]), dt, estimated)
+    assert holes.tolist() == [2999, 3994] and text == "6 states missing in 2 gap(s) (t = 3 … 3.004 s, 4 … 4 s)"
+    for seed in range(20):
+        t = _jittered(6001, dt, 0.4, seed)
+        given = float(np.median(np.diff(t))) if estimated else dt
+        holes, text = _gaps(t, given, estimated)
+        assert not holes.size and text is None, text
+        holes, text = _gaps(_jittered(6001, dt, 0.4, seed, drop=range(3000, 3005)), given, estimated)
+        (start, end), = re.findall(r"\(t = (\S+) … (\S+) s\)", text)
+        assert holes.tolist() == [2999] and text.startswith("5 states missing in 1 gap(s)"), text
+        assert abs(float(start) - 3) < 0.5 * dt and abs(float(end) - 3.004) < 0.5 * dt, text
+
+
+def test_gaps_in_stamps_on_no_grid_are_the_intervals_between_their_states():
+    """Jitter past 45 % of Δt leaves no grid to count on: the gaps are counted from the spacing and
+    each is the interval between the two states around it, in time order, and the line says so."""
+    import re
+
+    from pitch_sim.analysis.recorded_run import _gaps
+
+    t = _jittered(6001, 0.001, 0.49, 1)
+    holes, text = _gaps(t, 0.001)
+    assert holes.size and "the stamps are on no 0.001 s grid to within 45 % of it" in text, text
+    spans = re.findall(r"between t = (\S+) and (\S+) s", text)
+    assert len(spans) == 3 and all(float(a) < float(b) for a, b in spans), text
+    assert [(f"{t[i]:g}", f"{t[i + 1]:g}") for i in holes[:3]] == spans
+
+
+def test_analyze_on_jittered_stamps_finds_the_states_dropped_and_no_others(tmp_path, capsys):
+    import random
+
+    import mcap_content
+
+    from pitch_sim.cli import main
+
+    base = mcap_content.Base(Scenario.from_yaml(config_path("pd")))
+    for drop in ((), range(3000, 3005)):
+        log = mcap_content.Log(base)
+        mcap_content.stamps_jitter(log, random.Random(1))
+        log.drop_states.update(drop)
+        path = tmp_path / f"jitter{len(drop)}.mcap"
+        mcap_content.write(path, base, log)
+        assert main(["analyze", str(path), "--no-plots", "--out", str(tmp_path / path.stem)]) == 0
+        out, err = capsys.readouterr()
+        assert "Warning" not in err, err
+        if drop:
+            assert "/pitch/state: 5 states missing in 1 gap(s) (t = 3 … 3.004 s)" in out + err, out + err
+        else:
+            assert "missing" not in out + err and "gap" not in out + err, out + err
