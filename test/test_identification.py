@@ -189,3 +189,136 @@ def test_epoch_like_times_are_uniform_and_give_the_same_fit():
         assert b.estimates[name] == pytest.approx(a.estimates[name], rel=1e-6), name
     with pytest.raises(ParameterError, match="whole multiple of the median"):
         check_series(Series(np.r_[shifted.t[:100], shifted.t[100:] + 3e-4], s.theta, s.q, s.moment, "jitter"))
+
+
+def rk4_square_log(inertia, damping, stiffness, bias, dt, n, amplitude, period):
+    """t, θ, q, u rows of I θ'' = u + b − c q − k θ under a ±amplitude square wave switching every
+    ``period`` samples, from rest, one classic RK4 step per sample (written here, independent of
+    pitch_sim's integrator: input_fuzzing.plant_rows's recipe)."""
+    theta = q = 0.0
+    rows = []
+    for j in range(n):
+        u = amplitude if (j // period) % 2 else -amplitude
+        rows.append((j * dt, theta, q, u))
+
+        def f(a, b):
+            return b, (u + bias - damping * b - stiffness * a) / inertia
+        k1 = f(theta, q)
+        k2 = f(theta + dt / 2 * k1[0], q + dt / 2 * k1[1])
+        k3 = f(theta + dt / 2 * k2[0], q + dt / 2 * k2[1])
+        k4 = f(theta + dt * k3[0], q + dt * k3[1])
+        theta += dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        q += dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+    return rows
+
+
+def write_rows(path, rows):
+    path.write_text("t,theta,q,moment\n" + "".join(",".join(repr(float(v)) for v in r) + "\n" for r in rows))
+    return path
+
+
+@pytest.mark.parametrize("plant, period, no_bias", [
+    # bench/results/fuzz_inputs.md failure 2 (identify_local_optimum.csv): was I = 0.3985 ± 0.0055
+    ((5.935166207276044, 1039.530673014775, 102578.33853421807, 0.0), 44, True),
+    # the seed-11 campaign's case 1338 (without its 1e-9 Δt jitter): was I = 0.16 ± 0.003
+    ((7.749209677575766, 415.9570075954545, 47616.63901431072, 476.16639014310726), 50, False),
+])
+def test_a_fast_heavily_damped_plant_is_fitted_at_its_global_optimum(plant, period, no_bias, tmp_path, capsys):
+    """Issue 17: a plant whose period is a few tens of samples (ω_n Δt ≈ 0.1, ζ up to 0.66) stopped
+    at a wrong local optimum with tight intervals (the continuous regression's 0.02 s smoothing
+    blurred it into a bad start). The discrete-map start is exact on such data; the estimate
+    (output error from it) is the truth to 1e-9 (measured: ≤ 1e-12), with no misfit note."""
+    inertia, damping, stiffness, bias = plant
+    path = write_rows(tmp_path / "fast_damped.csv",
+                      rk4_square_log(inertia, damping, stiffness, bias, 1e-3, 400, 0.2 * stiffness, period))
+    out = tmp_path / "r.json"
+    assert cli.main(["identify", str(path), "--json", str(out)] + (["--no-bias"] if no_bias else [])) == 0
+    text = capsys.readouterr().out
+    assert "does not explain" not in text, text
+    data = json.loads(out.read_text())
+    for name, value in zip(("inertia", "damping", "stiffness", "bias"), plant):
+        assert data["estimates"][name] == pytest.approx(value, rel=1e-9, abs=1e-9 * abs(stiffness) * 0.1), name
+    assert data["fit"]["weighted_residual_variance"] < 1e-6 and data["misfit_note"] is None
+    assert data["start_method"] == "discrete map"
+
+
+@pytest.mark.parametrize("dt", [1e-5, 1e-7])
+def test_a_fast_plant_at_a_tiny_sample_step_is_not_refused(dt, tmp_path, capsys):
+    """Noise-free, well-excited data of a plant scaled so that 8 periods fit in 1000 samples at
+    Δt = 10 µs (k = 5e7 N·m/rad) was refused, 'cond(JᵀJ) = 2.4e15', the condition number of the
+    unscaled JᵀJ (units, not identifiability); at 100 ns a bias column of finite differences was
+    zero. The condition number is now that of the column-normalised JᵀJ and the solver works on
+    scaled parameters: the fit is the truth."""
+    import math
+
+    w = 8 * 2 * math.pi / (1000 * dt)
+    inertia, stiffness = 2.0, 2.0 * w * w
+    damping = math.sqrt(stiffness * inertia)  # ζ = 0.5
+    path = write_rows(tmp_path / "fast.csv", rk4_square_log(inertia, damping, stiffness, 0.0, dt, 1000,
+                                                            0.2 * stiffness, 60))
+    out = tmp_path / "r.json"
+    assert cli.main(["identify", str(path), "--json", str(out)]) == 0, capsys.readouterr().err
+    data = json.loads(out.read_text())
+    for name, value in (("inertia", inertia), ("damping", damping), ("stiffness", stiffness)):
+        assert data["estimates"][name] == pytest.approx(value, rel=1e-8), name
+    assert abs(data["estimates"]["bias"]) < 1e-8 * stiffness
+    assert data["fit"]["condition_number"] < 1e8
+
+
+def _saturated_log():
+    """The noisy log's plant driven by its excitation clipped at ±0.8 N·m (a saturated actuator)
+    while the log holds the commanded, unclipped moment: no I, c, k, b explain it."""
+    plant = PitchPlant(TRUE["inertia"], TRUE["damping"], TRUE["stiffness"])
+    excitation = Excitation(0.0)
+    run = simulate(plant, lambda t: np.clip(excitation(t), -0.8, 0.8), None, 0.0, 0.0, 0.001, 15.0)
+    rng = np.random.default_rng(8)
+    return Series(run.t, run.theta + rng.normal(0, NOISE_THETA, run.t.size),
+                  run.q + rng.normal(0, NOISE_Q, run.t.size), excitation(run.t), "saturated")
+
+
+def _shifted_log():
+    """The noise-free log with its moment column 5 samples late (a misaligned series)."""
+    log = _clean_log()
+    moment = np.concatenate([np.full(5, log.moment[0]), log.moment[:-5]])
+    return Series(log.t, log.theta, log.q, moment, "shifted")
+
+
+@pytest.mark.parametrize("make", [_saturated_log, _shifted_log])
+def test_a_log_the_model_does_not_explain_is_said_not_given_tight_intervals(make, tmp_path, capsys):
+    """Issue 17: a fit whose residual is far above the noise level was printed with tight
+    intervals and no word. Above MISFIT_VARIANCE (the rule) identify still prints the estimates
+    (exit 0: a real log is never exactly of the model's form) with one line that says the model
+    does not explain the log, naming the value and the rule; a log the model explains has none."""
+    from pitch_sim.analysis.identification import MISFIT_VARIANCE
+
+    log = make()
+    result = identify(log)
+    s2 = result.fit["weighted_residual_variance"]
+    assert s2 > MISFIT_VARIANCE and result.misfit_note()
+    path = tmp_path / "log.csv"
+    Trajectory(log.t, log.theta, log.q, log.moment).write_csv(path)
+    assert cli.main(["identify", str(path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    notes = [line for line in lines if "does not explain the log" in line]
+    assert len(notes) == 1 and notes[0].startswith("  the fitted model does not explain the log: weighted residual "
+                                                   f"variance {s2:.3g} > 100"), lines
+    assert "MISFIT_VARIANCE" in notes[0]
+    assert identify(noisy_log(1)).misfit_note() is None and identify(_clean_log()).misfit_note() is None
+
+
+def test_the_engines_trajectory_csv_with_flight_models_is_fitted_on_the_true_state(tmp_path, capsys):
+    """simulate pd_noisy writes theta_measured, q_measured and command beside t, theta, q, moment;
+    identify refused it ('column theta_measured is not known') although its help names the engine's
+    trajectory.csv. It fits the true state and the applied moment and says which columns it ignored."""
+    assert cli.main(["simulate", "pd_noisy", "--no-plots", "--out", str(tmp_path / "sim")]) == 0
+    csv = tmp_path / "sim" / "trajectory.csv"
+    assert csv.read_text().split("\n", 1)[0] == "t,theta,q,moment,theta_measured,q_measured,command"
+    capsys.readouterr()
+    out = tmp_path / "r.json"
+    assert cli.main(["identify", str(csv), "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert ("  fitted on columns t, theta, q, moment (the true state and the applied moment); ignored: "
+            "theta_measured, q_measured, command") in text.splitlines(), text
+    est = json.loads(out.read_text())["estimates"]
+    for name, value in (("inertia", 1.0), ("damping", 0.5), ("stiffness", 2.0)):
+        assert est[name] == pytest.approx(value, rel=1e-9), name

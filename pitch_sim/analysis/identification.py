@@ -4,19 +4,27 @@ Model: I θ'' + c θ' + k θ = u + b, sampled as the plant does it: u_n held ove
 [t_n, t_{n+1}) and one RK4 step per sample, x_{n+1} = Φ(h A) x_n + Γ(h A) (u_n + b)
 (``integrator.rk4_map``; at the plant's Δt this *is* the logged system, not an approximation).
 
-1. Start: the continuous equation-error regression u = I q̇ + c q + k θ − b with q̇ from a
-   smoothed central difference (ordinary linear least squares).
+1. Starts: (a) the discrete-time equation error (``discrete_map``): the sampled map
+   x_{n+1} = Φ x_n + Γ u_n + g fitted by linear least squares at the log's Δt and converted to
+   I, c, k, b through the inverse of the RK4 polynomial (exact on noise-free data of this model,
+   whatever the plant's speed); (b) the continuous regression u = I q̇ + c q + k θ − b with q̇
+   from a smoothed central difference (``equation_error``; its 0.02 s smoothing blurs a plant
+   whose period is a few tens of samples, the cause of issue 17's wrong optimum). The fit
+   starts from the one whose free simulation is closer to the log and tries the other when
+   the result does not explain the data (``MISFIT_VARIANCE``); the lower cost is kept.
 2. Output error: (I, c, k, b, θ0, q0) minimise Σ ((θ_sim − θ)/σ_θ)² + ((q_sim − q)/σ_q)² where
    the model is simulated freely over the whole log with the recorded u
-   (``scipy.optimize.least_squares``). Unlike the regression this is not biased by sensor noise
+   (``scipy.optimize.least_squares``). Unlike the regressions this is not biased by sensor noise
    on θ and q. σ_θ, σ_q are estimated from the second differences of the log.
 3. Uncertainty: covariance s²·(JᵀJ)⁻¹ with s² the weighted residual variance; standard
    errors are its diagonal's square roots. Fit quality: R² and NRMSE (RMSE / range) of the
-   fitted model's free simulation against the log.
+   fitted model's free simulation against the log. When s² exceeds ``MISFIT_VARIANCE`` the
+   residual is not the noise: ``Identification.misfit_note`` says so (the intervals assume it).
 
 Identifiability: u is in N·m, so the scale of (I, c, k, b) is fixed; all four are
 identifiable when u excites the dynamics (step, doublet, chirp, closed-loop commands). A
-log with constant u cannot separate I, c, k from b and raises a ParameterError.
+log with constant u cannot separate I, c, k from b and raises a ParameterError, as does a
+fit whose column-normalised JᵀJ has a condition number above ``MAX_CONDITION``.
 """
 
 import math
@@ -41,6 +49,17 @@ FIT_SAMPLE = 1000
 CONVOLVE_OPS = 1 << 30
 #: Largest |value| of a series sample (the analysis of logs refuses beyond it too).
 MAX_ABS = 1e100
+#: Weighted residual variance s² (1 = the noise level the log's second differences give) above
+#: which the fitted model does not explain the data: the residual RMS is 10 × the noise, so it is
+#: mostly a systematic misfit (a wrong optimum, a model of another form, a moment that is not the
+#: applied one, a sensor delay or bias), and intervals that assume white residuals say nothing.
+#: Noise-free data of the model give s² ≪ 1 (the second differences then hold the curvature).
+MISFIT_VARIANCE = 100.0
+#: Largest condition number of the column-normalised JᵀJ (the correlation structure of the
+#: estimates, free of the parameters' units) of an identifiable fit; above it two or more
+#: parameters cannot be told apart from the log (the unnormalised JᵀJ of a fast plant at
+#: Δt = 10 µs reached 1e20 … 1e35 on well-excited data only through the units of I, c, k, b).
+MAX_CONDITION = 1e14
 NAMES = ("inertia", "damping", "stiffness", "bias")
 UNITS = {"inertia": "kg·m²", "damping": "N·m·s/rad", "stiffness": "N·m/rad", "bias": "N·m",
          "theta0": "rad", "q0": "rad/s"}
@@ -85,12 +104,26 @@ class Identification:
     dt: float
     bias_fitted: bool
     source: str = ""
+    start_method: str = ""  # which of ``start_candidates`` the estimate was refined from
     simulated: dict = field(default_factory=dict, repr=False)
 
     def as_dict(self):
         d = asdict(self)
         d.pop("simulated")
         return d
+
+    def misfit_note(self):
+        """One line when the weighted residual variance exceeds ``MISFIT_VARIANCE`` (the fitted
+        model does not explain the log: the intervals, which assume white residuals at the noise
+        level, are not to be trusted), else None."""
+        s2 = self.fit["weighted_residual_variance"]
+        if not s2 > MISFIT_VARIANCE:
+            return None
+        return (f"the fitted model does not explain the log: weighted residual variance {s2:.3g} > "
+                f"{MISFIT_VARIANCE:g} (1 = the noise level of its second differences; rule "
+                "identification.MISFIT_VARIANCE), so the residual is not noise and the intervals below, which "
+                "assume it is, understate the error (another form of plant, a moment that is not the applied "
+                "one, a shifted or delayed series, a sensor bias?)")
 
     def derived(self):
         """ζ, ω_n of the fitted plant."""
@@ -229,6 +262,65 @@ def equation_error(series, fit_bias=True):
             "bias": float(x[3]) if fit_bias else 0.0}
 
 
+def _rk4_inverse(phi):
+    """Z with Φ = I + Z + Z²/2 + Z³/6 + Z⁴/24 (one RK4 step of x' = (Z/h) x), the branch nearest
+    the matrix logarithm, through the eigen-decomposition of Φ; None when Φ has none that is
+    usable (a defective or singular Φ, a Z that is not real)."""
+    mu, vec = np.linalg.eig(phi)
+    if not np.all(np.isfinite(mu)) or np.any(mu == 0) or np.linalg.cond(vec) > 1e8:
+        return None
+    z = []
+    for m in mu:
+        roots = np.roots([1 / 24, 1 / 6, 1 / 2, 1.0, 1.0 - m])
+        z.append(roots[np.argmin(np.abs(roots - np.log(complex(m))))])
+    big = vec @ np.diag(z) @ np.linalg.inv(vec)
+    if np.max(np.abs(big.imag)) > 1e-6 * max(np.max(np.abs(big.real)), 1e-300):
+        return None
+    return big.real
+
+
+def discrete_map(parts, dt, fit_bias=True):
+    """Start values (I, c, k, b) from the sampled map x_{n+1} = Φ x_n + Γ u_n (+ g) fitted by
+    linear least squares over the consecutive samples of ``parts`` (in state units scaled to 1),
+    then Z = h A from the inverse of the RK4 polynomial (``_rk4_inverse``), A's last row
+    −(k, c)/I, 1/I from Γ = h (I + Z/2 + Z²/6 + Z³/24) B/I and b from g = Γ b. Exact on noise-free
+    data of the model at its Δt; biased by sensor noise (errors in the regressors), so a start
+    only. None when the regression gives no plant (I ≤ 0, a non-finite value)."""
+    xs = [np.column_stack([p.theta[:-1], p.q[:-1], p.moment[:-1]]) for p in parts]
+    ys = [np.column_stack([p.theta[1:], p.q[1:]]) for p in parts]
+    x = np.concatenate(xs)
+    y = np.concatenate(ys)
+    if fit_bias:
+        x = np.column_stack([x, np.ones(x.shape[0])])
+    scale = np.max(np.abs(x), axis=0)
+    scale[:2] = np.maximum(scale[:2], np.max(np.abs(y), axis=0))
+    if not np.all(np.isfinite(scale)) or np.any(scale[:3] == 0) or x.shape[0] < 2 * x.shape[1]:
+        return None
+    scale[scale == 0] = 1.0
+    with np.errstate(all="ignore"):
+        coef, *_ = np.linalg.lstsq(x / scale, y / scale[:2], rcond=None)
+        # In the scaled state x̃ = D⁻¹ x (D = diag of the θ, q scales): x̃' = Φ̃ x̃ + ..., Φ̃ = D⁻¹ Φ D.
+        phi_s = coef[:2].T
+        z_s = _rk4_inverse(phi_s) if np.all(np.isfinite(phi_s)) else None
+        if z_s is None:
+            return None
+        d = scale[:2]
+        z = z_s * d[:, None] / d[None, :]  # Z = D Z̃ D⁻¹
+        a = z / dt
+        gamma = coef[2] * d / scale[2]  # Γ in state units per N·m
+        s_col = dt * (np.eye(2) + z / 2 + z @ z / 6 + z @ z @ z / 24) @ np.array([0.0, 1.0])
+        inv_i = float(np.dot(s_col / d, gamma / d) / np.dot(s_col / d, s_col / d))
+        if not (math.isfinite(inv_i) and inv_i > 0):
+            return None
+        inertia = 1.0 / inv_i
+        start = {"inertia": inertia, "damping": float(-a[1, 1] * inertia), "stiffness": float(-a[1, 0] * inertia),
+                 "bias": 0.0}
+        if fit_bias:
+            g = coef[3] * d
+            start["bias"] = float(np.dot(g / d, gamma / d) / np.dot(gamma / d, gamma / d))
+    return start if all(math.isfinite(v) for v in start.values()) else None
+
+
 def _r2(y, y_fit):
     ss_tot = float(np.sum((y - y.mean()) ** 2))
     ss_res = float(np.sum((y - y_fit) ** 2))
@@ -259,6 +351,29 @@ def feedback_law(parts, u, fit_bias, source):
                              "that holds a change of the reference or the input)")
 
 
+#: The start when no regression gives one: the study's plant.
+DEFAULT_START = {"inertia": 1.0, "damping": 0.5, "stiffness": 2.0, "bias": 0.0}
+
+
+def start_candidates(parts, dt, fit_bias):
+    """[(method, {I, c, k, b})] the fit may start from: the discrete map over all runs
+    (``discrete_map``), the continuous regression on the longest run (``equation_error``, from 60
+    samples), and the study's plant when neither gives a plant (I > 0, finite values)."""
+    out = []
+    start = discrete_map(parts, dt, fit_bias)
+    if start is not None and start["inertia"] > 1e-9:
+        out.append(("discrete map", start))
+    longest = max(parts, key=lambda p: p.t.size)
+    if longest.t.size >= 60:
+        with np.errstate(all="ignore"):
+            start = equation_error(longest, fit_bias)
+        if all(math.isfinite(v) for v in start.values()) and start["inertia"] > 1e-9:
+            out.append(("continuous regression", start))
+    if not out:
+        out.append(("the study's plant", dict(DEFAULT_START)))
+    return out
+
+
 def identify(series, fit_bias=True, t_start=None, t_end=None):
     """Identification of (I, c, k[, b]) from a Series; see the module docstring.
 
@@ -286,20 +401,10 @@ def identify(series, fit_bias=True, t_start=None, t_end=None):
     q_all = np.concatenate([p.q for p in parts])
     sigma_theta = max(noise_level_runs([p.theta for p in parts]), 1e-12 * max(1.0, float(np.ptp(theta_all))))
     sigma_q = max(noise_level_runs([p.q for p in parts]), 1e-12 * max(1.0, float(np.ptp(q_all))))
-    longest = max(parts, key=lambda p: p.t.size)
-    start = equation_error(longest, fit_bias) if longest.t.size >= 60 else {
-        "inertia": 1.0, "damping": 0.5, "stiffness": 2.0, "bias": 0.0}
-    defaults = {"inertia": 1.0, "damping": 0.5, "stiffness": 2.0, "bias": 0.0}
-    for name, value in defaults.items():  # a regression that failed starts from the study's plant
-        if not math.isfinite(start.get(name, math.nan)):
-            start[name] = value
-    if not start["inertia"] > 1e-9:  # (the fit keeps I ≥ 1e-12)
-        start["inertia"] = 1.0
     n_global = 4 if fit_bias else 3
-    x0 = [start["inertia"], start["damping"], start["stiffness"]] + ([start["bias"]] if fit_bias else [])
+    states0 = []
     for p in parts:
-        x0 += [p.theta[0], p.q[0]]
-    x0 = np.array(x0, float)
+        states0 += [p.theta[0], p.q[0]]
 
     def plant_of(x, k):
         bias = x[3] if fit_bias else 0.0
@@ -315,11 +420,41 @@ def identify(series, fit_bias=True, t_start=None, t_end=None):
             out += [(th - p.theta) / sigma_theta, (q - p.q) / sigma_q]
         return np.concatenate(out)
 
-    lower = np.full(x0.size, -np.inf)
+    def initial(start):
+        return np.array([start["inertia"], start["damping"], start["stiffness"]]
+                        + ([start["bias"]] if fit_bias else []) + states0, float)
+
+    # The solver works on the parameters divided by these scales (each of order 1 at the start):
+    # its finite-difference steps are relative to max(1, |x|), so in N·m·s/rad and N·m/rad a fast
+    # stiff plant's bias or θ0 step moved nothing (a zero column, k = 5e11 N·m/rad at Δt = 1e-7 s).
+    span_u = max(float(np.ptp(u)), float(np.max(np.abs(u))))
+    span_theta = max(float(np.ptp(theta_all)), float(np.max(np.abs(theta_all))), 1e-300)
+    span_q = max(float(np.ptp(q_all)), float(np.max(np.abs(q_all))), 1e-300)
+
+    def scales(start):
+        i0, c0, k0 = start["inertia"], abs(start["damping"]), abs(start["stiffness"])
+        sc = [i0, max(c0, 1e-3 * span_u / span_q), max(k0, 1e-3 * span_u / span_theta)]
+        sc += [span_u] if fit_bias else []
+        return np.array(sc + [span_theta, span_q] * len(parts), float)
+
+    def cost_of(x0):
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            try:
+                c = float(np.sum(residuals(x0) ** 2))
+            except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):
+                return math.inf
+        return c if math.isfinite(c) else math.inf
+
+    starts = start_candidates(parts, dt, fit_bias)
+    ranked = sorted(((cost_of(initial(st)), i, method, st) for i, (method, st) in enumerate(starts)),
+                    key=lambda r: (r[0], r[1]))
+    x_size = n_global + 2 * len(parts)
+    lower = np.full(x_size, -np.inf)
     lower[0] = 1e-12
     options = {}
     if len(parts) > 1:
-        sparsity = lil_matrix((2 * n, x0.size), dtype=int)
+        sparsity = lil_matrix((2 * n, x_size), dtype=int)
         row = 0
         for k, p in enumerate(parts):
             rows = slice(row, row + 2 * p.t.size)
@@ -327,26 +462,48 @@ def identify(series, fit_bias=True, t_start=None, t_end=None):
             sparsity[rows, n_global + 2 * k:n_global + 2 * k + 2] = 1
             row += 2 * p.t.size
         options = {"jac_sparsity": sparsity, "tr_solver": "lsmr"}
+    dof = max(1, 2 * n - x_size)
     # A series the model cannot follow can drive the trust region to overflow: that is a refusal
     # in one line (below, or here when the solver itself fails), not warnings and a traceback.
+    best, failure, evaluations = None, None, 0
+    for _, _, method, start in ranked:
+        sc = scales(start)
+        try:
+            with warnings.catch_warnings(), np.errstate(all="ignore"):
+                warnings.simplefilter("ignore", RuntimeWarning)
+                sol = least_squares(lambda xs: residuals(xs * sc), initial(start) / sc, bounds=(lower / sc, np.inf),
+                                    x_scale="jac", method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400,
+                                    **options)
+                cost = float(np.sum(sol.fun ** 2))
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            failure = failure or exc
+            continue
+        evaluations += int(sol.nfev)
+        if math.isfinite(cost) and (best is None or cost < best[0]):
+            best = (cost, sol, sc, method, start)
+        if best is not None and best[0] / dof <= MISFIT_VARIANCE:
+            break  # (the model explains the data: the other starts are not needed)
+    if best is None:
+        raise ParameterError("log", s.source, f"the fit of I, c, k diverged ({failure or 'its cost overflowed'}): the series is not the "
+                             "response of a plant of this form")
+    _, sol, sc, method, start = best
+    x = sol.x * sc
+    s2 = float(np.sum(sol.fun ** 2) / dof)
     try:
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
-            sol = least_squares(residuals, x0, bounds=(lower, np.inf), x_scale="jac", method="trf",
-                                xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400, **options)
-            x = sol.x
-            jac = sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)
-            dof = max(1, 2 * n - x.size)
-            s2 = float(np.sum(sol.fun ** 2) / dof)
-            jtj = jac.T @ jac
-            cond = float(np.linalg.cond(jtj)) if np.all(np.isfinite(jtj)) else math.inf
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise ParameterError("log", s.source, f"the fit of I, c, k diverged ({exc}): the series is not the "
-                             "response of a plant of this form") from None
-    if not math.isfinite(cond) or cond > 1e14:
+            jac = (sol.jac.toarray() if hasattr(sol.jac, "toarray") else np.asarray(sol.jac)) / sc  # ∂r/∂p
+            norms = np.sqrt(np.sum(jac ** 2, axis=0))
+            usable = np.all(np.isfinite(jac)) and np.all(norms > 0) and np.all(np.isfinite(norms))
+            jtj_n = (jac / norms).T @ (jac / norms) if usable else None  # column-normalised JᵀJ
+            cond = float(np.linalg.cond(jtj_n)) if usable else math.inf
+    except (np.linalg.LinAlgError, ValueError):
+        cond = math.inf
+    if not math.isfinite(cond) or cond > MAX_CONDITION:
         raise ParameterError("log", s.source, f"does not excite the dynamics enough to identify "
-                             f"I, c, k{', b' if fit_bias else ''} (cond(JᵀJ) = {cond:.3g})")
-    cov = np.linalg.inv(jtj) * s2
+                             f"I, c, k{', b' if fit_bias else ''} (condition number of the column-normalised JᵀJ "
+                             f"{cond:.3g} > {MAX_CONDITION:g})")
+    cov = np.linalg.inv(jtj_n) / np.outer(norms, norms) * s2
     se_all = np.sqrt(np.diag(cov))
     names = ["inertia", "damping", "stiffness"] + (["bias"] if fit_bias else []) + ["theta0", "q0"]
     idx = list(range(n_global + 2))
@@ -365,14 +522,14 @@ def identify(series, fit_bias=True, t_start=None, t_end=None):
            "nrmse_q": float(np.sqrt(np.mean((q - q_all) ** 2)) / max(np.ptp(q_all), 1e-300)),
            "rms_residual_theta": float(np.sqrt(np.mean((th - theta_all) ** 2))),
            "rms_residual_q": float(np.sqrt(np.mean((q - q_all) ** 2))),
-           "weighted_residual_variance": s2, "condition_number": cond, "evaluations": int(sol.nfev),
+           "weighted_residual_variance": s2, "condition_number": cond, "evaluations": evaluations,
            "segments": len(parts), "missing_samples": int(round((s.t[-1] - s.t[0]) / dt)) + 1 - s.t.size,
            "unused_samples": s.t.size - n}
     return Identification(
         estimates=estimates, standard_errors=se,
         correlation={"parameters": names, "matrix": corr.tolist()},
         fit=fit, noise={"theta": sigma_theta, "q": sigma_q}, start=start, samples=n, dt=dt,
-        bias_fitted=fit_bias, source=s.source,
+        bias_fitted=fit_bias, source=s.source, start_method=method,
         simulated={"t": np.concatenate([p.t for p in parts]), "theta": th, "q": q})
 
 

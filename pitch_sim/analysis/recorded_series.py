@@ -4,7 +4,8 @@ The file's kind is told by its first bytes (the MCAP magic), not its name. A log
 by ``recorded_run.load_run`` (so a damaged one is salvaged and ``Series.note`` says what it
 lost); a CSV must have the header ``CSV_COLUMNS`` (optionally ``CSV_OPTIONAL``) like the
 engine's trajectory.csv and analyze's series.csv, and anything else is a LogError naming
-the file, the line and the column.
+the file, the line and the column. The fit uses ``CSV_COLUMNS`` (the true state and the
+applied moment); ``Series.note`` names the optional columns the file has and the fit ignores.
 """
 
 import csv
@@ -16,10 +17,12 @@ from ..base.validation import LogError, shown
 from ..logs.reader import is_mcap, regular_file
 from .identification import Series
 
-#: Columns of a series CSV: the engine's trajectory.csv has the first four, analyze's
-#: series.csv adds theta_ref (not used here).
+#: Columns of a series CSV the fit uses: t, the true state θ, q and the applied moment.
 CSV_COLUMNS = ("t", "theta", "q", "moment")
-CSV_OPTIONAL = ("theta_ref",)
+#: Columns a series CSV may have that the fit ignores: analyze's series.csv adds theta_ref; the
+#: engine's trajectory.csv with the flight-like models on adds what the controller saw and asked
+#: for (``sim.trajectory.Trajectory.columns``), which a least-squares fit must not regress on.
+CSV_OPTIONAL = ("theta_ref", "theta_measured", "q_measured", "command")
 
 
 def read_csv(path):
@@ -64,7 +67,10 @@ def read_csv(path):
     except OSError as exc:
         raise LogError(f"{path}: cannot be read ({exc.strerror})") from None
     cols = {c: np.array(v, float) for c, v in values.items()}
-    return Series(cols["t"], cols["theta"], cols["q"], cols["moment"], str(path))
+    ignored = [c for c in header if c in CSV_OPTIONAL]
+    note = (f"fitted on columns {', '.join(CSV_COLUMNS)} (the true state and the applied moment); ignored: "
+            f"{', '.join(ignored)}") if ignored else None
+    return Series(cols["t"], cols["theta"], cols["q"], cols["moment"], str(path), note)
 
 
 def read_mcap(path, namespace=None):

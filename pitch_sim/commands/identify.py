@@ -9,7 +9,8 @@ from ..base import outputs
 
 def add_arguments(parser):
     parser.add_argument("log", help="recorded run: an MCAP log (.mcap) or a CSV with columns t,theta,q,moment "
-                                    "(the engine's trajectory.csv)")
+                                    "(the engine's trajectory.csv: its theta_measured, q_measured, command "
+                                    "columns, and series.csv's theta_ref, are ignored and named)")
     parser.add_argument("--namespace", default=None, metavar="NS",
                         help="the loop of this namespace in a log that holds several (e.g. /uav1)")
     parser.add_argument("--no-bias", action="store_true", help="fix the moment bias b at 0")
@@ -54,6 +55,9 @@ def main(args):
         print(f"  the log misses {result.fit['missing_samples']} samples: fitted on {result.fit['segments']} runs "
               f"of consecutive samples, each from its own initial state ({result.fit['unused_samples']} "
               f"samples in runs too short to use)")
+    misfit = result.misfit_note()
+    if misfit:
+        print(f"  {misfit}")
     head = f"{'parameter':<10} {'estimate':>12} {'std. error':>11} {'95 % interval':>27}  unit"
     if truth:
         head += f"  {'true':>9} {'error [%]':>9}"
@@ -75,7 +79,7 @@ def main(args):
           f"(RMS residual {f['rms_residual_theta']:.3g} rad, {f['rms_residual_q']:.3g} rad/s; "
           f"weighted residual variance {f['weighted_residual_variance']:.3g}, 1 = noise level)")
     if args.json:
-        data = {**result.as_dict(), "derived": d}
+        data = {**result.as_dict(), "derived": d, "misfit_note": misfit}
         if truth:
             data["true"] = truth
         outputs.write_text(args.json, json.dumps(data, indent=2, default=float))
