@@ -225,6 +225,37 @@ def test_multirate_members_equal_simulate():
     assert_members_equal_simulate(sweep, range(sweep.size))
 
 
+def test_tables_written_in_parts_are_one_write_of_the_table(tmp_path):
+    """members.csv is written as two halves in threads (report.write_tables): the same bytes as
+    pyarrow's one write_csv of the table, one header, every member once; the Parquet file holds
+    the same table."""
+    import io
+
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+    import pyarrow.parquet as pq
+
+    from pitch_sim.base import outputs
+    from pitch_sim.sweep import report
+
+    sweep = run_sweep(scenario("pd", 3.0), axes(kp="uniform:1:8", kd="uniform:0.5:2"), samples=7, seed=3)
+    ok = meets(sweep.results, parse_spec("overshoot<=50"))
+    with outputs.batch(tmp_path):
+        written, notes = report.write_tables(sweep, ok, tmp_path)
+    assert written == [tmp_path / "members.csv", tmp_path / "members.parquet"] and notes == []
+    whole = io.BytesIO()
+    table = pa.table(report.columns(sweep, ok))
+    pcsv.write_csv(table, whole)
+    text = (tmp_path / "members.csv").read_bytes()
+    assert text == whole.getvalue() and text.count(b"\n") == 8 and text.count(b'"member"') == 1
+    back = pq.read_table(tmp_path / "members.parquet")
+    assert back.column_names == table.column_names
+    for name in table.column_names:  # (NaN = NaN)
+        a, b = back[name].to_numpy(zero_copy_only=False), table[name].to_numpy(zero_copy_only=False)
+        assert a.dtype == b.dtype and (np.array_equal(a, b, equal_nan=True) if a.dtype.kind == "f" else (a == b).all())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["members.csv", "members.parquet"]
+
+
 def test_tables_without_pyarrow_are_csv_only(tmp_path, monkeypatch):
     import csv
     import sys

@@ -113,11 +113,15 @@ def main(args):
                 axes={a.name: a.describe() for a in axes}, samples=sweep.samples, seed=sweep.seed,
                 best=None if winner is None else _member_record(sweep, winner))
     # one set (base.outputs.batch): a full disk half-way leaves the earlier sweep's files, not a mix
+    # (the tables are written in C++ threads while the figures are drawn)
     with outputs.batch(out, ("members.csv", "members.parquet", "summary.json")):
-        written, notes = report.write_tables(sweep, ok, out)
+        tables = report.in_background(report.write_tables, sweep, ok, out)
+        try:
+            figures = [] if args.no_plots else report.figures(sweep, ok, winner, out, conditions)
+        finally:
+            written, notes = tables.result()
         written.append(report.write_summary(out / "summary.json", info))
-        if not args.no_plots:
-            written += report.figures(sweep, ok, winner, out, conditions)
+        written += figures
     for note in notes:
         print(f"note: {note}")
     for path in written:

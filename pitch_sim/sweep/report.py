@@ -9,7 +9,9 @@ under noise: ``rms_error`` = √(ISE/T) [rad], ``rms_moment`` = √(∫u²dt/T) 
 T, and ``saturated`` [% of the window's steps at the moment limit].
 """
 
+import contextvars
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -52,11 +54,36 @@ def write_tables(sweep, ok, out):
                 writer.writerow(row)
         return [out / "members.csv"], ["members.parquet not written: pyarrow is not installed (pip install pyarrow)"]
     arrow = pa.table(data)
-    with replaced(out / "members.csv") as fh:
-        pcsv.write_csv(arrow, fh)
-    with replaced(out / "members.parquet") as fh:
-        pq.write_table(arrow, fh)
+    half = (arrow.num_rows + 1) // 2
+
+    def csv_part(rows, header):
+        sink = pa.BufferOutputStream()
+        pcsv.write_csv(rows, sink, pcsv.WriteOptions(include_header=header))
+        return sink.getvalue()
+
+    def parquet():
+        with replaced(out / "members.parquet") as fh:
+            pq.write_table(arrow, fh)
+
+    # (pyarrow's writers run in C++ without the GIL, one thread each: the two halves of the CSV
+    # and the Parquet file at once; the parts are the same bytes as one write_csv, test_sweep)
+    with ThreadPoolExecutor(3) as pool:
+        parts = [pool.submit(csv_part, arrow.slice(0, half), True), pool.submit(csv_part, arrow.slice(half), False)]
+        table = pool.submit(contextvars.copy_context().run, parquet)  # (``replaced`` joins the batch)
+        with replaced(out / "members.csv") as fh:
+            for part in parts:
+                fh.write(part.result())
+        table.result()
     return [out / "members.csv", out / "members.parquet"], []
+
+
+def in_background(fn, *args):
+    """``fn(*args)`` started in a thread in this context (an ``outputs.batch`` stays the
+    thread's); returns its future."""
+    pool = ThreadPoolExecutor(1)
+    future = pool.submit(contextvars.copy_context().run, fn, *args)
+    pool.shutdown(wait=False)
+    return future
 
 
 def write_summary(path, info):
