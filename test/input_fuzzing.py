@@ -175,7 +175,8 @@ def replay_start(params):
                 raise ParameterError(name, text, str(exc)) from None
             kind = type(p.default)
             if kind is list:
-                if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or not value:
+                # ('[]': rcl gives an empty array no type; the node reads it as the empty list, ros_params)
+                if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
                     raise ParameterError(name, value, "rclpy: the type of the value is not a string array")
             elif kind is not float and type(value) is not kind:
                 raise ParameterError(name, value, f"rclpy: the type of the value is not {kind.__name__}")
@@ -599,13 +600,14 @@ def independent_metrics(m, traj, plant, controller):
     """Overshoot, y_initial, effort_max and the IAE recomputed from trajectory.csv by the
     definitions of response.metrics; the model's final value against the loop's DC gain."""
     from pitch_sim.core import flight
+    from pitch_sim.core.inputs import TIME_EPS
     if not m.get("step") or m.get("not_applicable") or plant.get("input.type") != "step":
         return
     t, y, u = traj["t"], traj["theta"], traj["moment"]
     t_step = plant["input.time"]
     if not (t[0] <= t_step < t[-1]):
         return
-    w = t >= t_step - 1e-9
+    w = t >= t_step - TIME_EPS  # (the step's own rule: t ≥ time − TIME_EPS is on)
     y0 = float(np.interp(t_step, t, y))
     yf = m["y_final"]
     if yf is None:
@@ -620,7 +622,7 @@ def independent_metrics(m, traj, plant, controller):
             raise Wrong(f"overshoot {m['overshoot']!r} % but the trajectory gives {os_!r} %")
     extras = any(plant.get(n, d) != d for n, d in flight.defaults().items() if n != "seed")
     if m.get("effort_max") is not None and not extras:
-        command = u - plant["input.magnitude"] * (t >= t_step) if controller else u
+        command = u - plant["input.magnitude"] * (t >= t_step - TIME_EPS) if controller else u
         em = float(np.max(np.abs(command[w])))
         if not same_number(m["effort_max"], em, rel=1e-9, abs_tol=1e-9):
             raise Wrong(f"effort_max {m['effort_max']!r} but max |u| after the step is {em!r}")
@@ -1164,7 +1166,8 @@ def axis_values(text, name):
         a, b, n = python_number(a, False), python_number(b, False), python_number(n, True)
         if None in (a, b, n) or n < 1:
             return None
-        return list(np.linspace(a, b, n))
+        with np.errstate(all="ignore"):  # (inf or nan ends: the oracle's own values, not the command's stderr)
+            return list(np.linspace(a, b, n))
     if "," in t:
         parts = [python_number(p, False) for p in t.split(",")]
         return None if any(p is None for p in parts) else parts
@@ -1586,7 +1589,7 @@ def gen_replay_params(rng, box, refs, real=False, domain=None):
                 return f"{name}:={text} is no value"
             kind = type(table[name].default)
             if kind is list:
-                if not isinstance(v, list) or not v or not all(isinstance(x, str) for x in v):
+                if not isinstance(v, list) or not all(isinstance(x, str) for x in v):  # ([]: the empty list)
                     return f"{name}:={text} is not a string array"
             elif kind is float:
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not in_range(table[name], v):
