@@ -148,3 +148,31 @@ def test_an_output_folder_that_is_a_symbolic_link_loop_is_named_so(command, wher
     err = one_line(capsys, command + ["--out", tmp_path / where])
     assert message.format(base=tmp_path) in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "file", "loop_a", "loop_b"]
+
+
+def test_a_file_a_thread_finishes_after_its_output_set_ended_is_removed(tmp_path):
+    """A command's thread still writing when an error or a signal ends its set (sweep writes its
+    tables in one while the figures are drawn): the file cannot join the ended set, so its
+    writer removes it instead of leaving .late.csv.partial-PID behind (the set's list was a
+    plain list that nobody read after the set ended)."""
+    import threading
+
+    from pitch_sim.base import outputs
+
+    written, release = threading.Event(), threading.Event()
+
+    def late():
+        with outputs.replaced(tmp_path / "late.csv") as fh:
+            fh.write(b"t,theta\n")
+            written.set()
+            release.wait(30)
+
+    with pytest.raises(RuntimeError, match="stopped"):
+        with outputs.batch(tmp_path):
+            future = outputs.in_background(late)
+            assert written.wait(30)
+            raise RuntimeError("stopped")
+    release.set()
+    with pytest.raises(outputs.OutputError, match="its output set ended before it was written"):
+        future.result(30)
+    assert list(tmp_path.iterdir()) == []

@@ -17,6 +17,7 @@ import contextvars
 import errno
 import glob
 import os
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -91,7 +92,28 @@ def target(path):
     return path
 
 
-#: The output set being written (``batch``): (its folder, [(temporary, final path)] written so far).
+class _Set:
+    """The output set being written (``batch``): its folder and the (temporary, final path) pairs
+    written so far. A file finished after the set has ended — by a thread of the command still
+    writing when an error or a signal ended the set — cannot join it (``stage`` is False) and is
+    removed by its writer, so that no temporary file outlives the command."""
+
+    def __init__(self, folder):
+        self.folder, self.staged, self.open, self.lock = folder, [], True, threading.Lock()
+
+    def stage(self, tmp, path):
+        with self.lock:
+            if self.open:
+                self.staged[:] = [(t, f) for t, f in self.staged if f != path] + [(tmp, path)]
+            return self.open
+
+    def close(self):
+        """The pairs staged; none can join after this."""
+        with self.lock:
+            self.open = False
+            return list(self.staged)
+
+
 _BATCH = contextvars.ContextVar("pitch_sim_output_batch", default=None)
 
 
@@ -104,16 +126,17 @@ def batch(folder, names=()):
     half-way leaves the folder's earlier set as it was: never new files beside old ones of
     another run."""
     folder = Path(folder)
-    staged = []
-    token = _BATCH.set((folder.resolve(), staged))
+    active = _Set(folder.resolve())
+    token = _BATCH.set(active)
     try:
         yield folder
     except BaseException:
-        for tmp, _ in staged:
+        for tmp, _ in active.close():
             _remove(tmp)
         raise
     finally:
         _BATCH.reset(token)
+    staged = active.close()
     for k, (tmp, final) in enumerate(staged):
         try:
             os.replace(tmp, final)
@@ -125,6 +148,18 @@ def batch(folder, names=()):
     for name in names:
         if name not in written and _kind(folder / name) is None and (folder / name).exists():
             _remove(folder / name)
+
+
+def in_background(fn, *args):
+    """``fn(*args)`` started in a thread that writes into the current ``batch`` (the set is
+    this context's, which a thread does not inherit by itself); returns its future. Wait for it
+    before the batch ends: a file it finishes later is removed, not renamed (``_Set``)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(1, thread_name_prefix="pitch_sim output")
+    future = pool.submit(contextvars.copy_context().run, fn, *args)
+    pool.shutdown(wait=False)
+    return future
 
 
 def _clear_stale(path):
@@ -155,14 +190,15 @@ def replaced(path, mode="wb", newline=None):
     _clear_stale(path)
     tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
     active = _BATCH.get()
-    deferred = active is not None and path.parent.resolve() == active[0]
+    deferred = active is not None and path.parent.resolve() == active.folder
     try:
         with open(tmp, mode, **({"newline": newline} if "b" not in mode else {})) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
         if deferred:
-            active[1][:] = [(t, f) for t, f in active[1] if f != path] + [(tmp, path)]
+            if not active.stage(tmp, path):
+                raise OutputError(f"cannot write {path}: its output set ended before it was written")
         else:
             os.replace(tmp, path)
     except OSError as exc:

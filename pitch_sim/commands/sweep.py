@@ -115,7 +115,7 @@ def main(args):
     # one set (base.outputs.batch): a full disk half-way leaves the earlier sweep's files, not a mix
     # (the tables are written in C++ threads while the figures are drawn)
     with outputs.batch(out, ("members.csv", "members.parquet", "summary.json")):
-        tables = report.in_background(report.write_tables, sweep, ok, out)
+        tables = outputs.in_background(report.write_tables, sweep, ok, out)
         try:
             figures = [] if args.no_plots else report.figures(sweep, ok, winner, out, conditions)
         finally:

@@ -77,15 +77,6 @@ def write_tables(sweep, ok, out):
     return [out / "members.csv", out / "members.parquet"], []
 
 
-def in_background(fn, *args):
-    """``fn(*args)`` started in a thread in this context (an ``outputs.batch`` stays the
-    thread's); returns its future."""
-    pool = ThreadPoolExecutor(1)
-    future = pool.submit(contextvars.copy_context().run, fn, *args)
-    pool.shutdown(wait=False)
-    return future
-
-
 def write_summary(path, info):
     return write_text(path, json.dumps(info, indent=2, default=_json))
 
