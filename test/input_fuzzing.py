@@ -1983,10 +1983,8 @@ def gen_scenario_yaml(rng, box, refs):
 def plant_rows(I, c, k, b, dt, n, rng, excitation, amplitude=1.0):
     """θ, q, u of I θ'' = u + b − c q − k θ under a held moment u of the given amplitude (classic
     RK4, independent of pitch_sim's integrator), from θ = q = 0."""
-    theta, q = 0.0, 0.0
-    rows = []
     period = max(5, n // rng.randint(4, 12))
-    u = 0.0
+    moments, u = [], 0.0
     for j in range(n):
         if excitation == "square":
             u = amplitude if (j // period) % 2 else -amplitude
@@ -1995,6 +1993,16 @@ def plant_rows(I, c, k, b, dt, n, rng, excitation, amplitude=1.0):
                 u = amplitude * rng.uniform(-1, 1)
         else:  # chirp
             u = amplitude * math.sin(2 * math.pi * (0.5 + 3.0 * j / n) * j / max(n, 1) * 4.0)
+        moments.append(u)
+    return rk4_held(I, c, k, b, dt, moments)
+
+
+def rk4_held(I, c, k, b, dt, moments):
+    """(θ_n, q_n, u_n) of I θ'' = u + b − c q − k θ from θ = q = 0, each u_n held over one classic
+    RK4 step of dt (written here, independent of pitch_sim's integrator)."""
+    theta, q = 0.0, 0.0
+    rows = []
+    for u in moments:
         rows.append((theta, q, u))
 
         def f(th, qq):

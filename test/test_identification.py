@@ -193,23 +193,13 @@ def test_epoch_like_times_are_uniform_and_give_the_same_fit():
 
 def rk4_square_log(inertia, damping, stiffness, bias, dt, n, amplitude, period):
     """t, θ, q, u rows of I θ'' = u + b − c q − k θ under a ±amplitude square wave switching every
-    ``period`` samples, from rest, one classic RK4 step per sample (written here, independent of
-    pitch_sim's integrator: input_fuzzing.plant_rows's recipe)."""
-    theta = q = 0.0
-    rows = []
-    for j in range(n):
-        u = amplitude if (j // period) % 2 else -amplitude
-        rows.append((j * dt, theta, q, u))
+    ``period`` samples, from rest, one classic RK4 step per sample (input_fuzzing.rk4_held,
+    independent of pitch_sim's integrator)."""
+    import input_fuzzing
 
-        def f(a, b):
-            return b, (u + bias - damping * b - stiffness * a) / inertia
-        k1 = f(theta, q)
-        k2 = f(theta + dt / 2 * k1[0], q + dt / 2 * k1[1])
-        k3 = f(theta + dt / 2 * k2[0], q + dt / 2 * k2[1])
-        k4 = f(theta + dt * k3[0], q + dt * k3[1])
-        theta += dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        q += dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-    return rows
+    moments = [amplitude if (j // period) % 2 else -amplitude for j in range(n)]
+    rows = input_fuzzing.rk4_held(inertia, damping, stiffness, bias, dt, moments)
+    return [(j * dt, theta, q, u) for j, (theta, q, u) in enumerate(rows)]
 
 
 def write_rows(path, rows):
