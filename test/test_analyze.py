@@ -321,7 +321,7 @@ def test_gaps_in_jittered_stamps_are_counted_on_the_grid_and_in_time_order(estim
     without a scenario, on the stamps' own period (the median spacing is off by a few 1e-3)."""
     import re
 
-    from pitch_sim.analysis.recorded_run import _gaps
+    from pitch_sim.analysis.stamp_grid import missing_states as _gaps
 
     dt = 0.001
     grid = np.arange(6001) * dt
@@ -344,7 +344,7 @@ def test_gaps_in_stamps_on_no_grid_are_the_intervals_between_their_states():
     each is the interval between the two states around it, in time order, and the line says so."""
     import re
 
-    from pitch_sim.analysis.recorded_run import _gaps
+    from pitch_sim.analysis.stamp_grid import missing_states as _gaps
 
     t = _jittered(6001, 0.001, 0.49, 1)
     holes, text = _gaps(t, 0.001)
