@@ -330,3 +330,24 @@ def test_figures_without_a_member_meeting_the_spec_draw_no_empty_legend(argv, fi
     assert code == 0 and "best: no member meets the spec" in out
     assert err == "" and not [w for w in caught if "legend" in str(w.message)], [str(w.message) for w in caught]
     assert (tmp_path / figure).stat().st_size > 10_000
+
+
+def test_an_edit_of_any_kernel_module_drops_the_cache_of_all_four(tmp_path, monkeypatch):
+    """numba checks a cached function against its own file only; flight_kernel.fill_normals
+    inlines normals.fill_pair, so an edit of normals.py alone ran the old fill_normals (found
+    when an FMA change to normals.box_muller measured nothing in the kernel). A changed digest
+    of the four sources drops every cache entry of the four modules, and only theirs."""
+    from pitch_sim.sweep import kernel
+
+    names = ["kernel.run_block-49.py311.nbi", "kernel.run_block-49.py311.1.nbc",
+             "flight_kernel.fill_normals-66.py311.nbi", "normals.fill_pair-73.py311.1.nbc",
+             "running.window_sample-99.py311.nbi", "space.other-1.py311.nbi"]
+    for name in names:
+        (tmp_path / name).write_bytes(b"stale")
+    (tmp_path / "kernel.sources.sha256").write_text("an older digest")
+    monkeypatch.setattr(kernel.run_block._cache, "_cache_path", str(tmp_path))
+    kernel.drop_stale_cache()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kernel.sources.sha256", "space.other-1.py311.nbi"]
+    (tmp_path / "normals.fill_pair-73.py311.1.nbc").write_bytes(b"current")
+    kernel.drop_stale_cache()  # (the digest matches now: nothing goes)
+    assert (tmp_path / "normals.fill_pair-73.py311.1.nbc").exists()

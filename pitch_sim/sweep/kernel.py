@@ -210,24 +210,31 @@ def _step_flight(par, m, fpar, keys, n, control, integral, u_shape, gap, cur, fs
         m[running.Q, r] = par[2, r] * y + par[3, r] * v + par[5, r] * total
 
 
+#: The modules whose compiled functions make the kernel (their sources' digest: ``drop_stale_cache``).
+MODULES = ("kernel", "flight_kernel", "normals", "running")
+
+
 def drop_stale_cache():
     """Forget the compiled kernel when a module it compiles in changed. numba checks a cached
     function against its own file only, and ``run_block`` inlines ``flight_kernel``, ``normals``
-    and ``running``: an edit there alone would load the old machine code. A digest of the four
-    sources is kept beside numba's cache; when it differs, this module's cache entries go."""
+    and ``running``, whose functions inline each other (``flight_kernel.fill_normals`` inlines
+    ``normals.fill_pair``): an edit in one alone would load the old machine code of the others.
+    A digest of the four sources is kept beside numba's cache; when it differs, the cache entries
+    of all four go (only this module's went before, so an edit of normals.py alone ran the
+    fill_normals compiled from the old one)."""
     import hashlib
     from pathlib import Path
 
     here = Path(__file__).resolve().parent
-    digest = hashlib.sha256(b"".join((here / f"{name}.py").read_bytes()
-                                     for name in ("kernel", "flight_kernel", "normals", "running"))).hexdigest()
+    digest = hashlib.sha256(b"".join((here / f"{name}.py").read_bytes() for name in MODULES)).hexdigest()
     try:
         folder = Path(run_block._cache._cache_path)
         stamp = folder / "kernel.sources.sha256"
         if stamp.is_file() and stamp.read_text() == digest:
             return
-        for entry in folder.glob("kernel.*.nb[ci]"):
-            entry.unlink()
+        for name in MODULES:
+            for entry in folder.glob(f"{name}.*.nb[ci]"):
+                entry.unlink()
         folder.mkdir(parents=True, exist_ok=True)
         stamp.write_text(digest)
     except (AttributeError, OSError):  # (another numba's cache layout, a read-only install: numba's own check)

@@ -87,7 +87,11 @@ def _exact(hi, lo):
     return (hi - TWO52) * 4294967296.0 + (lo - TWO52)
 
 
-@njit(nogil=True, cache=True, error_model="numpy")
+# (fastmath "contract" only: a multiply and the add after it may be one fused multiply-add, which
+# Zen 1 runs as one operation; the polynomials' values move by rounding only — kernel against numpy
+# over 2,048,000 normals: 2.89e-15 at most, with and without — and Box–Muller takes 3.7 ns a pair
+# instead of 4.8, bench/sweep_parts.py. No other fast-math assumption: NaN, inf and order are kept.)
+@njit(nogil=True, cache=True, error_model="numpy", fastmath={"contract"})
 def box_muller(even, odd, fa, ia, fb, ib, fc):
     """even[r], odd[r] = √(−2 ln u₁)·(cos, sin) 2πu₂ for u₁ = fa[r] ∈ (0, 1] and u₂ = even[r] ∈
     [0, 1): u₁ = 2ᵏ·x with x ∈ [√½, √2) from its bits, ln u₁ = k·ln 2 + ln x; 2πu₂ folded exactly
