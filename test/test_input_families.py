@@ -40,52 +40,22 @@ def judged(refs, tmp_path_factory, kind, rng):
     return verdict
 
 
-@settings(max_examples=25, **SETTINGS)
-@given(rng=st.randoms(use_true_random=False))
-def test_simulate_flags(refs, tmp_path_factory, rng):
-    judged(refs, tmp_path_factory, "simulate flags", rng)
+#: (kind, examples, shrink): the costly families do not shrink (NO_SHRINK).
+FAMILIES = [("simulate flags", 25, True), ("run flags", 25, True), ("analyze flags", 20, True),
+            ("identify flags", 15, False), ("layouts flags", 30, True), ("MCAP content", 8, False),
+            ("replay parameters", 40, True), ("output paths", 20, False)]
 
 
-@settings(max_examples=25, **SETTINGS)
-@given(rng=st.randoms(use_true_random=False))
-def test_run_flags_are_refused_up_front_or_planned_as_given(refs, tmp_path_factory, rng):
-    judged(refs, tmp_path_factory, "run flags", rng)
+@pytest.mark.parametrize("kind, examples, shrink", FAMILIES, ids=[kind for kind, _, _ in FAMILIES])
+def test_family(refs, tmp_path_factory, kind, examples, shrink):
+    """The kind's cases drawn by hypothesis: refused in one line or accepted as the oracle says
+    (run flags: refused up front or planned as given; replay parameters: through start-up and plan)."""
+    @settings(max_examples=examples, **(SETTINGS if shrink else NO_SHRINK))
+    @given(rng=st.randoms(use_true_random=False))
+    def family(rng):
+        judged(refs, tmp_path_factory, kind, rng)
 
-
-@settings(max_examples=20, **SETTINGS)
-@given(rng=st.randoms(use_true_random=False))
-def test_analyze_flags(refs, tmp_path_factory, rng):
-    judged(refs, tmp_path_factory, "analyze flags", rng)
-
-
-@settings(max_examples=15, **NO_SHRINK)
-@given(rng=st.randoms(use_true_random=False))
-def test_identify_flags(refs, tmp_path_factory, rng):
-    judged(refs, tmp_path_factory, "identify flags", rng)
-
-
-@settings(max_examples=30, **SETTINGS)
-@given(rng=st.randoms(use_true_random=False))
-def test_layouts_flags(refs, tmp_path_factory, rng):
-    judged(refs, tmp_path_factory, "layouts flags", rng)
-
-
-@settings(max_examples=8, **NO_SHRINK)
-@given(rng=st.randoms(use_true_random=False))
-def test_mcap_content(refs, tmp_path_factory, rng):
-    judged(refs, tmp_path_factory, "MCAP content", rng)
-
-
-@settings(max_examples=40, **SETTINGS)
-@given(rng=st.randoms(use_true_random=False))
-def test_replay_parameters_through_start_up_and_plan(refs, tmp_path_factory, rng):
-    judged(refs, tmp_path_factory, "replay parameters", rng)
-
-
-@settings(max_examples=20, **NO_SHRINK)
-@given(rng=st.randoms(use_true_random=False))
-def test_output_paths_of_every_writer(refs, tmp_path_factory, rng):
-    judged(refs, tmp_path_factory, "output paths", rng)
+    family()
 
 
 def test_the_replay_node_publishes_what_its_plan_says_and_refuses_in_one_line(refs, processes, tmp_path):

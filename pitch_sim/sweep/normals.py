@@ -88,9 +88,9 @@ def _exact(hi, lo):
 
 
 # (fastmath "contract" only: a multiply and the add after it may be one fused multiply-add, which
-# Zen 1 runs as one operation; the polynomials' values move by rounding only — kernel against numpy
-# over 2,048,000 normals: 2.89e-15 at most, with and without — and Box–Muller takes 3.7 ns a pair
-# instead of 4.8, bench/sweep_parts.py. No other fast-math assumption: NaN, inf and order are kept.)
+# Zen 1 runs as one operation; the polynomials' values move by rounding only, still within
+# test_flight.py's 4e-15 of numpy, and Box–Muller takes 3.6 ns a pair instead of 4.6
+# (bench/sweep_parts.py). No other fast-math assumption: NaN, inf and order are kept.)
 @njit(nogil=True, cache=True, error_model="numpy", fastmath={"contract"})
 def box_muller(even, odd, fa, ia, fb, ib, fc):
     """even[r], odd[r] = √(−2 ln u₁)·(cos, sin) 2πu₂ for u₁ = fa[r] ∈ (0, 1] and u₂ = even[r] ∈

@@ -199,7 +199,7 @@ def _histograms(plt, sweep, ok, conditions):
         ax.set_title(f"{label}" + (f" ({missing} without a value)" if missing else ""))
         ax.grid(alpha=0.3)
     fig.suptitle(f"{sweep.scenario.name}: {sweep.size} members, {100 * ok.mean():.1f} % meet the spec")
-    # (fixed margins, not tight_layout: its extra drawing pass of six axes cost ~0.35 s of a
-    # Monte Carlo's ~1 s of figures; the labels are one line each and fit these margins)
+    # (fixed margins, not tight_layout, whose extra drawing pass of six axes is a third of the
+    # figure's time; the labels are one line each and fit these margins)
     fig.subplots_adjust(left=0.035, right=0.995, bottom=0.13, top=0.84, wspace=0.28)
     return fig
