@@ -190,6 +190,32 @@ def test_cli_monte_carlo_writes_histograms(tmp_path, capsys):
     assert (out / "histograms.png").exists()
 
 
+def test_monte_carlo_histograms_count_every_member_with_a_value(tmp_path):
+    """Each histogram of a Monte Carlo counts its metric's finite values (numpy's bins, one
+    filled outline an axis) and the figure is a readable PNG."""
+    import matplotlib.image
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import StepPatch
+
+    from pitch_sim.sweep import report
+    from pitch_sim.sweep.run import run_sweep
+
+    sweep = run_sweep(Scenario.from_yaml(config_path("pd")), [space.parse_axis("inertia", "normal:1:0.3"),
+                                                             space.parse_axis("moment_limit", "uniform:0.2:3")],
+                      samples=300, seed=2, scheduler="sync")
+    ok = np.ones(sweep.size, bool)
+    fig = report._histograms(plt, sweep, ok, ())
+    try:
+        for ax, (name, _) in zip(fig.axes, report.SUMMARY_METRICS):
+            values = sweep.results[name]
+            (patch,) = [p for p in ax.patches if isinstance(p, StepPatch)]
+            assert patch.get_data().values.sum() == np.count_nonzero(np.isfinite(values)) > 0
+    finally:
+        plt.close(fig)
+    (path,) = report.figures(sweep, ok, None, tmp_path)
+    assert matplotlib.image.imread(path).shape[:2] == (504, 3960)
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--kp", "0:20"], "--kp='0:20' is invalid"),
     (["--spec", "overshoot=5"], "--spec='overshoot=5' is invalid"),

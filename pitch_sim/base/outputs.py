@@ -252,8 +252,10 @@ def write_bytes(path, data):
     return Path(path)
 
 
-def save_figure(fig, path, fmt, dpi=120):
-    """A matplotlib figure written to ``path`` in format ``fmt`` (png, svg), whole or not at all."""
+def save_figure(fig, path, fmt, dpi=120, compress_level=None):
+    """A matplotlib figure written to ``path`` in format ``fmt`` (png, svg), whole or not at all;
+    ``compress_level``: a PNG's zlib level (0–9; Pillow's default 6 when None)."""
+    extra = {} if compress_level is None else {"pil_kwargs": {"compress_level": compress_level}}
     with replaced(path, "wb") as fh:
-        fig.savefig(fh, format=fmt, dpi=dpi)
+        fig.savefig(fh, format=fmt, dpi=dpi, **extra)
     return Path(path)
