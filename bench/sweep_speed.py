@@ -19,7 +19,10 @@ Issue 19 asks for every model on at ≥ 0.5× that kernel.
     .venv/bin/python bench/sweep_speed.py [--rounds 3] [--write bench/results/sweep_speed.md]
 
 Rates are traj-steps per second = members × steps / time. Each row is timed ``--rounds``
-times, the rows alternating, and the best round is kept. Two clocks: wall time (what the user
+times, the rows alternating, and the best round is kept; the last column of each table is the
+ratio within each round (a row against the baseline timed seconds before it), median and range
+over the rounds: on a box whose speed drifts, a best time of one row and the best of another
+may come from different minutes, the per-round ratios do not. Two clocks: wall time (what the user
 waits; on a shared box it includes other processes' turns) and CPU time (user + system of the
 process and its threads; what the work costs, the same whatever else runs). Ratios are against
 the numpy loop on the same clock in the same run.
@@ -126,6 +129,12 @@ def clocks(fn):
     return wall, cpu, out
 
 
+def _spread(rates, base):
+    """'median (min–max)' of the per-round ratios rates[i] / base[i]."""
+    ratios = np.asarray(rates) / np.asarray(base)
+    return f"{np.median(ratios):.2f} ({ratios.min():.2f}–{ratios.max():.2f})"
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=3)
@@ -147,14 +156,18 @@ def main():
     kernel_cpu(filed, "pd", 200)                     # its first run compiles its kernel
     best = {name: (np.inf, np.inf, 0) for name in rows}
     kernel_best = {name: (np.inf, 0) for name in kernels}
+    rates = {name: [] for name in rows}           # (wall rate) of each round
+    kernel_rates = {name: [] for name in kernels}  # (CPU rate) of each round
     load_before = os.getloadavg()[0]
     for _ in range(args.rounds):
         for name, fn in rows.items():
             wall, cpu, steps = clocks(fn)
             best[name] = (min(best[name][0], wall), min(best[name][1], cpu), steps)
+            rates[name].append(steps / wall)
         for name, (tree, scenario) in kernels.items():
             cpu, steps = kernel_cpu(tree, scenario)
             kernel_best[name] = (min(kernel_best[name][0], cpu), steps)
+            kernel_rates[name].append(steps / cpu)
     load_after = os.getloadavg()[0]
     scratch.cleanup()
     base_name = next(iter(rows))
@@ -166,17 +179,21 @@ def main():
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, CPython {platform.python_version()}, numpy "
              f"{np.__version__}; best of {args.rounds} alternated rounds; load average {load_before:.2f} before, "
              f"{load_after:.2f} after.", "",
-             "| what | wall [s] | traj-steps/s (wall) | × numpy | CPU [s] | traj-steps per CPU-s | × numpy |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
+             "| what | wall [s] | traj-steps/s (wall) | × numpy | CPU [s] | traj-steps per CPU-s | × numpy "
+             "| × numpy (wall) within each round: median (range) |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for name, (wall, cpu, steps) in best.items():
         lines.append(f"| {name} | {wall:.2f} | {steps / wall / 1e6:.1f} M | {steps / wall / base_wall:.2f} | "
-                     f"{cpu:.2f} | {steps / cpu / 1e6:.1f} M | {steps / cpu / base_cpu:.2f} |")
+                     f"{cpu:.2f} | {steps / cpu / 1e6:.1f} M | {steps / cpu / base_cpu:.2f} | "
+                     f"{_spread(rates[name], rates[base_name])} |")
     lines += ["", "| kernel, run_sweep on one core, 20,000 members × 6000 steps | CPU [s] | traj-steps per CPU-s | "
-              "× numpy | × the filed kernel |", "|---|---:|---:|---:|---:|"]
-    filed_rate = kernel_best[list(kernels)[-1]][1] / kernel_best[list(kernels)[-1]][0]
+              "× numpy | × the filed kernel | × the filed kernel within each round: median (range) |",
+              "|---|---:|---:|---:|---:|---:|"]
+    filed_name = list(kernels)[-1]
+    filed_rate = kernel_best[filed_name][1] / kernel_best[filed_name][0]
     for name, (cpu, steps) in kernel_best.items():
         lines.append(f"| {name} | {cpu:.2f} | {steps / cpu / 1e6:.1f} M | {steps / cpu / base_cpu:.2f} | "
-                     f"{steps / cpu / filed_rate:.2f} |")
+                     f"{steps / cpu / filed_rate:.2f} | {_spread(kernel_rates[name], kernel_rates[filed_name])} |")
     lines.append("")
     text = "\n".join(lines)
     print(text)
