@@ -31,13 +31,14 @@ from pitch_sim.base.resources import config_path  # noqa: E402
 from pitch_sim.core import noise  # noqa: E402
 from pitch_sim.core.scenario import Scenario  # noqa: E402
 from pitch_sim.sweep import flight_kernel as FK  # noqa: E402
-from pitch_sim.sweep import kernel, normals, running, space  # noqa: E402
+from pitch_sim.sweep import kernel, normals, running, sample_pair, scheduler, space  # noqa: E402
 from pitch_sim.sweep import run as sweep_run  # noqa: E402
 
 MC = (("inertia", "normal:1:0.1"), ("damping", "uniform:0.3:0.7"), ("stiffness", "normal:2:0.2"), ("kp", "4"),
       ("kd", "1"), ("moment_limit", "0.9"))
 #: run_sweep variants: pd_noisy with some models switched off (flag values), and pd (ideal).
 VARIANTS = (("pd (ideal loop)", "pd", ()),
+            ("pd (ideal loop), samples one at a time (sample_pair off)", "pd", (), False),
             ("pd_noisy, every model on", "pd_noisy", ()),
             ("pd_noisy without quantization", "pd_noisy", (("sensor.quantization", "0"),)),
             ("pd_noisy without gusts (2 normals fewer)", "pd_noisy", (("air.gust_intensity", "0"),)),
@@ -86,6 +87,13 @@ def _step_pd(par, m, steps):
 
 
 @njit(nogil=True)
+def _pair(par, m, target, steps):
+    w = np.full(3, 1e-3)
+    for n in range(0, steps, 2):
+        sample_pair.step_pair(par, m, target, float(n), w, w, 0.0, 0.0, 0.02, 0.1, 0.9, 0)
+
+
+@njit(nogil=True)
 def _uniform_bits(keys, ia, ib, steps):
     for n in range(steps):
         normals._uniform_bits(keys, np.uint64(n) * normals.GAMMA, ia, ib)
@@ -122,7 +130,9 @@ def passes(steps):
              ("air: Dryden filter and moment (air)", lambda k: _air(fpar, fs, k)),
              ("actuator: delay ring, lag, rate limit (actuate)", lambda k: _actuate(fpar, m, fs, k)),
              ("the PD law and the RK4 map (_step_pd, ideal loop)", lambda k: _step_pd(par, m, k)),
-             ("the window's running metrics (window_sample)", lambda k: _window(m, target, par[11], k)))
+             ("the window's running metrics (window_sample)", lambda k: _window(m, target, par[11], k)),
+             ("the last two rows for two samples in one pass (sample_pair.step_pair), per sample",
+              lambda k: _pair(par, m, target, k)))
     rows = []
     for label, run in parts:
         run(2)
@@ -133,13 +143,22 @@ def passes(steps):
     return rows
 
 
+_block_pairs = scheduler._block
+
+
+def _block_single(par, grid_args):
+    """scheduler._block with run_block's pairs=False: every sample its own passes."""
+    return kernel.run_block(par[0], *grid_args, *par[1], False)
+
+
 def whole(members):
     """[(variant, ns per member-step)] of run_sweep on one core."""
     axes = [space.parse_axis(n, t) for n, t in MC]
     rows = []
-    for label, name, off in VARIANTS:
+    for label, name, off, *pairs in VARIANTS:
         scenario = Scenario.from_yaml(config_path(name))
         extra = [space.parse_axis(n, t) for n, t in off]
+        scheduler._block = _block_pairs if not pairs or pairs[0] else _block_single
         sweep_run.run_sweep(scenario, axes + extra, samples=200, seed=1, scheduler="sync")
         best = np.inf
         for _ in range(2):
@@ -148,6 +167,7 @@ def whole(members):
             best = min(best, time.process_time() - start)
         rows.append((label, best / result.traj_steps * 1e9))
         print(rows[-1], flush=True)
+    scheduler._block = _block_pairs
     return rows
 
 
@@ -167,7 +187,7 @@ def main():
     lines += ["", f"| run_sweep, {args.members:,}-member Monte Carlo × 6000 steps, one core | ns per member-step "
                   "| traj-steps per CPU-s |", "| --- | ---: | ---: |"]
     lines += [f"| {label} | {ns:.1f} | {1e3 / ns:.1f} M |" for label, ns in whole_rows]
-    ideal, noisy = whole_rows[0][1], whole_rows[1][1]
+    ideal, single, noisy = whole_rows[0][1], whole_rows[1][1], whole_rows[2][1]
     with tempfile.TemporaryDirectory() as folder:
         cpu, steps = kernel_cpu(filed_tree(Path(folder)), "pd")
     filed = cpu / steps * 1e9
@@ -175,7 +195,8 @@ def main():
                   f"member-step. Issue 19's ≥ 0.5× of it is every model on within {2 * filed:.1f} ns; it takes "
                   f"{noisy:.1f} ns ({filed / noisy:.2f}×), against {ideal:.1f} ns for today's ideal loop. The five normals "
                   f"alone take {part_rows[0][1]:.1f} ns and the models without any random stream "
-                  f"{whole_rows[-1][1]:.1f} ns."]
+                  f"{whole_rows[-1][1]:.1f} ns. The ideal loop's samples two at a time (sample_pair) take "
+                  f"{ideal / single:.2f}× the time of one at a time."]
     publish(lines, args.write)
 
 

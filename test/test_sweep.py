@@ -190,6 +190,31 @@ def test_cli_monte_carlo_writes_histograms(tmp_path, capsys):
     assert (out / "histograms.png").exists()
 
 
+@pytest.mark.parametrize("scenario, axes", [
+    ("pd", [("inertia", "normal:1:0.3"), ("damping", "uniform:0.1:0.9"), ("moment_limit", "uniform:0.2:3")]),
+    ("pd", [("kd", "0:3:7"), ("dt", "0.001,0.0008,0.0012")]),
+    ("step_c1", [("stiffness", "1:4:5"), ("magnitude", "-1,0,2")]),
+])
+def test_window_samples_in_pairs_give_the_numbers_of_one_at_a_time(scenario, axes, monkeypatch):
+    """sample_pair's two window samples in one pass equal the kernel's sample-by-sample passes to
+    the bit: saturation, level crossings, odd and even window starts, a last chunk smaller than
+    MEMBERS, the open loop."""
+    from pitch_sim.sweep import kernel, scheduler
+    from pitch_sim.sweep.run import run_sweep
+
+    sc = Scenario.from_yaml(config_path(scenario))
+    parsed = [space.parse_axis(name, text) for name, text in axes]
+    paired = run_sweep(sc, parsed, samples=700, seed=3, scheduler="sync")
+    monkeypatch.setattr(scheduler, "_block", lambda par, args: kernel.run_block(par[0], *args, *par[1], False))
+    single = run_sweep(sc, parsed, samples=700, seed=3, scheduler="sync")
+    assert paired.results.keys() == single.results.keys()
+    for name, values in single.results.items():
+        np.testing.assert_array_equal(paired.results[name], values, err_msg=name)
+    assert np.isfinite(single.results["iae"]).all()
+    if scenario == "pd" and "moment_limit" in dict(axes):
+        assert 0 < np.count_nonzero(single.results["saturated"]) < single.size
+
+
 def test_monte_carlo_histograms_count_every_member_with_a_value(tmp_path):
     """Each histogram of a Monte Carlo counts its metric's finite values (numpy's bins, one
     filled outline an axis) and the figure is a readable PNG."""

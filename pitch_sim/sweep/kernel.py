@@ -14,7 +14,9 @@ short loop over the members of the chunk (SIMD across members, all of a chunk's 
 cache). A chunk's state is one 2-D array, a row per quantity (``running.STATE``), rows
 ``running.PAD`` columns longer than the chunk: with one base pointer the compiler needs no
 run-time overlap check per pair of arrays (with a dozen separate arrays it gave up
-vectorising), and rows not 4 KiB apart do not fight for the same L1 cache sets. A chunk whose
+vectorising), and rows not 4 KiB apart do not fight for the same L1 cache sets. Where it
+applies (the ideal loop, Ki = 0, control period 1), the window's samples and those before it
+are taken two at a time by ``sample_pair`` (the same numbers to the bit). A chunk whose
 members all have Ki = 0 runs the PD law without the integral (same numbers to the bit). The effort is the command, as in ``evaluation.evaluate``
 (open loop the input moment, via the ``effort_input`` row = magnitude).
 Member parameters come in the rows of ``par`` (``PARAMS``), results in the rows of the
@@ -27,22 +29,21 @@ interpolated y_initial (the no-step rule of ``evaluation.judge``).
 import numpy as np
 from numba import njit
 
-from . import flight_kernel, running
+from . import flight_kernel, law, running, sample_pair
 from .running import RESULTS, R  # noqa: F401  (the kernel's result rows)
 
 #: Rows of the parameter array, one column per member.
 PARAMS = ("p00", "p01", "p10", "p11", "g0", "g1", "kp", "kd", "theta_ref", "feedforward_moment",
           "ki", "moment_limit", "integral_bound", "magnitude", "theta0", "q0", "y_final", "target",
           "effort_input", "y_initial")
-#: Members per chunk (a chunk's state, ~40 arrays of MEMBERS doubles, stays in cache).
-MEMBERS = 512
+MEMBERS = running.MEMBERS  # (members per chunk)
 P = {name: i for i, name in enumerate(PARAMS)}
 SATURATED = running.R["saturated"]
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
 def run_block(par, t, shape_in, dt, period, first, j, w_j, t_step, band, lo, hi, hold, zero_rtol,
-              fpar, keys, sensor_ring, actuator_ring):
+              fpar, keys, sensor_ring, actuator_ring, pairs=True):
     """Run the members (columns of ``par``) over t (n+1 samples); returns the results.
 
     ``shape_in`` is the input profile at unit magnitude on t (u_in = magnitude·shape); the
@@ -51,6 +52,8 @@ def run_block(par, t, shape_in, dt, period, first, j, w_j, t_step, band, lo, hi,
     band, (lo, hi), hold and zero_rtol are the options of ``step_metrics_batch``. ``fpar`` and
     ``keys`` (``flight_kernel.pack_flight``; zero columns: the ideal loop) give the flight-like
     models, with rings of ``sensor_ring`` and ``actuator_ring`` slots for their delay lines.
+    ``pairs``: window samples two at a time where ``sample_pair`` applies (the same numbers;
+    False only to compare).
     """
     weights = running.time_weights(t, first, t_step)
     out = np.empty((len(running.RESULTS), par.shape[1]))
@@ -61,13 +64,13 @@ def run_block(par, t, shape_in, dt, period, first, j, w_j, t_step, band, lo, hi,
         kchunk = np.ascontiguousarray(keys[:, lo_m:lo_m + MEMBERS]) if flight else keys
         out[:, lo_m:lo_m + MEMBERS] = _run_chunk(chunk, t, shape_in, dt, period, first, j, w_j, t_step,
                                                  weights, band, lo, hi, hold, zero_rtol, flight, fchunk, kchunk,
-                                                 sensor_ring, actuator_ring)
+                                                 sensor_ring, actuator_ring, pairs)
     return out
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
 def _run_chunk(par, t, shape_in, dt, period, first, j, w_j, t_step, weights, band, lo, hi, hold, zero_rtol,
-               flight, fpar, keys, sensor_ring, actuator_ring):
+               flight, fpar, keys, sensor_ring, actuator_ring, pairs):
     b = par.shape[1]
     m = running.new_state(b, par[14], par[15])    # (θ0, q0)
     fstate = flight_kernel.new_state(fpar, keys, sensor_ring, actuator_ring)
@@ -77,7 +80,17 @@ def _run_chunk(par, t, shape_in, dt, period, first, j, w_j, t_step, weights, ban
     integral = False       # (some member with Ki ≠ 0: the full law; else the PD law alone)
     for r in range(b):
         integral = integral or par[10, r] != 0.0
-    for n in range(last + 1):
+    paired = pairs and not flight and not integral and period == 1
+    n = 0
+    while n <= last:
+        if paired and n % 2 == 0 and n < last and j != n and j != n + 1 and (n >= first or n + 1 < first):
+            if n >= first:
+                rising = sample_pair.step_pair(par, m, target, float(n - first), weights[:, n], weights[:, n + 1],
+                                               shape_in[n], shape_in[n + 1], band, lo, hi, rising)
+            else:
+                sample_pair.step_pair_before(par, m, b, shape_in[n], shape_in[n + 1])
+            n += 2
+            continue
         cur, prev = (running.Y_A, running.Y_B) if n % 2 == 0 else (running.Y_B, running.Y_A)
         gap = period * dt if n > 0 else 0.0
         if flight:
@@ -99,6 +112,7 @@ def _run_chunk(par, t, shape_in, dt, period, first, j, w_j, t_step, weights, ban
                 rising = running.crossing_levels(m, b, cur, prev, lo, hi, k)
             for r in range(b):
                 m[running.SATURATED, r] += 1.0 if abs(m[running.HELD, r]) >= lim[r] else 0.0
+        n += 1
     R_ = running
     out = R_.finish(t, first, t_step, band, lo, hi, hold, zero_rtol, yf, m[R_.Y0, :b], m[R_.S, :b], m[R_.SIZE, :b],
                          m[R_.MAX_SY, :b], m[R_.K_MAX, :b], m[R_.BEFORE, :b], m[R_.AFTER, :b], m[R_.MIN_SY, :b], m[R_.K_LO, :b],
@@ -109,24 +123,6 @@ def _run_chunk(par, t, shape_in, dt, period, first, j, w_j, t_step, weights, ban
     return out
 
 
-@njit(inline="always", nogil=True, cache=True, error_model="numpy")
-def _pd_law(kp, kd, ref, ffm, ki, lim, ibound, y, v, z, gap):
-    """PDController.moment operation for operation, written branch-free: (u, integral). With
-    Ki = 0 the integral stays 0 and adds +0.0; a zero feed-forward moment adds +0.0."""
-    error = ref - y
-    u = kp * error - kd * v
-    u = u + ffm
-    s = u + ki * z
-    saturated = abs(s) >= lim and s * error > 0
-    z_new = z + error * gap
-    z_new = -ibound if -ibound > z_new else z_new   # min(max(z, −bound), bound)
-    z_new = ibound if ibound < z_new else z_new
-    z = z_new if (ki != 0.0 and not saturated) else z
-    u = u + ki * z
-    u = lim if u > lim else (-lim if u < -lim else u)
-    return u, z
-
-
 @njit(nogil=True, cache=True, error_model="numpy")
 def _step_members(par, m, u_shape, gap, cur):
     """One engine step of every member at a control instant: θ_n (row ``cur``) and the effort
@@ -135,7 +131,7 @@ def _step_members(par, m, u_shape, gap, cur):
     for r in range(par.shape[1]):
         y = m[running.THETA, r]
         v = m[running.Q, r]
-        u, m[running.INTEGRAL, r] = _pd_law(par[6, r], par[7, r], par[8, r], par[9, r], par[10, r], par[11, r],
+        u, m[running.INTEGRAL, r] = law.pd_law(par[6, r], par[7, r], par[8, r], par[9, r], par[10, r], par[11, r],
                                             par[12, r], y, v, m[running.INTEGRAL, r], gap)
         m[running.HELD, r] = u
         _advance(par, m, r, y, v, u, u_shape, cur)
@@ -143,24 +139,14 @@ def _step_members(par, m, u_shape, gap, cur):
 
 @njit(nogil=True, cache=True, error_model="numpy")
 def _step_pd(par, m, u_shape, cur):
-    """``_step_members`` for a chunk whose members all have Ki = 0: ``_pd_law`` without the
+    """``_step_members`` for a chunk whose members all have Ki = 0: ``law.pd_law`` without the
     integral (which stays 0 and adds +0.0, kept, so the numbers are the same to the bit)."""
     for r in range(par.shape[1]):
         y = m[running.THETA, r]
         v = m[running.Q, r]
-        u = _pd_only(par, r, y, v)
+        u = law.pd_only(par, r, y, v)
         m[running.HELD, r] = u
         _advance(par, m, r, y, v, u, u_shape, cur)
-
-
-@njit(inline="always", nogil=True, cache=True, error_model="numpy")
-def _pd_only(par, r, y, v):
-    """``_pd_law`` of member r with Ki = 0 (the integral stays 0 and adds +0.0, kept)."""
-    u = par[6, r] * (par[8, r] - y) - par[7, r] * v
-    u = u + par[9, r]
-    u = u + 0.0
-    lim = par[11, r]
-    return lim if u > lim else (-lim if u < -lim else u)
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
@@ -190,10 +176,10 @@ def _step_flight(par, m, fpar, keys, n, control, integral, u_shape, gap, cur, fs
     F_.measure(fpar, n, m, fs)
     if control and not integral:
         for r in range(par.shape[1]):
-            m[running.HELD, r] = _pd_only(par, r, fs.rows[F_.SEEN_TH, r], fs.rows[F_.SEEN_Q, r])
+            m[running.HELD, r] = law.pd_only(par, r, fs.rows[F_.SEEN_TH, r], fs.rows[F_.SEEN_Q, r])
     elif control:
         for r in range(par.shape[1]):
-            m[running.HELD, r], m[running.INTEGRAL, r] = _pd_law(
+            m[running.HELD, r], m[running.INTEGRAL, r] = law.pd_law(
                 par[6, r], par[7, r], par[8, r], par[9, r], par[10, r], par[11, r], par[12, r],
                 fs.rows[F_.SEEN_TH, r], fs.rows[F_.SEEN_Q, r], m[running.INTEGRAL, r], gap)
     F_.actuate(fpar, n, m, fs)
@@ -211,7 +197,7 @@ def _step_flight(par, m, fpar, keys, n, control, integral, u_shape, gap, cur, fs
 
 
 #: The modules whose compiled functions make the kernel (their sources' digest: ``drop_stale_cache``).
-MODULES = ("kernel", "flight_kernel", "normals", "running")
+MODULES = ("kernel", "flight_kernel", "law", "normals", "running", "sample_pair")
 
 
 def drop_stale_cache():

@@ -32,15 +32,22 @@ STATE = ("theta", "q", "y_a", "y_b", "integral", "held", "effort", "y0", "s", "s
  LO_A, LO_B, K_HI, HI_A, HI_B, K_OUT, OUT_A, OUT_B, IAE, ISE, ITAE, E_ABS, E_SQ, E_MAX, A_MAX, SATURATED) = range(34)
 
 
+#: Members per chunk (a chunk's state, ~40 rows of MEMBERS doubles, stays in cache).
+MEMBERS = 512
 #: Spare columns after a chunk's members in every row of a 2-D state array, so that rows are not
 #: a multiple of 4 KiB apart (with 512 members they would all fall in the same L1 cache sets).
 PAD = 8
+#: Columns of every state row, whatever the chunk's size: rows a compile-time constant apart
+#: (``sample_pair`` indexes the state as one flat array).
+STRIDE = MEMBERS + PAD
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
 def rows(count, b):
-    """A zero (count, b + PAD) array: the 2-D state of b members (loops run over the first b)."""
-    return np.zeros((count, b + PAD))
+    """A zero (count, STRIDE) array: the 2-D state of b ≤ MEMBERS members (loops run over the first b)."""
+    if b > MEMBERS:
+        raise ValueError("a chunk has at most MEMBERS members")
+    return np.zeros((count, STRIDE))
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
