@@ -9,7 +9,7 @@ filed against; this page says where the time goes.
 Each pass is called ``--steps`` times on the same chunk (its rows stay in cache, as in the
 kernel, where time runs in the outer loop); CPU time of this process (``time.process_time``), so a
 busy box changes little. The run_sweep rows are the Monte Carlo of bench/sweep_speed.py on one
-core (Dask sync), best of 2.
+core (Dask sync), best of 3; the filed kernel's row is best of 3 fresh processes.
 """
 
 import argparse
@@ -90,7 +90,7 @@ def _step_pd(par, m, steps):
 def _pair(par, m, target, steps):
     w = np.full(3, 1e-3)
     for n in range(0, steps, 2):
-        sample_pair.step_pair(par, m, target, float(n), w, w, 0.0, 0.0, 0.02, 0.1, 0.9, 0)
+        sample_pair.step_pair(par, m, target, float(n), w, w, 0.0, 0.0, 1e-3, 1e-3, False, 0.02, 0.1, 0.9, 0)
 
 
 @njit(nogil=True)
@@ -161,7 +161,7 @@ def whole(members):
         scheduler._block = _block_pairs if not pairs or pairs[0] else _block_single
         sweep_run.run_sweep(scenario, axes + extra, samples=200, seed=1, scheduler="sync")
         best = np.inf
-        for _ in range(2):
+        for _ in range(3):
             start = time.process_time()
             result = sweep_run.run_sweep(scenario, axes + extra, samples=members, seed=1, scheduler="sync")
             best = min(best, time.process_time() - start)
@@ -188,9 +188,9 @@ def main():
                   "| traj-steps per CPU-s |", "| --- | ---: | ---: |"]
     lines += [f"| {label} | {ns:.1f} | {1e3 / ns:.1f} M |" for label, ns in whole_rows]
     ideal, single, noisy = whole_rows[0][1], whole_rows[1][1], whole_rows[2][1]
-    with tempfile.TemporaryDirectory() as folder:
-        cpu, steps = kernel_cpu(filed_tree(Path(folder)), "pd")
-    filed = cpu / steps * 1e9
+    with tempfile.TemporaryDirectory() as folder:  # (best of 3: one fresh process each)
+        tree = filed_tree(Path(folder))
+        filed = min(cpu / steps * 1e9 for cpu, steps in (kernel_cpu(tree, "pd") for _ in range(3)))
     lines += ["", f"The kernel issue 19 was filed against (22e7f31, pd, 20,000 members, one core, this run): {filed:.1f} ns a "
                   f"member-step. Issue 19's ≥ 0.5× of it is every model on within {2 * filed:.1f} ns; it takes "
                   f"{noisy:.1f} ns ({filed / noisy:.2f}×), against {ideal:.1f} ns for today's ideal loop. The five normals "
