@@ -89,26 +89,47 @@ def _crossing(k, y, y_prev, lo, hi, s, sy0, inv, size, cross):
     return k_lo, lo_a, lo_b, k_hi, hi_a, hi_b
 
 
+@njit(inline="always", nogil=True, cache=True, error_model="numpy")
+def _two_samples(par, mf, r, shape0, shape1, gap0, gap1, integral):
+    """Member r's law and map at samples n and n + 1 from its state row values (the integral
+    kept): (θ_n, θ_{n+1}, u_n, u_{n+1}, effort_n, effort_{n+1}, θ_{n+2}, q_{n+2})."""
+    W = STRIDE
+    y0 = mf[THETA * W + r]
+    z = mf[INTEGRAL * W + r]
+    u0, z, e0, y1, v1 = _advance(par, r, y0, mf[Q * W + r], z, shape0, gap0, integral)
+    u1, z, e1, y2, v2 = _advance(par, r, y1, v1, z, shape1, gap1, integral)
+    mf[INTEGRAL * W + r] = z
+    return y0, y1, u0, u1, e0, e1, y2, v2
+
+
+@njit(inline="always", nogil=True, cache=True, error_model="numpy")
+def _keep(mf, r, y0, y1, y2, v2, u1, e1):
+    """Member r's rows after sample n + 1: θ_n and θ_{n+1} in Y_A, Y_B (n even), the state, the
+    held command and the effort."""
+    W = STRIDE
+    mf[Y_A * W + r] = y0
+    mf[Y_B * W + r] = y1
+    mf[THETA * W + r] = y2
+    mf[Q * W + r] = v2
+    mf[HELD * W + r] = u1
+    mf[EFFORT * W + r] = e1
+
+
 @njit(nogil=True, cache=True, error_model="numpy")
 def step_pair(par, m, target, k, w0, w1, shape0, shape1, gap0, gap1, integral, band, lo, hi, rising):
     """Samples n (even) and n + 1 of every member: window samples k and k + 1, time weights
     ``w0`` and ``w1`` (trapezoid, time-weighted, left sum), input shapes ``shape0`` and
     ``shape1``, the law's integral with ``integral`` (``gap0`` and ``gap1`` since its previous
-    runs); level crossings when ``rising``. Returns how many
-    members have not reached hi (``running.crossing_levels``; 0 when not rising)."""
+    runs); level crossings when ``rising``. Returns how many members have not reached hi
+    (``running.crossing_levels``; 0 when not rising)."""
     literally(integral)  # (one machine code each for True and False: no branch in the loop)
     b = target.size
     mf = m.reshape(m.size)
     W = STRIDE
     open_members = 0
     for r in range(b):
-        y0 = mf[THETA * W + r]
-        v0 = mf[Q * W + r]
         y_prev = mf[Y_B * W + r]       # θ_{n−1}: n is even
-        z = mf[INTEGRAL * W + r]
-        u0, z, e0, y1, v1 = _advance(par, r, y0, v0, z, shape0, gap0, integral)
-        u1, z, e1, y2, v2 = _advance(par, r, y1, v1, z, shape1, gap1, integral)
-        mf[INTEGRAL * W + r] = z
+        y0, y1, u0, u1, e0, e1, y2, v2 = _two_samples(par, mf, r, shape0, shape1, gap0, gap1, integral)
         s, sy0, inv, size, tg, lim = mf[S * W + r], mf[SY0 * W + r], mf[INV * W + r], mf[SIZE * W + r], target[r], par[11, r]
         acc = (mf[IAE * W + r], mf[ISE * W + r], mf[ITAE * W + r], mf[E_ABS * W + r], mf[E_SQ * W + r],
                mf[E_MAX * W + r], mf[MAX_SY * W + r], mf[K_MAX * W + r], mf[BEFORE * W + r], mf[AFTER * W + r],
@@ -129,12 +150,7 @@ def step_pair(par, m, target, k, w0, w1, shape0, shape1, gap0, gap1, integral, b
         (mf[K_LO * W + r], mf[LO_A * W + r], mf[LO_B * W + r], mf[K_HI * W + r], mf[HI_A * W + r],
          mf[HI_B * W + r]) = cross
         open_members += 1 if cross[3] < 0.0 else 0
-        mf[Y_A * W + r] = y0
-        mf[Y_B * W + r] = y1
-        mf[THETA * W + r] = y2
-        mf[Q * W + r] = v2
-        mf[HELD * W + r] = u1
-        mf[EFFORT * W + r] = e1
+        _keep(mf, r, y0, y1, y2, v2, u1, e1)
     return open_members if rising else 0
 
 
@@ -147,20 +163,10 @@ def step_pair_before(par, m, b, shape0, shape1, gap0, gap1, integral):
     mf = m.reshape(m.size)
     W = STRIDE
     for r in range(b):
-        y0 = mf[THETA * W + r]
-        v0 = mf[Q * W + r]
-        z = mf[INTEGRAL * W + r]
-        u0, z, e0, y1, v1 = _advance(par, r, y0, v0, z, shape0, gap0, integral)
-        u1, z, e1, y2, v2 = _advance(par, r, y1, v1, z, shape1, gap1, integral)
-        mf[INTEGRAL * W + r] = z
+        y0, y1, _, u1, _, e1, y2, v2 = _two_samples(par, mf, r, shape0, shape1, gap0, gap1, integral)
         a_max = mf[A_MAX * W + r]
         a = abs(y0)
         a_max = a if a > a_max else a_max
         a = abs(y1)
         mf[A_MAX * W + r] = a if a > a_max else a_max
-        mf[Y_A * W + r] = y0
-        mf[Y_B * W + r] = y1
-        mf[THETA * W + r] = y2
-        mf[Q * W + r] = v2
-        mf[HELD * W + r] = u1
-        mf[EFFORT * W + r] = e1
+        _keep(mf, r, y0, y1, y2, v2, u1, e1)
