@@ -12,7 +12,7 @@ percent of the window's steps whose command is at the moment limit.
 Members are taken ``MEMBERS`` at a time; time runs in the outer loop and every update is a
 short loop over the members of the chunk (SIMD across members, all of a chunk's state in
 cache). A chunk's state is one 2-D array, a row per quantity (``running.STATE``), rows
-``running.PAD`` columns longer than the chunk: with one base pointer the compiler needs no
+``running.STRIDE`` = MEMBERS + ``running.PAD`` columns whatever the chunk's size: with one base pointer the compiler needs no
 run-time overlap check per pair of arrays (with a dozen separate arrays it gave up
 vectorising), and rows not 4 KiB apart do not fight for the same L1 cache sets. The ideal
 loop at control period 1 takes its samples two at a time (``sample_pair``; the same numbers to
