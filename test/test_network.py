@@ -182,8 +182,13 @@ def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processe
     the rest of a 5 s run in three runs at once; against a realtime plant it now answers the
     newest state waiting, and the age was back to 30–90 ms within 0.75–1 s on an idle box,
     1.25–2 s in three runs at once beside two busy loops: the repair through the relay.)"""
+    # 12 s: the cut comes once the log holds 100 states and commands, after discovery, which took
+    # ~2.5 s beside the whole suite on 4 workers (a 7 s run then ended inside the cut); the cut,
+    # the hold's end and the window 2–3 s after it must all fit after that
+    duration = 12.0
     _, timeouts, _, (t, theta, q, effort, diagnostics) = run_with_a_cut(
-        lab, processes, tmp_path, 100, 7.0, loss=0.01, mode="realtime", command_timeout=0.5)
+        lab, processes, tmp_path, 100, duration, loss=0.01, mode="realtime", command_timeout=0.5)
+    steps = round(duration * 1000)
     command = effort[1:] - np.where(t[:-1] >= STEP_TIME, 1.0, 0.0)
     changes = np.flatnonzero(np.diff(command) != 0)
     held = np.argmax(np.diff(changes))
@@ -193,7 +198,7 @@ def test_link_cut_realtime_applies_the_timeout_policy_and_recovers(lab, processe
            f"of {command.size}, {diagnostics['steps_without_command']} steps without a command, sim − wall "
            f"{diagnostics['sim_minus_wall']} s, answers 2–3 s after the hold to states up to "
            f"{max(ages, default=None)} steps old")  # what a failure reports: which phase went wrong
-    assert theta.size == 7001 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(7000)), run
+    assert theta.size == steps + 1 and np.array_equal(np.diff(np.round(t * 1000)), np.ones(steps)), run
     assert timeouts >= 1, run
     assert int(diagnostics["steps_without_command"]) > 1000, run  # the cut's steps held the last command
     assert resumed - changes[held] >= 1500, run  # held through the cut: the last command, then the policy's
