@@ -18,6 +18,7 @@ class LiveClient:
         # loaded box reads slower than that; an unbounded queue keeps the socket drained.
         self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=timeout, max_size=None,
                           ping_interval=None, max_queue=None)
+        self.ws.__enter__()  # (entered as its context manager, as websockets ≥ 17.1 asks; ``close`` exits it)
         self.channels, self.server_info, self.messages, self.texts = {}, None, {}, []
         self._sub_topic, self._requests = {}, 0
 
@@ -105,4 +106,4 @@ class LiveClient:
         return [s for t in self.texts if t.get("op") == "advertiseServices" for s in t["services"]]
 
     def close(self):
-        self.ws.close()
+        self.ws.__exit__(None, None, None)
