@@ -90,7 +90,7 @@ def _step_pd(par, m, steps):
 def _pair(par, m, target, steps):
     w = np.full(3, 1e-3)
     for n in range(0, steps, 2):
-        sample_pair.step_pair(par, m, target, float(n), w, w, 0.0, 0.0, 1e-3, 1e-3, False, 0.02, 0.1, 0.9, 0)
+        sample_pair.step_pair(par, m, target, float(n), w, w, 0.0, 0.0, 0.02, 0.1, 0.9, 0)
 
 
 @njit(nogil=True)

@@ -194,7 +194,6 @@ def test_cli_monte_carlo_writes_histograms(tmp_path, capsys):
     ("pd", [("inertia", "normal:1:0.3"), ("damping", "uniform:0.1:0.9"), ("moment_limit", "uniform:0.2:3")]),
     ("pd", [("kd", "0:3:7"), ("dt", "0.001,0.0008,0.0012")]),
     ("step_c1", [("stiffness", "1:4:5"), ("magnitude", "-1,0,2")]),
-    ("pd", [("ki", "0,0.5,2"), ("moment_limit", "0.6,5"), ("integral_limit", "0.1,10"), ("inertia", "normal:1:0.2")]),
 ])
 def test_window_samples_in_pairs_give_the_numbers_of_one_at_a_time(scenario, axes, monkeypatch):
     """sample_pair's two window samples in one pass equal the kernel's sample-by-sample passes to

@@ -14,10 +14,10 @@ short loop over the members of the chunk (SIMD across members, all of a chunk's 
 cache). A chunk's state is one 2-D array, a row per quantity (``running.STATE``), rows
 ``running.STRIDE`` = MEMBERS + ``running.PAD`` columns whatever the chunk's size: with one base pointer the compiler needs no
 run-time overlap check per pair of arrays (with a dozen separate arrays it gave up
-vectorising), and rows not 4 KiB apart do not fight for the same L1 cache sets. The ideal
-loop at control period 1 takes its samples two at a time (``sample_pair``; the same numbers to
-the bit). A chunk whose
-members all have Ki = 0 runs the PD law without the integral (same numbers to the bit). The effort is the command, as in ``evaluation.evaluate``
+vectorising), and rows not 4 KiB apart do not fight for the same L1 cache sets. A chunk whose
+members all have Ki = 0 runs the PD law without the integral (same numbers to the bit) and, in
+the ideal loop at control period 1, takes its samples two at a time (``sample_pair``; the same
+numbers to the bit). The effort is the command, as in ``evaluation.evaluate``
 (open loop the input moment, via the ``effort_input`` row = magnitude).
 Member parameters come in the rows of ``par`` (``PARAMS``), results in the rows of the
 returned array (``RESULTS``): the ``StepMetrics`` fields plus ``zero_step`` (1 where
@@ -80,21 +80,15 @@ def _run_chunk(par, t, shape_in, dt, period, first, j, w_j, t_step, weights, ban
     integral = False       # (some member with Ki ≠ 0: the full law; else the PD law alone)
     for r in range(b):
         integral = integral or par[10, r] != 0.0
-    paired = pairs and not flight and period == 1
+    paired = pairs and not flight and not integral and period == 1
     n = 0
     while n <= last:
         if paired and n % 2 == 0 and n < last and j != n and j != n + 1 and (n >= first or n + 1 < first):
-            gap = dt if n > 0 else 0.0  # (period · Δt since the law's previous run, 0 the first time)
-            w0, w1, s0, s1 = weights[:, n], weights[:, n + 1], shape_in[n], shape_in[n + 1]
-            k = float(n - first)
-            if n >= first and integral:  # (the flag a literal: one machine code each)
-                rising = sample_pair.step_pair(par, m, target, k, w0, w1, s0, s1, gap, dt, True, band, lo, hi, rising)
-            elif n >= first:
-                rising = sample_pair.step_pair(par, m, target, k, w0, w1, s0, s1, gap, dt, False, band, lo, hi, rising)
-            elif integral:
-                sample_pair.step_pair_before(par, m, b, s0, s1, gap, dt, True)
+            if n >= first:
+                rising = sample_pair.step_pair(par, m, target, float(n - first), weights[:, n], weights[:, n + 1],
+                                               shape_in[n], shape_in[n + 1], band, lo, hi, rising)
             else:
-                sample_pair.step_pair_before(par, m, b, s0, s1, gap, dt, False)
+                sample_pair.step_pair_before(par, m, b, shape_in[n], shape_in[n + 1])
             n += 2
             continue
         cur, prev = (running.Y_A, running.Y_B) if n % 2 == 0 else (running.Y_B, running.Y_A)

@@ -14,30 +14,28 @@ pass indexes the state as one flat array with rows ``running.STRIDE`` apart, so 
 address is a compile-time offset and the compiler vectorises it without run-time overlap checks.
 
 It applies where the kernel's per-sample loop has nothing else to do (``kernel._run_chunk``):
-the ideal loop (no flight-like model), the law at every step (control period 1), and neither
-sample the one that y_initial is interpolated from.
+the ideal loop (no flight-like model), every member with Ki = 0, the law at every step (control
+period 1), and neither sample the one that y_initial is interpolated from. (With the integral
+too, the kernel took twice as long to compile, 43 s against 22 s without pairs and 29 s with
+these: a PID chunk takes its samples one at a time.)
 """
 
-from numba import literally, njit
+from numba import njit
 
-from .law import pd_law, pd_only
+from .law import pd_only
 from .running import (A_MAX, AFTER, BEFORE, E_ABS, E_MAX, E_SQ, EFFORT, HELD, HI_A, HI_B, IAE, INV, ISE, ITAE, K_HI,
-                      INTEGRAL, K_LO, K_MAX, K_OUT, LO_A, LO_B, MAX_SY, MIN_SY, NEAR, OUT_A, OUT_B, Q, S, SATURATED, SIZE,
+                      K_LO, K_MAX, K_OUT, LO_A, LO_B, MAX_SY, MIN_SY, NEAR, OUT_A, OUT_B, Q, S, SATURATED, SIZE,
                       STRIDE, SY0, THETA, Y_A, Y_B)
 
 
 @njit(inline="always", nogil=True, cache=True, error_model="numpy")
-def _advance(par, r, y, v, z, u_shape, gap, integral):
-    """The law of member r on (θ, q) = (y, v) with integral z (``law.pd_law`` ``gap`` after its
-    last run; ``law.pd_only`` without ``integral``), then the RK4 map: (u, z', effort, θ', q')."""
-    if integral:
-        u, z = pd_law(par[6, r], par[7, r], par[8, r], par[9, r], par[10, r], par[11, r], par[12, r], y, v, z, gap)
-    else:
-        u = pd_only(par, r, y, v)
+def _advance(par, r, y, v, u_shape):
+    """The law of member r on (θ, q) = (y, v) (``law.pd_only``), then the RK4 map: (u, effort,
+    θ', q')."""
+    u = pd_only(par, r, y, v)
     total = u + par[13, r] * u_shape
     effort = u + par[18, r] * u_shape
-    return (u, z, effort, par[0, r] * y + par[1, r] * v + par[4, r] * total,
-            par[2, r] * y + par[3, r] * v + par[5, r] * total)
+    return u, effort, par[0, r] * y + par[1, r] * v + par[4, r] * total, par[2, r] * y + par[3, r] * v + par[5, r] * total
 
 
 @njit(inline="always", nogil=True, cache=True, error_model="numpy")
@@ -90,15 +88,13 @@ def _crossing(k, y, y_prev, lo, hi, s, sy0, inv, size, cross):
 
 
 @njit(inline="always", nogil=True, cache=True, error_model="numpy")
-def _two_samples(par, mf, r, shape0, shape1, gap0, gap1, integral):
-    """Member r's law and map at samples n and n + 1 from its state row values (the integral
-    kept): (θ_n, θ_{n+1}, u_n, u_{n+1}, effort_n, effort_{n+1}, θ_{n+2}, q_{n+2})."""
+def _two_samples(par, mf, r, shape0, shape1):
+    """Member r's law and map at samples n and n + 1 from its state rows: (θ_n, θ_{n+1}, u_n,
+    u_{n+1}, effort_n, effort_{n+1}, θ_{n+2}, q_{n+2})."""
     W = STRIDE
     y0 = mf[THETA * W + r]
-    z = mf[INTEGRAL * W + r]
-    u0, z, e0, y1, v1 = _advance(par, r, y0, mf[Q * W + r], z, shape0, gap0, integral)
-    u1, z, e1, y2, v2 = _advance(par, r, y1, v1, z, shape1, gap1, integral)
-    mf[INTEGRAL * W + r] = z
+    u0, e0, y1, v1 = _advance(par, r, y0, mf[Q * W + r], shape0)
+    u1, e1, y2, v2 = _advance(par, r, y1, v1, shape1)
     return y0, y1, u0, u1, e0, e1, y2, v2
 
 
@@ -116,20 +112,18 @@ def _keep(mf, r, y0, y1, y2, v2, u1, e1):
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def step_pair(par, m, target, k, w0, w1, shape0, shape1, gap0, gap1, integral, band, lo, hi, rising):
+def step_pair(par, m, target, k, w0, w1, shape0, shape1, band, lo, hi, rising):
     """Samples n (even) and n + 1 of every member: window samples k and k + 1, time weights
     ``w0`` and ``w1`` (trapezoid, time-weighted, left sum), input shapes ``shape0`` and
-    ``shape1``, the law's integral with ``integral`` (``gap0`` and ``gap1`` since its previous
-    runs); level crossings when ``rising``. Returns how many members have not reached hi
+    ``shape1``; level crossings when ``rising``. Returns how many members have not reached hi
     (``running.crossing_levels``; 0 when not rising)."""
-    literally(integral)  # (one machine code each for True and False: no branch in the loop)
     b = target.size
     mf = m.reshape(m.size)
     W = STRIDE
     open_members = 0
     for r in range(b):
         y_prev = mf[Y_B * W + r]       # θ_{n−1}: n is even
-        y0, y1, u0, u1, e0, e1, y2, v2 = _two_samples(par, mf, r, shape0, shape1, gap0, gap1, integral)
+        y0, y1, u0, u1, e0, e1, y2, v2 = _two_samples(par, mf, r, shape0, shape1)
         s, sy0, inv, size, tg, lim = mf[S * W + r], mf[SY0 * W + r], mf[INV * W + r], mf[SIZE * W + r], target[r], par[11, r]
         acc = (mf[IAE * W + r], mf[ISE * W + r], mf[ITAE * W + r], mf[E_ABS * W + r], mf[E_SQ * W + r],
                mf[E_MAX * W + r], mf[MAX_SY * W + r], mf[K_MAX * W + r], mf[BEFORE * W + r], mf[AFTER * W + r],
@@ -155,15 +149,13 @@ def step_pair(par, m, target, k, w0, w1, shape0, shape1, gap0, gap1, integral, b
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def step_pair_before(par, m, b, shape0, shape1, gap0, gap1, integral):
-    """Samples n (even) and n + 1 before the window of every member: the law (its integral with
-    ``integral``, ``gap0`` and ``gap1`` since its previous runs), the map and the running max |θ|
-    (``running.abs_max``), input shapes ``shape0`` and ``shape1``."""
-    literally(integral)
+def step_pair_before(par, m, b, shape0, shape1):
+    """Samples n (even) and n + 1 before the window of every member: the law, the map and the
+    running max |θ| (``running.abs_max``), input shapes ``shape0`` and ``shape1``."""
     mf = m.reshape(m.size)
     W = STRIDE
     for r in range(b):
-        y0, y1, _, u1, _, e1, y2, v2 = _two_samples(par, mf, r, shape0, shape1, gap0, gap1, integral)
+        y0, y1, _, u1, _, e1, y2, v2 = _two_samples(par, mf, r, shape0, shape1)
         a_max = mf[A_MAX * W + r]
         a = abs(y0)
         a_max = a if a > a_max else a_max
