@@ -24,7 +24,7 @@ $(VENV)/.installed: setup.py requirements-ros.txt requirements-dev.txt
 	# One resolve for everything; the package builds with the venv's setuptools and wheel (no isolated
 	# build env: 20 s -> 3 s); bytecode compiled on both cores below instead of serially by pip.
 	$(PY) -m pip install -q --no-compile --no-build-isolation -r requirements-ros.txt -r requirements-dev.txt -e .
-	# The sweep kernel compiles into numba's cache on one core (~32 s; 22 s before sample_pair) while
+	# The sweep kernel compiles into numba's cache on one core (~32 s; ~22 s before sample_pair) while
 	# the bytecode compiles on the other (~19 s).
 	$(PY) -m pitch_sim.sweep.kernel & kernel=$$!; \
 	  $(PY) -m compileall -q -j 1 $(VENV)/lib pitch_sim > /dev/null && wait $$kernel

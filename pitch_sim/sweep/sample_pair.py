@@ -16,8 +16,8 @@ address is a compile-time offset and the compiler vectorises it without run-time
 It applies where the kernel's per-sample loop has nothing else to do (``kernel._run_chunk``):
 the ideal loop (no flight-like model), every member with Ki = 0, the law at every step (control
 period 1), and neither sample the one that y_initial is interpolated from. (With the integral
-too, the kernel took twice as long to compile, 43 s against 22 s without pairs and 29 s with
-these: a PID chunk takes its samples one at a time.)
+in pairs too, the kernel took about twice as long to compile as without pairs: a PID chunk takes
+its samples one at a time.)
 """
 
 from numba import njit
