@@ -1,6 +1,6 @@
 """The loop's messages as CDR bytes (pitch_sim/nodes/wire.py): the plant's serialized states,
 /clock and the controller's commands are byte for byte what rclpy's serializer makes of the
-same messages, the controller's reader gives back exactly what was written, follows a new
+same messages (but a state's alignment padding, which CDR leaves unspecified), the controller's reader gives back exactly what was written, follows a new
 layout, reads any other JointState as rclpy does, and a message that is no usable JointState
 is refused (with a warning) while the controller keeps answering."""
 
@@ -17,6 +17,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
+from pitch_sim.logs.cdr_layouts import joint_state_layout  # noqa: E402
 from pitch_sim.nodes import topics, wire  # noqa: E402
 
 STAMP = st.integers(0, (2 ** 31 - 1) * 10 ** 9 + 999_999_999)
@@ -29,8 +30,19 @@ def test_written_state_is_rclpys_serialization_and_reads_back_exactly(t, theta, 
     msg = topics.state_message()
     topics.fill_state(msg, t, theta, q, moment)
     data = wire.StateWriter(topics.state_message()).state(t, theta, q, moment)
-    assert data == bytes(serialize_message(msg))
+    assert _zero_padding(data) == _zero_padding(bytes(serialize_message(msg)))
     assert wire.StateReader().read(data) == (t, theta, q, moment)
+
+
+def _zero_padding(data):
+    """``data`` with its CDR alignment padding zeroed: padding bytes are unspecified (Fast CDR
+    leaves what its buffer held, and the writer keeps those of the template rclpy serialized
+    for it): one run in a full suite had an 'm' in rclpy's padding after the empty frame_id."""
+    _, padding, _ = joint_state_layout(data)
+    out = bytearray(data)
+    for start, end in padding:
+        out[start:end] = bytes(end - start)
+    return bytes(out)
 
 
 @settings(max_examples=100, deadline=None)
