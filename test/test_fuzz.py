@@ -106,6 +106,24 @@ def test_every_kind_of_damage_is_caught_and_reported(fuzz):
             assert (fuzz.folder / "kind" / "series.csv").read_bytes() == fuzz.csv
 
 
+def test_a_channel_record_moved_ahead_of_its_schema_is_the_same_channel(fuzz):
+    """Each of the summary's channel records moved to the front of the file, before the header
+    and every schema: the walk meets the channel before its schema, then the chunk's own record
+    of it with the schema. That is the same channel completed, not a redefinition: every topic
+    is decoded, the metrics are the intact log's, and the only note is the summary's CRC (the
+    hypothesis campaign found the commands' channel left without its schema, so the newest
+    command went unread and the last moment and max |u| changed without a word)."""
+    channels = [i for i, (_, opcode, _) in enumerate(fuzz.layout) if opcode == 0x04]
+    summary = [i for i in channels if i > max(i for i, (_, op, _) in enumerate(fuzz.layout) if op == 0x06)]
+    assert len(summary) >= 3
+    for index in summary:
+        path = damaged(fuzz, "channel.mcap", mutate(fuzz.data, fuzz.layout, "splice_records", index, 0, 0))
+        answer = fuzz.worker.ask(path, fuzz.folder / "channel")
+        assert judge(answer, fuzz.reference, path, fuzz.folder / "channel") == "salvaged", index
+        assert "redefined" not in answer["analyze"][1], (index, answer["analyze"][1])
+        assert (fuzz.folder / "channel" / "series.csv").read_bytes() == fuzz.csv, index
+
+
 def foreign_log(path, topics, profile="ros2", encoding="cdr"):
     """A log with [(topic, type, schema text or None for the real definition, [payloads])]."""
     from mcap.writer import Writer

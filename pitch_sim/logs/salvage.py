@@ -76,6 +76,7 @@ class Salvage:
         self._decoders = {}
         self._seen = {}  # chunk key -> SeenChunk
         self._loose = []  # top-level Message records (channel, log_time, publish_time, bytes)
+        self._schema_ids = {}  # channel id -> the schema id its first record named
         self._orphans = 0  # messages on channels without a channel record
         self._statistics = None
         self._summary_of = None  # footer offset whose summary was read
@@ -210,6 +211,11 @@ class Salvage:
             return
         cid, schema_id, topic, encoding, meta = record
         schema = self.log.schemas.get(schema_id)
+        known = self.log.channels.get(cid)
+        if (known is not None and known.schema is None and schema is not None and self._schema_ids.get(cid) == schema_id
+                and (known.topic, known.message_encoding) == (topic, encoding)):
+            del self.log.channels[cid]  # (its first record came before its schema: the same channel, now complete)
+        self._schema_ids.setdefault(cid, schema_id)
         mismatch = schema_mismatch(schema)
         if mismatch is not None and cid not in self.log.channels:
             self.log.refused.setdefault(cid, [topic, mismatch, 0])  # (its messages counted, not read)
