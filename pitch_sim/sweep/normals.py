@@ -89,8 +89,8 @@ def _exact(hi, lo):
 
 # (fastmath "contract" only: a multiply and the add after it may be one fused multiply-add, which
 # Zen 1 runs as one operation; the polynomials' values move by rounding only, still within
-# test_flight.py's 4e-15 of numpy, and Box–Muller takes 3.6 ns a pair instead of 4.6
-# (bench/sweep_parts.py). No other fast-math assumption: NaN, inf and order are kept.)
+# test_flight.py's 4e-15 of numpy; bench/sweep_parts.py gives a pair's cost, 4.6 -> 3.6 ns when
+# this came in (0b4fb21). No other fast-math assumption: NaN, inf and order are kept.)
 @njit(nogil=True, cache=True, error_model="numpy", fastmath={"contract"})
 def box_muller(even, odd, fa, ia, fb, ib, fc):
     """even[r], odd[r] = √(−2 ln u₁)·(cos, sin) 2πu₂ for u₁ = fa[r] ∈ (0, 1] and u₂ = even[r] ∈

@@ -9,13 +9,12 @@ under noise: ``rms_error`` = √(ISE/T) [rad], ``rms_moment`` = √(∫u²dt/T) 
 T, and ``saturated`` [% of the window's steps at the moment limit].
 """
 
-import contextvars
 import json
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 
 import numpy as np
 
-from ..base.outputs import replaced, save_figure, write_text
+from ..base.outputs import in_background, replaced, save_figure, write_text
 
 from .spec import SUMMARY_METRICS
 
@@ -67,13 +66,16 @@ def write_tables(sweep, ok, out):
 
     # (pyarrow's writers run in C++ without the GIL, one thread each: the two halves of the CSV
     # and the Parquet file at once; the parts are the same bytes as one write_csv, test_sweep)
-    with ThreadPoolExecutor(3) as pool:
-        parts = [pool.submit(csv_part, arrow.slice(0, half), True), pool.submit(csv_part, arrow.slice(half), False)]
-        table = pool.submit(contextvars.copy_context().run, parquet)  # (``replaced`` joins the batch)
-        with replaced(out / "members.csv") as fh:
-            for part in parts:
-                fh.write(part.result())
-        table.result()
+    table = in_background(parquet)  # (a thread whose ``replaced`` joins the batch)
+    try:
+        with ThreadPoolExecutor(2) as pool:
+            parts = [pool.submit(csv_part, arrow.slice(0, half), True), pool.submit(csv_part, arrow.slice(half), False)]
+            with replaced(out / "members.csv") as fh:
+                for part in parts:
+                    fh.write(part.result())
+    finally:
+        wait([table])  # (the Parquet file finished before the set can end, whatever the CSV met)
+    table.result()
     return [out / "members.csv", out / "members.parquet"], []
 
 

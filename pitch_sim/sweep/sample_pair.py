@@ -4,14 +4,16 @@ Samples n and n + 1 (n even) of every member: the PD law and the RK4 map of ``ke
 then, both in the post-step window (``step_pair``), the running metrics of
 ``running.window_sample``, the level crossings of ``running.crossing_levels`` and the saturation
 count, or, both before it (``step_pair_before``), the running max |θ| of ``running.abs_max`` —
-the same operations in the
-same order, so the same numbers to the bit (test_sweep.py). What differs is where a member's
+the same operations in the same order, so the same numbers to the bit (test_sweep.py). What differs is where a member's
 running quantities live between the two samples: in registers. The window's updates are
 read-modify-writes of ~20 rows a sample, and on Zen 1 (each 256-bit load or store split in two)
 the per-sample passes are bound by those memory operations; loaded and stored once for two
-samples, a member-step takes ~0.6× the time (bench/sweep_parts.py). Like ``flight_step``, the
-pass indexes the state as one flat array with rows ``running.STRIDE`` apart, so that every
-address is a compile-time offset and the compiler vectorises it without run-time overlap checks.
+samples, they take ~0.7× the time (bench/sweep_parts.py). The pass indexes the state as one flat
+array with rows ``running.STRIDE`` apart, so that every address is a compile-time offset and the
+compiler vectorises it without run-time overlap checks. ``_window`` and ``_crossing`` are
+``running``'s per-member updates written as selects (the division of the exact z made always):
+``running``'s scalar passes keep their branch, which there costs less (measured: the select
+form made window_sample's pass slower).
 
 It applies where the kernel's per-sample loop has nothing else to do (``kernel._run_chunk``):
 the ideal loop (no flight-like model), every member with Ki = 0, the law at every step (control
